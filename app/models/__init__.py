@@ -1,0 +1,24 @@
+"""ORM models, one module per aggregate. Importing this package registers every table on Base."""
+
+from app.models.admin import AdminUser, ApiToken, AuditLog
+from app.models.experiment import Condition, Experiment, ExperimentVersion
+from app.models.jobs import PrecomputeJob
+from app.models.participant import Choice, Participant, Trial, TrialStimulus, ViewEvent
+from app.models.stimulus import Stimulus, StimulusSet
+
+__all__ = [
+    "AdminUser",
+    "ApiToken",
+    "AuditLog",
+    "Choice",
+    "Condition",
+    "Experiment",
+    "ExperimentVersion",
+    "Participant",
+    "PrecomputeJob",
+    "Stimulus",
+    "StimulusSet",
+    "Trial",
+    "TrialStimulus",
+    "ViewEvent",
+]

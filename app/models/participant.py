@@ -1,0 +1,136 @@
+"""Participants and what they did: trials (an ordered list of offered stimuli), view events, and
+the one choice per trial."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import (
+    Boolean,
+    Float,
+    ForeignKey,
+    Integer,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import Mapped, mapped_column, relationship
+
+from app.db import Base, utcnow
+from app.models.types import JSONType, UTCDateTime
+
+PARTICIPANT_STATUSES = ("arrived", "consented", "assigned", "completed")
+
+
+class Participant(Base):
+    __tablename__ = "participants"
+    __table_args__ = (
+        UniqueConstraint("experiment_id", "prolific_pid"),
+        UniqueConstraint("experiment_id", "browser_key"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    token: Mapped[str] = mapped_column(String(64), unique=True)  # >= 128 bits, URL-safe
+    experiment_id: Mapped[int] = mapped_column(
+        ForeignKey("experiments.id", ondelete="CASCADE"), index=True
+    )
+    experiment_version: Mapped[int] = mapped_column(Integer)
+    condition_id: Mapped[int | None] = mapped_column(
+        ForeignKey("conditions.id", ondelete="SET NULL"), nullable=True, index=True
+    )
+    status: Mapped[str] = mapped_column(String(20), default="arrived")
+    is_preview: Mapped[bool] = mapped_column(Boolean, default=False)
+    prolific_pid: Mapped[str | None] = mapped_column(String(64), nullable=True, index=True)
+    study_id: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    session_id: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    external_pid: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    browser_key: Mapped[str | None] = mapped_column(String(64), nullable=True, index=True)
+    consent_version: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    user_agent: Mapped[str] = mapped_column(String(500), default="")
+    client_info: Mapped[dict[str, Any]] = mapped_column(JSONType, default=dict)
+    arrived_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    consented_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    assigned_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    completed_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+
+    trials: Mapped[list[Trial]] = relationship(
+        back_populates="participant", lazy="raise", order_by="Trial.index"
+    )
+
+
+class Trial(Base):
+    """One decision offered to a participant: `pick_one` offers the N stimuli of a set; the A/B and
+    A/B/C designs offer 2 or 3."""
+
+    __tablename__ = "trials"
+    __table_args__ = (UniqueConstraint("participant_id", "index"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    participant_id: Mapped[int] = mapped_column(
+        ForeignKey("participants.id", ondelete="CASCADE"), index=True
+    )
+    index: Mapped[int] = mapped_column(Integer, default=0)
+    design: Mapped[str] = mapped_column(String(20))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+    participant: Mapped[Participant] = relationship(back_populates="trials", lazy="raise")
+    stimuli: Mapped[list[TrialStimulus]] = relationship(
+        back_populates="trial", lazy="raise", order_by="TrialStimulus.position"
+    )
+
+
+class TrialStimulus(Base):
+    """A stimulus offered in a trial, at a shown position with a shown label."""
+
+    __tablename__ = "trial_stimuli"
+    __table_args__ = (
+        UniqueConstraint("trial_id", "position"),
+        UniqueConstraint("trial_id", "stimulus_id"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    trial_id: Mapped[int] = mapped_column(ForeignKey("trials.id", ondelete="CASCADE"), index=True)
+    position: Mapped[int] = mapped_column(Integer)
+    stimulus_id: Mapped[int] = mapped_column(ForeignKey("stimuli.id"))
+    label: Mapped[str] = mapped_column(String(20))
+
+    trial: Mapped[Trial] = relationship(back_populates="stimuli", lazy="raise")
+
+
+class ViewEvent(Base):
+    __tablename__ = "view_events"
+    __table_args__ = (UniqueConstraint("participant_id", "client_event_id"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    participant_id: Mapped[int] = mapped_column(
+        ForeignKey("participants.id", ondelete="CASCADE"), index=True
+    )
+    trial_id: Mapped[int | None] = mapped_column(
+        ForeignKey("trials.id", ondelete="CASCADE"), nullable=True
+    )
+    stimulus_id: Mapped[int | None] = mapped_column(ForeignKey("stimuli.id"), nullable=True)
+    client_event_id: Mapped[str] = mapped_column(String(64))
+    type: Mapped[str] = mapped_column(String(30))
+    media_time_s: Mapped[float | None] = mapped_column(Float, nullable=True)
+    client_ts_ms: Mapped[float | None] = mapped_column(Float, nullable=True)
+    server_ts: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    details: Mapped[dict[str, Any]] = mapped_column(JSONType, default=dict)
+
+
+class Choice(Base):
+    __tablename__ = "choices"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    trial_id: Mapped[int] = mapped_column(ForeignKey("trials.id", ondelete="CASCADE"), unique=True)
+    participant_id: Mapped[int] = mapped_column(
+        ForeignKey("participants.id", ondelete="CASCADE"), index=True
+    )
+    stimulus_id: Mapped[int] = mapped_column(ForeignKey("stimuli.id"))
+    level: Mapped[int] = mapped_column(Integer)
+    position: Mapped[int] = mapped_column(Integer)
+    shown_label: Mapped[str] = mapped_column(String(20))
+    comment: Mapped[str] = mapped_column(Text, default="")
+    client_choice_id: Mapped[str] = mapped_column(String(64))
+    client_ts_ms: Mapped[float | None] = mapped_column(Float, nullable=True)
+    chosen_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
