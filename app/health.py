@@ -1,0 +1,17 @@
+"""Health check: the process is up and the database answers."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends
+from sqlalchemy import text
+from sqlalchemy.orm import Session
+
+from app.deps import get_session
+
+router = APIRouter()
+
+
+@router.get("/health", tags=["health"])
+def health(session: Session = Depends(get_session)) -> dict[str, str]:
+    session.execute(text("SELECT 1"))
+    return {"status": "ok"}

@@ -1,0 +1,94 @@
+"""create_app(settings): the FastAPI application with its routers, static files and media."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, PlainTextResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from app.config import Settings, get_settings
+from app.db import is_migrated, make_engine, make_sessionmaker
+from app.security_headers import SecurityHeadersMiddleware
+
+STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
+
+
+class NotMigratedError(RuntimeError):
+    """The database is not at this code's migration head."""
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+    engine = make_engine(settings)
+    if not is_migrated(engine):
+        if settings.env == "development" and settings.auto_migrate:
+            from app.migrate import upgrade
+
+            upgrade(engine)
+        else:
+            engine.dispose()
+            raise NotMigratedError(
+                f"the database {engine.url.render_as_string(hide_password=True)} is not migrated "
+                "to this version of stridelab: run `stridelab db upgrade` first"
+            )
+
+    @asynccontextmanager
+    async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
+        yield
+        engine.dispose()
+
+    from app import __version__
+
+    app = FastAPI(
+        title="stridelab",
+        version=__version__,
+        description="Perceptual experiments on noise in animated human running.",
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.engine = engine
+    app.state.session_factory = make_sessionmaker(engine)
+    app.add_middleware(SecurityHeadersMiddleware, max_body_bytes=settings.max_body_bytes)
+
+    from app.admin.router import router as admin_router
+    from app.api.router import router as api_router
+    from app.health import router as health_router
+    from app.participation.api import router as participation_api_router
+    from app.participation.router import router as participation_router
+    from app.stimuli.router import router as media_router
+
+    app.include_router(health_router)
+    app.include_router(media_router)
+    app.include_router(participation_router)
+    app.include_router(participation_api_router)
+    app.include_router(admin_router)
+    app.include_router(api_router)
+    app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = [
+            {"loc": [str(p) for p in e.get("loc", ())], "msg": str(e.get("msg", ""))}
+            for e in exc.errors()
+        ]
+        return JSONResponse({"detail": "invalid request", "errors": errors}, status_code=422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(
+        request: Request, exc: StarletteHTTPException
+    ) -> JSONResponse | PlainTextResponse:
+        if "application/json" in request.headers.get("accept", "") or request.url.path.startswith(
+            "/api/"
+        ):
+            return JSONResponse(
+                {"detail": exc.detail}, status_code=exc.status_code, headers=exc.headers
+            )
+        return PlainTextResponse(str(exc.detail), status_code=exc.status_code, headers=exc.headers)
+
+    return app
