@@ -229,7 +229,9 @@ class Manifest(_Strict):
         return entries
 
     def to_json(self) -> str:
-        return json.dumps(self.model_dump(mode="json", by_alias=True), indent=2, sort_keys=True) + "\n"
+        return (
+            json.dumps(self.model_dump(mode="json", by_alias=True), indent=2, sort_keys=True) + "\n"
+        )
 
 
 def sha256_file(path: Path, chunk_bytes: int = 1 << 20) -> str:

@@ -5,9 +5,10 @@ Pure numpy; no MuJoCo import. Angles are in radians with the DOF names of DESIGN
 (`shoulder_r_y`, `elbow_l_y`, ...). The root is the pelvis: position in metres in the world frame
 (z up, x the running direction at the start) and orientation as a unit quaternion (w, x, y, z).
 
-`cycle_u` is the gait's cycle coordinate: its integer part counts gait cycles since the first recorded
-frame, its fractional part is the gait phase in [0, 1). The in-phase noise places its knots in this
-coordinate, so it stays in phase with the movement however the cycle duration varies.
+`cycle_u` is the gait's cycle coordinate: its integer part counts gait cycles since the first
+recorded frame, its fractional part is the gait phase in [0, 1). The in-phase
+noise places its knots in this coordinate, so it stays in phase
+with the movement however the cycle duration varies.
 """
 
 from __future__ import annotations

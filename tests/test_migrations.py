@@ -1,5 +1,6 @@
 """The schema exists only through migrations: autogenerate finds nothing to add, and
-upgrade / downgrade / upgrade work on every backend. A trial may offer 2 or 3 stimuli (A/B, A/B/C)."""
+upgrade / downgrade / upgrade work on every backend. A trial may offer 2 or 3 stimuli
+(A/B, A/B/C)."""
 
 from __future__ import annotations
 
