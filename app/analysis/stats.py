@@ -43,9 +43,10 @@ def as_counts(counts: Sequence[int] | np.ndarray, name: str = "counts") -> np.nd
     arr = np.asarray(counts)
     if arr.ndim != 1 or arr.size == 0:
         raise StatsError(f"{name} must be a non-empty 1-D sequence of counts per level")
-    if not np.issubdtype(arr.dtype, np.integer):
-        if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
-            raise StatsError(f"{name} must hold whole numbers")
+    if not np.issubdtype(arr.dtype, np.integer) and (
+        not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr))
+    ):
+        raise StatsError(f"{name} must hold whole numbers")
     arr = arr.astype(np.int64)
     if np.any(arr < 0):
         raise StatsError(f"{name} must not be negative")
