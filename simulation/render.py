@@ -179,7 +179,7 @@ def build_scene(body_spec: Any, settings: RenderSettings, *, width: int, height:
     )
     floor.contype = 1
     floor.conaffinity = 1
-    # The floor's margin turns "within STANCE_GAP_M of the ground" into a contact for the skate check.
+    # The floor's margin makes "within STANCE_GAP_M of the ground" a contact (the skate check).
     floor.margin = STANCE_GAP_M
 
     root = _root_body(spec)
@@ -207,6 +207,9 @@ def _unit(vector: list[float]) -> list[float]:
     return [v / norm for v in vector]
 
 
+_ONE_DOF_JOINTS = (3, 2)  # mjJNT_HINGE, mjJNT_SLIDE
+
+
 @dataclass(frozen=True)
 class QposMap:
     """Where the motion's root and DOFs go in the model's qpos."""
@@ -225,7 +228,7 @@ class QposMap:
             raise RenderError(f"the body needs exactly one free joint, it has {len(free)}")
         hinges: dict[str, int] = {}
         for j in range(model.njnt):
-            if int(model.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+            if int(model.jnt_type[j]) in _ONE_DOF_JOINTS:
                 hinges[mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)] = j
         missing = [name for name in dof_names if name not in hinges]
         if missing:
@@ -275,7 +278,8 @@ class FrameChecks:
                 if foot is not None and (foot not in contacts_by_foot
                                          or dist < contacts_by_foot[foot][0]):
                     contacts_by_foot[foot] = (dist, np.array(con.pos), body)
-            elif dist < -PENETRATION_TOLERANCE_M and (min(g1, g2), max(g1, g2)) not in self.rest_pairs:
+            elif dist < -PENETRATION_TOLERANCE_M and (
+                    (min(g1, g2), max(g1, g2)) not in self.rest_pairs):
                 self._penetrate(dist)
         for foot in set(self._last) | set(contacts_by_foot):
             if foot in self._last and foot in contacts_by_foot:
@@ -378,7 +382,8 @@ class MotionRenderer:
 
         qmap = QposMap.build(self.model, motion.dof_names)
         qpos = qmap.qpos(self.model, motion)
-        lookat = follow_lookat_m(motion.root_pos_m, fps, float(self.settings.camera["follow_window_s"]))
+        window_s = float(self.settings.camera["follow_window_s"])
+        lookat = follow_lookat_m(motion.root_pos_m, fps, window_s)
         height_m = float(self.settings.camera["lookat_height_m"])
         for t in range(motion.n_frames):
             self.data.qpos[:] = qpos[t]

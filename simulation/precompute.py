@@ -1,0 +1,910 @@
+"""The precompute: one stimulus set (N levels of one source, noise type, injection and seed)
+rendered to H.264 with its manifest, on a local process pool or a Dask cluster, cached by set id.
+
+Flow: resolve the source to its unperturbed motion at video rate (a looped clip, or a simulated run)
+-> scale table and in-phase knot phases from that motion -> the set's maximum -> one task per level
+(motion with noise, trajectory .npz, frames, H.264, poster, geometric checks) -> per-level checks
+against level 0, figures, manifest -> the temporary folder renamed to `OUT/<set_id>`.
+
+Every level draws the same unit noise signals (common random numbers): level k's perturbation is
+`amplitude(k) * scale[dof] * signal(x)`, so levels differ only in that factor. Tasks are pure
+functions of a picklable `LevelTask`, so the pool's size (and Dask) never changes the result.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import shutil
+import tempfile
+import time
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from simulation.code_hash import code_sha256, library_versions
+from simulation.manifest import (
+    SCHEMA,
+    FileEntry,
+    Level,
+    LevelChecks,
+    Manifest,
+    ManifestError,
+    set_id_of,
+    sha256_file,
+    verify_set,
+    write_manifest,
+)
+from simulation.motion import Motion
+
+RUNNERS = ("male", "female")
+INJECTIONS = ("kinematic", "sensor", "torque")
+LIMITS_TOML = Path(__file__).resolve().parent / "results" / "limits.toml"
+SHARED_MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap" / "cmu-09"
+# For a clip nothing falls over, so its maximum is given; without one we take the paper's measured
+# stability limit of its male runner (section 5: 0.65 rad peak-to-peak on shoulder y).
+DEFAULT_CLIP_MAXIMUM_RAD = 0.65
+# How often the limit search halves the amplitude when the set's own seed falls at the stated limit.
+LIMIT_SEARCH_STEPS = 6
+STAGES = ("limit search", "motion", "rendering", "encoding")
+
+Progress = Callable[[str, float, float], None]
+"""progress(stage, done, total): called from the parent process as work advances."""
+
+
+class PrecomputeError(ValueError):
+    """A request the precompute cannot carry out; the message names the parameter."""
+
+
+@dataclass(frozen=True)
+class SetRequest:
+    """Everything that determines one stimulus set (workers, Dask and quiet are not in here)."""
+
+    mocap: Path | None = None
+    runner: str | None = None
+    body: str | None = None
+    noise: str = "in_phase_sine"
+    injection: str | None = None
+    seed: int = 1
+    levels: int = 10
+    duration_s: float = 10.0
+    fps: int = 30
+    width: int = 640
+    height: int = 480
+    limit: str | float | None = None
+    view: str | None = None
+    title: str = ""
+
+    def validated(self) -> SetRequest:
+        """The request with defaults filled in, or PrecomputeError naming the bad parameter."""
+        from simulation.noise import NOISE_TYPES
+
+        if (self.mocap is None) == (self.runner is None):
+            raise PrecomputeError(
+                "give exactly one source: --mocap CLIP.bvh or --runner male|female")
+        if self.runner is not None and self.runner not in RUNNERS:
+            raise PrecomputeError(
+                f"runner: unknown runner {self.runner!r}; known: {', '.join(RUNNERS)}")
+        if self.body is not None and self.body not in (*RUNNERS, "clip"):
+            raise PrecomputeError(f"body: must be male, female or clip, got {self.body!r}")
+        if self.runner is not None and self.body not in (None, self.runner):
+            raise PrecomputeError("body: a simulated runner is rendered on its own body")
+        if self.mocap is not None and not Path(self.mocap).is_file():
+            raise PrecomputeError(f"mocap: no such clip file {str(self.mocap)!r}")
+        if self.noise not in NOISE_TYPES:
+            raise PrecomputeError(
+                f"noise: unknown noise type {self.noise!r}; known: {', '.join(NOISE_TYPES)}")
+        injection = self.injection or ("kinematic" if self.mocap is not None else "sensor")
+        if injection not in INJECTIONS:
+            raise PrecomputeError(
+                f"injection: must be one of {', '.join(INJECTIONS)}, got {injection!r}")
+        if self.mocap is not None and injection != "kinematic":
+            raise PrecomputeError("injection: a clip has no servos; only kinematic applies")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise PrecomputeError(f"seed: must be an integer >= 0, got {self.seed!r}")
+        if isinstance(self.levels, bool) or not isinstance(self.levels, int) or self.levels < 2:
+            raise PrecomputeError(f"levels: need at least 2, got {self.levels!r}")
+        if not isinstance(self.fps, int) or isinstance(self.fps, bool) or self.fps <= 0:
+            raise PrecomputeError(f"fps: must be a positive integer, got {self.fps!r}")
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise PrecomputeError(f"duration: must be > 0 s, got {self.duration_s!r}")
+        if round(self.duration_s * self.fps) < 2:
+            raise PrecomputeError("duration: must hold at least 2 frames at this fps")
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value <= 0 or value % 2:
+                raise PrecomputeError(
+                    f"size: {name} must be a positive even number (yuv420p), got {value!r}")
+        limit = self.limit
+        if limit is None and self.runner is not None:
+            limit = "auto"
+        if limit == "auto":
+            if self.runner is None:
+                raise PrecomputeError("limit: 'auto' is for simulated runners; give a clip RAD")
+        elif limit is not None:
+            try:
+                limit = float(limit)
+            except (TypeError, ValueError):
+                raise PrecomputeError(f"limit: expected 'auto' or radians, got {limit!r}") from None
+            if not (math.isfinite(limit) and limit > 0):
+                raise PrecomputeError(f"limit: must be > 0 rad peak-to-peak, got {limit!r}")
+        from simulation.render import VIEWS
+
+        if self.view is not None and self.view not in VIEWS:
+            raise PrecomputeError(f"view: must be one of {', '.join(VIEWS)}, got {self.view!r}")
+        return replace(self, injection=injection, limit=limit,
+                       mocap=None if self.mocap is None else Path(self.mocap),
+                       body=self.body or ("clip" if self.mocap is not None else self.runner))
+
+    @property
+    def n_frames(self) -> int:
+        return int(round(self.duration_s * self.fps))
+
+
+# ----------------------------------------------------------------------------------------------
+# Sources
+
+
+@dataclass(frozen=True)
+class Source:
+    """A resolved source: its unperturbed motion at video rate and how to draw and perturb it."""
+
+    manifest: dict[str, Any]
+    id_inputs: dict[str, Any]
+    nominal: Motion
+    body_xml: str
+    runner: str | None = None
+    sim_seed: int = 0
+    stability: dict[str, Any] | None = None
+
+
+def _body_xml(body: str, clip: Any = None) -> str:
+    if body == "clip":
+        from simulation.clip_body import clip_body_spec
+
+        return clip_body_spec(clip).to_xml()
+    from simulation.bodies import build_spec
+
+    return build_spec(body).to_xml()
+
+
+def _mocap_source(request: SetRequest) -> Source:
+    try:
+        from simulation.mocap import load_clip, loop_clip
+    except ImportError as exc:
+        raise PrecomputeError(f"mocap: the clip reader is not available ({exc})") from None
+    try:
+        clip = load_clip(request.mocap)
+        looped = loop_clip(clip, request.duration_s, float(request.fps))
+    except ValueError as exc:
+        raise PrecomputeError(f"mocap: {request.mocap}: {exc}") from None
+    motion = looped.motion
+    if motion.n_frames != request.n_frames:
+        raise PrecomputeError(
+            f"mocap: the looped clip has {motion.n_frames} frames, expected {request.n_frames}")
+    manifest = {
+        "kind": "mocap",
+        "clip": str(clip.name),
+        "clip_sha256": str(clip.sha256),
+        "body": request.body,
+        "loop": {"cycle_s": float(looped.cycle_s), "seam": _jsonable(dict(looped.seam))},
+    }
+    id_inputs = {k: manifest[k] for k in ("kind", "clip_sha256", "body")}
+    return Source(manifest=manifest, id_inputs=id_inputs, nominal=motion,
+                  body_xml=_body_xml(request.body, clip))
+
+
+def _params_sha256(runner: str) -> str:
+    params = Path(__file__).resolve().parent / "params"
+    digest = hashlib.sha256()
+    for path in sorted(params.glob(f"{runner}*")):
+        if path.is_file():
+            digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+def _simulation_rng(seed: int) -> np.random.Generator:
+    # The simulation's own draws (if any) are the same for every level of a set: common random
+    # numbers, so the only difference between levels is the noise amplitude.
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(0x51,))))
+
+
+def _simulate(runner: str, request: SetRequest, seed: int, perturbation: Any) -> Any:
+    try:
+        from simulation.simulate import simulate
+    except ImportError as exc:
+        raise PrecomputeError(
+            f"runner: the simulated runners are not available yet ({exc}); use --mocap CLIP.bvh"
+        ) from None
+    return simulate(runner, duration_s=request.duration_s, rng=_simulation_rng(seed),
+                    perturbation=perturbation)
+
+
+def _simulation_source(request: SetRequest) -> Source:
+    runner = str(request.runner)
+    trajectory = _simulate(runner, request, request.seed, None)
+    motion = trajectory.video_motion(float(request.fps))
+    if motion.n_frames != request.n_frames:
+        raise PrecomputeError(
+            f"runner: the simulation gave {motion.n_frames} video frames, expected "
+            f"{request.n_frames}")
+    import simulation.simulate as sim
+
+    manifest = {
+        "kind": "simulation",
+        "runner": runner,
+        "params_sha256": _params_sha256(runner),
+        "timestep_s": float(getattr(trajectory, "timestep_s", None) or _timestep_of(runner)),
+        "warmup_s": float(getattr(trajectory, "warmup_s", None) or getattr(sim, "WARMUP_S", 0.0)),
+        "command_speed_m_s": getattr(trajectory, "command_speed_m_s", None),
+    }
+    id_inputs = {"kind": "simulation", "runner": runner, "params_sha256": manifest["params_sha256"]}
+    return Source(manifest=manifest, id_inputs=id_inputs, nominal=motion,
+                  body_xml=_body_xml(runner), runner=runner, sim_seed=request.seed)
+
+
+def _timestep_of(runner: str) -> float:
+    from simulation.bodies import build_spec
+
+    return float(build_spec(runner).option.timestep)
+
+
+def resolve_source(request: SetRequest) -> Source:
+    if request.mocap is not None:
+        return _mocap_source(request)
+    return _simulation_source(request)
+
+
+def prepared_source(nominal: Motion, body_xml: str, *, name: str) -> Source:
+    """A source from a motion and body made by the caller (tests, studies of new bodies): it is
+    recorded as a clip named `name` whose sha256 is that of the motion's arrays and the body."""
+    digest = hashlib.sha256()
+    for array in (nominal.times_s, nominal.angles_rad, nominal.root_pos_m, nominal.root_quat_wxyz,
+                  nominal.cycle_u):
+        digest.update(np.ascontiguousarray(array, dtype=float).tobytes())
+    digest.update(json.dumps(list(nominal.dof_names)).encode() + body_xml.encode())
+    manifest = {"kind": "mocap", "clip": name, "clip_sha256": digest.hexdigest(), "body": "clip",
+                "loop": {"cycle_s": 1.0, "seam": {"prepared": True}}}
+    id_inputs = {k: manifest[k] for k in ("kind", "clip_sha256", "body")}
+    return Source(manifest=manifest, id_inputs=id_inputs, nominal=nominal, body_xml=body_xml)
+
+
+# ----------------------------------------------------------------------------------------------
+# Limits
+
+
+def read_limit(runner: str, noise: str, injection: str, path: Path = LIMITS_TOML) -> dict[str, Any]:
+    """The measured stability limit of a runner, noise type and injection from limits.toml
+    (`[runner.noise.injection]` with `limit_rad_p2p`, ...); PrecomputeError when it is absent."""
+    if not path.is_file():
+        raise PrecomputeError(
+            f"limit: 'auto' needs {path}, written by the stability search (`make validate`); "
+            "it does not exist yet: give --limit RAD")
+    try:
+        table = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise PrecomputeError(f"limit: {path} is not valid TOML ({exc})") from None
+    entry = table.get(runner, {}).get(noise, {}).get(injection)
+    if not isinstance(entry, dict) or "limit_rad_p2p" not in entry:
+        raise PrecomputeError(
+            f"limit: {path} has no [{runner}.{noise}.{injection}] entry with limit_rad_p2p; "
+            "run the stability search for it or give --limit RAD")
+    return entry
+
+
+# ----------------------------------------------------------------------------------------------
+# Noise
+
+
+@dataclass(frozen=True)
+class NoiseSetup:
+    """What a task needs to rebuild the set's unit signals (the signals themselves are closures)."""
+
+    spec: Any  # simulation.noise.NoiseSpec, a frozen dataclass
+    knot_phases: dict[str, tuple[float, float]] | None
+    scale: dict[str, float]
+    duration_s: float
+
+    def signals(self) -> dict[str, Any]:
+        from simulation.noise import unit_signals
+
+        return unit_signals(self.spec, duration_s=self.duration_s, knot_phases=self.knot_phases)
+
+
+def noise_setup(request: SetRequest, nominal: Motion) -> tuple[NoiseSetup, Any]:
+    """The noise of the set from its unperturbed motion: scale table and in-phase knot phases."""
+    from simulation.noise import IN_PHASE_TYPES, NoiseSpec, knot_phases_from_nominal
+    from simulation.scaling import DEFAULT_NOISE_DOFS, scale_table
+
+    try:
+        spec = NoiseSpec(type=request.noise, dofs=DEFAULT_NOISE_DOFS, seed=request.seed)
+        table = scale_table(nominal, spec.dofs)
+        phases = None
+        if spec.type in IN_PHASE_TYPES:
+            phases = {d: knot_phases_from_nominal(nominal.cycle_u, nominal.dof(d))
+                      for d in spec.dofs}
+    except ValueError as exc:
+        raise PrecomputeError(f"noise: {exc}") from None
+    return NoiseSetup(spec=spec, knot_phases=phases, scale=dict(table.scale),
+                      duration_s=request.duration_s), table
+
+
+class NoisePerturbation:
+    """The Perturbation simulate() calls: zero during the warm-up, then the set's noise from the
+    first recorded frame, in rad (sensor) or N m (torque) per unit of `amplitude`."""
+
+    def __init__(self, setup: NoiseSetup, injection: str, amplitude: float) -> None:
+        self.injection = injection
+        self.dofs = tuple(setup.spec.dofs)
+        self._signals = setup.signals()
+        self._factor = np.array([amplitude * setup.scale[d] for d in self.dofs])
+
+    def __call__(self, t_s: float, cycle_u: float) -> np.ndarray:
+        if t_s < 0:
+            return np.zeros(len(self.dofs))
+        values = [signal(t_s if signal.domain == "time_s" else max(cycle_u, 0.0))
+                  for signal in (self._signals[d] for d in self.dofs)]
+        return self._factor * np.asarray(values, dtype=float)
+
+
+def kinematic_motion(nominal: Motion, setup: NoiseSetup, amplitude_rad_p2p: float) -> Motion:
+    """The nominal motion with the set's noise added to its joint angles (injection kinematic)."""
+    from simulation.noise import noise_rad
+
+    if amplitude_rad_p2p == 0.0:
+        return nominal
+    dofs = tuple(setup.spec.dofs)
+    offsets = noise_rad(setup.signals(), times_s=nominal.times_s - nominal.times_s[0],
+                        cycle_u=nominal.cycle_u, amplitude_rad_p2p=amplitude_rad_p2p,
+                        scale=setup.scale, dofs=dofs)
+    angles = np.array(nominal.angles_rad, dtype=float, copy=True)
+    for j, dof in enumerate(dofs):
+        angles[:, nominal.dof_names.index(dof)] += offsets[:, j]
+    return replace(nominal, angles_rad=angles)
+
+
+# ----------------------------------------------------------------------------------------------
+# Level tasks (run in worker processes)
+
+
+@dataclass(frozen=True)
+class LevelTask:
+    level: int
+    amplitude: float
+    request: SetRequest
+    nominal: Motion
+    body_xml: str
+    noise: NoiseSetup
+    render_raw: dict[str, Any]
+    folder: str | None  # where to write; None: return the files' bytes (a remote Dask worker)
+    runner: str | None = None
+    sim_seed: int = 0
+
+
+@dataclass
+class LevelResult:
+    level: int
+    files: dict[str, str]  # role (video, poster, trajectory) -> file name
+    penetration: bool
+    foot_skate_cm: float
+    fell: bool
+    timings_s: dict[str, float]
+    payload: dict[str, bytes] = field(default_factory=dict)
+
+
+_PROGRESS_QUEUE: Any = None
+
+
+def _init_worker(queue: Any, several: bool) -> None:
+    """Pool initializer: the progress queue, and the software rasteriser held to one thread when
+    several workers render at once (llvmpipe otherwise starts a thread per core in each)."""
+    global _PROGRESS_QUEUE
+    _PROGRESS_QUEUE = queue
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    if several:
+        os.environ["LP_NUM_THREADS"] = "1"
+
+
+def _report(level: int, stage: str, done: float, total: float) -> None:
+    if _PROGRESS_QUEUE is not None:
+        _PROGRESS_QUEUE.put((level, stage, done, total))
+
+
+def level_motion(task: LevelTask) -> Motion:
+    """The motion of one level at video rate: exactly duration x fps frames."""
+    request = task.request
+    if task.level == 0 or request.injection == "kinematic":
+        return kinematic_motion(task.nominal, task.noise, task.amplitude)
+    perturbation = NoisePerturbation(task.noise, str(request.injection), task.amplitude)
+    trajectory = _simulate(str(task.runner), request, task.sim_seed, perturbation)
+    motion = trajectory.video_motion(float(request.fps))
+    if motion.n_frames != request.n_frames:
+        raise PrecomputeError(
+            f"level {task.level}: the simulation gave {motion.n_frames} frames, expected "
+            f"{request.n_frames}")
+    return motion
+
+
+def level_names(level: int) -> dict[str, str]:
+    return {"video": f"level-{level:02d}.mp4", "poster": f"level-{level:02d}.jpg",
+            "trajectory": f"level-{level:02d}.npz"}
+
+
+def run_level(task: LevelTask) -> LevelResult:
+    """Motion, trajectory file, rendered and encoded video, poster and checks of one level."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco
+
+    from simulation.encode import VideoWriter, write_poster
+    from simulation.render import MotionRenderer, RenderSettings, build_scene
+
+    request = task.request
+    timings: dict[str, float] = {}
+    scratch = None
+    if task.folder is None:
+        scratch = tempfile.mkdtemp(prefix="stridelab-level-")
+    folder = Path(task.folder or scratch)
+    names = level_names(task.level)
+    try:
+        start = time.perf_counter()
+        _report(task.level, "motion", 0, 1)
+        motion = level_motion(task)
+        motion.save_npz(folder / names["trajectory"])
+        timings["motion"] = time.perf_counter() - start
+        _report(task.level, "motion", 1, 1)
+
+        settings = RenderSettings(raw=task.render_raw, view=task.render_raw["camera"]["view"])
+        x = motion.root_pos_m[:, 0]
+        model = build_scene(mujoco.MjSpec.from_string(task.body_xml), settings,
+                            width=request.width, height=request.height,
+                            x_range_m=(float(x.min()), float(x.max())))
+        poster_at = min(int(settings.raw["poster"]["fraction"] * motion.n_frames),
+                        motion.n_frames - 1)
+        render_s = encode_s = 0.0
+        n = motion.n_frames
+        size = {"width": request.width, "height": request.height}
+        with MotionRenderer(model, settings, **size) as drawer, \
+                VideoWriter(folder / names["video"], fps=request.fps, settings=settings.encode,
+                            **size) as writer:
+            checks = drawer.new_checks()
+            frames = drawer.frames(motion, float(request.fps), checks)
+            for i in range(n):
+                t0 = time.perf_counter()
+                frame = next(frames)
+                t1 = time.perf_counter()
+                writer.write(frame)
+                encode_s += time.perf_counter() - t1
+                render_s += t1 - t0
+                if i == poster_at:
+                    write_poster(folder / names["poster"], frame,
+                                 int(settings.raw["poster"]["quality"]))
+                if i % 10 == 9 or i == n - 1:
+                    _report(task.level, "rendering", i + 1, n)
+                    _report(task.level, "encoding", writer.frames_written, n)
+            t1 = time.perf_counter()
+        encode_s += time.perf_counter() - t1  # the flush and the faststart rewrite
+        timings["rendering"] = render_s
+        timings["encoding"] = encode_s
+        payload = {}
+        if scratch is not None:
+            payload = {name: (folder / name).read_bytes() for name in names.values()}
+        return LevelResult(level=task.level, files=names, penetration=checks.penetration,
+                           foot_skate_cm=checks.foot_skate_cm(), fell=bool(motion.fell),
+                           timings_s=timings, payload=payload)
+    finally:
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)
+
+
+# ----------------------------------------------------------------------------------------------
+# Running the tasks
+
+
+def _run_pool(tasks: list[LevelTask], workers: int, progress: Progress | None) -> list[LevelResult]:
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    context = mp.get_context("spawn")  # EGL contexts do not survive fork
+    queue = context.Queue()
+    tracker = _Tracker(len(tasks), progress)
+    results: list[LevelResult] = []
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker,
+                             initargs=(queue, workers > 1)) as pool:
+        pending = {pool.submit(run_level, task) for task in tasks}
+        try:
+            while pending:
+                done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                tracker.drain(queue)
+                for future in done:
+                    result = future.result()
+                    results.append(result)
+                    tracker.finished(result.level)
+        except BaseException:
+            for future in pending:
+                future.cancel()
+            raise
+        tracker.drain(queue)
+    queue.close()
+    return results
+
+
+def _run_dask(tasks: list[LevelTask], address: str, progress: Progress | None
+              ) -> list[LevelResult]:
+    try:
+        from distributed import Client, as_completed
+    except ImportError as exc:
+        raise PrecomputeError(f"dask: distributed is not installed ({exc})") from None
+    tracker = _Tracker(len(tasks), progress)
+    try:
+        client = Client(address, timeout="20s") if isinstance(address, str) else address
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise PrecomputeError(f"dask: cannot reach the scheduler at {address!r} ({exc})") from None
+    own = isinstance(address, str)
+    try:
+        remote = [replace(task, folder=None) for task in tasks]
+        futures = [client.submit(run_level, task, pure=False) for task in remote]
+        results = []
+        for future in as_completed(futures):
+            result = future.result()
+            results.append(result)
+            tracker.finished(result.level)
+        return results
+    finally:
+        if own:
+            client.close()
+
+
+class _Tracker:
+    """Sums the workers' per-level progress into one figure per stage for the progress callback."""
+
+    def __init__(self, n_levels: int, progress: Progress | None) -> None:
+        self.n = n_levels
+        self.progress = progress
+        self.state: dict[str, dict[int, float]] = {s: {} for s in ("motion", "rendering",
+                                                                   "encoding")}
+
+    def drain(self, queue: Any) -> None:
+        import queue as queue_module
+
+        while True:
+            try:
+                level, stage, done, total = queue.get_nowait()
+            except queue_module.Empty:
+                break
+            self.state[stage][level] = done / total if total else 1.0
+            self._emit(stage)
+
+    def finished(self, level: int) -> None:
+        for stage in self.state:
+            self.state[stage][level] = 1.0
+            self._emit(stage)
+
+    def _emit(self, stage: str) -> None:
+        if self.progress is not None:
+            self.progress(stage, sum(self.state[stage].values()), float(self.n))
+
+
+# ----------------------------------------------------------------------------------------------
+# The set
+
+
+def _jsonable(value: Any) -> Any:
+    return json.loads(json.dumps(value, default=lambda o: o.item() if hasattr(o, "item") else
+                                 str(o)))
+
+
+def level_checks(motions: list[Motion], dofs: tuple[str, ...]) -> list[dict[str, float]]:
+    """Per level: RMS deviation of the noise DOFs from level 0 (rad, over frames and DOFs) and the
+    mean horizontal speed of the root (m/s, first to last frame)."""
+    base = motions[0]
+    idx0 = [base.dof_names.index(d) for d in dofs]
+    out = []
+    for motion in motions:
+        idx = [motion.dof_names.index(d) for d in dofs]
+        diff = motion.angles_rad[:, idx] - base.angles_rad[:, idx0]
+        span = float(motion.times_s[-1] - motion.times_s[0])
+        travel = float(np.linalg.norm(motion.root_pos_m[-1, :2] - motion.root_pos_m[0, :2]))
+        out.append({"rms_arm_deviation_rad": float(np.sqrt(np.mean(diff ** 2))),
+                    "speed_m_s": travel / span if span > 0 else 0.0})
+    return out
+
+
+def set_inputs(request: SetRequest, source: Source, noise: NoiseSetup, maximum: dict[str, Any],
+               render_manifest: dict[str, Any]) -> dict[str, Any]:
+    """Every input of the set id (never the number of workers, Dask or quiet)."""
+    return {
+        "schema": SCHEMA,
+        "source": source.id_inputs,
+        "noise": {**noise.spec.to_manifest(), "injection": request.injection},
+        "levels": request.levels,
+        "maximum_rad_p2p": float(maximum["rad_p2p"]),
+        "video": {"fps": request.fps, "duration_s": float(request.duration_s),
+                  "width": request.width, "height": request.height},
+        "render": render_manifest,
+        "code_sha256": code_sha256(),
+        "versions": library_versions(),
+    }
+
+
+def _maximum(request: SetRequest, source: Source, table: Any, noise: NoiseSetup,
+             progress: Progress | None) -> tuple[dict[str, Any], dict[str, Any] | None, float]:
+    """The set's maximum (rad p2p on the reference DOF), its stability section and the time the
+    limit search took."""
+    from simulation.amplitude import pct_of_nominal
+
+    ref_p2p = float(table.reference_p2p_rad)
+    if request.limit != "auto":
+        if request.limit is None:
+            rad = DEFAULT_CLIP_MAXIMUM_RAD
+            how = f"default for clips: the paper's male stability limit, {rad} rad p2p"
+        else:
+            rad, how = float(request.limit), "given (--limit)"
+        stability = None
+        if request.runner is not None:
+            stability = {"method": "not searched: the maximum was given (--limit)",
+                         "seeds": [request.seed]}
+        maximum = {"rad_p2p": rad, "pct_p2p": float(pct_of_nominal(rad, ref_p2p)), "how": how}
+        return maximum, stability, 0.0
+    entry = read_limit(str(request.runner), request.noise, str(request.injection))
+    limit = float(entry["limit_rad_p2p"])
+    start = time.perf_counter()
+    rad, how = limit, "the stability limit from simulation/results/limits.toml"
+    # The limit holds for the search's seeds; this set's own seed may fall below it, so halve the
+    # step until its top level stays up (the manifest says so).
+    lo, hi = 0.0, limit
+    if progress:
+        progress("limit search", 0, LIMIT_SEARCH_STEPS + 1)
+    if _falls(request, source, noise, limit):
+        for step in range(LIMIT_SEARCH_STEPS):
+            mid = 0.5 * (lo + hi)
+            if _falls(request, source, noise, mid):
+                hi = mid
+            else:
+                lo = mid
+            if progress:
+                progress("limit search", step + 1, LIMIT_SEARCH_STEPS + 1)
+        rad = lo
+        how = (f"lowered from the stability limit {limit:.4f} rad p2p: seed {request.seed} fell "
+               f"there; bisection, {LIMIT_SEARCH_STEPS} steps")
+    if progress:
+        progress("limit search", LIMIT_SEARCH_STEPS + 1, LIMIT_SEARCH_STEPS + 1)
+    stability = {
+        "limit_rad_p2p": limit,
+        "limit_pct_p2p": float(entry.get("limit_pct_p2p", pct_of_nominal(limit, ref_p2p))),
+        "limit_above_grid": bool(entry.get("limit_above_grid", False)),
+        "horizon_s": float(entry.get("horizon_s", 10.0)),
+        "seeds": [int(s) for s in entry.get("seeds", [])],
+        "criterion": str(entry.get("criterion", "")),
+        "method": str(entry.get("method", "")),
+    }
+    if entry.get("kinematic_bound_rad_p2p") is not None:
+        stability["kinematic_bound_rad_p2p"] = float(entry["kinematic_bound_rad_p2p"])
+    return {"rad_p2p": rad, "pct_p2p": float(pct_of_nominal(rad, ref_p2p)), "how": how}, \
+        stability, time.perf_counter() - start
+
+
+def _falls(request: SetRequest, source: Source, noise: NoiseSetup, amplitude: float) -> bool:
+    perturbation = NoisePerturbation(noise, str(request.injection), amplitude)
+    return bool(_simulate(str(source.runner), request, source.sim_seed, perturbation).fell)
+
+
+def _check_out_dir(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".write-test-"):
+            pass
+    except OSError as exc:
+        raise PrecomputeError(f"out: cannot write to {out} ({exc.strerror or exc})") from None
+
+
+def build_set(request: SetRequest, out: Path, *, workers: int | None = None,
+              dask: Any = None, progress: Progress | None = None,
+              source: Source | None = None) -> Path:
+    """Build (or reuse) the set of `request` under `out`; returns `out/<set_id>`.
+
+    `workers`: local processes (default: the number of cores); `dask`: a scheduler address or a
+    `distributed.Client`. `source` replaces the request's clip or runner (tests, new bodies)."""
+    from simulation.amplitude import fraction_of_maximum, level_amplitude_rad, pct_of_nominal
+    from simulation.render import load_render_settings
+
+    request = request.validated() if source is None else _validated_prepared(request)
+    out = Path(out)
+    _check_out_dir(out)
+    timings: dict[str, float] = {}
+    wall = time.perf_counter()
+    settings = load_render_settings(view=request.view)
+    render_manifest = settings.to_manifest()
+
+    start = time.perf_counter()
+    if progress:
+        progress("motion", 0, request.levels)
+    src = source or resolve_source(request)
+    if src.nominal.n_frames != request.n_frames:
+        raise PrecomputeError(
+            f"source: its motion has {src.nominal.n_frames} frames, expected {request.n_frames}")
+    noise, table = noise_setup(request, src.nominal)
+    timings["source"] = time.perf_counter() - start
+    maximum, stability, timings["limit search"] = _maximum(request, src, table, noise, progress)
+
+    inputs = set_inputs(request, src, noise, maximum, render_manifest)
+    set_id = set_id_of(inputs)
+    final = out / set_id
+    if final.is_dir():
+        try:
+            verify_set(final)
+            return final
+        except ManifestError:
+            pass  # damaged or stale: rebuilt below and swapped in whole
+    work = Path(tempfile.mkdtemp(prefix=f".{set_id}-", dir=out))
+    try:
+        amplitudes = [level_amplitude_rad(k, request.levels, maximum["rad_p2p"])
+                      for k in range(request.levels)]
+        tasks = [LevelTask(level=k, amplitude=float(a), request=request, nominal=src.nominal,
+                           body_xml=src.body_xml, noise=noise, render_raw=render_manifest,
+                           folder=str(work), runner=src.runner, sim_seed=src.sim_seed)
+                 for k, a in enumerate(amplitudes)]
+        start = time.perf_counter()
+        if dask is not None:
+            results = _run_dask(tasks, dask, progress)
+        else:
+            n_workers = max(1, min(workers or os.cpu_count() or 1, len(tasks)))
+            results = _run_pool(tasks, n_workers, progress)
+        timings["levels_wall"] = time.perf_counter() - start
+        results.sort(key=lambda r: r.level)
+        for result in results:
+            for name, data in result.payload.items():
+                (work / name).write_bytes(data)
+        for stage in ("motion", "rendering", "encoding"):
+            timings[stage] = sum(r.timings_s.get(stage, 0.0) for r in results)
+
+        motions = [Motion.load_npz(work / r.files["trajectory"]) for r in results]
+        checks = level_checks(motions, tuple(noise.spec.dofs))
+        start = time.perf_counter()
+        figures = _figures(work, motions, noise, table, amplitudes)
+        timings["figures"] = time.perf_counter() - start
+        ref = float(table.reference_p2p_rad)
+        levels = []
+        for k, result in enumerate(results):
+            files = result.files
+            levels.append(Level(
+                level=k, amplitude_rad_p2p=float(amplitudes[k]),
+                amplitude_pct_p2p=float(pct_of_nominal(amplitudes[k], ref)),
+                fraction_of_maximum=float(fraction_of_maximum(k, request.levels)),
+                fell=result.fell,
+                checks=LevelChecks(**checks[k], foot_skate_cm=result.foot_skate_cm,
+                                   penetration=result.penetration),
+                video=files["video"], video_sha256=sha256_file(work / files["video"]),
+                poster=files["poster"], poster_sha256=sha256_file(work / files["poster"]),
+                trajectory=files["trajectory"],
+                trajectory_sha256=sha256_file(work / files["trajectory"]),
+            ))
+        timings["total"] = time.perf_counter() - wall
+        manifest = Manifest(
+            set_id=set_id,
+            title=request.title or _title(request, src),
+            created_at=datetime.now(UTC).isoformat(timespec="seconds"),
+            source=src.manifest,
+            noise={**noise.spec.to_manifest(), "injection": request.injection},
+            scaling=table.to_manifest(),
+            stability=stability,
+            maximum=maximum,
+            levels=levels,
+            video={"fps": request.fps, "duration_s": float(request.duration_s),
+                   "width": request.width, "height": request.height, "codec": "h264",
+                   "crf": int(settings.encode["crf"]), "render": render_manifest},
+            figures=figures,
+            versions=inputs["versions"],
+            code_sha256=inputs["code_sha256"],
+            timings_s={k: round(v, 3) for k, v in timings.items()},
+        )
+        write_manifest(work, manifest)
+        verify_set_at(work, set_id)
+        _swap_in(work, final)
+        return final
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
+
+
+def _validated_prepared(request: SetRequest) -> SetRequest:
+    """A prepared source stands in for the clip: validate the rest as for a clip."""
+    marker = Path(__file__)
+    checked = replace(request, mocap=marker, runner=None).validated()
+    return replace(checked, mocap=None)
+
+
+def verify_set_at(work: Path, set_id: str) -> None:
+    """verify_set on a folder whose name is not yet the set id."""
+    probe = work.parent / f".verify-{set_id}-{os.getpid()}"
+    probe.mkdir()
+    try:
+        link = probe / set_id
+        link.symlink_to(work.resolve(), target_is_directory=True)
+        verify_set(link)
+    finally:
+        shutil.rmtree(probe, ignore_errors=True)
+
+
+def _swap_in(work: Path, final: Path) -> None:
+    """Rename the finished folder into place; a damaged old copy is moved aside first."""
+    if final.exists():
+        stale = final.with_name(f".stale-{final.name}-{os.getpid()}")
+        final.rename(stale)
+        work.rename(final)
+        shutil.rmtree(stale, ignore_errors=True)
+    else:
+        try:
+            work.rename(final)
+        except OSError:
+            # Another process finished the same set first: theirs is equally valid.
+            if not final.is_dir():
+                raise
+            shutil.rmtree(work, ignore_errors=True)
+
+
+def _title(request: SetRequest, source: Source) -> str:
+    what = (f"runner {request.runner}" if request.runner else
+            f"clip {source.manifest.get('clip')} on body {request.body}")
+    return (f"{what}, {request.noise} ({request.injection}), seed {request.seed}, "
+            f"{request.levels} levels")
+
+
+def _figures(work: Path, motions: list[Motion], noise: NoiseSetup, table: Any,
+             amplitudes: list[float]) -> list[FileEntry]:
+    """figures/arm_dofs.png: every noise DOF over time for level 0, the middle and the top level,
+    so a researcher sees what the noise does to the movement."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = work / "figures"
+    folder.mkdir()
+    dofs = tuple(noise.spec.dofs)
+    picks = sorted({0, len(motions) // 2, len(motions) - 1})
+    cols = 4
+    rows = math.ceil(len(dofs) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), sharex=True,
+                             squeeze=False)
+    for ax, dof in zip(axes.flat, dofs, strict=False):
+        for k in picks:
+            m = motions[k]
+            ax.plot(m.times_s, m.dof(dof), lw=0.9,
+                    label=f"level {k} ({amplitudes[k]:.3f} rad p2p)")
+        ax.set_title(f"{dof} (scale {table.scale[dof]:.2f})", fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in axes.flat[len(dofs):]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=6)
+    for ax in axes[-1]:
+        ax.set_xlabel("time (s)", fontsize=7)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("angle (rad)", fontsize=7)
+    fig.tight_layout()
+    path = folder / "arm_dofs.png"
+    fig.savefig(path, dpi=90, metadata={"Software": None})
+    plt.close(fig)
+    return [FileEntry(path="figures/arm_dofs.png", sha256=sha256_file(path))]
+
+
+# ----------------------------------------------------------------------------------------------
+# A small real set for other suites (the browser test plays one of its videos)
+
+
+def build_test_set(out_dir: Path) -> Path:
+    """A 3-level, 1 s, 160x120, 30 fps set of clip 09_01 from ../shared (kinematic in-phase sine
+    noise, seed 1), built in `out_dir`; returns the set folder."""
+    clip = SHARED_MOCAP / "09_01.bvh"
+    if not clip.is_file():
+        raise PrecomputeError(f"mocap: the test clip {clip} is not there")
+    request = SetRequest(mocap=clip, noise="in_phase_sine", seed=1, levels=3, duration_s=1.0,
+                         fps=30, width=160, height=120, limit=0.5)
+    return build_set(request, Path(out_dir), workers=1)
