@@ -1,0 +1,393 @@
+"""Closed-loop running controller in the spirit of Hodgins et al. (1995) and SIMBICON (Yin 2007).
+
+Every joint is a PD servo inside MuJoCo (paper Eq. 3, `general` actuators at the physics rate:
+torque = kp (theta_d - theta) - kd theta_dot, so the desired velocity is zero). This module runs at
+the control rate and only sets the servos' desired angles and gains, except for the stance hip,
+which is switched to torque mode to hold the pelvis attitude (SIMBICON's stance-hip rule in 3D).
+
+States per leg: SWING (in the air, the next leg to land is placed), LOADING (touch-down until the
+pelvis stops descending), THRUST (knee and ankle extend to a take-off vertical speed that is adapted
+after every take-off). A foot that leaves the ground after thrust returns to SWING.
+
+- Foot placement (Raibert): the landing leg's world angle puts the foot at
+  x_f = v T_st / 2 + k_v (v - v_d) ahead of the hip, T_st the measured stance time; laterally
+  y_f = v_y T_st / 2 + k_y v_y.
+- The swing and flight hip servo works partly in the pelvis frame: its reference is
+  w * measured pelvis pitch/roll + (1 - w) * desired lean (the feasibility study's finding).
+- Arms swing along a phase-indexed trajectory in opposition to the legs; `arm_targets_rad` is
+  where the noise enters (sensor noise shifts the servo's reference, torque noise its torque).
+- Gait phase `cycle_u`: integer part counts right-foot touch-downs, fractional part the elapsed
+  fraction of the last measured cycle (capped below 1), 0 at right-foot touch-down.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import mujoco
+import numpy as np
+
+from simulation.bodies import DEFAULT_GAINS, geometry, joint_kind
+from simulation.dofs import DOF_NAMES, SIDES
+
+SWING, LOADING, THRUST = 0, 1, 2
+STATE_NAMES = {SWING: "swing", LOADING: "loading", THRUST: "thrust"}
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Every tunable number of the controller (units in the names; `k_*` are gains)."""
+
+    speed_m_s: float = 3.5
+    control_every_steps: int = 3
+    # Torso attitude through the stance hip: desired pelvis torque = kp e - kd w (world frame).
+    lean_rad: float = 0.10
+    torso_kp_pitch: float = 1200.0
+    torso_kd_pitch: float = 150.0
+    torso_kp_roll: float = 1200.0
+    torso_kd_roll: float = 150.0
+    torso_kp_yaw: float = 300.0
+    torso_kd_yaw: float = 30.0
+    waist_lean_rad: float = 0.05
+    # Foot placement.
+    k_v_s: float = 0.06
+    k_y_s: float = 0.10
+    stance_time_init_s: float = 0.18
+    stance_time_ema: float = 0.5
+    hip_frame_weight: float = 0.55
+    step_width_rad: float = 0.02
+    steer_k_rad_per_m: float = 0.05
+    # Swing leg.
+    swing_knee_tuck_rad: float = 1.7
+    swing_tuck_time_s: float = 0.16
+    swing_knee_land_rad: float = 0.25
+    swing_ankle_rad: float = 0.15
+    trail_hip_rad: float = -0.25
+    swing_hip_kp: float = 400.0
+    swing_hip_kd: float = 30.0
+    # Stance leg.
+    load_knee_rad: float = 0.5
+    load_knee_kp: float = 350.0
+    load_knee_kd: float = 20.0
+    load_ankle_rad: float = 0.0
+    load_ankle_kp: float = 200.0
+    thrust_knee_rad: float = 0.1
+    thrust_knee_kp: float = 500.0
+    thrust_ankle_rad: float = -0.45
+    thrust_ankle_kp: float = 350.0
+    thrust_hip_extension_rad_s: float = 0.0
+    takeoff_vz_m_s: float = 0.7
+    thrust_adapt_rad_per_m_s: float = 0.2
+    thrust_offset_limit_rad: float = 0.5
+    loading_max_s: float = 0.12
+    touch_threshold_n: float = 30.0
+    # Arms (phase-indexed swing in opposition to the legs).
+    shoulder_swing_amp_rad: float = 0.55
+    shoulder_offset_rad: float = 0.05
+    shoulder_abduction_rad: float = 0.15
+    shoulder_rotation_rad: float = 0.0
+    elbow_rad: float = 1.45
+    elbow_swing_amp_rad: float = 0.15
+    arm_phase_rad: float = 0.0
+
+    @classmethod
+    def from_dict(cls, values: dict[str, float]) -> ControllerParams:
+        known = {f.name: f.type for f in fields(cls)}
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise ValueError(f"unknown controller parameter(s): {', '.join(unknown)}")
+        base = asdict(cls())
+        base.update(values)
+        base["control_every_steps"] = int(base["control_every_steps"])
+        return cls(**base)
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+def arm_targets_rad(p: ControllerParams, cycle_u: float) -> dict[str, float]:
+    """The arms' nominal desired angles at gait phase u (rad): where the noise is added.
+
+    At u = 0 (right touch-down) the right thigh is forward, so the right arm is back (opposition).
+    """
+    c = math.cos(2.0 * math.pi * cycle_u + p.arm_phase_rad)
+    out: dict[str, float] = {}
+    for side, sign in (("r", -1.0), ("l", 1.0)):
+        out[f"shoulder_{side}_z"] = p.shoulder_rotation_rad
+        out[f"shoulder_{side}_x"] = p.shoulder_abduction_rad
+        out[f"shoulder_{side}_y"] = p.shoulder_offset_rad + sign * p.shoulder_swing_amp_rad * c
+        out[f"elbow_{side}_y"] = p.elbow_rad + sign * p.elbow_swing_amp_rad * c
+        out[f"wrist_{side}_x"] = 0.0
+        out[f"wrist_{side}_y"] = 0.0
+    return out
+
+
+def _rotation_error_world(r_des: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Rotation vector (world frame) taking r to r_des; exact axis, sin-approximated angle."""
+    e = r_des @ r.T
+    v = 0.5 * np.array([e[2, 1] - e[1, 2], e[0, 2] - e[2, 0], e[1, 0] - e[0, 1]])
+    s = np.linalg.norm(v)
+    if s < 1e-9:
+        return v
+    angle = math.atan2(s, 0.5 * (np.trace(e) - 1.0))
+    return v * (angle / s)
+
+
+def _yaw_of(r: np.ndarray) -> float:
+    return math.atan2(r[1, 0], r[0, 0])
+
+
+class Controller:
+    """The state machine; `step(model, data)` runs once per control period and writes ctrl."""
+
+    def __init__(self, runner: str, model: mujoco.MjModel, params: ControllerParams) -> None:
+        self.p = params
+        self.runner = runner
+        geo = geometry(runner)
+        self.leg_length_m = geo.thigh_m + geo.shank_m
+        self.dt_s = model.opt.timestep * params.control_every_steps
+        self.act = {name: model.actuator(name).id for name in DOF_NAMES}
+        self.qadr = {name: int(model.jnt_qposadr[model.joint(name).id]) for name in DOF_NAMES}
+        self.vadr = {name: int(model.jnt_dofadr[model.joint(name).id]) for name in DOF_NAMES}
+        self.jid = {name: model.joint(name).id for name in DOF_NAMES}
+        self.pelvis = model.body("pelvis").id
+        self.touch_adr = {
+            side: int(model.sensor_adr[model.sensor(f"touch_{side}").id]) for side in SIDES
+        }
+        self.kp0 = np.zeros(model.nu)
+        self.kd0 = np.zeros(model.nu)
+        for name in DOF_NAMES:
+            kp, kd = DEFAULT_GAINS[joint_kind(name)]
+            self.kp0[self.act[name]] = kp
+            self.kd0[self.act[name]] = kd
+        self.hip_acts = {s: [self.act[f"hip_{s}_{a}"] for a in "zxy"] for s in SIDES}
+        self.hip_jids = {s: [self.jid[f"hip_{s}_{a}"] for a in "zxy"] for s in SIDES}
+        self.reset()
+
+    def reset(self) -> None:
+        self.state = {"l": SWING, "r": SWING}
+        self.state_time_s = {"l": 0.0, "r": 0.0}
+        self.touchdown_at_s = {"l": -1.0, "r": -1.0}
+        self.takeoff_at_s = {"l": -1.0, "r": -1.0}
+        self.min_vz_in_stance = {"l": 0.0, "r": 0.0}
+        self.next_leg = "r"  # the first landing is the right foot: phase 0
+        self.stance_time_s = self.p.stance_time_init_s
+        self.thrust_offset_rad = 0.0
+        self.cycle_count = -1
+        self.last_right_td_s = 0.0
+        self.cycle_s = 2.0 / 2.9
+        self.cycle_u = 0.0
+        self.heading_rad = 0.0
+        self.time_s = 0.0
+        self.torque_mode = {"l": False, "r": False}
+        self.arm_desired_rad: dict[str, float] = {}
+        self.touchdowns: list[tuple[float, str]] = []
+        self.started = False
+
+    # -- sensing ---------------------------------------------------------------------------
+    def _contacts(self, data: mujoco.MjData) -> dict[str, bool]:
+        return {s: data.sensordata[self.touch_adr[s]] > self.p.touch_threshold_n for s in SIDES}
+
+    def _update_phase(self, t_s: float) -> None:
+        if self.cycle_count < 0:
+            self.cycle_u = min((t_s - self.last_right_td_s) / self.cycle_s, 0.999)
+            return
+        frac = min((t_s - self.last_right_td_s) / self.cycle_s, 0.999)
+        self.cycle_u = self.cycle_count + frac
+
+    def _on_touchdown(self, side: str, t_s: float) -> None:
+        self.state[side] = LOADING
+        self.state_time_s[side] = 0.0
+        self.touchdown_at_s[side] = t_s
+        self.min_vz_in_stance[side] = 0.0
+        self.touchdowns.append((t_s, side))
+        self.next_leg = "l" if side == "r" else "r"
+        if side == "r":
+            if self.cycle_count >= 0:
+                measured = t_s - self.last_right_td_s
+                if 0.3 < measured < 1.5:
+                    self.cycle_s = 0.5 * self.cycle_s + 0.5 * measured
+            self.cycle_count += 1
+            self.last_right_td_s = t_s
+
+    def _on_takeoff(self, side: str, t_s: float, vz_m_s: float) -> None:
+        stance = t_s - self.touchdown_at_s[side]
+        if 0.04 < stance < 0.6:
+            a = self.p.stance_time_ema
+            self.stance_time_s = (1 - a) * self.stance_time_s + a * stance
+        err = self.p.takeoff_vz_m_s - vz_m_s
+        lim = self.p.thrust_offset_limit_rad
+        self.thrust_offset_rad = float(
+            np.clip(self.thrust_offset_rad + self.p.thrust_adapt_rad_per_m_s * err, -lim, lim)
+        )
+        self.state[side] = SWING
+        self.state_time_s[side] = 0.0
+        self.takeoff_at_s[side] = t_s
+
+    # -- control ---------------------------------------------------------------------------
+    def step(self, model: mujoco.MjModel, data: mujoco.MjData, t_s: float) -> None:
+        """Update the state machine from the sensed state and write ctrl and servo gains."""
+        p = self.p
+        if not self.started:
+            # The initial state is a flight just after the left foot's take-off.
+            self.started = True
+            self.takeoff_at_s = {"l": t_s, "r": t_s - 1.0}
+            self.last_right_td_s = t_s
+        self.time_s = t_s
+        contact = self._contacts(data)
+        r_pelvis = data.xmat[self.pelvis].reshape(3, 3)
+        w_pelvis = data.qvel[3:6]  # free joint angular velocity, local frame
+        w_world = r_pelvis @ w_pelvis
+        v_world = data.qvel[0:3]
+        yaw = _yaw_of(r_pelvis)
+        ch, sh = math.cos(self.heading_rad), math.sin(self.heading_rad)
+        v_fwd = ch * v_world[0] + sh * v_world[1]
+        v_lat = -sh * v_world[0] + ch * v_world[1]
+        # Steer back toward the track y = 0 (lateral drift), bounded.
+        self.heading_rad = float(np.clip(-p.steer_k_rad_per_m * data.qpos[1], -0.15, 0.15))
+
+        for side in SIDES:
+            self.state_time_s[side] += self.dt_s
+            st = self.state[side]
+            if st == SWING:
+                # Only the leg due to land, or any leg after its tuck, can touch down.
+                airborne_long = t_s - self.takeoff_at_s[side] > 0.08 or self.takeoff_at_s[side] < 0
+                if contact[side] and airborne_long:
+                    self._on_touchdown(side, t_s)
+            elif st == LOADING:
+                self.min_vz_in_stance[side] = min(self.min_vz_in_stance[side], v_world[2])
+                if not contact[side] and self.state_time_s[side] > 0.03:
+                    self._on_takeoff(side, t_s, v_world[2])
+                elif (
+                    v_world[2] >= 0.0 and self.min_vz_in_stance[side] < -0.05
+                ) or self.state_time_s[side] > p.loading_max_s:
+                    self.state[side] = THRUST
+                    self.state_time_s[side] = 0.0
+            elif st == THRUST and not contact[side]:
+                self._on_takeoff(side, t_s, v_world[2])
+        self._update_phase(t_s)
+
+        targets = arm_targets_rad(p, self.cycle_u % 1.0)
+        self.arm_desired_rad = targets
+        kp = self.kp0.copy()
+        kd = self.kd0.copy()
+
+        # Pelvis attitude reference and measured pitch/roll in the heading frame.
+        pitch = math.atan2(r_pelvis[0, 2] * ch + r_pelvis[1, 2] * sh, r_pelvis[2, 2])
+        roll = math.atan2(-(-sh * r_pelvis[0, 2] + ch * r_pelvis[1, 2]), r_pelvis[2, 2])
+        wgt = p.hip_frame_weight
+        pitch_ref = wgt * pitch + (1 - wgt) * p.lean_rad
+        roll_ref = wgt * roll
+        targets["waist_z"] = 0.0
+        targets["waist_x"] = 0.0
+        targets["waist_y"] = p.waist_lean_rad
+        targets["neck_x"] = 0.0
+        targets["neck_y"] = -(p.lean_rad + p.waist_lean_rad)
+
+        stance_sides = [s for s in SIDES if self.state[s] != SWING]
+        length = self.leg_length_m
+        for side in SIDES:
+            sgn = 1.0 if side == "l" else -1.0
+            st = self.state[side]
+            hz, hx, hy = (self.act[f"hip_{side}_{a}"] for a in "zxy")
+            kn, ay, ax = (self.act[n] for n in (f"knee_{side}_y", f"ankle_{side}_y",
+                                                f"ankle_{side}_x"))  # fmt: skip
+            if st == SWING:
+                since = t_s - self.takeoff_at_s[side] if self.takeoff_at_s[side] >= 0 else 1.0
+                landing = side == self.next_leg
+                if landing:
+                    x_f = v_fwd * self.stance_time_s / 2 + p.k_v_s * (v_fwd - p.speed_m_s)
+                    phi = math.asin(float(np.clip(x_f / length, -0.8, 0.8)))
+                else:
+                    phi = p.trail_hip_rad
+                y_f = v_lat * self.stance_time_s / 2 + p.k_y_s * v_lat
+                phi_y = math.asin(float(np.clip(y_f / length, -0.5, 0.5)))
+                targets[f"hip_{side}_y"] = phi + pitch_ref
+                targets[f"hip_{side}_x"] = sgn * (phi_y - roll_ref) + p.step_width_rad
+                targets[f"hip_{side}_z"] = sgn * (self.heading_rad - yaw)
+                tuck = (not landing) or since < p.swing_tuck_time_s
+                targets[f"knee_{side}_y"] = p.swing_knee_tuck_rad if tuck else p.swing_knee_land_rad
+                targets[f"ankle_{side}_y"] = p.swing_ankle_rad
+                targets[f"ankle_{side}_x"] = 0.0
+                kp[hy] = kp[hx] = p.swing_hip_kp
+                kd[hy] = kd[hx] = p.swing_hip_kd
+            else:
+                q = data.qpos
+                targets[f"hip_{side}_y"] = q[self.qadr[f"hip_{side}_y"]]
+                targets[f"hip_{side}_x"] = q[self.qadr[f"hip_{side}_x"]]
+                targets[f"hip_{side}_z"] = q[self.qadr[f"hip_{side}_z"]]
+                targets[f"ankle_{side}_x"] = 0.0
+                if st == LOADING:
+                    targets[f"knee_{side}_y"] = p.load_knee_rad
+                    targets[f"ankle_{side}_y"] = p.load_ankle_rad
+                    kp[kn], kd[kn] = p.load_knee_kp, p.load_knee_kd
+                    kp[ay] = p.load_ankle_kp
+                else:
+                    targets[f"knee_{side}_y"] = p.thrust_knee_rad - 0.5 * self.thrust_offset_rad
+                    targets[f"ankle_{side}_y"] = p.thrust_ankle_rad - self.thrust_offset_rad
+                    kp[kn] = p.thrust_knee_kp
+                    kp[ay] = p.thrust_ankle_kp
+                del ax
+            del hz
+
+        ctrl = data.ctrl
+        for name, value in targets.items():
+            ctrl[self.act[name]] = value
+
+        # Servo gains for this period; the stance hip becomes a pure torque source.
+        model.actuator_gainprm[:, 0] = kp
+        model.actuator_biasprm[:, 1] = -kp
+        model.actuator_biasprm[:, 2] = -kd
+        self.torque_mode = {s: False for s in SIDES}
+        if stance_sides:
+            self._stance_hip_torque(model, data, stance_sides, r_pelvis, w_world)
+
+    def _stance_hip_torque(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        stance_sides: list[str],
+        r_pelvis: np.ndarray,
+        w_world: np.ndarray,
+    ) -> None:
+        p = self.p
+        c, s = math.cos(self.heading_rad), math.sin(self.heading_rad)
+        rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        cl, sl = math.cos(p.lean_rad), math.sin(p.lean_rad)
+        ry = np.array([[cl, 0.0, sl], [0.0, 1.0, 0.0], [-sl, 0.0, cl]])
+        err = _rotation_error_world(rz @ ry, r_pelvis)
+        # Gains in the heading frame: x roll, y pitch, z yaw.
+        err_h = rz.T @ err
+        w_h = rz.T @ w_world
+        torque_h = np.array(
+            [
+                p.torso_kp_roll * err_h[0] - p.torso_kd_roll * w_h[0],
+                p.torso_kp_pitch * err_h[1] - p.torso_kd_pitch * w_h[1],
+                p.torso_kp_yaw * err_h[2] - p.torso_kd_yaw * w_h[2],
+            ]
+        )
+        torque_pelvis = rz @ torque_h
+        swing_sides = [x for x in SIDES if x not in stance_sides]
+        # The swing hip's torque acts on the pelvis too: the stance hip supplies the remainder.
+        for sw in swing_sides:
+            for aid, jid in zip(self.hip_acts[sw], self.hip_jids[sw], strict=True):
+                torque_pelvis = torque_pelvis + data.actuator_force[aid] * data.xaxis[jid]
+        share = 1.0 / len(stance_sides)
+        for side in stance_sides:
+            axes = np.stack([data.xaxis[j] for j in self.hip_jids[side]], axis=1)
+            # The hip torque tau on the thigh pushes the pelvis with -sum(tau_j a_j).
+            tau = np.linalg.lstsq(axes, -share * torque_pelvis, rcond=None)[0]
+            for aid, value in zip(self.hip_acts[side], tau, strict=True):
+                model.actuator_gainprm[aid, 0] = 1.0
+                model.actuator_biasprm[aid, 1] = 0.0
+                model.actuator_biasprm[aid, 2] = 0.0
+                data.ctrl[aid] = value
+            self.torque_mode[side] = True
+
+    def gain_of(self, model: mujoco.MjModel, dof: str) -> float:
+        """The servo's current proportional gain (1 for torque mode): converts a torque to ctrl."""
+        return float(model.actuator_gainprm[self.act[dof], 0])
+
+    def gait_state(self) -> dict[str, str]:
+        return {s: STATE_NAMES[self.state[s]] for s in SIDES}
