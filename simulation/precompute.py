@@ -507,9 +507,43 @@ def run_level(task: LevelTask) -> LevelResult:
 # Running the tasks
 
 
+def _run_here(tasks: list[LevelTask], progress: Progress | None) -> list[LevelResult]:
+    """One worker: the tasks run in this process, one after the other (no start-up cost)."""
+    import queue as queue_module
+
+    global _PROGRESS_QUEUE
+    tracker = _Tracker(len(tasks), progress)
+    events: queue_module.SimpleQueue[Any] = queue_module.SimpleQueue()
+    previous, _PROGRESS_QUEUE = _PROGRESS_QUEUE, _DrainingQueue(events, tracker)
+    try:
+        results = []
+        for task in tasks:
+            results.append(run_level(task))
+            tracker.finished(task.level)
+        return results
+    finally:
+        _PROGRESS_QUEUE = previous
+
+
+class _DrainingQueue:
+    """A stand-in for the pool's queue when the tasks run here: every event goes straight on."""
+
+    def __init__(self, events: Any, tracker: _Tracker) -> None:
+        self._events = events
+        self._tracker = tracker
+
+    def put(self, item: tuple[int, str, float, float]) -> None:
+        self._events.put(item)
+        self._tracker.drain(self._events)
+
+
 def _run_pool(tasks: list[LevelTask], workers: int, progress: Progress | None) -> list[LevelResult]:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    if workers == 1:
+        return _run_here(tasks, progress)
 
     os.environ.setdefault("MUJOCO_GL", "egl")
     context = mp.get_context("spawn")  # EGL contexts do not survive fork
@@ -524,7 +558,12 @@ def _run_pool(tasks: list[LevelTask], workers: int, progress: Progress | None) -
                 done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
                 tracker.drain(queue)
                 for future in done:
-                    result = future.result()
+                    try:
+                        result = future.result()
+                    except BrokenProcessPool:
+                        raise PrecomputeError(
+                            "workers: a worker process died (out of memory, or the main module "
+                            "lacks an `if __name__ == '__main__':` guard under spawn)") from None
                     results.append(result)
                     tracker.finished(result.level)
         except BaseException:
@@ -697,12 +736,16 @@ def _falls(request: SetRequest, source: Source, noise: NoiseSetup, amplitude: fl
 
 
 def _check_out_dir(out: Path) -> None:
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=out, prefix=".write-test-"):
-            pass
-    except OSError as exc:
-        raise PrecomputeError(f"out: cannot write to {out} ({exc.strerror or exc})") from None
+    """Fail before any work when `out` cannot be made or written (nothing is created here)."""
+    probe = out
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise PrecomputeError(f"out: {probe} is not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise PrecomputeError(f"out: cannot write to {probe} (permission denied)")
 
 
 def build_set(request: SetRequest, out: Path, *, workers: int | None = None,
@@ -743,7 +786,12 @@ def build_set(request: SetRequest, out: Path, *, workers: int | None = None,
             return final
         except ManifestError:
             pass  # damaged or stale: rebuilt below and swapped in whole
-    work = Path(tempfile.mkdtemp(prefix=f".{set_id}-", dir=out))
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(prefix=f".{set_id}-", dir=out))
+    except OSError as exc:
+        raise PrecomputeError(f"out: cannot write to {out} ({exc.strerror or exc})") from None
+    work.chmod(0o755)  # mkdtemp makes it private; the web server may run as another user
     try:
         amplitudes = [level_amplitude_rad(k, request.levels, maximum["rad_p2p"])
                       for k in range(request.levels)]

@@ -1,0 +1,141 @@
+"""`stridelab precompute`: build stimulus sets (one, or a sweep of them) under --out."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any, TextIO
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "precompute",
+        help="render seeded stimulus sets (N noise levels) to H.264 with a manifest",
+        description="Render one stimulus set of a clip or simulated runner, or a sweep of sets, "
+        "into OUT/<set_id>/ (manifest.json, level-XX.mp4/.jpg/.npz, figures/). A complete set "
+        "with the same id is reused.",
+    )
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--mocap", type=Path, metavar="CLIP.bvh", help="a motion-capture clip")
+    source.add_argument("--runner", metavar="male|female", help="a simulated runner")
+    source.add_argument("--sweep", type=Path, metavar="SWEEP.toml",
+                        help="a sweep file: the product of sources, noise types, injections, seeds")
+    parser.add_argument("--body", metavar="clip|male|female",
+                        help="the body a clip is drawn on (default: the clip's own bone lengths)")
+    parser.add_argument("--noise", default="in_phase_sine",
+                        help="white | sinusoidal | in_phase_sine | in_phase_triangle")
+    parser.add_argument("--injection", help="kinematic (clips) | sensor | torque (runners)")
+    parser.add_argument("--seed", type=int, default=1, help="the set's random seed (>= 0)")
+    parser.add_argument("--levels", type=int, default=10, help="number of levels (>= 2)")
+    parser.add_argument("--duration", type=float, default=10.0, help="clip duration (s)")
+    parser.add_argument("--fps", type=int, default=30, help="video frame rate (1/s)")
+    parser.add_argument("--size", default="640x480", help="WIDTHxHEIGHT, both even")
+    parser.add_argument("--limit", metavar="auto|RAD",
+                        help="the top level's amplitude (rad peak-to-peak on the reference DOF); "
+                        "auto (runners): the stability limit in simulation/results/limits.toml")
+    parser.add_argument("--view", help="camera: side | three_quarter (default: render.toml)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="local worker processes (default: the number of cores)")
+    parser.add_argument("--dask", metavar="ADDRESS", help="run the levels on this Dask scheduler")
+    parser.add_argument("--quiet", action="store_true", help="print only errors")
+    parser.add_argument("--out", type=Path, default=Path("var/stimuli"), help="output folder")
+    parser.set_defaults(handler=handle)
+
+
+class ProgressBars:
+    """One bar per stage with its ETA, redrawn in place on a terminal, every 10% otherwise."""
+
+    WIDTH = 28
+
+    def __init__(self, stream: TextIO = sys.stderr) -> None:
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.started: dict[str, float] = {}
+        self.shown: dict[str, int] = {}
+        self.current: str | None = None
+
+    def __call__(self, stage: str, done: float, total: float) -> None:
+        now = time.monotonic()
+        self.started.setdefault(stage, now)
+        fraction = min(done / total, 1.0) if total else 1.0
+        decile = int(fraction * 10)
+        if not self.tty and self.shown.get(stage) == decile:
+            return
+        self.shown[stage] = decile
+        elapsed = now - self.started[stage]
+        eta = elapsed * (1 - fraction) / fraction if fraction > 0 else float("nan")
+        filled = int(round(fraction * self.WIDTH))
+        bar = "#" * filled + "-" * (self.WIDTH - filled)
+        eta_text = "  done" if fraction >= 1 else (
+            f"ETA {eta:5.0f} s" if eta == eta else "ETA     ?")
+        line = f"{stage:>12} [{bar}] {100 * fraction:5.1f}%  {elapsed:6.1f} s  {eta_text}"
+        if self.tty:
+            if self.current not in (None, stage):
+                self.stream.write("\n")
+            self.stream.write("\r" + line)
+            if fraction >= 1:
+                self.stream.write("\n")
+                self.current = None
+            else:
+                self.current = stage
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+
+def _requests(args: argparse.Namespace) -> list[Any]:
+    from app.cli import CliError
+    from simulation.precompute import PrecomputeError, SetRequest
+    from simulation.sweep import load_sweep, parse_size
+
+    try:
+        if args.sweep is not None:
+            return load_sweep(args.sweep)
+        width, height = parse_size(args.size)
+        limit: str | float | None = args.limit
+        if limit not in (None, "auto"):
+            try:
+                limit = float(limit)
+            except ValueError:
+                raise CliError(f"--limit: expected auto or radians, got {args.limit!r}") from None
+        request = SetRequest(
+            mocap=args.mocap, runner=args.runner, body=args.body, noise=args.noise,
+            injection=args.injection, seed=args.seed, levels=args.levels,
+            duration_s=args.duration, fps=args.fps, width=width, height=height, limit=limit,
+            view=args.view,
+        )
+        return [request.validated()]
+    except (PrecomputeError, ValueError) as exc:
+        raise CliError(str(exc)) from None
+
+
+def handle(args: argparse.Namespace) -> int:
+    from app.cli import CliError
+
+    if args.workers is not None and args.workers < 1:
+        raise CliError(f"--workers: must be at least 1, got {args.workers}")
+    if args.dask is not None and args.workers is not None:
+        raise CliError("--workers and --dask exclude each other: Dask's workers do the work")
+    requests = _requests(args)
+
+    from simulation.precompute import build_set
+
+    for i, request in enumerate(requests):
+        progress = None if args.quiet else ProgressBars()
+        if not args.quiet and len(requests) > 1:
+            print(f"set {i + 1} of {len(requests)}: {request.noise}, seed {request.seed}",
+                  file=sys.stderr)
+        try:
+            folder = build_set(request, args.out, workers=args.workers, dask=args.dask,
+                               progress=progress)
+        except ValueError as exc:
+            # Every library error of the pipeline (bad clip, noise, body, settings) is a
+            # ValueError subclass whose message names the parameter.
+            raise CliError(str(exc)) from None
+        except OSError as exc:
+            raise CliError(f"{exc.filename or args.out}: {exc.strerror or exc}") from None
+        if not args.quiet:
+            print(folder)
+    return 0
