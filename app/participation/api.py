@@ -1,0 +1,180 @@
+"""The participant's JSON endpoints, keyed by the participant's token (public by design: the token
+is the credential, >= 128 bits):
+
+- `GET  /api/v1/participants/{token}`: what the page shows (positions, labels, sizes) and state;
+- `POST /api/v1/participants/{token}/events`: a batch of view events, idempotent per event id;
+- `POST /api/v1/participants/{token}/choice`: the one choice; 201 stored, 200 a retry of the same
+  choice, 409 any other second choice (the first stands);
+- `GET  /api/v1/participants/{token}/videos/{position}` and `/posters/{position}`: the files by
+  shown position, so neither the URL nor the file name reveals the noise level.
+"""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, HTTPException, Response
+from fastapi.responses import FileResponse
+from sqlalchemy.orm import Session
+
+from app.config import Settings
+from app.deps import get_session, get_settings_dep
+from app.models import Participant
+from app.participation import service
+from app.participation.schemas import (
+    ChoiceIn,
+    ChoiceOut,
+    EventBatchIn,
+    EventBatchOut,
+    ParticipantStateOut,
+    StimulusOut,
+)
+from app.participation.service import ParticipationError
+from app.stimuli.router import resolve_media
+
+router = APIRouter(prefix="/api/v1/participants", tags=["participants"])
+
+# Per participant the position -> file mapping never changes, but it is the participant's own.
+FILE_CACHE_CONTROL = "private, max-age=86400"
+_MEDIA_TYPES = {
+    ".mp4": "video/mp4",
+    ".webm": "video/webm",
+    ".jpg": "image/jpeg",
+    ".png": "image/png",
+}
+ERRORS = {404: {"description": "unknown participant token"}}
+
+
+def _http(exc: ParticipationError) -> HTTPException:
+    return HTTPException(status_code=exc.status_code, detail=str(exc))
+
+
+def _participant(session: Session, token: str) -> Participant:
+    try:
+        return service.participant_by_token(session, token)
+    except ParticipationError as exc:
+        raise _http(exc) from None
+
+
+@router.get("/{token}", response_model=ParticipantStateOut, responses=ERRORS)
+def participant_state(token: str, session: Session = Depends(get_session)) -> ParticipantStateOut:
+    participant = _participant(session, token)
+    view = service.trial_view(session, participant)
+    choice = service.stored_choice(session, view.trial_id)
+    base = f"/api/v1/participants/{token}"
+    return ParticipantStateOut(
+        status=participant.status,
+        design=view.design,
+        stimuli=[
+            StimulusOut(
+                position=o.position,
+                label=o.label,
+                width=o.width,
+                height=o.height,
+                duration_s=o.duration_s,
+                video_url=f"{base}/videos/{o.position}",
+                poster_url=f"{base}/posters/{o.position}",
+            )
+            for o in view.offered
+        ],
+        chosen_position=choice.position if choice else None,
+        done_url=f"/p/{token}/done",
+    )
+
+
+@router.post(
+    "/{token}/events",
+    response_model=EventBatchOut,
+    responses={**ERRORS, 422: {"description": "malformed batch"}},
+)
+def post_events(
+    token: str,
+    batch: EventBatchIn,
+    session: Session = Depends(get_session),
+    settings: Settings = Depends(get_settings_dep),
+) -> EventBatchOut:
+    if len(batch.events) > settings.max_event_batch:
+        raise HTTPException(
+            status_code=422,
+            detail=f"events: at most {settings.max_event_batch} events per batch",
+        )
+    participant = _participant(session, token)
+    try:
+        result = service.record_events(session, participant, batch)
+    except ParticipationError as exc:
+        raise _http(exc) from None
+    return EventBatchOut(
+        received=result.received, stored=result.stored, duplicates=result.duplicates
+    )
+
+
+@router.post(
+    "/{token}/choice",
+    response_model=ChoiceOut,
+    status_code=201,
+    responses={
+        **ERRORS,
+        200: {"description": "a retry of the stored choice", "model": ChoiceOut},
+        409: {"description": "a different choice is already stored; the first stands"},
+    },
+)
+def post_choice(
+    token: str,
+    body: ChoiceIn,
+    response: Response,
+    session: Session = Depends(get_session),
+) -> ChoiceOut:
+    participant = _participant(session, token)
+    try:
+        result = service.record_choice(session, participant, body)
+    except ParticipationError as exc:
+        raise _http(exc) from None
+    if not result.newly_stored:
+        response.status_code = 200
+    return ChoiceOut(
+        stored=True,
+        position=result.choice.position,
+        label=result.choice.shown_label,
+        done_url=f"/p/{token}/done",
+    )
+
+
+def _file(
+    token: str, position: int, kind: str, session: Session, settings: Settings
+) -> FileResponse:
+    participant = _participant(session, token)
+    view = service.trial_view(session, participant)
+    try:
+        offered = service.offered_at(view, position)
+    except ParticipationError as exc:
+        raise HTTPException(status_code=404, detail=str(exc)) from None
+    relative = offered.video if kind == "video" else offered.poster
+    path = resolve_media(settings.media_dir, offered.set_id, relative)
+    if path is None:
+        raise HTTPException(
+            status_code=404, detail=f"the {kind} file of position {position} is missing"
+        )
+    return FileResponse(
+        path,
+        media_type=_MEDIA_TYPES.get(path.suffix.lower(), "application/octet-stream"),
+        headers={"Cache-Control": FILE_CACHE_CONTROL},
+        stat_result=path.stat(),
+    )
+
+
+@router.get("/{token}/videos/{position}", response_class=FileResponse, responses=ERRORS)
+def video(
+    token: str,
+    position: int,
+    session: Session = Depends(get_session),
+    settings: Settings = Depends(get_settings_dep),
+) -> FileResponse:
+    return _file(token, position, "video", session, settings)
+
+
+@router.get("/{token}/posters/{position}", response_class=FileResponse, responses=ERRORS)
+def poster(
+    token: str,
+    position: int,
+    session: Session = Depends(get_session),
+    settings: Settings = Depends(get_settings_dep),
+) -> FileResponse:
+    return _file(token, position, "poster", session, settings)

@@ -1,0 +1,315 @@
+"""Participant pages: `/e/{slug}` (consent, then enrolment), `/p/{token}` (the choice page, with the
+instructions; resumable), `/p/{token}/done` (completion code, redirect to the panel).
+
+Pages carry their data in data- attributes: the Content-Security-Policy allows no inline script
+or style. The browser is recognised by a long-lived HttpOnly cookie, so one browser cannot take
+part twice even without a panel id.
+"""
+
+from __future__ import annotations
+
+import secrets
+from pathlib import Path
+from typing import Any
+
+from fastapi import APIRouter, Depends, Form, Request
+from fastapi.responses import RedirectResponse, Response
+from fastapi.templating import Jinja2Templates
+from markupsafe import Markup, escape
+from sqlalchemy.orm import Session
+
+from app.config import Settings
+from app.deps import get_session, get_settings_dep
+from app.models import Experiment, Participant
+from app.participation import service
+from app.participation.service import Identity, ParticipationError
+
+TEMPLATES_DIR = Path(__file__).resolve().parent.parent / "templates"
+BROWSER_COOKIE = "stridelab_browser"
+BROWSER_COOKIE_MAX_AGE_S = 2 * 365 * 24 * 3600
+
+router = APIRouter(include_in_schema=False)
+templates = Jinja2Templates(directory=TEMPLATES_DIR)
+
+
+def paragraphs(text: str) -> Markup:
+    """Researcher-written plain text as HTML paragraphs: blank lines split paragraphs, single
+    newlines become line breaks; everything is escaped."""
+    blocks = [b.strip() for b in text.replace("\r\n", "\n").split("\n\n") if b.strip()]
+    html = "".join(
+        "<p>" + "<br>".join(str(escape(line)) for line in block.split("\n")) + "</p>"
+        for block in blocks
+    )
+    return Markup(html)
+
+
+templates.env.filters["paragraphs"] = paragraphs
+
+DEFAULT_INSTRUCTIONS = (
+    "Below are several short videos of a running figure. Watch each of them, as often as you "
+    "like and in any order.\n\n"
+    "Then select the one whose motion looks the most natural to you, add a comment if you wish, "
+    "and confirm."
+)
+
+
+def _page(request: Request, name: str, context: dict[str, Any], status_code: int = 200) -> Response:
+    return templates.TemplateResponse(request, name, context, status_code=status_code)
+
+
+def _message(request: Request, title: str, message: str, status_code: int) -> Response:
+    return _page(
+        request,
+        "participation/message.html",
+        {"title": title, "message": message},
+        status_code=status_code,
+    )
+
+
+def _refusal(request: Request, exc: ParticipationError) -> Response:
+    titles = {
+        service.ExperimentNotFoundError: "Study not found",
+        service.ExperimentClosedError: "Study closed",
+        service.StudyFullError: "Study full",
+        service.AlreadyParticipatedError: "Already taken part",
+        service.NotEligibleError: "Not eligible",
+        service.ConsentChangedError: "Consent text changed",
+        service.UnsupportedDesignError: "Study unavailable",
+        service.ParticipantNotFoundError: "Session not found",
+    }
+    title = titles.get(type(exc), "Cannot continue")
+    return _message(request, title, str(exc), exc.status_code)
+
+
+def _browser_key(request: Request) -> tuple[str, bool]:
+    """The browser's key and whether it is new (then the response must set the cookie)."""
+    key = request.cookies.get(BROWSER_COOKIE, "")
+    if service.token_looks_valid(key):
+        return key, False
+    return secrets.token_urlsafe(24), True
+
+
+def _set_browser_cookie(response: Response, key: str, settings: Settings) -> None:
+    response.set_cookie(
+        BROWSER_COOKIE,
+        key,
+        max_age=BROWSER_COOKIE_MAX_AGE_S,
+        httponly=True,
+        samesite="lax",
+        secure=settings.secure_cookies,
+        path="/",
+    )
+
+
+def _preview_allowed(request: Request, session: Session, asked: str | None) -> bool:
+    """A preview (a researcher trying the study, flagged, never counted) needs `preview=1` and a
+    valid admin session; without the admin module there are no previews."""
+    if asked != "1":
+        return False
+    try:
+        from app.admin.auth import current_admin_optional  # type: ignore[attr-defined]
+    except ImportError:
+        return False
+    return current_admin_optional(request, session) is not None
+
+
+def _identity(
+    request: Request,
+    *,
+    prolific_pid: str | None,
+    study_id: str | None,
+    session_id: str | None,
+    pid: str | None,
+    browser_key: str,
+    is_preview: bool,
+) -> Identity:
+    return Identity(
+        prolific_pid=service.clean_external_id(prolific_pid, "PROLIFIC_PID"),
+        study_id=service.clean_external_id(study_id, "STUDY_ID"),
+        session_id=service.clean_external_id(session_id, "SESSION_ID"),
+        external_pid=service.clean_external_id(pid, "pid"),
+        browser_key=browser_key,
+        user_agent=request.headers.get("user-agent", ""),
+        is_preview=is_preview,
+    )
+
+
+def _consent_page(
+    request: Request,
+    session: Session,
+    experiment: Experiment,
+    identity: Identity,
+    *,
+    error: str = "",
+    status_code: int = 200,
+) -> Response:
+    texts = service.consent_texts(session, experiment)
+    return _page(
+        request,
+        "participation/consent.html",
+        {
+            "title": experiment.title,
+            "experiment": experiment,
+            "texts": texts,
+            "identity": identity,
+            "error": error,
+        },
+        status_code=status_code,
+    )
+
+
+@router.get("/e/{slug}")
+def consent(
+    request: Request,
+    slug: str,
+    PROLIFIC_PID: str | None = None,
+    STUDY_ID: str | None = None,
+    SESSION_ID: str | None = None,
+    pid: str | None = None,
+    preview: str | None = None,
+    session: Session = Depends(get_session),
+    settings: Settings = Depends(get_settings_dep),
+) -> Response:
+    key, new_key = _browser_key(request)
+    response: Response
+    try:
+        is_preview = _preview_allowed(request, session, preview)
+        experiment = service.experiment_by_slug(session, slug, preview=is_preview)
+        identity = _identity(
+            request,
+            prolific_pid=PROLIFIC_PID,
+            study_id=STUDY_ID,
+            session_id=SESSION_ID,
+            pid=pid,
+            browser_key=key,
+            is_preview=is_preview,
+        )
+        existing = service.existing_participant(session, experiment, identity)
+        if existing is not None:
+            response = RedirectResponse(f"/p/{existing.token}", status_code=303)
+        else:
+            service.check_exclusions(session, experiment, identity)
+            if service.is_full(session, experiment):
+                raise service.StudyFullError("This study is full. Thank you for your interest.")
+            response = _consent_page(request, session, experiment, identity)
+    except ParticipationError as exc:
+        response = _refusal(request, exc)
+    if new_key:
+        _set_browser_cookie(response, key, settings)
+    return response
+
+
+@router.post("/e/{slug}")
+def give_consent(
+    request: Request,
+    slug: str,
+    consent_version: int = Form(...),
+    agree: str | None = Form(None),
+    PROLIFIC_PID: str | None = Form(None),
+    STUDY_ID: str | None = Form(None),
+    SESSION_ID: str | None = Form(None),
+    pid: str | None = Form(None),
+    preview: str | None = Form(None),
+    session: Session = Depends(get_session),
+    settings: Settings = Depends(get_settings_dep),
+) -> Response:
+    key, new_key = _browser_key(request)
+    response: Response
+    try:
+        is_preview = _preview_allowed(request, session, preview)
+        experiment = service.experiment_by_slug(session, slug, preview=is_preview)
+        identity = _identity(
+            request,
+            prolific_pid=PROLIFIC_PID,
+            study_id=STUDY_ID,
+            session_id=SESSION_ID,
+            pid=pid,
+            browser_key=key,
+            is_preview=is_preview,
+        )
+        if agree != "yes":
+            response = _consent_page(
+                request,
+                session,
+                experiment,
+                identity,
+                error="To take part, tick the box to say that you agree, then continue.",
+                status_code=422,
+            )
+        else:
+            enrolment = service.enroll(
+                session, experiment, identity, consent_version=consent_version
+            )
+            response = RedirectResponse(f"/p/{enrolment.participant.token}", status_code=303)
+    except ParticipationError as exc:
+        response = _refusal(request, exc)
+    if new_key:
+        _set_browser_cookie(response, key, settings)
+    return response
+
+
+@router.get("/e/{slug}/declined")
+def declined(request: Request, slug: str) -> Response:
+    return _message(
+        request,
+        "You chose not to take part",
+        "Nothing about you has been stored. You may close this page.",
+        200,
+    )
+
+
+def _participant_and_experiment(session: Session, token: str) -> tuple[Participant, Experiment]:
+    participant = service.participant_by_token(session, token)
+    experiment = session.get_one(Experiment, participant.experiment_id)
+    return participant, experiment
+
+
+@router.get("/p/{token}")
+def choice_page(request: Request, token: str, session: Session = Depends(get_session)) -> Response:
+    try:
+        participant, experiment = _participant_and_experiment(session, token)
+    except ParticipationError as exc:
+        return _refusal(request, exc)
+    if participant.status == "completed":
+        return RedirectResponse(f"/p/{token}/done", status_code=303)
+    view = service.trial_view(session, participant)
+    instructions = service.consent_texts(session, experiment).instructions_text
+    return _page(
+        request,
+        "participation/choice.html",
+        {
+            "title": experiment.title,
+            "experiment": experiment,
+            "participant": participant,
+            "instructions": instructions or DEFAULT_INSTRUCTIONS,
+            "offered": view.offered,
+            "api_base": f"/api/v1/participants/{token}",
+        },
+    )
+
+
+def _safe_redirect(url: str) -> str:
+    """Only absolute http(s) URLs: a `javascript:` URL must never reach an href."""
+    return url if url.startswith(("https://", "http://")) else ""
+
+
+@router.get("/p/{token}/done")
+def done_page(request: Request, token: str, session: Session = Depends(get_session)) -> Response:
+    try:
+        participant, experiment = _participant_and_experiment(session, token)
+    except ParticipationError as exc:
+        return _refusal(request, exc)
+    if participant.status != "completed":
+        # The done page is only for a choice the server has stored.
+        return RedirectResponse(f"/p/{token}", status_code=303)
+    return _page(
+        request,
+        "participation/done.html",
+        {
+            "title": experiment.title,
+            "experiment": experiment,
+            "participant": participant,
+            "completion_code": service.completion_code(experiment, participant),
+            "redirect_url": _safe_redirect(experiment.redirect_url),
+        },
+    )

@@ -1,0 +1,573 @@
+/* stridelab participant pages: the choice page (fetch each video whole, play on demand, record
+   every view event, confirm one choice) and the done page (redirect to the panel).
+
+   No inline script is allowed by the Content-Security-Policy: the page hands its data over in
+   data- attributes. Events are queued in localStorage, sent in batches, retried with backoff,
+   and flushed with sendBeacon when the page is hidden; each carries a client-made id, so the
+   server stores it once however often it is sent. */
+(function () {
+  "use strict";
+
+  var BATCH_MAX = 50;
+  var FLUSH_DELAY_MS = 1500;
+  var RETRY_MAX_MS = 30000;
+  var LOAD_TRIES = 4;
+  var BEACON_MAX_BYTES = 60000;
+
+  function newId() {
+    var bytes = new Uint8Array(16);
+    window.crypto.getRandomValues(bytes);
+    var out = "";
+    for (var i = 0; i < bytes.length; i++) {
+      out += (bytes[i] < 16 ? "0" : "") + bytes[i].toString(16);
+    }
+    return out;
+  }
+
+  // localStorage can be missing or throw (private modes, quotas); memory is the fallback.
+  var memoryStore = {};
+  function load(key, fallback) {
+    try {
+      var raw = window.localStorage.getItem(key);
+      return raw === null ? fallback : JSON.parse(raw);
+    } catch (e) {
+      return Object.prototype.hasOwnProperty.call(memoryStore, key) ? memoryStore[key] : fallback;
+    }
+  }
+  function save(key, value) {
+    memoryStore[key] = value;
+    try {
+      window.localStorage.setItem(key, JSON.stringify(value));
+    } catch (e) {
+      /* memory only */
+    }
+  }
+
+  function environment() {
+    return {
+      window_w: window.innerWidth,
+      window_h: window.innerHeight,
+      dpr: window.devicePixelRatio || 1
+    };
+  }
+
+  function clientInfo() {
+    var info = environment();
+    info.user_agent = String(navigator.userAgent || "").slice(0, 500);
+    info.screen_w = window.screen ? window.screen.width : null;
+    info.screen_h = window.screen ? window.screen.height : null;
+    info.language = navigator.language || null;
+    info.tz_offset_min = new Date().getTimezoneOffset();
+    return info;
+  }
+
+  /* ---------------------------------------------------------------------------------------- */
+  /* The event queue                                                                            */
+
+  function EventQueue(apiBase, token) {
+    this.url = apiBase + "/events";
+    this.key = "stridelab:" + token + ":events";
+    this.events = load(this.key, []);
+    this.inFlight = false;
+    this.timer = null;
+    this.retryMs = 1000;
+    this.idleWaiters = [];
+  }
+
+  EventQueue.prototype.push = function (type, position, mediaTimeS, details) {
+    var event = {
+      id: newId(),
+      type: type,
+      position: position === undefined ? null : position,
+      media_time_s: mediaTimeS === undefined || mediaTimeS === null || !isFinite(mediaTimeS)
+        ? null : mediaTimeS,
+      client_ts_ms: Date.now(),
+      details: details || {}
+    };
+    event.details.perf_ms = Math.round(performance.now() * 10) / 10;
+    this.events.push(event);
+    save(this.key, this.events);
+    this.schedule(this.events.length >= BATCH_MAX ? 0 : FLUSH_DELAY_MS);
+    return event;
+  };
+
+  EventQueue.prototype.schedule = function (delayMs) {
+    if (this.timer !== null) {
+      if (delayMs > 0) return;
+      window.clearTimeout(this.timer);
+    }
+    var self = this;
+    this.timer = window.setTimeout(function () {
+      self.timer = null;
+      self.flush();
+    }, delayMs);
+  };
+
+  EventQueue.prototype.acknowledge = function (ids) {
+    var sent = {};
+    ids.forEach(function (id) { sent[id] = true; });
+    this.events = this.events.filter(function (e) { return !sent[e.id]; });
+    save(this.key, this.events);
+  };
+
+  EventQueue.prototype.notifyIdle = function () {
+    if (this.inFlight || this.events.length > 0) return;
+    var waiters = this.idleWaiters;
+    this.idleWaiters = [];
+    waiters.forEach(function (resolve) { resolve(true); });
+  };
+
+  EventQueue.prototype.flush = function () {
+    if (this.inFlight || this.events.length === 0) {
+      this.notifyIdle();
+      return;
+    }
+    var self = this;
+    var batch = this.events.slice(0, BATCH_MAX);
+    var ids = batch.map(function (e) { return e.id; });
+    this.inFlight = true;
+    fetch(this.url, {
+      method: "POST",
+      headers: { "Content-Type": "application/json", "Accept": "application/json" },
+      body: JSON.stringify({ events: batch, client: clientInfo() }),
+      credentials: "same-origin",
+      keepalive: true
+    }).then(function (response) {
+      self.inFlight = false;
+      if (response.ok) {
+        self.retryMs = 1000;
+        self.acknowledge(ids);
+        if (self.events.length > 0) self.schedule(0);
+        else self.notifyIdle();
+      } else if (response.status >= 400 && response.status < 500 && response.status !== 429) {
+        // The server refused these events for good (malformed, unknown token): sending them
+        // again cannot help, and keeping them would block every later event.
+        if (window.console) console.warn("stridelab: events refused", response.status);
+        self.acknowledge(ids);
+        if (self.events.length > 0) self.schedule(0);
+        else self.notifyIdle();
+      } else {
+        self.retryLater();
+      }
+    }, function () {
+      self.inFlight = false;
+      self.retryLater();
+    });
+  };
+
+  EventQueue.prototype.retryLater = function () {
+    var delay = this.retryMs;
+    this.retryMs = Math.min(this.retryMs * 2, RETRY_MAX_MS);
+    this.schedule(delay);
+  };
+
+  // Resolves true when every queued event is acknowledged, false after timeoutMs.
+  EventQueue.prototype.drain = function (timeoutMs) {
+    var self = this;
+    return new Promise(function (resolve) {
+      if (!self.inFlight && self.events.length === 0) {
+        resolve(true);
+        return;
+      }
+      self.idleWaiters.push(resolve);
+      window.setTimeout(function () { resolve(false); }, timeoutMs);
+      self.schedule(0);
+    });
+  };
+
+  // Hand what is queued to the browser, which sends it even as the page goes away. The events
+  // stay queued: without an answer we cannot know they arrived, and a resend is harmless.
+  EventQueue.prototype.beacon = function () {
+    if (!navigator.sendBeacon || this.events.length === 0) return;
+    var chunk = [];
+    var bytes = 0;
+    var self = this;
+    function send() {
+      if (chunk.length === 0) return;
+      var body = JSON.stringify({ events: chunk, client: clientInfo() });
+      navigator.sendBeacon(self.url, new Blob([body], { type: "application/json" }));
+      chunk = [];
+      bytes = 0;
+    }
+    this.events.forEach(function (event) {
+      var size = JSON.stringify(event).length;
+      if (chunk.length >= BATCH_MAX || bytes + size > BEACON_MAX_BYTES) send();
+      chunk.push(event);
+      bytes += size;
+    });
+    send();
+  };
+
+  /* ---------------------------------------------------------------------------------------- */
+  /* One video: fetched whole into a blob: URL, then playable                                   */
+
+  function frameCounts(video) {
+    if (typeof video.getVideoPlaybackQuality !== "function") return {};
+    var q = video.getVideoPlaybackQuality();
+    return { dropped_frames: q.droppedVideoFrames, total_frames: q.totalVideoFrames };
+  }
+
+  function VideoCard(card, page) {
+    this.card = card;
+    this.page = page;
+    this.position = parseInt(card.getAttribute("data-position"), 10);
+    this.label = card.getAttribute("data-label");
+    this.src = card.getAttribute("data-src");
+    this.video = card.querySelector("video");
+    this.progress = card.querySelector(".load-progress");
+    this.loadText = card.querySelector(".load-text");
+    this.playButton = card.querySelector("button.play");
+    this.radio = card.querySelector("input[type=radio]");
+    this.ready = false;
+    this.lastTimeS = 0;
+    this.pauseCause = null;
+    this.bind();
+  }
+
+  VideoCard.prototype.details = function (extra) {
+    var d = environment();
+    var v = this.video;
+    d.displayed_w = v.clientWidth;
+    d.displayed_h = v.clientHeight;
+    d.native_w = v.videoWidth || null;
+    d.native_h = v.videoHeight || null;
+    d.ready_state = v.readyState;
+    d.playback_rate = v.playbackRate;
+    var frames = frameCounts(v);
+    for (var k in frames) d[k] = frames[k];
+    if (extra) for (var j in extra) d[j] = extra[j];
+    return d;
+  };
+
+  VideoCard.prototype.record = function (type, extra) {
+    this.page.queue.push(type, this.position, this.video.currentTime, this.details(extra));
+  };
+
+  VideoCard.prototype.bind = function () {
+    var self = this;
+    var v = this.video;
+    v.muted = true;
+    v.defaultPlaybackRate = 1;
+    v.addEventListener("play", function () {
+      self.page.pauseOthers(self);
+      self.record("play");
+      self.playButton.textContent = "Pause";
+    });
+    v.addEventListener("pause", function () {
+      var cause = self.pauseCause;
+      self.pauseCause = null;
+      // The browser fires pause before ended; the ended event carries the end.
+      if (!v.ended) self.record("pause", cause ? { cause: cause } : null);
+      self.playButton.textContent = "Play";
+    });
+    v.addEventListener("ended", function () {
+      self.record("ended");
+      self.playButton.textContent = "Play again";
+    });
+    v.addEventListener("timeupdate", function () {
+      if (!v.seeking) self.lastTimeS = v.currentTime;
+    });
+    v.addEventListener("seeked", function () {
+      self.record("seek", { from_s: Math.round(self.lastTimeS * 1000) / 1000 });
+      self.lastTimeS = v.currentTime;
+    });
+    v.addEventListener("waiting", function () { self.record("waiting"); });
+    v.addEventListener("ratechange", function () {
+      self.record("ratechange", { rate: v.playbackRate });
+      // The stimuli are timed at 30 fps; any other rate changes what is judged.
+      if (v.playbackRate !== 1) v.playbackRate = 1;
+    });
+    v.addEventListener("volumechange", function () {
+      if (!v.muted) v.muted = true;
+    });
+    this.playButton.addEventListener("click", function () {
+      if (!self.ready) return;
+      if (v.paused || v.ended) {
+        var playing = v.play();
+        if (playing && playing.catch) playing.catch(function () { /* reported by events */ });
+      } else {
+        v.pause();
+      }
+    });
+    this.radio.addEventListener("change", function () {
+      if (self.radio.checked) self.page.selected(self);
+    });
+  };
+
+  VideoCard.prototype.setStatus = function (text, percent) {
+    this.loadText.textContent = text;
+    if (percent !== null && percent !== undefined) this.progress.value = percent;
+  };
+
+  VideoCard.prototype.fetchWhole = function () {
+    var self = this;
+    var started = performance.now();
+    return fetch(this.src, { credentials: "same-origin" }).then(function (response) {
+      if (!response.ok) throw new Error("HTTP " + response.status);
+      var total = parseInt(response.headers.get("Content-Length") || "0", 10);
+      var type = response.headers.get("Content-Type") || "video/mp4";
+      if (!response.body || !response.body.getReader) {
+        return response.blob().then(function (blob) { return { blob: blob, total: total }; });
+      }
+      var reader = response.body.getReader();
+      var chunks = [];
+      var received = 0;
+      function pump() {
+        return reader.read().then(function (step) {
+          if (step.done) return { blob: new Blob(chunks, { type: type }), total: total };
+          chunks.push(step.value);
+          received += step.value.length;
+          if (total > 0) {
+            var pct = Math.min(100, Math.floor((100 * received) / total));
+            self.setStatus("Loading " + pct + "%", pct);
+          }
+          return pump();
+        });
+      }
+      return pump();
+    }).then(function (result) {
+      if (result.total > 0 && result.blob.size !== result.total) {
+        throw new Error("incomplete: " + result.blob.size + " of " + result.total + " bytes");
+      }
+      return { blob: result.blob, ms: performance.now() - started };
+    });
+  };
+
+  VideoCard.prototype.load = function () {
+    var self = this;
+    var attempt = 0;
+    this.setStatus("Loading 0%", 0);
+    function tryOnce() {
+      attempt += 1;
+      return self.fetchWhole().then(function (result) {
+        return self.attach(result.blob).then(function () {
+          self.page.queue.push("video_loaded", self.position, null, {
+            bytes: result.blob.size,
+            fetch_ms: Math.round(result.ms),
+            attempts: attempt
+          });
+        });
+      }, function (error) {
+        if (attempt < LOAD_TRIES) {
+          self.setStatus("Retrying…", 0);
+          return new Promise(function (resolve) {
+            window.setTimeout(resolve, 500 * Math.pow(2, attempt));
+          }).then(tryOnce);
+        }
+        self.setStatus("Could not load this video. Please reload the page.", 0);
+        self.card.classList.add("failed");
+        self.page.queue.push("video_load_failed", self.position, null, {
+          error: String(error && error.message ? error.message : error).slice(0, 200),
+          attempts: attempt
+        });
+        return null;
+      });
+    }
+    return tryOnce();
+  };
+
+  VideoCard.prototype.attach = function (blob) {
+    var self = this;
+    var v = this.video;
+    return new Promise(function (resolve) {
+      function onReady() {
+        v.removeEventListener("loadeddata", onReady);
+        self.ready = true;
+        v.controls = true;
+        self.playButton.disabled = false;
+        self.card.classList.add("ready");
+        self.setStatus("Ready", 100);
+        resolve();
+      }
+      v.addEventListener("loadeddata", onReady);
+      v.preload = "auto";
+      v.src = URL.createObjectURL(blob);
+      v.load();
+    });
+  };
+
+  /* ---------------------------------------------------------------------------------------- */
+  /* The choice page                                                                            */
+
+  function ChoicePage(root) {
+    this.root = root;
+    this.api = root.getAttribute("data-api");
+    this.token = root.getAttribute("data-token");
+    this.doneUrl = root.getAttribute("data-done-url");
+    this.stateKey = "stridelab:" + this.token + ":state";
+    this.state = load(this.stateKey, { position: null, comment: "", choice_id: null,
+                                       choice_position: null });
+    this.queue = new EventQueue(this.api, this.token);
+    this.form = document.getElementById("choice-form");
+    this.comment = document.getElementById("comment");
+    this.confirm = document.getElementById("confirm");
+    this.error = document.getElementById("choice-error");
+    this.note = document.getElementById("selected-note");
+    this.submitting = false;
+    var self = this;
+    this.cards = Array.prototype.map.call(
+      root.querySelectorAll(".video-card"), function (card) { return new VideoCard(card, self); }
+    );
+  }
+
+  ChoicePage.prototype.start = function () {
+    var self = this;
+    this.queue.push("page_load", null, null, (function () {
+      var d = clientInfo();
+      delete d.user_agent;
+      d.resumed = self.state.position !== null || self.state.comment !== "";
+      d.n_videos = self.cards.length;
+      return d;
+    })());
+    this.restore();
+    document.addEventListener("visibilitychange", function () {
+      self.queue.push("visibilitychange", null, null, { state: document.visibilityState });
+      if (document.visibilityState === "hidden") self.queue.beacon();
+      else self.queue.schedule(0);
+    });
+    window.addEventListener("pagehide", function () { self.queue.beacon(); });
+    this.comment.addEventListener("input", function () {
+      self.state.comment = self.comment.value;
+      save(self.stateKey, self.state);
+    });
+    this.form.addEventListener("submit", function (event) {
+      event.preventDefault();
+      self.submit();
+    });
+    this.queue.flush();
+    // One file at a time, in the order shown: the first videos become playable soonest.
+    var chain = Promise.resolve();
+    this.cards.forEach(function (card) {
+      chain = chain.then(function () { return card.load(); });
+    });
+  };
+
+  ChoicePage.prototype.restore = function () {
+    this.comment.value = this.state.comment || "";
+    var position = this.state.position;
+    if (position === null || position === undefined) return;
+    for (var i = 0; i < this.cards.length; i++) {
+      if (this.cards[i].position === position) {
+        this.cards[i].radio.checked = true;
+        this.showSelection(this.cards[i]);
+      }
+    }
+  };
+
+  ChoicePage.prototype.pauseOthers = function (playing) {
+    this.cards.forEach(function (card) {
+      if (card !== playing && !card.video.paused) {
+        card.pauseCause = "another_video_played";
+        card.video.pause();
+      }
+    });
+  };
+
+  ChoicePage.prototype.showSelection = function (card) {
+    this.cards.forEach(function (c) { c.card.classList.toggle("selected", c === card); });
+    this.note.textContent = "Selected: video " + card.label + ".";
+    this.confirm.disabled = false;
+  };
+
+  ChoicePage.prototype.selected = function (card) {
+    this.state.position = card.position;
+    save(this.stateKey, this.state);
+    this.queue.push("select", card.position, null, {});
+    this.showSelection(card);
+  };
+
+  ChoicePage.prototype.showError = function (text) {
+    this.error.textContent = text;
+    this.error.hidden = !text;
+  };
+
+  ChoicePage.prototype.submit = function () {
+    if (this.submitting) return;
+    var position = this.state.position;
+    if (position === null || position === undefined) {
+      this.showError("Select the video that looks the most natural first.");
+      return;
+    }
+    // A retry (even after a reload) of the same choice reuses its id, so it is stored once.
+    if (this.state.choice_id === null || this.state.choice_position !== position) {
+      this.state.choice_id = newId();
+      this.state.choice_position = position;
+      save(this.stateKey, this.state);
+    }
+    this.submitting = true;
+    this.confirm.disabled = true;
+    this.showError("");
+    this.note.textContent = "Saving your choice…";
+    this.send({
+      id: this.state.choice_id,
+      position: position,
+      comment: this.comment.value,
+      client_ts_ms: Date.now()
+    }, 1000);
+  };
+
+  ChoicePage.prototype.send = function (body, retryMs) {
+    var self = this;
+    fetch(this.api + "/choice", {
+      method: "POST",
+      headers: { "Content-Type": "application/json", "Accept": "application/json" },
+      body: JSON.stringify(body),
+      credentials: "same-origin"
+    }).then(function (response) {
+      if (response.ok || response.status === 409) {
+        // Stored now, or a choice was stored before (the first stands): either way the server
+        // holds this participant's choice, and only now may the page move on.
+        self.note.textContent = response.ok
+          ? "Your choice is stored."
+          : "A choice was already stored for you; the first one stands.";
+        self.finish();
+        return;
+      }
+      if (response.status >= 400 && response.status < 500 && response.status !== 429) {
+        return response.json().catch(function () { return {}; }).then(function (data) {
+          self.submitting = false;
+          self.confirm.disabled = false;
+          self.note.textContent = "";
+          self.showError("Your choice could not be saved: " +
+                         (data && data.detail ? data.detail : "error " + response.status));
+        });
+      }
+      self.retrySend(body, retryMs);
+    }, function () {
+      self.retrySend(body, retryMs);
+    });
+  };
+
+  ChoicePage.prototype.retrySend = function (body, retryMs) {
+    var self = this;
+    this.note.textContent = "Could not reach the server; trying again…";
+    window.setTimeout(function () {
+      self.send(body, Math.min(retryMs * 2, RETRY_MAX_MS));
+    }, retryMs);
+  };
+
+  ChoicePage.prototype.finish = function () {
+    var self = this;
+    this.cards.forEach(function (card) {
+      if (!card.video.paused) card.video.pause();
+    });
+    this.queue.drain(3000).then(function (drained) {
+      if (!drained) self.queue.beacon();
+      window.location.assign(self.doneUrl);
+    });
+  };
+
+  /* ---------------------------------------------------------------------------------------- */
+  /* The done page: it exists only once the server has stored the choice                        */
+
+  function donePage(root) {
+    var url = root.getAttribute("data-redirect-url");
+    if (!url) return;
+    window.setTimeout(function () { window.location.assign(url); }, 2500);
+  }
+
+  var root = document.getElementById("participation");
+  if (root) new ChoicePage(root).start();
+  var done = document.getElementById("done");
+  if (done) donePage(done);
+})();
