@@ -1,0 +1,45 @@
+"""`stridelab figures noise|runner`: the paper's figures from our generators, clips and runners."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from app.commands.table import DEFAULT_CLIPS_DIR, REPO, _delegate
+
+DEFAULT_OUT = REPO / "docs" / "figures"
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("figures", help="draw the paper's figures as PNG files")
+    figures = parser.add_subparsers(dest="figure", metavar="FIGURE")
+    figures.required = True
+
+    noise = figures.add_parser(
+        "noise",
+        help="Fig. 1 (white and sinusoidal noise) and Fig. 2 (in-phase noise on a shoulder)",
+    )
+    noise.add_argument(
+        "--out", type=Path, default=DEFAULT_OUT, help="output folder (default: %(default)s)"
+    )
+    noise.add_argument(
+        "--clip",
+        type=Path,
+        default=DEFAULT_CLIPS_DIR / "09_01.bvh",
+        help="the clip whose shoulder trajectory Fig. 2 uses (default: %(default)s)",
+    )
+    noise.add_argument("--seed", type=int, default=1, help="noise seed (default: 1)")
+    noise.add_argument(
+        "--amplitude-pct",
+        type=float,
+        default=20.0,
+        help="Fig. 2's amplitude, %% of the shoulder's nominal swing (default: 20)",
+    )
+    noise.set_defaults(handler=_delegate("simulation.noise_figures"))
+
+    runner = figures.add_parser("runner", help="a simulated runner's figures")
+    runner.add_argument("--runner", required=True, choices=("male", "female"))
+    runner.add_argument(
+        "--out", type=Path, default=DEFAULT_OUT, help="output folder (default: %(default)s)"
+    )
+    runner.set_defaults(handler=_delegate("simulation.runner_figures"))
