@@ -1,0 +1,481 @@
+"""Gait cycles of a clip: foot contacts, cycle detection, seam blending, looping and foot skate.
+
+Pure numpy/scipy. A clip holds one gait cycle and a little more; `loop_clip` cuts one cycle out of
+it, blends the seam so that every DOF's angle and velocity are continuous across it, advances the
+root by the cycle's displacement each repetition, keeps the heading straight (+x) and resamples to
+any frame rate and duration.
+
+Definitions (stated here once, used by the docs and tests):
+- A foot point (the ankle, standing for the heel, and the toe joint, the ball of the foot) is *in
+  contact* when it is within CONTACT_HEIGHT_M of its floor level (the 2nd percentile of that point's
+  height over both feet and the whole clip) and moves horizontally slower than CONTACT_SPEED_M_S.
+  A foot is in contact when either of its points is. Touchdown: the first frame of a foot contact.
+- Foot skate (cm): for each foot contact, the larger of the heel's and the ball's horizontal path
+  while that point is in contact; `skate_cm` is the mean over the contacts.
+- The cycle: the period P (frames) and start s that minimise the seam mismatch (angles and
+  velocities of every DOF and of the root's height and velocity, each normalised by its typical
+  frame-to-frame change) for P within 15% of the touchdown-to-touchdown time of the same foot.
+- Seam blending: the mismatch d = q[s+P] - q[s] and the velocity mismatch e are removed by a cubic
+  Hermite correction spread over the whole cycle, c(k) = d h01(k/P) + e P h11(k/P), which is zero
+  with zero slope at the cycle's start: the loop is C1 at the seam and changes no frame by more
+  than |d| (+ a fraction of e P).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from simulation.clip_body import ClipSkeleton, points_fk
+from simulation.dofs import SIDES
+from simulation.motion import Motion
+
+if TYPE_CHECKING:
+    from simulation.mocap import Clip
+
+CONTACT_HEIGHT_M = 0.03
+CONTACT_SPEED_M_S = 1.0
+# Contacts separated by less than this are one contact (a foot rocking from heel to ball).
+CONTACT_MERGE_GAP_S = 0.05
+CYCLE_SEARCH_FRACTION = 0.15
+FLOOR_PERCENTILE = 2.0
+
+
+class LoopError(ValueError):
+    """A clip that cannot be looped, or bad loop settings; the message names the parameter."""
+
+
+# ------------------------------------------------------------------------------------ contacts
+
+
+def _speed_m_s(xy: np.ndarray, rate_hz: float) -> np.ndarray:
+    return np.linalg.norm(np.gradient(xy, axis=0), axis=1) * rate_hz
+
+
+def point_contacts(points: dict[str, np.ndarray], rate_hz: float) -> dict[str, np.ndarray]:
+    """Contact (bool per frame) of each foot point `heel_l`, `ball_l`, `heel_r`, `ball_r`."""
+    out: dict[str, np.ndarray] = {}
+    for tag, joint in (("heel", "ankle"), ("ball", "toe")):
+        heights = np.concatenate([points[f"{joint}_{s}"][:, 2] for s in SIDES])
+        floor = float(np.percentile(heights, FLOOR_PERCENTILE))
+        for s in SIDES:
+            p = points[f"{joint}_{s}"]
+            low = p[:, 2] < floor + CONTACT_HEIGHT_M
+            slow = _speed_m_s(p[:, :2], rate_hz) < CONTACT_SPEED_M_S
+            out[f"{tag}_{s}"] = merge_gaps(low & slow, int(round(CONTACT_MERGE_GAP_S * rate_hz)))
+    return out
+
+
+def merge_gaps(mask: np.ndarray, max_gap: int) -> np.ndarray:
+    """`mask` with gaps of at most `max_gap` frames between two True runs filled."""
+    out = mask.astype(bool).copy()
+    spans = runs(out)
+    for (_, stop), (start, _) in zip(spans[:-1], spans[1:], strict=True):
+        if start - stop <= max_gap:
+            out[stop:start] = True
+    return out
+
+
+def foot_contacts(points: dict[str, np.ndarray], rate_hz: float) -> dict[str, np.ndarray]:
+    """Contact of each foot (`l`, `r`): heel or ball in contact."""
+    pc = point_contacts(points, rate_hz)
+    gap = int(round(CONTACT_MERGE_GAP_S * rate_hz))
+    return {s: merge_gaps(pc[f"heel_{s}"] | pc[f"ball_{s}"], gap) for s in SIDES}
+
+
+def runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) of each run of True."""
+    padded = np.concatenate([[False], mask.astype(bool), [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def touchdowns(contact: np.ndarray) -> np.ndarray:
+    """Frames where a contact starts (a contact already under way at frame 0 is not one)."""
+    return np.array([a for a, _ in runs(contact) if a > 0], dtype=int)
+
+
+def skate_cm(points: dict[str, np.ndarray], rate_hz: float) -> float:
+    """Mean over whole foot contacts (not cut by the record's start or end) of the foot's
+    horizontal travel while in contact (cm); see the module docstring. NaN when there is none."""
+    pc = point_contacts(points, rate_hz)
+    feet = foot_contacts(points, rate_hz)
+    per_contact: list[float] = []
+    for s in SIDES:
+        for a, b in runs(feet[s]):
+            if a == 0 or b == feet[s].shape[0]:
+                continue  # cut by the start or end of the record: not a whole contact
+            travel = 0.0
+            for tag, joint in (("heel", "ankle"), ("ball", "toe")):
+                mask = pc[f"{tag}_{s}"][a:b]
+                xy = points[f"{joint}_{s}"][a:b, :2]
+                steps = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+                both = mask[1:] & mask[:-1]
+                travel = max(travel, float(np.sum(steps[both])))
+            per_contact.append(travel * 100.0)
+    return float(np.mean(per_contact)) if per_contact else float("nan")
+
+
+# ------------------------------------------------------------------------------------ cycles
+
+
+def periodicity_frames(angles: np.ndarray, lo: int, hi: int) -> int:
+    """The lag in [lo, hi] at which the DOF angles best repeat (least mean squared difference)."""
+    n = angles.shape[0]
+    hi = min(hi, n - 2)
+    if hi < lo:
+        raise LoopError(f"clip: {n} frames cannot hold a cycle of at least {lo} frames")
+    cost = [float(np.mean((angles[lag:] - angles[:-lag]) ** 2)) for lag in range(lo, hi + 1)]
+    return lo + int(np.argmin(cost))
+
+
+def touchdown_cycle_frames(skeleton: ClipSkeleton, motion: Motion) -> float | None:
+    """Touchdown-to-touchdown time of the same foot (frames), mean over the feet that have two."""
+    rate = 1.0 / float(np.mean(np.diff(motion.times_s)))
+    contacts = foot_contacts(points_fk(skeleton, motion), rate)
+    periods = []
+    for s in SIDES:
+        td = touchdowns(contacts[s])
+        periods.extend(np.diff(td).tolist())
+    return float(np.mean(periods)) if periods else None
+
+
+def clip_cycle_u(skeleton: ClipSkeleton, motion: Motion) -> np.ndarray:
+    """Cycle coordinate of a clip's frames: phase 0 at right-foot touchdown, linear between
+    touchdowns, extrapolated with the cycle period; integer part counts cycles from frame 0."""
+    n = motion.n_frames
+    rate = 1.0 / float(np.mean(np.diff(motion.times_s)))
+    contacts = foot_contacts(points_fk(skeleton, motion), rate)
+    td_r = touchdowns(contacts["r"])
+    period = touchdown_cycle_frames(skeleton, motion)
+    if period is None:
+        # fewer than two touchdowns of either foot: the joint angles' own period
+        period = float(periodicity_frames(motion.angles_rad, int(0.4 * rate), int(1.0 * rate)))
+    if td_r.size == 0:
+        td_l = touchdowns(contacts["l"])
+        if td_l.size == 0:
+            raise LoopError(f"clip {motion.meta.get('clip', '')}: no foot touchdown found")
+        td_r = np.array([td_l[0] - period / 2.0])
+    frames = np.arange(n, dtype=float)
+    if td_r.size >= 2:
+        knots_x = np.concatenate([[td_r[0] - period], td_r, [td_r[-1] + period]]).astype(float)
+        knots_u = np.arange(-1, td_r.size + 1, dtype=float)
+        u = np.interp(frames, knots_x, knots_u, left=np.nan, right=np.nan)
+        before, after = frames < knots_x[0], frames > knots_x[-1]
+        u[before] = -1 + (frames[before] - knots_x[0]) / period
+        u[after] = knots_u[-1] + (frames[after] - knots_x[-1]) / period
+    else:
+        u = (frames - td_r[0]) / period
+    return u + math.ceil(-u[0]) if u[0] < 0 else u - math.floor(u[0])
+
+
+def _central(values: np.ndarray, k: int) -> np.ndarray:
+    return 0.5 * (values[k + 1] - values[k - 1])
+
+
+def _seam_signals(motion: Motion) -> np.ndarray:
+    """Angles plus root height, normalised by each column's median frame-to-frame step."""
+    cols = np.column_stack([motion.angles_rad, motion.root_pos_m[:, 2]])
+    step = np.median(np.abs(np.diff(cols, axis=0)), axis=0)
+    return cols / np.maximum(step, 1e-6)
+
+
+def find_cycle(skeleton: ClipSkeleton, motion: Motion) -> tuple[int, int, float]:
+    """(start frame s, period P in frames, cost) of the best cut; see the module docstring."""
+    return cycle_candidates(skeleton, motion)[0]
+
+
+def cycle_candidates(skeleton: ClipSkeleton, motion: Motion) -> list[tuple[int, int, float]]:
+    """Every cut (start s, period P, cost) in the search range, lowest seam mismatch first."""
+    rate = 1.0 / float(np.mean(np.diff(motion.times_s)))
+    hint = touchdown_cycle_frames(skeleton, motion)
+    if hint is None:
+        hint = float(periodicity_frames(motion.angles_rad, int(0.4 * rate), int(1.0 * rate)))
+    sig = _seam_signals(motion)
+    n = sig.shape[0]
+    lo = max(4, int(math.floor(hint * (1 - CYCLE_SEARCH_FRACTION))))
+    hi = int(math.ceil(hint * (1 + CYCLE_SEARCH_FRACTION)))
+    found: list[tuple[int, int, float]] = []
+    for period in range(lo, hi + 1):
+        for start in range(1, n - period - 1):
+            d = sig[start + period] - sig[start]
+            e = _central(sig, start + period) - _central(sig, start)
+            found.append((start, period, float(np.mean(d**2) + np.mean(e**2))))
+    if not found:
+        raise LoopError(
+            f"clip {motion.meta.get('clip', '')}: {n} frames are too few for a cycle of about "
+            f"{hint:.0f} frames plus the frames the seam needs on both sides"
+        )
+    return sorted(found, key=lambda c: c[2])
+
+
+def _hermite(k: np.ndarray, period: int) -> tuple[np.ndarray, np.ndarray]:
+    tau = k / period
+    return 3 * tau**2 - 2 * tau**3, tau**3 - tau**2  # h01, h11
+
+
+def _rotvec(m: np.ndarray) -> np.ndarray:
+    from simulation.mocap import rotation_log
+
+    return rotation_log(m)
+
+
+def _exp(v: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(v.reshape(-1, 3)).as_matrix().reshape(v.shape[:-1] + (3, 3))
+
+
+@dataclass(frozen=True)
+class Cycle:
+    """One blended cycle at the clip's frame rate: P frames, periodic in angles and orientation,
+    periodic up to +displacement_m in position."""
+
+    angles_rad: np.ndarray  # (P, n)
+    root_pos_m: np.ndarray  # (P, 3), heading along +x, floor at z = 0
+    root_rot: np.ndarray  # (P, 3, 3)
+    displacement_m: float  # root advance per cycle, along +x
+    rate_hz: float
+    start_frame: int
+    phase_at_start: float  # gait phase (cycle_u mod 1) of the cycle's first frame
+    raw_angle_step_rad: np.ndarray  # (n,) seam step before blending
+    raw_velocity_jump_rad: np.ndarray  # (n,) seam velocity jump (per frame) before blending
+    floor_shift_m: float
+    heading_rad: float
+
+    @property
+    def period_frames(self) -> int:
+        return int(self.angles_rad.shape[0])
+
+    @property
+    def cycle_s(self) -> float:
+        return self.period_frames / self.rate_hz
+
+
+# How many of the lowest-mismatch cuts are tried for one whose blended seam meets the bound.
+SEAM_CANDIDATES = 400
+
+
+def blended_cycle(clip: Clip) -> Cycle:
+    """The clip's cycle: of the cuts in order of seam mismatch, the first whose blended seam keeps
+    every DOF's angle step and velocity change within the clip's own 99th-percentile
+    frame-to-frame values (`seam_report`); the lowest-mismatch cut if none of the first
+    SEAM_CANDIDATES does (its seam report then says so)."""
+    candidates = cycle_candidates(clip.skeleton, clip.motion)
+    first: Cycle | None = None
+    for start, period, _ in candidates[:SEAM_CANDIDATES]:
+        cycle = cut_cycle(clip, start, period)
+        report = seam_report(cycle, clip.motion.angles_rad, clip.motion.dof_names)
+        if report["max_step_over_p99"] <= 1.0 and report["max_velocity_jump_over_p99"] <= 1.0:
+            return cycle
+        first = first or cycle
+    assert first is not None
+    return first
+
+
+def cut_cycle(clip: Clip, start: int, period: int) -> Cycle:
+    """Cut frames [start, start + period) and blend the seam (see the module docstring)."""
+    motion, skeleton = clip.motion, clip.skeleton
+    rate = clip.frame_rate_hz
+    k = np.arange(period, dtype=float)
+    h01, h11 = _hermite(k, period)
+
+    q = motion.angles_rad
+    d = q[start + period] - q[start]
+    e = _central(q, start + period) - _central(q, start)
+    angles = q[start : start + period] - np.outer(h01, d) - np.outer(h11 * period, e)
+
+    p = motion.root_pos_m
+    disp = p[start + period] - p[start]
+    heading = math.atan2(disp[1], disp[0])
+    c, s_ = math.cos(-heading), math.sin(-heading)
+    turn = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    p_turned = p @ turn.T
+    disp_turned = p_turned[start + period] - p_turned[start]
+    d_p = disp_turned * np.array([0.0, 1.0, 1.0])  # only the lateral and vertical offsets mismatch
+    e_p = _central(p_turned, start + period) - _central(p_turned, start)
+    pos = p_turned[start : start + period] - np.outer(h01, d_p) - np.outer(h11 * period, e_p)
+
+    from simulation.clip_body import quat_wxyz_to_matrix
+
+    rot = turn @ quat_wxyz_to_matrix(motion.root_quat_wxyz)
+    d_r = _rotvec(rot[start + period] @ rot[start].T)
+    w_s = _rotvec(rot[start + 1] @ rot[start - 1].T) / 2.0
+    w_e = _rotvec(rot[start + period + 1] @ rot[start + period - 1].T) / 2.0
+    correction = np.outer(h01, d_r) + np.outer(h11 * period, w_e - w_s)
+    rot_loop = _exp(-correction) @ rot[start : start + period]
+
+    # floor at z = 0, the start of the path at x = 0, the path's mean lateral position at y = 0
+    probe = replace(
+        motion,
+        times_s=motion.times_s[:period],
+        angles_rad=angles,
+        root_pos_m=pos,
+        root_quat_wxyz=_quat(rot_loop),
+        cycle_u=motion.cycle_u[:period],
+    )
+    pts = points_fk(skeleton, probe)
+    soles = np.concatenate([pts[f"{n}_{s}"][:, 2] for n in ("toe_tip", "toe") for s in SIDES])
+    floor = float(np.percentile(soles, FLOOR_PERCENTILE))
+    pos = pos - np.array([pos[0, 0], float(np.mean(pos[:, 1])), floor])
+    return Cycle(
+        angles_rad=angles,
+        root_pos_m=pos,
+        root_rot=rot_loop,
+        displacement_m=float(disp_turned[0]),
+        rate_hz=rate,
+        start_frame=start,
+        phase_at_start=float(motion.cycle_u[start] % 1.0),
+        raw_angle_step_rad=np.abs(q[start + period - 1] - q[start]) if period else d,
+        raw_velocity_jump_rad=np.abs(e),
+        floor_shift_m=floor,
+        heading_rad=heading,
+    )
+
+
+def _quat(rot: np.ndarray) -> np.ndarray:
+    from simulation.mocap import matrix_to_quat_wxyz
+
+    return matrix_to_quat_wxyz(rot)
+
+
+def _periodic_eval(values: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Values of a periodic sampled signal (P, m) at fractional frame positions x (periodic cubic
+    spline through the samples; exact at integer x)."""
+    from scipy.interpolate import CubicSpline
+
+    period = values.shape[0]
+    closed = np.vstack([values, values[:1]])
+    spline = CubicSpline(np.arange(period + 1), closed, axis=0, bc_type="periodic")
+    return spline(np.mod(x, period))
+
+
+def cycle_motion(cycle: Cycle, *, duration_s: float, fps: float, meta: dict[str, Any]) -> Motion:
+    """The looped cycle as a Motion: round(duration_s * fps) frames from t = 0."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    n = int(round(duration_s * fps))
+    times = np.arange(n) / fps
+    x = times * cycle.rate_hz  # position in clip frames from the cycle's start
+    period = cycle.period_frames
+    reps = np.floor(x / period)
+    angles = _periodic_eval(cycle.angles_rad, x)
+    # position: periodic after removing the steady advance
+    drift = np.outer(np.arange(period) / period, [cycle.displacement_m, 0.0, 0.0])
+    pos = _periodic_eval(cycle.root_pos_m - drift, x)
+    pos[:, 0] += x / period * cycle.displacement_m
+    closed = np.concatenate([cycle.root_rot, cycle.root_rot[:1]])
+    slerp = Slerp(np.arange(period + 1), Rotation.from_matrix(closed))
+    rot = slerp(np.mod(x, period)).as_matrix()
+    cycle_u = x / period + cycle.phase_at_start
+    del reps
+    return Motion(
+        times_s=times,
+        dof_names=tuple(meta.get("dof_names", ())) or _dof_names(),
+        angles_rad=angles,
+        root_pos_m=pos,
+        root_quat_wxyz=_quat(rot),
+        cycle_u=cycle_u,
+        meta={k: v for k, v in meta.items() if k != "dof_names"},
+    )
+
+
+def _dof_names() -> tuple[str, ...]:
+    from simulation.dofs import DOF_NAMES
+
+    return DOF_NAMES
+
+
+def seam_report(cycle: Cycle, clip_angles_rad: np.ndarray, dof_names: tuple[str, ...]) -> dict:
+    """Seam figures at the clip's frame rate: per DOF the angle step and velocity jump across the
+    seam (rad, per frame) after blending and before, against the clip's own 99th-percentile
+    frame-to-frame angle step and velocity change."""
+    a = cycle.angles_rad
+    # the frames around the seam: ..., P-2, P-1 | 0, 1, ...
+    step = np.abs(a[0] - a[-1])
+    jump = np.abs((a[1] - a[0]) - (a[-1] - a[-2]))
+    # the velocity change across the seam, as a second difference centred on the seam
+    seam_accel = np.abs(a[0] - 2 * a[-1] + a[-2])
+    seam_accel = np.maximum(seam_accel, np.abs(a[1] - 2 * a[0] + a[-1]))
+    steps = np.abs(np.diff(clip_angles_rad, axis=0))
+    accels = np.abs(np.diff(clip_angles_rad, n=2, axis=0))
+    p99_step = np.percentile(steps, 99, axis=0)
+    p99_accel = np.percentile(accels, 99, axis=0)
+    ratio_step = float(np.max(step / np.maximum(p99_step, 1e-12)))
+    ratio_accel = float(np.max(seam_accel / np.maximum(p99_accel, 1e-12)))
+    return {
+        "method": "cubic Hermite correction over the whole cycle (C1 seam)",
+        "start_frame": cycle.start_frame,
+        "period_frames": cycle.period_frames,
+        "rate_hz": cycle.rate_hz,
+        "max_step_over_p99": ratio_step,
+        "max_velocity_jump_over_p99": ratio_accel,
+        "raw_max_step_over_p99": float(
+            np.max(cycle.raw_angle_step_rad / np.maximum(p99_step, 1e-12))
+        ),
+        "raw_max_velocity_jump_over_p99": float(
+            np.max(cycle.raw_velocity_jump_rad / np.maximum(p99_accel, 1e-12))
+        ),
+        "per_dof": {
+            name: {
+                "step_rad": float(step[i]),
+                "velocity_jump_rad": float(seam_accel[i]),
+                "p99_step_rad": float(p99_step[i]),
+                "p99_velocity_change_rad": float(p99_accel[i]),
+                "raw_step_rad": float(cycle.raw_angle_step_rad[i]),
+                "raw_velocity_jump_rad": float(cycle.raw_velocity_jump_rad[i]),
+            }
+            for i, name in enumerate(dof_names)
+        },
+        "jump_rad_max": float(np.max(step)),
+        "velocity_jump_rad_per_frame_max": float(np.max(jump)),
+        "heading_correction_rad": cycle.heading_rad,
+        "floor_shift_m": cycle.floor_shift_m,
+    }
+
+
+@dataclass(frozen=True)
+class LoopedClip:
+    motion: Motion
+    cycle_s: float
+    seam: dict[str, Any]
+    skate_cm: float  # after looping, at the clip's frame rate (see skate_cm())
+    skate_clip_cm: float  # the clip as recorded
+    speed_m_s: float
+    cycle: Cycle
+
+
+def loop_clip(clip: Clip, duration_s: float, fps: float) -> LoopedClip:
+    """A seamless loop of the clip: exactly round(duration_s * fps) frames from t = 0, root
+    advanced by the cycle's displacement each repetition, heading along +x, `cycle_u` from the
+    clip's own cycle (phase 0 at right-foot touchdown)."""
+    for value, what in ((duration_s, "duration_s"), (fps, "fps")):
+        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            raise LoopError(f"{what} must be a positive number, got {value!r}")
+    if round(duration_s * fps) < 2:
+        raise LoopError(f"duration_s * fps must give at least 2 frames, got {duration_s * fps}")
+    cycle = blended_cycle(clip)
+    meta = {"source": "mocap", "clip": clip.name, "clip_sha256": clip.sha256}
+    motion = cycle_motion(cycle, duration_s=duration_s, fps=fps, meta=meta)
+    # skate of the loop at the clip's rate over three cycles, and of the clip as recorded
+    three = cycle_motion(cycle, duration_s=3 * cycle.cycle_s, fps=cycle.rate_hz, meta=meta)
+    skate_loop = skate_cm(points_fk(clip.skeleton, three), cycle.rate_hz)
+    skate_raw = skate_cm(clip.points_fk(), clip.frame_rate_hz)
+    seam = seam_report(cycle, clip.motion.angles_rad, clip.motion.dof_names)
+    seam["meets_bound"] = bool(
+        seam["max_step_over_p99"] <= 1.0 and seam["max_velocity_jump_over_p99"] <= 1.0
+    )
+    seam["skate_cm_clip"] = skate_raw
+    seam["skate_cm_loop"] = skate_loop
+    return LoopedClip(
+        motion=motion,
+        cycle_s=cycle.cycle_s,
+        seam=seam,
+        skate_cm=skate_loop,
+        skate_clip_cm=skate_raw,
+        speed_m_s=cycle.displacement_m / cycle.cycle_s,
+        cycle=cycle,
+    )
