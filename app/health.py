@@ -11,6 +11,12 @@ from app.deps import get_session
 router = APIRouter()
 
 
+@router.get("/health/live", tags=["health"])
+def live() -> dict[str, str]:
+    """The process answers; touches nothing (the load benchmark's ceiling)."""
+    return {"status": "ok"}
+
+
 @router.get("/health", tags=["health"])
 def health(session: Session = Depends(get_session)) -> dict[str, str]:
     session.execute(text("SELECT 1"))
