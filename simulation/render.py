@@ -108,8 +108,9 @@ def load_render_settings(path: Path | None = None, *, view: str | None = None) -
 
 
 def follow_lookat_m(root_pos_m: np.ndarray, fps: float, window_s: float) -> np.ndarray:
-    """Camera target per frame: the centred moving average of the root's x and y over `window_s`
-    (shrinking at the ends so the first frame is not pulled towards the origin); shape (T, 2)."""
+    """Camera target per frame: the centred moving average of the root's x and y over `window_s`,
+    the window shrinking symmetrically at the ends (a one-sided window would lead or lag a runner
+    at the first and last frames); shape (T, 2)."""
     if fps <= 0:
         raise RenderError(f"fps must be positive, got {fps}")
     xy = np.asarray(root_pos_m, dtype=float)[:, :2]
@@ -117,8 +118,9 @@ def follow_lookat_m(root_pos_m: np.ndarray, fps: float, window_s: float) -> np.n
     half = max(int(round(window_s * fps / 2.0)), 0)
     cumsum = np.vstack([np.zeros((1, 2)), np.cumsum(xy, axis=0)])
     idx = np.arange(n)
-    lo = np.clip(idx - half, 0, n)
-    hi = np.clip(idx + half + 1, 0, n)
+    reach = np.minimum(np.minimum(idx, n - 1 - idx), half)
+    lo = idx - reach
+    hi = idx + reach + 1
     return (cumsum[hi] - cumsum[lo]) / (hi - lo)[:, None]
 
 
