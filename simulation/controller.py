@@ -191,7 +191,9 @@ class Controller:
 
     def _update_phase(self, t_s: float) -> None:
         if self.cycle_count < 0:
-            self.cycle_u = min((t_s - self.last_right_td_s) / self.cycle_s, 0.999)
+            # Before the first right touch-down the phase is not yet defined: hold it at 0 so
+            # that cycle_u never decreases.
+            self.cycle_u = 0.0
             return
         frac = min((t_s - self.last_right_td_s) / self.cycle_s, 0.999)
         self.cycle_u = self.cycle_count + frac

@@ -1,0 +1,62 @@
+"""`stridelab tune --runner R`: tune a runner's controller with CMA-ES and write its params TOML."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("tune", help="tune a simulated runner's controller (CMA-ES)")
+    p.add_argument("--runner", required=True, choices=("male", "female"))
+    p.add_argument("--seed", type=int, default=0, help="tuning seed (default 0)")
+    p.add_argument("--generations", type=int, default=60)
+    p.add_argument("--population", type=int, default=12)
+    p.add_argument("--episode-s", type=float, default=6.0, help="simulated seconds per episode")
+    p.add_argument("--processes", type=int, default=2, help="worker processes (at most 2 here)")
+    p.add_argument("--max-wall-s", type=float, default=None, help="stop after this wall time")
+    p.add_argument("--sigma0", type=float, default=0.15, help="initial step in the unit box")
+    p.add_argument(
+        "--start",
+        type=Path,
+        default=None,
+        help="params TOML to start from (default: the runner's current params)",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="where to write the params (default simulation/params/<runner>.toml)",
+    )
+    p.add_argument("--log", type=Path, default=None, help="progress log file (default var/tune/)")
+    p.set_defaults(handler=handle)
+
+
+def handle(args: argparse.Namespace) -> int:
+    from app.cli import CliError
+    from simulation.simulate import SimulationError, load_params, params_path
+    from simulation.tune import TuneConfig, TuneError, params_document, tune, write_params
+
+    try:
+        cfg = TuneConfig(runner=args.runner, seed=args.seed, generations=args.generations,
+                         population=args.population, episode_s=args.episode_s,
+                         processes=args.processes, max_wall_s=args.max_wall_s,
+                         sigma0=args.sigma0)  # fmt: skip
+        base = load_params(args.runner, args.start).controller
+    except (TuneError, SimulationError) as exc:
+        raise CliError(str(exc)) from None
+    log_path = args.log or Path("var/tune") / f"{args.runner}-seed{args.seed}.log"
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    with log_path.open("a", encoding="utf-8") as log_file:
+
+        def log(line: str) -> None:
+            log_file.write(line + "\n")
+            log_file.flush()
+            print(line, file=sys.stderr)
+
+        result = tune(cfg, base, log)
+    out = args.out or params_path(args.runner)
+    write_params(out, params_document(cfg, result))
+    print(f"wrote {out} ({result.evaluations} evaluations, {result.wall_s:.0f} s)")
+    return 0

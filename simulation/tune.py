@@ -1,0 +1,283 @@
+"""Offline tuning of a runner's controller with CMA-ES (`cma`), noise in the objective.
+
+Each candidate is scored on a few short episodes: noise-free ones and ones with smooth random arm
+noise on the servos' sensed angles (paper Eq. 5); every generation draws new episode seeds from
+the tuning seed (so the optimiser cannot overfit one initial state). Because the objective is
+noisy, the result is the CMA MEAN, not the best-ever candidate (a lucky outlier), and it must be
+re-scored on held-out seeds (`simulation.validate_runners`).
+
+The search runs in a unit box: every tuned parameter is mapped linearly from [0, 1] to its range
+in `SEARCH_SPACE`. All randomness comes from `numpy.random.SeedSequence(seed)`.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from simulation.bodies import check_runner, geometry
+from simulation.controller import ControllerParams
+from simulation.dofs import ARM_NOISE_DOFS
+
+# name: (low, high) of the tuned parameters; the rest keep their values.
+SEARCH_SPACE: dict[str, tuple[float, float]] = {
+    "lean_rad": (0.0, 0.3),
+    "torso_kp_pitch": (400.0, 2500.0),
+    "torso_kd_pitch": (40.0, 300.0),
+    "torso_kp_roll": (400.0, 2500.0),
+    "torso_kd_roll": (40.0, 300.0),
+    "torso_kp_yaw": (100.0, 800.0),
+    "torso_kd_yaw": (10.0, 80.0),
+    "k_v_s": (0.0, 0.25),
+    "k_y_s": (0.0, 0.3),
+    "hip_frame_weight": (0.0, 1.0),
+    "swing_knee_tuck_rad": (0.8, 2.2),
+    "swing_tuck_time_s": (0.05, 0.25),
+    "swing_knee_land_rad": (0.05, 0.6),
+    "trail_hip_rad": (-0.6, 0.3),
+    "swing_hip_kp": (150.0, 900.0),
+    "swing_hip_kd": (10.0, 60.0),
+    "load_knee_rad": (0.2, 1.0),
+    "load_knee_kp": (100.0, 1200.0),
+    "load_ankle_kp": (50.0, 600.0),
+    "thrust_knee_rad": (-0.1, 0.5),
+    "thrust_knee_kp": (200.0, 1500.0),
+    "thrust_ankle_rad": (-0.9, 0.0),
+    "thrust_ankle_kp": (100.0, 1000.0),
+    "takeoff_vz_m_s": (0.3, 1.2),
+    "loading_max_s": (0.04, 0.2),
+}
+
+DEFAULT_WEIGHTS: dict[str, float] = {
+    "survival": 10.0,  # per unit fraction of the episode not survived
+    "speed": 4.0,  # per unit relative speed error
+    "flight": 3.0,  # per unit missing flight fraction below 0.2
+    "cadence": 2.0,  # per step/s outside 2.7 to 3.3 steps/s
+    "force": 1.0,  # per body weight of median stance-peak force above 3.0
+    "tilt": 2.0,  # per rad of mean torso tilt beyond the lean
+}
+
+
+class TuneError(ValueError):
+    """Bad tuning settings; the message names the setting."""
+
+
+@dataclass(frozen=True)
+class TuneConfig:
+    runner: str
+    seed: int = 0
+    generations: int = 60
+    population: int = 12
+    sigma0: float = 0.15
+    episode_s: float = 6.0
+    episodes_clean: int = 1
+    episodes_noisy: int = 2
+    noise_p2p_rad: tuple[float, ...] = (0.3, 0.65)
+    processes: int = 2
+    max_wall_s: float | None = None
+    weights: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_WEIGHTS))
+    log_path: Path | None = None
+
+    def __post_init__(self) -> None:
+        check_runner(self.runner)
+        for name in ("generations", "population", "processes"):
+            if int(getattr(self, name)) < 1:
+                raise TuneError(f"{name} must be >= 1; got {getattr(self, name)}")
+        if self.population < 2:
+            raise TuneError(f"population must be >= 2; got {self.population}")
+        if not self.episode_s > 0:
+            raise TuneError(f"episode_s must be > 0; got {self.episode_s}")
+        if self.sigma0 <= 0 or self.sigma0 > 1:
+            raise TuneError(f"sigma0 must be in (0, 1]; got {self.sigma0}")
+
+
+class SmoothArmNoise:
+    """Tuning's noise: per arm DOF a sinusoid of random frequency (1 to 4 Hz) and phase, with
+    peak-to-peak `p2p_rad` on shoulder y and a quarter of it on the other arm DOFs (sensor)."""
+
+    injection = "sensor"
+    dofs = ARM_NOISE_DOFS
+
+    def __init__(self, p2p_rad: float, rng: np.random.Generator) -> None:
+        scale = np.array(
+            [1.0 if d.startswith("shoulder") and d.endswith("_y") else 0.25 for d in self.dofs]
+        )
+        self.amp = 0.5 * p2p_rad * scale
+        self.freq_hz = rng.uniform(1.0, 4.0, size=len(self.dofs))
+        self.phase = rng.uniform(0.0, 2 * math.pi, size=len(self.dofs))
+
+    def __call__(self, t_s: float, cycle_u: float) -> np.ndarray:
+        del cycle_u
+        if t_s < 0:
+            return np.zeros(len(self.dofs))
+        return self.amp * np.sin(2 * math.pi * self.freq_hz * t_s + self.phase)
+
+
+def decode(x: np.ndarray, base: ControllerParams) -> ControllerParams:
+    values = base.to_dict()
+    for xi, (name, (lo, hi)) in zip(np.clip(x, 0.0, 1.0), SEARCH_SPACE.items(), strict=True):
+        values[name] = float(lo + xi * (hi - lo))
+    return ControllerParams.from_dict(values)
+
+
+def encode(params: ControllerParams) -> np.ndarray:
+    values = params.to_dict()
+    return np.array([(values[n] - lo) / (hi - lo) for n, (lo, hi) in SEARCH_SPACE.items()]).clip(
+        0.0, 1.0
+    )
+
+
+@dataclass(frozen=True)
+class Episode:
+    seed: int
+    noise_p2p_rad: float
+
+
+def episode_cost(
+    runner: str, params: ControllerParams, episode: Episode, duration_s: float,
+    weights: dict[str, float],
+) -> tuple[float, dict[str, float]]:  # fmt: skip
+    """One episode's cost (lower is better) and its terms."""
+    from simulation.gait import gait_summary
+    from simulation.simulate import simulate
+
+    ss = np.random.SeedSequence(episode.seed)
+    sim_rng, noise_rng = (np.random.default_rng(s) for s in ss.spawn(2))
+    noise = SmoothArmNoise(episode.noise_p2p_rad, noise_rng) if episode.noise_p2p_rad > 0 else None
+    tr = simulate(runner, duration_s=duration_s, warmup_s=0.0, rng=sim_rng, perturbation=noise,
+                  params=params)  # fmt: skip
+    survived = float(tr.times_s[-1]) / duration_s
+    g = gait_summary(tr, geometry(runner).mass_kg, skip_s=min(1.0, 0.3 * duration_s))
+    speed_err = abs(g.mean_speed_m_s - params.speed_m_s) / params.speed_m_s
+    cadence = g.step_frequency_hz
+    cad_pen = max(0.0, 2.7 - cadence) + max(0.0, cadence - 3.3)
+    terms = {
+        "survival": 1.0 - survived,
+        "speed": speed_err * survived,
+        "flight": max(0.0, 0.2 - g.flight_fraction) / 0.2,
+        "cadence": min(cad_pen, 3.0),
+        "force": max(0.0, g.median_peak_force_bw - 3.0) if math.isfinite(g.median_peak_force_bw)
+        else 1.0,
+        "tilt": g.mean_tilt_rad,
+    }  # fmt: skip
+    cost = sum(weights.get(k, 0.0) * v for k, v in terms.items())
+    return cost, terms
+
+
+def _evaluate(args: tuple) -> float:
+    runner, params, episodes, duration_s, weights = args
+    total = 0.0
+    for ep in episodes:
+        cost, _ = episode_cost(runner, params, ep, duration_s, weights)
+        total += cost
+    return total / len(episodes)
+
+
+def _episodes(cfg: TuneConfig, generation: int) -> list[Episode]:
+    seq = np.random.SeedSequence(cfg.seed, spawn_key=(1, generation))
+    draws = seq.generate_state(cfg.episodes_clean + cfg.episodes_noisy)
+    # Tuning seeds are even; held-out validation seeds are odd: they can never coincide.
+    seeds = [int(s) * 2 for s in draws]
+    eps = [Episode(s, 0.0) for s in seeds[: cfg.episodes_clean]]
+    for j, s in enumerate(seeds[cfg.episodes_clean :]):
+        eps.append(Episode(s, cfg.noise_p2p_rad[j % len(cfg.noise_p2p_rad)]))
+    return eps
+
+
+@dataclass
+class TuneResult:
+    params: ControllerParams
+    mean_x: np.ndarray
+    history: list[dict[str, float]]
+    wall_s: float
+    evaluations: int
+
+
+def tune(
+    cfg: TuneConfig, base: ControllerParams, log: Callable[[str], None] | None = None
+) -> TuneResult:
+    """Run CMA-ES from `base`; returns the decoded CMA mean."""
+    import cma
+
+    start = time.monotonic()
+    x0 = encode(base)
+    es = cma.CMAEvolutionStrategy(
+        x0.tolist(), cfg.sigma0,
+        {"seed": int(np.random.SeedSequence(cfg.seed).generate_state(1)[0]) % (2**31 - 1) + 1,
+         "popsize": cfg.population, "bounds": [0.0, 1.0], "verbose": -9,
+         "maxiter": cfg.generations},
+    )  # fmt: skip
+    history: list[dict[str, float]] = []
+    evaluations = 0
+    pool = get_context("fork").Pool(cfg.processes) if cfg.processes > 1 else None
+    try:
+        for gen in range(cfg.generations):
+            xs = es.ask()
+            eps = _episodes(cfg, gen)
+            jobs = [(cfg.runner, decode(np.asarray(x), base), eps, cfg.episode_s, cfg.weights)
+                    for x in xs]  # fmt: skip
+            costs = pool.map(_evaluate, jobs) if pool else [_evaluate(j) for j in jobs]
+            evaluations += len(xs)
+            es.tell(xs, costs)
+            row = {"generation": gen, "best": float(min(costs)), "median": float(np.median(costs)),
+                   "sigma": float(es.sigma), "wall_s": time.monotonic() - start}  # fmt: skip
+            history.append(row)
+            if log:
+                log(" ".join(f"{k}={v:.4g}" for k, v in row.items()))
+            if cfg.max_wall_s is not None and time.monotonic() - start > cfg.max_wall_s:
+                break
+    finally:
+        if pool:
+            pool.close()
+            pool.join()
+    mean = np.asarray(es.mean)
+    return TuneResult(decode(mean, base), mean, history, time.monotonic() - start, evaluations)
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             cwd=Path(__file__).resolve().parent, check=True)  # fmt: skip
+        return out.stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def params_document(cfg: TuneConfig, result: TuneResult) -> dict:
+    import mujoco
+
+    return {
+        "meta": {
+            "runner": cfg.runner,
+            "tuned": True,
+            "mujoco_version": mujoco.__version__,
+            "commit": git_commit(),
+            "tuning_seed": cfg.seed,
+            "tuning_wall_s": round(result.wall_s, 1),
+            "generations": len(result.history),
+            "population": cfg.population,
+            "evaluations": result.evaluations,
+            "episode_s": cfg.episode_s,
+            "episodes_clean": cfg.episodes_clean,
+            "episodes_noisy": cfg.episodes_noisy,
+            "noise_p2p_rad": list(cfg.noise_p2p_rad),
+            "result": "CMA-ES mean (not the best-ever candidate)",
+            "final_median_cost": result.history[-1]["median"] if result.history else math.nan,
+        },
+        "objective_weights": dict(cfg.weights),
+        "controller": result.params.to_dict(),
+    }
+
+
+def write_params(path: Path, document: dict) -> None:
+    import tomli_w
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(tomli_w.dumps(document).encode("utf-8"))

@@ -1,0 +1,76 @@
+"""The controller: arm swing in opposition, the gait phase, the perturbation channels."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from simulation.controller import ControllerParams, arm_targets_rad
+from simulation.dofs import ARM_NOISE_DOFS
+from simulation.simulate import ARM_DESIRED_DOFS, simulate
+
+
+def test_arm_targets_oppose_legs_and_each_other():
+    p = ControllerParams()
+    at0 = arm_targets_rad(p, 0.0)
+    at_half = arm_targets_rad(p, 0.5)
+    # Right touch-down (u = 0): right thigh forward, so the right arm is back, the left forward.
+    assert at0["shoulder_r_y"] < at0["shoulder_l_y"]
+    assert at_half["shoulder_r_y"] > at_half["shoulder_l_y"]
+    assert at0["shoulder_r_y"] - at_half["shoulder_r_y"] == pytest.approx(
+        -2 * p.shoulder_swing_amp_rad
+    )
+
+
+def test_unknown_parameter_is_named():
+    with pytest.raises(ValueError, match="no_such_gain"):
+        ControllerParams.from_dict({"no_such_gain": 1.0})
+
+
+class _Constant:
+    def __init__(self, injection: str, value: float) -> None:
+        self.injection = injection
+        self.dofs = ARM_NOISE_DOFS
+        self.value = value
+        self.calls: list[float] = []
+
+    def __call__(self, t_s: float, cycle_u: float) -> np.ndarray:
+        self.calls.append(t_s)
+        return np.full(len(self.dofs), self.value if t_s >= 0 else 0.0)
+
+
+def test_sensor_perturbation_shifts_the_servo_reference():
+    kw = dict(duration_s=0.3, warmup_s=0.2, record_arm_desired=True)
+    clean = simulate("male", rng=np.random.default_rng(4), **kw)
+    pert = _Constant("sensor", 0.1)
+    noisy = simulate("male", rng=np.random.default_rng(4), perturbation=pert, **kw)
+    assert min(pert.calls) < 0 <= max(pert.calls)
+    warm = clean.times_s < 0
+    # Identical during the warm-up, different after it.
+    np.testing.assert_array_equal(clean.qpos[warm], noisy.qpos[warm])
+    n = min(clean.n_steps, noisy.n_steps)
+    j = ARM_DESIRED_DOFS.index("shoulder_r_y")
+    after = clean.times_s[:n] >= 0.01
+    assert not np.allclose(clean.qpos[:n][after], noisy.qpos[:n][after])
+    # The recorded desired angle is the controller's nominal: the noise only enters the servo.
+    assert np.isfinite(noisy.arm_desired_rad[:, j]).all()
+
+
+def test_torque_perturbation_is_a_torque():
+    kw = dict(duration_s=0.2, warmup_s=0.0)
+    a = simulate("male", rng=np.random.default_rng(4), perturbation=_Constant("torque", 5.0), **kw)
+    b = simulate("male", rng=np.random.default_rng(4), perturbation=_Constant("torque", 0.0), **kw)
+    c = simulate("male", rng=np.random.default_rng(4), **kw)
+    assert b.qpos.tobytes() == c.qpos.tobytes()
+    assert a.qpos.tobytes() != c.qpos.tobytes()
+
+
+def test_cycle_u_is_zero_at_right_touchdown():
+    tr = simulate("male", duration_s=1.5, warmup_s=0.0, rng=np.random.default_rng(2))
+    rights = [t for t, s in tr.touchdowns if s == "r"]
+    assert rights, "no right touch-down"
+    for t in rights[1:]:
+        i = int(np.searchsorted(tr.times_s, t))
+        assert tr.cycle_u[i] % 1.0 < 0.02
+    assert np.all(np.diff(tr.cycle_u) >= 0)
+    assert np.all(tr.cycle_u % 1.0 < 1.0)
