@@ -188,6 +188,7 @@ class UnitSignal:
         dof: str,
         domain: Domain,
         evaluate: Callable[[np.ndarray], np.ndarray],
+        scalar: Callable[[float], float],
         knots: Callable[[float], tuple[np.ndarray, np.ndarray]],
         continuous: bool,
     ) -> None:
@@ -195,10 +196,19 @@ class UnitSignal:
         self.domain: Domain = domain
         self.continuous = continuous
         self._evaluate = evaluate
+        self._scalar = scalar
         self._knots = knots
 
     def __call__(self, x: np.ndarray | float) -> np.ndarray | float:
-        arr = np.asarray(x, dtype=float)
+        if isinstance(x, float | int) and not isinstance(x, bool):
+            # The simulation asks for one value per DOF per control step: skip numpy's overhead.
+            value = float(x)
+            if not math.isfinite(value) or value < 0:
+                self._evaluate_checked(np.asarray(value))
+            return self._scalar(value)
+        return self._evaluate_checked(np.asarray(x, dtype=float))
+
+    def _evaluate_checked(self, arr: np.ndarray) -> np.ndarray | float:
         if not np.all(np.isfinite(arr)):
             raise NoiseError(f"{self.domain}: contains NaN or infinite values")
         if arr.size and arr.min() < 0:
@@ -236,11 +246,20 @@ def _white(spec: NoiseSpec, dof: str, duration_s: float) -> UnitSignal:
         frac = np.clip(pos - k, 0.0, 1.0)
         return values[k] + (values[k + 1] - values[k]) * frac
 
+    def scalar(t: float) -> float:
+        pos = t * rate
+        k = math.floor(pos + _BOUNDARY_SLACK)
+        values = draws.ensure(k + 2)
+        if not spec.interpolate:
+            return float(values[k])
+        frac = min(max(pos - k, 0.0), 1.0)
+        return float(values[k] + (values[k + 1] - values[k]) * frac)
+
     def knots(x_max: float) -> tuple[np.ndarray, np.ndarray]:
         n = int(math.floor(x_max * rate)) + 1
         return np.arange(n) / rate, draws.ensure(n)[:n].copy()
 
-    return UnitSignal(dof, "time_s", evaluate, knots, continuous=spec.interpolate)
+    return UnitSignal(dof, "time_s", evaluate, scalar, knots, continuous=spec.interpolate)
 
 
 def _sinusoidal(spec: NoiseSpec, dof: str, duration_s: float) -> UnitSignal:
@@ -256,29 +275,44 @@ def _sinusoidal(spec: NoiseSpec, dof: str, duration_s: float) -> UnitSignal:
     )
     phase0 = float(np.random.Generator(np.random.PCG64(phase_ss)).uniform(0.0, 2.0 * np.pi))
 
+    cache: dict[str, np.ndarray] = {"cycles_at_key": np.zeros(0)}
+
+    def keys(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """At least n amplitude and frequency keys, and the cycles completed at each key: the
+        trapezoid of a cosine-interpolated segment is its exact integral."""
+        a_keys, f_keys = amp.ensure(n), freq.ensure(n)
+        if cache["cycles_at_key"].size < n:
+            m = f_keys.size
+            segment_cycles = 0.5 * (f_keys[: m - 1] + f_keys[1:m]) / key_hz
+            cache["cycles_at_key"] = np.concatenate([[0.0], np.cumsum(segment_cycles)])
+        return a_keys, f_keys, cache["cycles_at_key"]
+
+    # Within a segment, int_0^s f = (f_k s + (f_k+1 - f_k) (s - sin(pi s) / pi) / 2) / key_hz.
     def evaluate(t: np.ndarray) -> np.ndarray:
         pos = t * key_hz
         k = np.floor(pos).astype(np.int64)
-        n = int(k.max(initial=0)) + 2
-        a_keys = amp.ensure(n)
-        f_keys = freq.ensure(n)
+        a_keys, f_keys, cycles_at_key = keys(int(k.max(initial=0)) + 2)
         s = pos - k
-        w = _raised_cosine(s)
-        a = a_keys[k] + (a_keys[k + 1] - a_keys[k]) * w
-        # Cycles completed at each key (trapezoid of a cosine-interpolated segment is exact), then
-        # the exact integral of f within the segment: int_0^s w = (s - sin(pi s) / pi) / 2.
-        segment_cycles = 0.5 * (f_keys[: n - 1] + f_keys[1:n]) / key_hz
-        cycles_at_key = np.concatenate([[0.0], np.cumsum(segment_cycles)])
+        a = a_keys[k] + (a_keys[k + 1] - a_keys[k]) * _raised_cosine(s)
         f_k, f_next = f_keys[k], f_keys[k + 1]
         within = (f_k * s + (f_next - f_k) * 0.5 * (s - np.sin(np.pi * s) / np.pi)) / key_hz
-        phase = phase0 + 2.0 * np.pi * (cycles_at_key[k] + within)
-        return a * np.sin(phase)
+        return a * np.sin(phase0 + 2.0 * np.pi * (cycles_at_key[k] + within))
+
+    def scalar(t: float) -> float:
+        pos = t * key_hz
+        k = math.floor(pos)
+        a_keys, f_keys, cycles_at_key = keys(k + 2)
+        s = pos - k
+        a = a_keys[k] + (a_keys[k + 1] - a_keys[k]) * 0.5 * (1.0 - math.cos(math.pi * s))
+        f_k, f_next = f_keys[k], f_keys[k + 1]
+        within = (f_k * s + (f_next - f_k) * 0.5 * (s - math.sin(math.pi * s) / math.pi)) / key_hz
+        return float(a * math.sin(phase0 + 2.0 * math.pi * (cycles_at_key[k] + within)))
 
     def knots(x_max: float) -> tuple[np.ndarray, np.ndarray]:
         n = int(math.floor(x_max * key_hz)) + 1
         return np.arange(n) / key_hz, amp.ensure(n)[:n].copy()
 
-    return UnitSignal(dof, "time_s", evaluate, knots, continuous=True)
+    return UnitSignal(dof, "time_s", evaluate, scalar, knots, continuous=True)
 
 
 def _in_phase(
@@ -292,7 +326,8 @@ def _in_phase(
         # A gait cycle lasts well over 0.2 s; beyond that the stream extends itself.
         initial=2 * int(math.ceil(duration_s * 5.0)) + 4,
     )
-    shape = _raised_cosine if spec.type == "in_phase_sine" else (lambda s: s)
+    sine = spec.type == "in_phase_sine"
+    shape = _raised_cosine if sine else (lambda s: s)
 
     def position(i: np.ndarray) -> np.ndarray:
         # Knot i sits in cycle i // 2 - 1 (knots 0 and 1 precede u = 0, so every u >= 0 lies between
@@ -308,6 +343,17 @@ def _in_phase(
         s = (u - start) / (end - start)
         return values[i] + (values[i + 1] - values[i]) * shape(s)
 
+    def scalar(u: float) -> float:
+        c = math.floor(u)
+        frac = u - c
+        i = 2 * c + 1 if frac < p_lo else (2 * c + 2 if frac < p_hi else 2 * c + 3)
+        values = draws.ensure(i + 2)
+        start = (i // 2 - 1) + (p_lo if i % 2 == 0 else p_hi)
+        end = ((i + 1) // 2 - 1) + (p_lo if (i + 1) % 2 == 0 else p_hi)
+        s = (u - start) / (end - start)
+        w = 0.5 * (1.0 - math.cos(math.pi * s)) if sine else s
+        return float(values[i] + (values[i + 1] - values[i]) * w)
+
     def knots(x_max: float) -> tuple[np.ndarray, np.ndarray]:
         n = int(2 * (math.floor(x_max) + 2) + 2)
         i = np.arange(n)
@@ -315,7 +361,7 @@ def _in_phase(
         keep = (pos >= 0) & (pos <= x_max)
         return pos[keep], draws.ensure(n)[:n][keep].copy()
 
-    return UnitSignal(dof, "cycle_u", evaluate, knots, continuous=True)
+    return UnitSignal(dof, "cycle_u", evaluate, scalar, knots, continuous=True)
 
 
 def _check_phases(dof: str, phases: object) -> tuple[float, float]:

@@ -125,13 +125,21 @@ def test_dofs_are_keyed_by_name_and_independent(noise_type):
     assert abs(np.corrcoef(a, b)[0, 1]) < 0.2
 
 
-def test_scalar_calls_match_array_calls():
-    _, signals = _signals("in_phase_sine", seed=1)
+@pytest.mark.parametrize("noise_type", NOISE_TYPES)
+@pytest.mark.parametrize("interpolate", [False, True])
+def test_scalar_calls_match_array_calls(noise_type, interpolate):
+    _, signals = _signals(noise_type, seed=1, interpolate=interpolate)
     signal = signals["shoulder_r_y"]
-    x = np.linspace(0.0, 5.0, 51)
+    # Includes draw boundaries (k / 30) and points beyond the first batch of draws.
+    x = np.concatenate([np.linspace(0.0, 25.0, 1001), np.arange(200) / 30])
     scalars = [signal(float(v)) for v in x]
     assert all(isinstance(v, float) for v in scalars)
-    assert np.array_equal(np.array(scalars), signal(x))
+    assert np.allclose(np.array(scalars), signal(x), rtol=0, atol=1e-12)
+    assert isinstance(signal(np.float64(1.5)), float)
+    with pytest.raises(NoiseError):
+        signal(-1)
+    with pytest.raises(NoiseError):
+        signal(float("nan"))
 
 
 # ------------------------------------------------------------------------------------------ white
