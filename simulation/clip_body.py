@@ -153,7 +153,7 @@ def _capsule(body: Any, name: str, start: np.ndarray, end: np.ndarray, radius: f
 
 
 _DEFAULT_RADII_M = {
-    "pelvis": 0.11, "torso": 0.12, "head": 0.095, "upperarm": 0.045, "forearm": 0.037,
+    "pelvis": 0.11, "torso": 0.10, "head": 0.095, "upperarm": 0.045, "forearm": 0.037,
     "hand": 0.033, "thigh": 0.065, "shank": 0.05, "foot": 0.035,
 }  # fmt: skip
 

@@ -153,6 +153,18 @@ def _snap(v: np.ndarray, what: str) -> np.ndarray:
     return out
 
 
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector a to unit vector b."""
+    v = np.cross(a, b)
+    c = float(np.dot(a, b))
+    if np.linalg.norm(v) < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        raise ClipError("cannot level a foot that is upside down")
+    k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + k + k @ k / (1.0 + c)
+
+
 def rotation_log(matrix: np.ndarray) -> np.ndarray:
     """Rotation vectors (..., 3) of rotation matrices (..., 3, 3)."""
     from scipy.spatial.transform import Rotation
@@ -373,7 +385,7 @@ def convert(
 
     # C per body: our segment axes (columns) in the followed joint's local frame.
     constant: dict[str, np.ndarray] = {}
-    for body in ("pelvis", "torso", "head", "foot_l", "foot_r"):
+    for body in ("pelvis", "torso", "head"):
         constant[body] = axes.T
     residual: dict[str, float] = {}
     hinge_dirs: dict[str, np.ndarray] = {}
@@ -395,6 +407,27 @@ def convert(
                 np.degrees(np.arcsin(min(1.0, abs(float(np.dot(a, z))))))
             )
         constant[f"hand_{s}"] = constant[f"forearm_{s}"]
+
+    # The feet: a BVH rest pose need not have them flat (CMU's ASF-derived rest rolls them about
+    # 20 degrees). Our foot frame is the shank's, turned so that its z axis is vertical on average
+    # over the frames where heel and ball are both on the ground: zero ankle angles = a flat foot
+    # under a vertical shank.
+    from simulation.looping import point_contacts
+
+    foot_points = {}
+    for s in SIDES:
+        foot_points[f"ankle_{s}"] = world_points(f"foot_{s}")
+        foot_points[f"toe_{s}"] = world_points(f"toe_{s}")
+    contacts = point_contacts(foot_points, bvh.frame_rate_hz)
+    for s in SIDES:
+        base = world_rot(f"foot_{s}") @ constant[f"shank_{s}"]
+        flat = contacts[f"heel_{s}"] & contacts[f"ball_{s}"]
+        level = np.eye(3)
+        if np.any(flat):
+            up_local = _unit(np.mean(base[flat, 2, :], axis=0), f"foot_{s} up direction")
+            level = _rotation_between(np.array([0.0, 0.0, 1.0]), up_local)
+        constant[f"foot_{s}"] = constant[f"shank_{s}"] @ level
+        residual[f"foot_{s}_flat_frames"] = float(np.sum(flat))
 
     frame = {b: world_rot(b) @ c for b, c in constant.items()}  # our bodies' world rotations
 
@@ -552,3 +585,246 @@ def clip_body_spec(clip: Clip) -> Any:
     from simulation.clip_body import clip_body_spec as build
 
     return build(clip.skeleton)
+
+
+# ------------------------------------------------------------------------- noise on the clip
+
+
+def apply_kinematic_noise(
+    motion: Motion,
+    signals: Mapping[str, Any],
+    amplitude_rad_p2p: float,
+    scale: Mapping[str, float],
+) -> Motion:
+    """The motion with `amplitude_rad_p2p * scale[dof] * signal(x)` added to each signal's DOF
+    (injection `kinematic`): x is the motion's time (s) or cycle coordinate by the signal's domain.
+    Nothing smooths it afterwards, which is why the paper prefers a sinusoid for motion capture."""
+    from dataclasses import replace
+
+    from simulation.noise import noise_rad
+
+    dofs = tuple(signals)
+    unknown = [d for d in dofs if d not in motion.dof_names]
+    if unknown:
+        raise ClipError(f"signals: the motion has no DOF {unknown[0]!r}")
+    added = noise_rad(
+        signals,
+        times_s=motion.times_s,
+        cycle_u=motion.cycle_u,
+        amplitude_rad_p2p=amplitude_rad_p2p,
+        scale=scale,
+        dofs=dofs,
+    )
+    angles = motion.angles_rad.copy()
+    for j, dof in enumerate(dofs):
+        angles[:, motion.dof_names.index(dof)] += added[:, j]
+    meta = dict(motion.meta)
+    meta.update(injection="kinematic", amplitude_rad_p2p=float(amplitude_rad_p2p))
+    return replace(motion, angles_rad=angles, meta=meta)
+
+
+# The torso of the kinematic criterion: a capsule from the waist joint to the shoulders' midpoint
+# of this radius (m), about an adult's chest half-depth; the hand a sphere at the wrist.
+TORSO_RADIUS_M = 0.10
+HAND_RADIUS_M = 0.035
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-12), 0, 1)
+    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
+
+
+def hand_torso_clearance_m(skeleton: ClipSkeleton, motion: Motion) -> np.ndarray:
+    """Per frame, the smaller distance (m) between a hand sphere and the torso capsule (< 0:
+    the hand is inside the torso)."""
+    from simulation.clip_body import body_frames
+
+    rotations, origins = body_frames(skeleton, motion)
+    base = origins["torso"]
+    top = 0.5 * (origins["upperarm_l"] + origins["upperarm_r"])
+    gaps = []
+    for s in SIDES:
+        wrist = origins[f"hand_{s}"]
+        gaps.append(_segment_distance(wrist, base, top) - TORSO_RADIUS_M - HAND_RADIUS_M)
+    del rotations
+    return np.minimum(*gaps)
+
+
+def kinematic_limit(
+    skeleton: ClipSkeleton,
+    motion: Motion,
+    signals: Mapping[str, Any],
+    scale: Mapping[str, float],
+    *,
+    ranges_rad: Mapping[str, tuple[float, float]] | None = None,
+    step_rad: float = 0.005,
+    max_rad: float = 3.0,
+) -> dict[str, Any]:
+    """The largest amplitude (rad p2p on the reference DOF) at which the noisy clip keeps every
+    perturbed DOF inside its range of motion (`simulation.dofs.JOINT_RANGES_RAD`, widened to the
+    clip's own excursion where the recording already exceeds it) and keeps both hands out of the
+    torso (where the recording does), scanned in steps of `step_rad`. Returns rad_p2p, the
+    criterion that bound it and where."""
+    from simulation.dofs import JOINT_RANGES_RAD
+    from simulation.noise import noise_rad
+
+    ranges = JOINT_RANGES_RAD if ranges_rad is None else ranges_rad
+    dofs = tuple(signals)
+    unit = noise_rad(
+        signals, times_s=motion.times_s, cycle_u=motion.cycle_u,
+        amplitude_rad_p2p=1.0, scale=scale, dofs=dofs,
+    )  # fmt: skip
+    # joint ranges: exact, since the perturbation is linear in the amplitude
+    best = (max_rad, "none within max_rad", "")
+    for j, dof in enumerate(dofs):
+        q = motion.dof(dof)
+        lo, hi = ranges[dof]
+        lo, hi = min(lo, float(q.min())), max(hi, float(q.max()))
+        u = unit[:, j]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(u > 0, (hi - q) / u, np.where(u < 0, (lo - q) / u, np.inf))
+        k = int(np.argmin(room))
+        if room[k] < best[0]:
+            best = (float(room[k]), "joint range", f"{dof} at t = {motion.times_s[k]:.3f} s")
+    # hands in the torso: scanned (not linear in the amplitude)
+    base_gap = hand_torso_clearance_m(skeleton, motion)
+    allowed = base_gap >= 0
+    from dataclasses import replace
+
+    for amplitude in np.arange(step_rad, best[0] + step_rad / 2, step_rad):
+        angles = motion.angles_rad.copy()
+        for j, dof in enumerate(dofs):
+            angles[:, motion.dof_names.index(dof)] += amplitude * unit[:, j]
+        gap = hand_torso_clearance_m(skeleton, replace(motion, angles_rad=angles))
+        hit = np.flatnonzero(allowed & (gap < 0))
+        if hit.size:
+            best = (
+                float(amplitude - step_rad),
+                "hand in torso",
+                f"t = {motion.times_s[hit[0]]:.3f} s",
+            )
+            break
+    return {
+        "rad_p2p": max(best[0], 0.0),
+        "criterion": best[1],
+        "where": best[2],
+        "how": (
+            "kinematic: largest amplitude keeping the perturbed DOFs in their range of motion "
+            f"and the hands out of the torso (capsule radius {TORSO_RADIUS_M} m, hand "
+            f"{HAND_RADIUS_M} m), scanned in {step_rad} rad steps; bound by {best[1]} "
+            f"({best[2]})"
+        ),
+    }
+
+
+# ------------------------------------------------------------------------------ retargeting
+
+
+def retarget(motion: Motion, clip: Clip, runner: str) -> tuple[Motion, float]:
+    """The clip's motion on a runner's body (`simulation.bodies`): joint angles copied, the root's
+    path scaled by the ratio of the legs (hip to ankle joint), then lifted so the lowest foot
+    sphere of the body touches the floor at its lowest. Returns the motion and the scale."""
+    from dataclasses import replace
+
+    import mujoco
+
+    from simulation.bodies import build_spec, geometry
+
+    geo = geometry(runner)
+    ratio = (geo.thigh_m + geo.shank_m) / clip.leg_length_m
+    moved = replace(motion, root_pos_m=motion.root_pos_m * ratio)
+    model = build_spec(runner).compile()
+    heights = _lowest_foot_geom_z(model, moved)
+    lift = -float(np.percentile(heights, FLOOR_PERCENTILE_RETARGET))
+    moved = replace(moved, root_pos_m=moved.root_pos_m + np.array([0.0, 0.0, lift]))
+    del mujoco
+    return moved, ratio
+
+
+FLOOR_PERCENTILE_RETARGET = 2.0
+
+
+def _qpos(model: Any, motion: Motion) -> np.ndarray:
+    import mujoco
+
+    out = np.tile(np.asarray(model.qpos0, dtype=float), (motion.n_frames, 1))
+    root = model.jnt_qposadr[0]
+    out[:, root : root + 3] = motion.root_pos_m
+    out[:, root + 3 : root + 7] = motion.root_quat_wxyz
+    for j, dof in enumerate(motion.dof_names):
+        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, dof)
+        if jid < 0:
+            raise ClipError(f"the body has no joint {dof!r}")
+        out[:, model.jnt_qposadr[jid]] = motion.angles_rad[:, j]
+    return out
+
+
+def _lowest_foot_geom_z(model: Any, motion: Motion) -> np.ndarray:
+    """Per frame, the lowest point (m) of the foot geoms (spheres: centre minus radius)."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    foot_geoms = [
+        g for g in range(model.ngeom)
+        if (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or "").startswith("foot_")
+        and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
+    ]  # fmt: skip
+    out = np.empty(motion.n_frames)
+    for k, qpos in enumerate(_qpos(model, motion)):
+        data.qpos[:] = qpos
+        mujoco.mj_kinematics(model, data)
+        out[k] = min(data.geom_xpos[g, 2] - model.geom_size[g, 0] for g in foot_geoms)
+    return out
+
+
+def body_points_m(model: Any, motion: Motion) -> dict[str, np.ndarray]:
+    """World positions (T, 3) of the knee, ankle, elbow and wrist joints of a MuJoCo body whose
+    bodies are named as in `simulation.bodies` (shank_l's origin is the knee, ...)."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    names = {"knee": "shank", "ankle": "foot", "elbow": "forearm", "wrist": "hand",
+             "hip": "thigh", "shoulder": "upperarm"}  # fmt: skip
+    ids = {
+        f"{p}_{s}": mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"{b}_{s}")
+        for p, b in names.items()
+        for s in SIDES
+    }
+    out = {k: np.empty((motion.n_frames, 3)) for k in ids}
+    for k, qpos in enumerate(_qpos(model, motion)):
+        data.qpos[:] = qpos
+        mujoco.mj_kinematics(model, data)
+        for name, bid in ids.items():
+            out[name][k] = data.xpos[bid]
+    return out
+
+
+def retarget_error_cm(clip: Clip, runner: str) -> dict[str, float]:
+    """RMS distance (cm), per joint kind, between the runner's joints under the retargeted clip
+    and the clip's own joints scaled by the same leg ratio about the root (what a body of the
+    runner's proportions would have to reach to reproduce the clip exactly)."""
+    from simulation.bodies import build_spec
+
+    moved, ratio = retarget(clip.motion, clip, runner)
+    model = build_spec(runner).compile()
+    ours = body_points_m(model, moved)
+    ref = clip.reference_points_m()
+    root_ref = clip.motion.root_pos_m
+    out: dict[str, float] = {}
+    for kind in ("hip", "knee", "ankle", "shoulder", "elbow", "wrist"):
+        errs = []
+        for s in SIDES:
+            target = moved.root_pos_m + ratio * (ref[f"{kind}_{s}"] - root_ref)
+            errs.append(np.sum((ours[f"{kind}_{s}"] - target) ** 2, axis=1))
+        out[kind] = float(np.sqrt(np.mean(np.concatenate(errs)))) * 100.0
+    # the arm chain alone: elbow and wrist relative to the shoulder (torso proportions removed)
+    for kind in ("elbow", "wrist"):
+        errs = []
+        for s in SIDES:
+            ours_rel = ours[f"{kind}_{s}"] - ours[f"shoulder_{s}"]
+            ref_rel = ratio * (ref[f"{kind}_{s}"] - ref[f"shoulder_{s}"])
+            errs.append(np.sum((ours_rel - ref_rel) ** 2, axis=1))
+        out[f"{kind}_from_shoulder"] = float(np.sqrt(np.mean(np.concatenate(errs)))) * 100.0
+    out["leg_ratio"] = ratio
+    return out
