@@ -106,9 +106,9 @@ def draw_fig2(
                   title_fontsize=8)  # fmt: skip
     scale = table.scale[FIG2_DOF]
     top.set_title(
-        f"Fig. 2 (after the paper): in-phase sine noise on {FIG2_DOF} of {source}; amplitude "
-        f"{amplitude_rad:.3f} rad p2p ({amplitude_pct:g}% of {table.reference_p2p_rad:.2f} rad) "
-        f"x scale {scale:.2f}, seed {seed}",
+        f"Fig. 2 (after the paper): in-phase sine noise on {FIG2_DOF} of {source}\n"
+        f"amplitude {amplitude_rad:.3f} rad p2p ({amplitude_pct:g}% of the reference DOF's "
+        f"{table.reference_p2p_rad:.2f} rad range) x scale {scale:.2f}, seed {seed}",
         fontsize=9,
     )
     fig.savefig(out_path)
@@ -117,8 +117,9 @@ def draw_fig2(
 
 def clip_motion(clip_path: Path, *, duration_s: float = 4.0) -> tuple[Motion, str]:
     """A clip looped to `duration_s` at its own frame rate, and its name."""
-    from simulation.mocap import load_clip, loop_clip
+    from simulation.scaling_report import mocap_api
 
+    load_clip, loop_clip = mocap_api()
     clip = load_clip(clip_path)
     looped = loop_clip(clip, duration_s, float(clip.frame_rate_hz))
     return looped.motion, f"clip {clip.name} (looped)"

@@ -94,13 +94,25 @@ def runner_row(
     return Row.of(source, "runner", table)
 
 
+def mocap_api():
+    """`load_clip` and `loop_clip` (the interfaces place both in `simulation.mocap`; `loop_clip`
+    is defined in `simulation.looping`)."""
+    from simulation.mocap import load_clip
+
+    try:
+        from simulation.mocap import loop_clip
+    except ImportError:
+        from simulation.looping import loop_clip
+    return load_clip, loop_clip
+
+
 def clip_rows(clips_dir: Path, *, duration_s: float, fps: float) -> list[Row]:
     """The scale table of every `*.bvh` in `clips_dir`, each looped to `duration_s` at `fps`."""
     paths = sorted(clips_dir.glob("*.bvh"))
     if not paths:
         return []
     try:
-        from simulation.mocap import load_clip, loop_clip
+        load_clip, loop_clip = mocap_api()
     except ImportError as exc:
         # The mocap module lands separately; without it the clips are reported, not measured.
         return [Row(source=f"clips in {clips_dir}", kind="clip", note=f"skipped: {exc}")]

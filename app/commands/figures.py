@@ -32,8 +32,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     noise.add_argument(
         "--amplitude-pct",
         type=float,
-        default=20.0,
-        help="Fig. 2's amplitude, %% of the shoulder's nominal swing (default: 20)",
+        default=30.0,
+        help="Fig. 2's amplitude, %% of the reference DOF's nominal range (default: 30)",
     )
     noise.set_defaults(handler=_delegate("simulation.noise_figures"))
 

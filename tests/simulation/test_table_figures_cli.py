@@ -24,7 +24,9 @@ def _has(module: str, name: str | None = None) -> bool:
     return name is None or hasattr(importlib.import_module(module), name)
 
 
-HAS_LOOPING = CLIP.is_file() and _has("simulation.mocap", "loop_clip")
+HAS_LOOPING = CLIP.is_file() and (
+    _has("simulation.mocap", "loop_clip") or _has("simulation.looping", "loop_clip")
+)
 needs_clips = pytest.mark.skipif(not HAS_LOOPING, reason="needs load_clip/loop_clip and ../shared")
 
 
@@ -59,8 +61,7 @@ def test_table_scaling_measures_a_real_clip(capsys, tmp_path):
     clip_row = rows[-1]
     assert clip_row["source"] == "clip 09_01" and clip_row["kind"] == "clip"
 
-    from simulation.mocap import load_clip, loop_clip
-
+    load_clip, loop_clip = scaling_report.mocap_api()
     motion = loop_clip(load_clip(CLIP), 10.0, 30.0).motion
     # Independently of scale_table: per-cycle ranges straight from the looped motion.
     cycle = np.floor(motion.cycle_u)
