@@ -107,7 +107,7 @@ def _preview_allowed(request: Request, session: Session, asked: str | None) -> b
     if asked != "1":
         return False
     try:
-        from app.admin.auth import current_admin_optional  # type: ignore[attr-defined]
+        from app.admin.auth import current_admin_optional
     except ImportError:
         return False
     return current_admin_optional(request, session) is not None
