@@ -1,0 +1,103 @@
+"""`stridelab stability`: measure a simulated runner's stability limit and kinematic bound and
+record them in simulation/results/limits.toml (read by `stridelab precompute --limit auto`)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from app.cli import CliError
+
+RUNNERS = ("male", "female")
+NOISE_TYPES = ("white", "sinusoidal", "in_phase_sine", "in_phase_triangle")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "stability",
+        help="measure a runner's stability limit (survival over seeds) and write limits.toml",
+        description="Survival fraction over seeds on a grid of 12 amplitudes from 0 to twice the "
+        "reference DOF's nominal range, then bisection to 0.01 rad where survival first drops "
+        "below the criterion; plus the kinematic bound at the desired angles.",
+    )
+    parser.add_argument("--runner", required=True, help="male or female")
+    parser.add_argument("--noise", required=True, help=", ".join(NOISE_TYPES))
+    parser.add_argument("--injection", default="sensor", help="sensor (default) or torque")
+    parser.add_argument("--seeds", type=int, default=10, help="number of seeds, 0..N-1 (10)")
+    parser.add_argument("--resample-hz", type=float, default=30.0,
+                        help="white noise's draw rate in Hz (30)")
+    parser.add_argument("--criterion", type=float, default=0.9,
+                        help="fraction of seeds that must survive (0.9: 9 of 10)")
+    parser.add_argument("--horizon-s", type=float, default=10.0,
+                        help="survival horizon after the warm-up, s (10)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="local worker processes (default: every core)")
+    parser.add_argument("--dask", default=None, metavar="ADDR",
+                        help="run the seeds on a Dask scheduler, e.g. tcp://host:8786")
+    parser.add_argument("--limits", type=Path, default=None,
+                        help="limits file to update (default simulation/results/limits.toml)")
+    parser.add_argument("--no-write", action="store_true", help="print only; leave limits.toml")
+    parser.set_defaults(handler=handle)
+
+
+def _check(args: argparse.Namespace) -> None:
+    if args.runner not in RUNNERS:
+        raise CliError(f"--runner: one of {', '.join(RUNNERS)}, got {args.runner!r}")
+    if args.noise not in NOISE_TYPES:
+        raise CliError(f"--noise: one of {', '.join(NOISE_TYPES)}, got {args.noise!r}")
+    if args.injection not in ("sensor", "torque"):
+        raise CliError(f"--injection: sensor or torque, got {args.injection!r}")
+    if args.seeds < 1:
+        raise CliError(f"--seeds: at least 1, got {args.seeds}")
+    if not (math.isfinite(args.resample_hz) and args.resample_hz > 0):
+        raise CliError(f"--resample-hz: a positive rate, got {args.resample_hz}")
+    if not (0 < args.criterion <= 1):
+        raise CliError(f"--criterion: a fraction in (0, 1], got {args.criterion}")
+    if not (math.isfinite(args.horizon_s) and args.horizon_s > 0):
+        raise CliError(f"--horizon-s: must be > 0, got {args.horizon_s}")
+    if args.workers is not None and args.workers < 1:
+        raise CliError(f"--workers: at least 1, got {args.workers}")
+
+
+def handle(args: argparse.Namespace) -> int:
+    _check(args)
+    from simulation.simulate import SimulationError
+    from simulation.stability import (
+        LIMITS_TOML,
+        StabilityConfig,
+        StabilityError,
+        measure_and_record,
+    )
+
+    path = None if args.no_write else (args.limits or LIMITS_TOML)
+    try:
+        config = StabilityConfig(runner=args.runner, noise=args.noise, injection=args.injection,
+                                 resample_hz=args.resample_hz, seeds=tuple(range(args.seeds)),
+                                 horizon_s=args.horizon_s, criterion=args.criterion)
+        measured = measure_and_record(config, workers=args.workers, dask=args.dask, path=path,
+                                      progress=lambda msg: print(msg, flush=True))
+    except (StabilityError, SimulationError) as exc:
+        raise CliError(str(exc)) from None
+    r, e = measured.result, measured.entry
+    s = r.search
+    limit = s.limit
+    above = " (above the grid: a lower bound)" if s.above_grid else ""
+    if s.status == "below_grid":
+        above = " (below the grid: it falls without noise)"
+    print(f"stability limit: {limit:.4f} {r.units} p2p on {r.reference_dof}{above}")
+    if r.units != "rad":
+        print(f"  = {r.limit_rad_equivalent:.4f} rad equivalent (k = "
+              f"{r.reference_gain_nm_per_rad:g} N m/rad)")
+    print(f"  {r.limit_pct:.1f}% of the nominal {r.reference_p2p_rad:.3f} rad p2p; "
+          f"{config.criterion_text()}; bracket {list(s.bracket) if s.bracket else '-'}")
+    b = measured.bound.search
+    print(f"kinematic bound: {b.limit:.4f} {r.units} p2p ({b.status})")
+    print(f"{r.sim_s:.0f} simulated s in {r.wall_s:.0f} wall s "
+          f"({r.sim_s / max(r.wall_s, 1e-9):.1f} sim-s per wall-s)")
+    if path is not None:
+        print(f"written to {path}")
+    else:
+        print(e["method"], file=sys.stderr)
+    return 0

@@ -1,0 +1,256 @@
+"""The stability search on synthetic survival oracles, the set maximum's step-down rule, the
+limits.toml schema (as the precompute reads it), the CLI's argument errors, and, once the runner
+has measured limits, one recomputed grid point."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simulation.set_maximum import step_down
+from simulation.stability import (
+    LIMITS_TOML,
+    StabilityConfig,
+    StabilityError,
+    grid_amplitudes,
+    lookup,
+    map_tasks,
+    read_limits,
+    required_survivors,
+    search_limit,
+    write_entry,
+)
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def threshold_oracle(thresholds: list[float], calls: list[list[float]] | None = None):
+    """Seed i survives amplitude a when a <= thresholds[i] (a monotone survival curve)."""
+
+    def oracle(amplitudes):
+        if calls is not None:
+            calls.append(list(amplitudes))
+        return [tuple(a <= t for t in thresholds) for a in amplitudes]
+
+    return oracle
+
+
+def test_required_survivors_is_nine_of_ten():
+    assert required_survivors(10, 0.9) == 9
+    assert required_survivors(2, 0.9) == 2
+    assert required_survivors(40, 0.95) == 38
+    with pytest.raises(StabilityError, match="criterion"):
+        required_survivors(10, 0.0)
+    with pytest.raises(StabilityError, match="seeds"):
+        required_survivors(0, 0.9)
+
+
+def test_grid_has_twelve_points_from_zero_to_top():
+    g = grid_amplitudes(3.0)
+    assert g.size == 12 and g[0] == 0.0 and g[-1] == 3.0
+    assert np.allclose(np.diff(g), 3.0 / 11)
+    with pytest.raises(StabilityError, match="grid top"):
+        grid_amplitudes(0.0)
+
+
+def test_monotone_oracle_finds_the_ninth_seed_threshold_to_tolerance():
+    # Sorted thresholds: 9 of 10 survive while a <= the second smallest threshold.
+    thresholds = [0.31, 0.667, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 2.5]
+    calls: list[list[float]] = []
+    result = search_limit(threshold_oracle(thresholds, calls), top=3.0, n_seeds=10)
+    assert result.status == "bracketed"
+    assert result.limit <= 0.667 < result.limit + 0.01
+    lo, hi = result.bracket
+    assert lo <= 0.667 < hi and math.isclose(hi - lo, 3.0 / 11)
+    # One batch for the grid, then one amplitude per bisection step.
+    assert len(calls[0]) == 12 and all(len(c) == 1 for c in calls[1:])
+    assert len(calls) - 1 == math.ceil(math.log2((3.0 / 11) / 0.01))
+    # Every bisection point lies inside the bracket, and the curve holds them all, sorted.
+    amps = [p.amplitude for p in result.curve()]
+    assert amps == sorted(amps) and len(amps) == 12 + len(result.bisection)
+
+
+def test_non_monotone_oracle_uses_the_first_drop():
+    # Survival dips below 9/10 in the grid cell around 0.5, then recovers above 1.0.
+    def oracle(amplitudes):
+        out = []
+        for a in amplitudes:
+            n = 8 if 0.45 <= a <= 0.75 else 10
+            out.append(tuple(i < n for i in range(10)))
+        return out
+
+    result = search_limit(oracle, top=2.2, n_seeds=10)
+    assert result.status == "bracketed"
+    assert result.bracket == pytest.approx((0.4, 0.6))
+    assert 0.44 <= result.limit < 0.45  # not the later recovery
+
+
+def test_never_dropping_oracle_reports_above_the_grid():
+    result = search_limit(threshold_oracle([10.0] * 10), top=3.0, n_seeds=10)
+    assert result.status == "above_grid" and result.above_grid
+    assert result.limit == 3.0 and result.bisection == ()
+
+
+def test_failing_without_noise_reports_below_the_grid():
+    result = search_limit(threshold_oracle([-1.0] * 10), top=3.0, n_seeds=10)
+    assert result.status == "below_grid" and result.limit == 0.0
+
+
+def test_oracle_with_the_wrong_seed_count_is_refused():
+    with pytest.raises(StabilityError, match="oracle"):
+        search_limit(lambda amps: [(True,)] * len(amps), top=1.0, n_seeds=2)
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+def test_map_tasks_keeps_order_in_process_and_on_a_spawn_pool():
+    assert map_tasks(_square, [3, 1, 2], workers=1) == [9, 1, 4]
+    assert map_tasks(_square, list(range(6)), workers=2) == [0, 1, 4, 9, 16, 25]
+    with pytest.raises(StabilityError, match="workers"):
+        map_tasks(_square, [1, 2], workers=0)
+
+
+def test_config_names_the_bad_parameter():
+    with pytest.raises(StabilityError, match="runner"):
+        StabilityConfig(runner="robot", noise="white")
+    with pytest.raises(StabilityError, match="noise"):
+        StabilityConfig(runner="male", noise="pink")
+    with pytest.raises(StabilityError, match="injection"):
+        StabilityConfig(runner="male", noise="white", injection="kinematic")
+    with pytest.raises(StabilityError, match="seeds"):
+        StabilityConfig(runner="male", noise="white", seeds=(1, 1))
+    assert StabilityConfig(runner="male", noise="white").criterion_text() == (
+        "at least 9 of 10 seeds survive 10 s"
+    )
+
+
+# ---- the set's maximum ------------------------------------------------------------------------
+
+
+def test_set_maximum_is_the_smaller_of_limit_and_bound():
+    ok = step_down(0.65, 1.2, seed=1, stability_seeds=range(10), n_levels=10,
+                   level_survives=lambda a: True)
+    assert ok.value == 0.65 and ok.won == "stability_limit" and ok.steps_down == 0
+    ok = step_down(1.5, 1.2, seed=1, stability_seeds=range(10), n_levels=10,
+                   level_survives=lambda a: True)
+    assert ok.value == 1.2 and ok.won == "kinematic_bound"
+
+
+def test_set_maximum_steps_down_until_every_level_of_the_seed_survives():
+    # This seed falls at 0.615 rad and above, and also at one isolated level amplitude.
+    def survives(a: float) -> bool:
+        return a < 0.615 and not math.isclose(a, 0.61 * 8 / 9)
+
+    m = step_down(0.65, None, seed=3, stability_seeds=range(10), n_levels=10,
+                  level_survives=survives)
+    assert m.won == "set_seed"
+    assert m.steps_down == 5 and math.isclose(m.value, 0.60)
+    assert m.fell_levels == (9,)
+    assert all(survives(k / 9 * m.value) for k in range(1, 10))
+    assert "stepped down 5" in m.how
+
+
+def test_set_maximum_refuses_a_seed_outside_the_stability_seeds():
+    with pytest.raises(StabilityError, match="seed"):
+        step_down(0.65, None, seed=42, stability_seeds=range(10), n_levels=10,
+                  level_survives=lambda a: True)
+
+
+# ---- limits.toml ----------------------------------------------------------------------------
+
+
+def _entry(limit: float) -> dict:
+    return {"units": "rad", "limit_rad_p2p": limit, "limit_pct_p2p": 40.0, "status": "bracketed",
+            "limit_above_grid": False, "resample_hz": 30.0, "horizon_s": 10.0, "seeds": [0, 1],
+            "criterion": "at least 2 of 2 seeds survive 10 s", "method": "test"}
+
+
+def test_limits_toml_round_trip_and_the_precompute_reads_it(tmp_path: Path):
+    from simulation.precompute import read_limit
+
+    path = tmp_path / "limits.toml"
+    write_entry(_entry(0.6), runner="male", noise="white", injection="sensor", path=path)
+    write_entry(_entry(0.3), runner="male", noise="white", injection="sensor", resample_hz=60.0,
+                path=path)
+    write_entry(_entry(0.7), runner="female", noise="in_phase_sine", injection="sensor",
+                path=path)
+    # Rewriting the default rate keeps the other rate's sub-table.
+    write_entry(_entry(0.61), runner="male", noise="white", injection="sensor", path=path)
+    table = read_limits(path)
+    assert table["schema"] == "stridelab.limits/1"
+    assert lookup(table, "male", "white", "sensor")["limit_rad_p2p"] == 0.61
+    assert lookup(table, "male", "white", "sensor", 60.0)["limit_rad_p2p"] == 0.3
+    assert lookup(table, "male", "white", "sensor", 90.0) is None
+    assert lookup(table, "female", "in_phase_sine", "sensor")["limit_rad_p2p"] == 0.7
+    assert read_limit("male", "white", "sensor", path)["limit_rad_p2p"] == 0.61
+
+
+# ---- the CLI --------------------------------------------------------------------------------
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "app", "stability", *args], cwd=REPO,
+                          capture_output=True, text=True, timeout=60)
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--runner", "robot", "--noise", "white"], "runner"),
+        (["--runner", "male", "--noise", "pink"], "noise"),
+        (["--runner", "male", "--noise", "white", "--seeds", "0"], "seeds"),
+        (["--runner", "male", "--noise", "white", "--resample-hz", "-3"], "resample"),
+        (["--runner", "male", "--noise", "white", "--workers", "0"], "workers"),
+    ],
+)
+def test_cli_rejects_bad_arguments_with_exit_2(args, needle):
+    proc = _cli(*args)
+    assert proc.returncode == 2, proc.stderr
+    assert needle in proc.stderr and "Traceback" not in proc.stderr
+
+
+# ---- one grid point against the measured limits ---------------------------------------------
+
+
+def _measured_entry():
+    table = read_limits(LIMITS_TOML) if LIMITS_TOML.is_file() else {}
+    for runner in ("male", "female"):
+        entry = lookup(table, runner, "in_phase_sine", "sensor")
+        if entry and entry.get("curve_amplitude"):
+            return runner, entry
+    return None, None
+
+
+def test_one_grid_point_with_two_seeds_matches_limits_toml():
+    from simulation.simulate import load_params
+    from simulation.stability import _Trial, run_trial, seed_setup
+
+    runner, entry = _measured_entry()
+    if entry is None:
+        pytest.skip("limits.toml has no measured in_phase_sine sensor limit yet")
+    if entry["params_sha256"] != load_params(runner).sha256:
+        pytest.skip(f"{runner}'s params changed since its limit was measured: rerun the search")
+    amps = entry["curve_amplitude"]
+    fell = entry["curve_fell_seeds"]
+    # The highest simulated amplitude where some seed fell and some survived is the most
+    # informative: both outcomes are checked; else the largest nonzero grid amplitude.
+    candidates = [i for i, a in enumerate(amps) if a > 0 and fell[i]
+                  and len(fell[i]) < len(entry["seeds"])]
+    i = candidates[-1] if candidates else max(i for i, a in enumerate(amps) if a > 0)
+    fell_there = set(fell[i])
+    up = [s for s in entry["seeds"] if s not in fell_there]
+    chosen = ([*sorted(fell_there)[:1], *up[:1]] if fell_there and up else entry["seeds"][:2])
+    config = StabilityConfig(runner=runner, noise="in_phase_sine", injection="sensor",
+                             seeds=tuple(chosen), horizon_s=entry["horizon_s"],
+                             warmup_s=entry["warmup_s"], resample_hz=entry["resample_hz"])
+    for seed in chosen:
+        setup = seed_setup((config, seed))
+        survived, _ = run_trial(_Trial(config, setup, float(amps[i])))
+        assert survived == (seed not in fell_there), (seed, amps[i])
