@@ -1,0 +1,145 @@
+"""Cycle detection, seam blending and looping of every shared clip."""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simulation.looping import (
+    LoopedClip,
+    LoopError,
+    foot_contacts,
+    loop_clip,
+    merge_gaps,
+    runs,
+    skate_cm,
+    touchdowns,
+)
+from simulation.mocap import Clip, load_clip
+
+CLIPS = Path(__file__).resolve().parents[2] / ".." / "shared" / "mocap" / "cmu-09"
+CLIP_PATHS = sorted(CLIPS.glob("*.bvh"))
+
+
+@functools.cache
+def clip(name: str) -> Clip:
+    return load_clip(CLIPS / f"{name}.bvh")
+
+
+@functools.cache
+def looped_at_clip_rate(name: str) -> LoopedClip:
+    c = clip(name)
+    return loop_clip(c, 4.0, c.frame_rate_hz)
+
+
+@pytest.mark.parametrize("path", CLIP_PATHS, ids=lambda p: p.stem)
+def test_every_clip_loops_seamlessly(path: Path) -> None:
+    """At the clip's own rate, each seam's angle step and velocity change are within the clip's
+    99th-percentile frame-to-frame values, for every DOF, measured on the looped motion itself."""
+    c = clip(path.stem)
+    looped = looped_at_clip_rate(path.stem)
+    q = looped.motion.angles_rad
+    period = looped.cycle.period_frames
+    assert 0.6 < looped.cycle_s < 0.9  # a running gait cycle (two steps)
+    raw = c.motion.angles_rad
+    p99_step = np.percentile(np.abs(np.diff(raw, axis=0)), 99, axis=0)
+    p99_change = np.percentile(np.abs(np.diff(raw, n=2, axis=0)), 99, axis=0)
+    for seam in range(period, q.shape[0] - 2, period):
+        step = np.abs(q[seam] - q[seam - 1])
+        assert np.all(step <= p99_step + 1e-12), np.max(step / p99_step)
+        for k in (seam - 1, seam):
+            change = np.abs(q[k + 1] - 2 * q[k] + q[k - 1])
+            assert np.all(change <= p99_change + 1e-12), np.max(change / p99_change)
+    assert looped.seam["meets_bound"]
+    # the loop repeats: angles periodic, root advanced by the cycle's displacement along +x
+    np.testing.assert_allclose(q[period : 2 * period], q[:period], atol=1e-9)
+    pos = looped.motion.root_pos_m
+    advance = pos[period : 2 * period] - pos[:period]
+    np.testing.assert_allclose(advance[:, 1:], 0.0, atol=1e-9)
+    np.testing.assert_allclose(advance[:, 0], advance[0, 0], atol=1e-9)
+    assert 3.2 < looped.speed_m_s < 3.9
+
+
+@pytest.mark.parametrize(("duration_s", "fps"), [(10.0, 30.0), (7.3, 24.0), (1.0, 60.0)])
+def test_any_duration_and_frame_rate(duration_s: float, fps: float) -> None:
+    looped = loop_clip(clip("09_03"), duration_s, fps)
+    m = looped.motion
+    assert m.n_frames == round(duration_s * fps)
+    np.testing.assert_allclose(m.times_s, np.arange(m.n_frames) / fps)
+    assert m.times_s[0] == 0.0
+    assert np.all(np.diff(m.cycle_u) > 0)
+    assert m.cycle_u[-1] - m.cycle_u[0] == pytest.approx(m.times_s[-1] / looped.cycle_s)
+    # heading straight: no lateral drift over the whole run
+    assert np.max(np.abs(m.root_pos_m[:, 1])) < 0.1
+    norms = np.linalg.norm(m.root_quat_wxyz, axis=1)
+    np.testing.assert_allclose(norms, 1.0, atol=1e-9)
+
+
+def test_resampled_loop_matches_the_clip_rate_loop() -> None:
+    """30 fps frames are every fourth frame of the 120 Hz loop (integer ratio: no interpolation)."""
+    c = clip("09_06")
+    fast = loop_clip(c, 4.0, 120.0).motion
+    slow = loop_clip(c, 4.0, 30.0).motion
+    np.testing.assert_allclose(slow.angles_rad, fast.angles_rad[::4], atol=1e-9)
+    np.testing.assert_allclose(slow.root_pos_m, fast.root_pos_m[::4], atol=1e-9)
+
+
+def test_phase_zero_is_right_foot_touchdown() -> None:
+    c = clip("09_09")
+    looped = looped_at_clip_rate("09_09")
+    contacts = foot_contacts(looped.motion and _points(c, looped), c.frame_rate_hz)
+    td = touchdowns(contacts["r"])
+    assert td.size >= 3
+    phase = looped.motion.cycle_u[td] % 1.0
+    distance = np.minimum(phase, 1.0 - phase)
+    assert np.all(distance < 0.05), phase
+
+
+def _points(c: Clip, looped: LoopedClip) -> dict[str, np.ndarray]:
+    from simulation.clip_body import points_fk
+
+    return points_fk(c.skeleton, looped.motion)
+
+
+def test_feet_touch_the_floor_and_skate_is_measured() -> None:
+    c = clip("09_02")
+    looped = looped_at_clip_rate("09_02")
+    points = _points(c, looped)
+    lowest = np.minimum(points["toe_tip_l"][:, 2], points["toe_tip_r"][:, 2])
+    assert abs(np.percentile(lowest, 2)) < 0.02  # floor at z = 0
+    assert 0.0 < looped.skate_clip_cm < 15.0 and 0.0 < looped.skate_cm < 15.0
+    assert looped.seam["skate_cm_loop"] == looped.skate_cm
+
+
+def test_skate_of_a_still_and_a_sliding_foot() -> None:
+    n, rate = 60, 120.0
+    still = np.zeros((n, 3))
+    slide = np.column_stack([np.linspace(0, 0.05, n), np.zeros(n), np.zeros(n)])
+    lifted = np.zeros((n, 3))
+    lifted[:, 2] = 0.3
+    lifted[20:40, 2] = 0.0  # one whole contact in the middle, sliding 5 cm
+    lifted[20:40, 0] = np.linspace(0, 0.05, 20)
+    lifted[40:, 0] = 0.05
+    points = {"ankle_l": lifted, "toe_l": lifted, "ankle_r": lifted + [0, 0, 0],
+              "toe_r": lifted}  # fmt: skip
+    assert skate_cm(points, rate) == pytest.approx(5.0, rel=1e-6)
+    # contacts that run off the record's ends are not whole contacts: nothing to report
+    assert np.isnan(skate_cm({"ankle_l": still, "toe_l": still, "ankle_r": slide,
+                              "toe_r": slide}, rate))  # fmt: skip
+
+
+def test_runs_and_gaps() -> None:
+    mask = np.array([0, 1, 1, 0, 1, 0, 0, 0, 1], dtype=bool)
+    assert runs(mask) == [(1, 3), (4, 5), (8, 9)]
+    assert runs(merge_gaps(mask, 1)) == [(1, 5), (8, 9)]
+    assert touchdowns(np.array([1, 1, 0, 1], dtype=bool)).tolist() == [3]
+
+
+@pytest.mark.parametrize(("duration_s", "fps"), [(0.0, 30.0), (10.0, -1.0), (float("nan"), 30),
+                                                 (0.01, 30.0)])  # fmt: skip
+def test_bad_loop_settings(duration_s: float, fps: float) -> None:
+    with pytest.raises(LoopError, match="duration_s|fps"):
+        loop_clip(clip("09_01"), duration_s, fps)
