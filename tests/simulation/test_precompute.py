@@ -1,0 +1,296 @@
+"""The precompute pipeline on a small synthetic source (and on a real clip where the clip reader
+is there): levels, common random numbers, manifest and hashes, caching, atomicity, workers, Dask,
+sweeps, limits and the command line."""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, str(Path(__file__).parent))
+
+import _synthetic as syn  # noqa: E402
+
+from app.cli import main as cli_main  # noqa: E402
+from simulation import precompute as pc  # noqa: E402
+from simulation.encode import probe_video  # noqa: E402
+from simulation.manifest import ManifestError, verify_set  # noqa: E402
+from simulation.motion import Motion  # noqa: E402
+from simulation.noise import NOISE_TYPES  # noqa: E402
+from simulation.sweep import SweepError, load_sweep  # noqa: E402
+
+CLIP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap" / "cmu-09" / "09_01.bvh"
+SMALL = {"levels": 3, "duration_s": 1.0, "fps": 30, "width": 160, "height": 120, "limit": 0.4}
+
+
+def _source(duration_s: float = 1.0) -> pc.Source:
+    return pc.prepared_source(syn.motion(duration_s=duration_s), syn.body_spec().to_xml(),
+                              name="synthetic")
+
+
+def _request(**changes) -> pc.SetRequest:
+    return replace(pc.SetRequest(noise="in_phase_sine", seed=1, **SMALL), **changes)
+
+
+def _trajectories(folder: Path) -> list[Motion]:
+    manifest = verify_set(folder)
+    return [Motion.load_npz(folder / lv.trajectory) for lv in manifest.levels]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _fixed_code_hash():
+    """The other modules of simulation/ change while this suite runs in a shared checkout; a fixed
+    code hash keeps the set id stable within the run (test_code_hash covers the real one)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(pc, "code_sha256", lambda: "c0de" * 16)
+        yield
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("sets")
+    return pc.build_set(_request(), out, workers=1, source=_source())
+
+
+def test_set_is_complete_and_verifies(built):
+    manifest = verify_set(built)
+    assert built.name == manifest.set_id
+    assert [lv.level for lv in manifest.levels] == [0, 1, 2]
+    assert [lv.amplitude_rad_p2p for lv in manifest.levels] == pytest.approx([0.0, 0.2, 0.4])
+    assert [lv.fraction_of_maximum for lv in manifest.levels] == pytest.approx([0, 0.5, 1])
+    assert manifest.maximum.rad_p2p == pytest.approx(0.4)
+    ref = manifest.scaling.nominal_p2p_rad[manifest.scaling.reference_dof]
+    assert manifest.levels[2].amplitude_pct_p2p == pytest.approx(100 * 0.4 / ref)
+    assert manifest.noise.injection == "kinematic" and manifest.noise.seed == 1
+    assert manifest.video.render["lighting"]["shadow_map"] == 1024
+    assert manifest.video.width == 160 and manifest.video.fps == 30
+    assert {"rendering", "encoding", "motion", "total"} <= set(manifest.timings_s)
+    assert manifest.figures and (built / manifest.figures[0].path).is_file()
+    for lv in manifest.levels:
+        info = probe_video(built / lv.video)
+        assert info["frames"] == 30 and info["profile"] == "High" and info["faststart"]
+        assert (built / lv.poster).read_bytes()[:2] == b"\xff\xd8"
+    assert not list(built.parent.glob(".*")), "no temporary folder is left beside the set"
+
+
+def test_levels_share_the_draws_and_hold_every_frame(built):
+    motions = _trajectories(built)
+    manifest = verify_set(built)
+    dofs = list(manifest.noise.dofs)
+    idx = [motions[0].dof_names.index(d) for d in dofs]
+    nominal = syn.motion(duration_s=1.0)
+    np.testing.assert_allclose(motions[0].angles_rad, nominal.angles_rad)
+    offsets = [m.angles_rad[:, idx] - motions[0].angles_rad[:, idx] for m in motions]
+    assert np.abs(offsets[2]).max() > 0.01
+    # Common random numbers: level 1 is level 2 scaled by their amplitudes (0.2 / 0.4).
+    np.testing.assert_allclose(offsets[1], offsets[2] * 0.5, atol=1e-12)
+    # Only the noise DOFs move.
+    others = [i for i, d in enumerate(motions[0].dof_names) if d not in dofs]
+    np.testing.assert_allclose(motions[2].angles_rad[:, others], motions[0].angles_rad[:, others])
+    for m in motions:
+        assert m.n_frames == 30
+    checks = [lv.checks for lv in manifest.levels]
+    assert checks[0].rms_arm_deviation_rad == 0.0
+    assert checks[2].rms_arm_deviation_rad == pytest.approx(
+        np.sqrt(np.mean(offsets[2] ** 2)))
+    assert checks[2].rms_arm_deviation_rad == pytest.approx(2 * checks[1].rms_arm_deviation_rad)
+    assert checks[0].speed_m_s == pytest.approx(3.0, rel=1e-6)
+
+
+def test_a_complete_set_is_reused_and_a_damaged_one_rebuilt(built, tmp_path):
+    video = built / "level-01.mp4"
+    stamp = video.stat().st_mtime_ns
+    again = pc.build_set(_request(), built.parent, workers=1, source=_source())
+    assert again == built and video.stat().st_mtime_ns == stamp
+
+    out = tmp_path / "damaged"
+    short = {"levels": 2, "duration_s": 0.6}
+    first = pc.build_set(_request(**short), out, workers=1, source=_source(0.6))
+    (first / "level-01.npz").write_bytes(b"truncated")
+    with pytest.raises(ManifestError, match="level-01.npz"):
+        verify_set(first)
+    rebuilt = pc.build_set(_request(**short), out, workers=1, source=_source(0.6))
+    assert rebuilt == first
+    verify_set(rebuilt)
+
+
+def test_an_interrupted_run_leaves_no_set(tmp_path, monkeypatch):
+    real = pc.run_level
+
+    def fail_on_last(task):
+        if task.level == 1:
+            raise KeyboardInterrupt
+        return real(task)
+
+    monkeypatch.setattr(pc, "run_level", fail_on_last)
+    with pytest.raises(KeyboardInterrupt):
+        pc.build_set(_request(levels=2, duration_s=0.6), tmp_path, workers=1,
+                     source=_source(0.6))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_set_id_follows_the_inputs_not_the_workers(built, tmp_path):
+    two = pc.build_set(_request(), tmp_path, workers=2, source=_source())
+    assert two.name == built.name
+    for a, b in zip(_trajectories(built), _trajectories(two), strict=True):
+        np.testing.assert_array_equal(a.angles_rad, b.angles_rad)
+        np.testing.assert_array_equal(a.root_pos_m, b.root_pos_m)
+    from simulation.render import load_render_settings
+
+    src = _source()
+    ids = set()
+    for changes in ({}, {"seed": 2}, {"noise": "white"}, {"limit": 0.3}, {"width": 192},
+                    {"view": "three_quarter"}):
+        request = pc._validated_prepared(_request(**changes))
+        noise, _ = pc.noise_setup(request, src.nominal)
+        render = load_render_settings(view=request.view).to_manifest()
+        inputs = pc.set_inputs(request, src, noise, {"rad_p2p": float(request.limit)}, render)
+        ids.add(pc.set_id_of(inputs))
+    assert len(ids) == 6
+
+
+def test_dask_local_cluster_gives_the_same_set(built, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        folder = pc.build_set(_request(), tmp_path, dask=client, source=_source())
+    assert folder.name == built.name
+    for a, b in zip(_trajectories(built), _trajectories(folder), strict=True):
+        np.testing.assert_array_equal(a.angles_rad, b.angles_rad)
+
+
+def test_code_hash_covers_sources_params_and_settings(tmp_path):
+    from simulation.code_hash import code_files, code_sha256
+
+    (tmp_path / "params").mkdir()
+    (tmp_path / "a.py").write_text("x = 1\n")
+    (tmp_path / "params" / "male.toml").write_text("k = 1\n")
+    (tmp_path / "render.toml").write_text("[camera]\n")
+    (tmp_path / "__pycache__").mkdir()
+    (tmp_path / "__pycache__" / "a.cpython-311.py").write_text("")
+    assert [p.name for p in code_files(tmp_path)] == ["a.py", "male.toml", "render.toml"]
+    first = code_sha256(tmp_path)
+    (tmp_path / "params" / "male.toml").write_text("k = 2\n")
+    second = code_sha256(tmp_path)
+    (tmp_path / "a.py").rename(tmp_path / "b.py")
+    assert len({first, second, code_sha256(tmp_path)}) == 3
+    assert pc.set_inputs.__module__ == "simulation.precompute"
+
+
+@pytest.mark.parametrize("noise", NOISE_TYPES)
+def test_every_noise_type_perturbs_by_common_random_numbers(noise):
+    request = pc._validated_prepared(_request(noise=noise))
+    nominal = syn.motion(duration_s=2.0)
+    setup, table = pc.noise_setup(request, nominal)
+    assert table.scale[table.reference_dof] == 1.0
+    low = pc.kinematic_motion(nominal, setup, 0.1)
+    high = pc.kinematic_motion(nominal, setup, 0.3)
+    d_low = low.angles_rad - nominal.angles_rad
+    d_high = high.angles_rad - nominal.angles_rad
+    assert np.abs(d_high).max() > 0
+    np.testing.assert_allclose(d_high, 3 * d_low, atol=1e-12)
+    # Each DOF's offset stays within half its scaled peak-to-peak amplitude.
+    for dof in setup.spec.dofs:
+        j = nominal.dof_names.index(dof)
+        assert np.abs(d_high[:, j]).max() <= 0.5 * 0.3 * setup.scale[dof] + 1e-12
+
+
+@pytest.mark.parametrize(
+    ("changes", "match"),
+    [
+        ({"runner": "bob"}, "runner"),
+        ({"noise": "pink"}, "noise"),
+        ({"levels": 1}, "levels"),
+        ({"fps": 0}, "fps"),
+        ({"width": 161}, "size"),
+        ({"duration_s": -1.0}, "duration"),
+        ({"seed": -3}, "seed"),
+        ({"limit": "auto"}, "limit"),
+        ({"limit": -0.2}, "limit"),
+        ({"injection": "sensor"}, "injection"),
+        ({"mocap": None}, "source"),
+    ],
+)
+def test_bad_requests_name_the_parameter(changes, match):
+    request = replace(_request(), **{"mocap": CLIP, **changes})
+    if "runner" in changes:
+        request = replace(request, mocap=None)
+    with pytest.raises(pc.PrecomputeError, match=match):
+        request.validated()
+
+
+def test_limits_file_is_read_or_named(tmp_path):
+    missing = tmp_path / "limits.toml"
+    with pytest.raises(pc.PrecomputeError, match="does not exist"):
+        pc.read_limit("male", "in_phase_sine", "sensor", missing)
+    missing.write_text("[male.white.sensor]\nlimit_rad_p2p = 0.5\n")
+    with pytest.raises(pc.PrecomputeError, match=r"\[male.in_phase_sine.sensor\]"):
+        pc.read_limit("male", "in_phase_sine", "sensor", missing)
+    assert pc.read_limit("male", "white", "sensor", missing)["limit_rad_p2p"] == 0.5
+
+
+def test_sweep_is_the_product_of_its_lists(tmp_path):
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(
+        f'clips = ["{CLIP}"]\nrunners = ["male"]\nnoise = ["white", "in_phase_sine"]\n'
+        'injections = ["sensor", "torque"]\nseeds = [1, 2, 3]\nlevels = 4\nlimit = 0.5\n'
+        'size = "320x240"\n')
+    if not CLIP.is_file():
+        pytest.skip("the shared clips are not beside the repository")
+    requests = load_sweep(sweep)
+    # male: 2 noise x 2 injections x 3 seeds; the clip: 2 noise x kinematic x 3 seeds.
+    assert len(requests) == 12 + 6
+    assert {r.injection for r in requests if r.mocap is not None} == {"kinematic"}
+    assert all(r.levels == 4 and r.width == 320 for r in requests)
+    sweep.write_text('runners = ["male"]\ncolour = "red"\n')
+    with pytest.raises(SweepError, match="colour"):
+        load_sweep(sweep)
+    sweep.write_text('runners = ["robot"]\n')
+    with pytest.raises(SweepError, match="runner"):
+        load_sweep(sweep)
+
+
+def _status(argv: list[str]) -> int:
+    """The exit status of the command line (argparse's own errors exit through SystemExit)."""
+    try:
+        return cli_main(argv)
+    except SystemExit as exc:
+        return int(exc.code)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--runner", "male", "--mocap", str(CLIP)],
+        ["--runner", "robot"],
+        ["--mocap", "no-such.bvh"],
+        ["--mocap", str(CLIP), "--noise", "pink"],
+        ["--mocap", str(CLIP), "--levels", "1"],
+        ["--mocap", str(CLIP), "--fps", "0"],
+        ["--mocap", str(CLIP), "--size", "641x480"],
+        ["--mocap", str(CLIP), "--limit", "auto"],
+        ["--mocap", str(CLIP), "--workers", "0"],
+    ],
+)
+def test_cli_bad_input_exits_2_and_writes_nothing(argv, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert _status(["precompute", *argv, "--out", str(out), "--quiet"]) == 2
+    assert "error" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_cli_unwritable_out_exits_2(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    if not CLIP.is_file():
+        pytest.skip("the shared clips are not beside the repository")
+    assert cli_main(["precompute", "--mocap", str(CLIP), "--out", str(blocker / "sets"),
+                     "--quiet"]) == 2
+    assert "out" in capsys.readouterr().err
