@@ -163,11 +163,16 @@ def radius_m(skeleton: ClipSkeleton, body: str) -> float:
     return float(skeleton.radii_m.get(kind, _DEFAULT_RADII_M[kind]))
 
 
-def clip_body_spec(skeleton: ClipSkeleton) -> Any:
-    """A `mujoco.MjSpec`: free root `root` at the pelvis, one hinge per DOF named as in
-    `simulation.dofs` (axes and ranges from there), capsules along the bones, sites at every
-    joint and end point (`site_knee_l`, `site_toe_l`, ...) for the forward-kinematics checks."""
+def clip_body_spec(clip_or_skeleton: Any) -> Any:
+    """A `mujoco.MjSpec` for a `Clip` (or its `ClipSkeleton`): free root `root` at the pelvis,
+    one hinge per DOF named as in `simulation.dofs` (axes and ranges from there; limits off, so
+    playback never clamps a recorded angle), capsules along the bones, sites at every joint and
+    end point (`site_knee_l`, `site_toe_l`, ...) for the forward-kinematics checks."""
     import mujoco
+
+    skeleton: ClipSkeleton = getattr(clip_or_skeleton, "skeleton", clip_or_skeleton)
+    if not isinstance(skeleton, ClipSkeleton):
+        raise TypeError(f"expected a Clip or ClipSkeleton, got {type(clip_or_skeleton).__name__}")
 
     spec = mujoco.MjSpec()
     spec.modelname = f"stridelab_clip_{skeleton.name}"

@@ -90,7 +90,7 @@ def test_resampled_loop_matches_the_clip_rate_loop() -> None:
 def test_phase_zero_is_right_foot_touchdown() -> None:
     c = clip("09_09")
     looped = looped_at_clip_rate("09_09")
-    contacts = foot_contacts(looped.motion and _points(c, looped), c.frame_rate_hz)
+    contacts = foot_contacts(_points(c, looped), c.frame_rate_hz)
     td = touchdowns(contacts["r"])
     assert td.size >= 3
     phase = looped.motion.cycle_u[td] % 1.0

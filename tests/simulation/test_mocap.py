@@ -256,3 +256,28 @@ def test_clip_is_a_frozen_value() -> None:
         c.name = "other"  # type: ignore[misc]
     assert set(c.bone_lengths_m) >= {"thigh_l", "shank_r", "upperarm_l", "forearm_r"}
     assert 0.35 < c.bone_lengths_m["thigh_l"] < 0.5
+
+
+def test_reference_table(capsys: pytest.CaptureFixture[str]) -> None:
+    from types import SimpleNamespace
+
+    from simulation.mocap_report import main
+
+    assert main(SimpleNamespace(clips=CLIPS, json=True)) == 0
+    import json
+
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["clip"] for r in rows] == [p.stem for p in CLIP_PATHS] + ["mean", "sd"]
+    mean = rows[-2]
+    assert 2.4 < mean["step_frequency_hz"] < 3.2  # running: about 2.7 steps per second
+    assert 0.15 < mean["duty_factor"] < 0.45
+    assert 3.3 < mean["speed_m_s"] < 3.8
+    assert mean["knee_y_p2p_deg"] > mean["hip_y_p2p_deg"] > mean["shoulder_y_p2p_deg"]
+    assert main(SimpleNamespace(clips=CLIPS)) == 0
+    assert "mean" in capsys.readouterr().out
+
+
+def test_table_mocap_cli_errors() -> None:
+    from app.cli import main
+
+    assert main(["table", "mocap", "--clips", "/nonexistent-folder"]) == 2
