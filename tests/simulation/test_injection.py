@@ -1,0 +1,90 @@
+"""Sensor and torque injection: tau_p = -k theta_p reproduces sensor injection (so the comparison
+is about waveforms), and the comparison's measures (jerk, RMS deviation, matching)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from simulation.injection_compare import match_amplitude, mean_squared_jerk, rms_deviation
+from simulation.stability import StabilityError, reference_gain_nm_per_rad
+
+ARM = ("shoulder_l_x", "shoulder_l_y", "shoulder_l_z", "elbow_l_y",
+       "shoulder_r_x", "shoulder_r_y", "shoulder_r_z", "elbow_r_y")  # fmt: skip
+
+
+class _Wave:
+    """theta_p(t) (rad) per arm DOF: a different sine per DOF; or -k theta_p as a torque."""
+
+    def __init__(self, injection: str, amplitude_rad: float = 0.3, as_torque: bool = False):
+        self.injection = injection
+        self.dofs = ARM
+        self.amplitude = amplitude_rad
+        self.k = np.array([reference_gain_nm_per_rad(d) for d in ARM]) if as_torque else None
+
+    def __call__(self, t_s: float, cycle_u: float) -> np.ndarray:
+        if t_s < 0:
+            return np.zeros(len(ARM))
+        theta = 0.5 * self.amplitude * np.sin(2 * np.pi * (1.3 + 0.4 * np.arange(len(ARM))) * t_s
+                                              + np.arange(len(ARM)))
+        return theta if self.k is None else -self.k * theta
+
+
+def _run(perturbation, gains: list | None = None):
+    from simulation.simulate import simulate
+
+    hook = None
+    if gains is not None:
+        def hook(model, data):
+            gains.append(model.actuator_gainprm[[model.actuator(d).id for d in ARM], 0].copy())
+
+    return simulate("male", duration_s=0.5, warmup_s=0.2, rng=np.random.default_rng(7),
+                    perturbation=perturbation, step_hook=hook)
+
+
+def test_torque_minus_k_theta_reproduces_sensor_injection_to_1e_9():
+    pytest.importorskip("simulation.simulate")
+    gains: list = []
+    sensor = _run(_Wave("sensor"), gains)
+    torque = _run(_Wave("torque", as_torque=True))
+    # The arm servos keep their default gain k in every state: the conversion uses the right k.
+    expected = np.array([reference_gain_nm_per_rad(d) for d in ARM])
+    assert np.all(np.array(gains) == expected)
+    assert sensor.n_steps == torque.n_steps
+    assert np.max(np.abs(sensor.qpos - torque.qpos)) < 1e-9
+    assert np.max(np.abs(sensor.qvel - torque.qvel)) < 1e-9
+    # The check can fail: without the -k factor (a torque of theta_p N m) the run differs.
+    plain = _run(_Wave("torque", as_torque=False))
+    assert np.max(np.abs(plain.qpos[-1] - sensor.qpos[-1])) > 1e-4
+    # And the perturbation does act on the arms (the runs are not all the unperturbed one).
+    none = _run(None)
+    assert np.max(np.abs(none.qpos[-1] - sensor.qpos[-1])) > 1e-4
+
+
+def test_mean_squared_jerk_of_a_cubic_is_its_constant_third_derivative():
+    dt = 0.01
+    t = np.arange(50) * dt
+    a = np.stack([2.0 * t**3, -0.5 * t**3 + t], axis=1)  # jerk 12 and -3
+    assert mean_squared_jerk(a, dt) == pytest.approx((144 + 9) / 2, rel=1e-6)
+    assert mean_squared_jerk(np.stack([t, t], axis=1), dt) == pytest.approx(0.0, abs=1e-6)
+    with pytest.raises(StabilityError, match="angles_rad"):
+        mean_squared_jerk(np.zeros((3, 2)), dt)
+
+
+def test_rms_deviation():
+    a = np.zeros((10, 2))
+    b = np.full((12, 2), 0.1)
+    assert rms_deviation(b, a) == pytest.approx(0.1)
+
+
+def test_match_amplitude_on_a_monotone_deviation_with_falls_above():
+    def deviation(amp: float) -> float:
+        return math.inf if amp > 50.0 else 0.002 * amp**0.8
+
+    target = 0.002 * 7.0**0.8
+    amp, dev = match_amplitude(deviation, target, lo=0.1, hi=1000.0, rel_tol=0.01)
+    assert abs(dev / target - 1) <= 0.01 and amp == pytest.approx(7.0, rel=0.02)
+    with pytest.raises(StabilityError, match="match"):
+        match_amplitude(lambda a: 1e-6 * a, 1.0, lo=0.1, hi=10.0)
