@@ -134,7 +134,7 @@ def format_table(rows: Sequence[dict[str, Any]], markdown: bool = False) -> str:
 
 def main(args: Any) -> int:
     """`stridelab table mocap --clips FOLDER [--json]`: print the reference table."""
-    folder = Path(getattr(args, "clips"))
+    folder = Path(args.clips)
     leg = float(getattr(args, "leg_length_m", None) or DEFAULT_LEG_LENGTH_M)
     clips = load_clips(folder, leg_length_m=leg)
     rows = reference_rows(clips)
