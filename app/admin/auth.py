@@ -1,0 +1,334 @@
+"""Researcher authentication: argon2 passwords, signed session cookies, CSRF tokens, API tokens.
+
+Sessions are stateless signed cookies (HMAC-SHA256 with the app's secret): the web tier stays
+stateless (DESIGN.md, Scale). A session carries the admin id, its issue time, a random session id
+and a fingerprint of the password hash, so a password change ends every session. Login always
+issues a fresh session id (rotation: a cookie planted before login is never promoted). CSRF tokens
+are an HMAC of the session id (or, before login, of a random pre-session nonce), so they need no
+storage either. API tokens are random, shown once, stored as their sha256.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import hmac
+import secrets
+import time
+from dataclasses import dataclass
+from datetime import timedelta
+from urllib.parse import quote
+
+from argon2 import PasswordHasher
+from argon2.exceptions import InvalidHashError, VerificationError
+from fastapi import Depends, HTTPException, Request, Response
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.config import Settings
+from app.db import utcnow
+from app.deps import get_session
+from app.models import AdminUser, ApiToken, AuditLog
+
+SESSION_COOKIE = "stridelab_admin"
+PRE_COOKIE = "stridelab_pre"
+SESSION_MAX_AGE_S = 12 * 3600
+CSRF_FIELD = "csrf_token"
+CSRF_HEADER = "x-csrf-token"
+TOKEN_PREFIX = "slk_"
+MIN_PASSWORD_LENGTH = 10
+USERNAME_MAX = 80
+LOCK_BASE_S = 30
+LOCK_MAX_S = 15 * 60
+
+_hasher = PasswordHasher()
+# Verified against when the username is unknown, so timing does not reveal which names exist.
+_DUMMY_HASH = _hasher.hash("not a password of anyone")
+
+
+class AuthError(ValueError):
+    """Bad account input (username, password); the message names the field."""
+
+
+def hash_password(password: str) -> str:
+    if len(password) < MIN_PASSWORD_LENGTH:
+        raise AuthError(f"password must have at least {MIN_PASSWORD_LENGTH} characters")
+    return _hasher.hash(password)
+
+
+def verify_password(password_hash: str, password: str) -> bool:
+    try:
+        return _hasher.verify(password_hash, password)
+    except (VerificationError, InvalidHashError):
+        return False
+
+
+def create_admin(session: Session, username: str, password: str) -> AdminUser:
+    username = username.strip()
+    if not username or len(username) > USERNAME_MAX or not username.isprintable():
+        raise AuthError(f"username must be 1 to {USERNAME_MAX} printable characters")
+    if session.scalar(select(AdminUser).where(AdminUser.username == username)) is not None:
+        raise AuthError(f"username {username!r} already exists")
+    admin = AdminUser(username=username, password_hash=hash_password(password), failed_logins=0)
+    session.add(admin)
+    session.flush()
+    audit(session, admin.id, "admin_created", {"username": username})
+    return admin
+
+
+def audit(session: Session, admin_id: int | None, action: str, details: dict) -> None:
+    session.add(AuditLog(admin_id=admin_id, action=action, details=details))
+
+
+# --- signing -------------------------------------------------------------------------------
+
+
+def _key(settings: Settings) -> bytes:
+    return hashlib.sha256(("stridelab-admin:" + settings.resolved_secret_key()).encode()).digest()
+
+
+def _sign(settings: Settings, payload: str) -> str:
+    mac = hmac.new(_key(settings), payload.encode(), hashlib.sha256).digest()
+    return base64.urlsafe_b64encode(mac).decode().rstrip("=")
+
+
+def _b64(text: str) -> str:
+    return base64.urlsafe_b64encode(text.encode()).decode().rstrip("=")
+
+
+def _unb64(text: str) -> str:
+    return base64.urlsafe_b64decode(text + "=" * (-len(text) % 4)).decode()
+
+
+def _password_fingerprint(password_hash: str) -> str:
+    return hashlib.sha256(password_hash.encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class AdminSession:
+    admin_id: int
+    issued_at_s: int
+    sid: str
+    fingerprint: str
+
+
+def make_session_cookie(settings: Settings, admin: AdminUser, now_s: float | None = None) -> str:
+    issued = int(now_s if now_s is not None else time.time())
+    payload = _b64(
+        f"{admin.id}|{issued}|{secrets.token_urlsafe(18)}|"
+        f"{_password_fingerprint(admin.password_hash)}"
+    )
+    return f"{payload}.{_sign(settings, payload)}"
+
+
+def parse_session_cookie(
+    settings: Settings, value: str | None, now_s: float | None = None
+) -> AdminSession | None:
+    if not value or value.count(".") != 1:
+        return None
+    payload, sig = value.split(".")
+    if not hmac.compare_digest(sig, _sign(settings, payload)):
+        return None
+    try:
+        uid, issued, sid, fp = _unb64(payload).split("|")
+        parsed = AdminSession(int(uid), int(issued), sid, fp)
+    except (ValueError, UnicodeDecodeError):
+        return None
+    now = now_s if now_s is not None else time.time()
+    if not 0 <= now - parsed.issued_at_s <= SESSION_MAX_AGE_S:
+        return None
+    return parsed
+
+
+def set_cookie(settings: Settings, response: Response, name: str, value: str, max_age: int) -> None:
+    response.set_cookie(
+        name,
+        value,
+        max_age=max_age,
+        httponly=True,
+        samesite="lax",
+        secure=settings.secure_cookies,
+        path="/",
+    )
+
+
+def csrf_token_for(settings: Settings, binding: str) -> str:
+    return _sign(settings, "csrf|" + binding)
+
+
+def _settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def current_session_optional(
+    request: Request, session: Session
+) -> tuple[AdminUser, AdminSession] | None:
+    settings = _settings(request)
+    parsed = parse_session_cookie(settings, request.cookies.get(SESSION_COOKIE))
+    if parsed is None:
+        return None
+    admin = session.get(AdminUser, parsed.admin_id)
+    if admin is None or _password_fingerprint(admin.password_hash) != parsed.fingerprint:
+        return None
+    return admin, parsed
+
+
+def current_admin_optional(request: Request, session: Session) -> AdminUser | None:
+    """The logged-in researcher of this request, or None (participants, expired sessions)."""
+    found = current_session_optional(request, session)
+    if found is None:
+        return None
+    request.state.admin_session = found[1]
+    return found[0]
+
+
+def require_admin(request: Request, session: Session = Depends(get_session)) -> AdminUser:
+    """Dependency for /admin pages: a logged-in researcher, else a redirect to the login page
+    (GET) or 401 (anything else)."""
+    admin = current_admin_optional(request, session)
+    if admin is None:
+        if request.method in ("GET", "HEAD"):
+            target = request.url.path + (f"?{request.url.query}" if request.url.query else "")
+            raise HTTPException(
+                status_code=303,
+                detail="login required",
+                headers={"Location": f"/admin/login?next={quote(target, safe='')}"},
+            )
+        raise HTTPException(status_code=401, detail="login required")
+    return admin
+
+
+def session_csrf_token(request: Request) -> str:
+    parsed: AdminSession | None = getattr(request.state, "admin_session", None)
+    if parsed is None:
+        return ""
+    return csrf_token_for(_settings(request), "session|" + parsed.sid)
+
+
+async def require_csrf(request: Request) -> None:
+    """Dependency for state-changing admin requests: the form field or X-CSRF-Token header must
+    carry this session's token. Runs after require_admin (which binds the session)."""
+    expected = session_csrf_token(request)
+    sent = request.headers.get(CSRF_HEADER, "")
+    if not sent:
+        ctype = request.headers.get("content-type", "")
+        if ctype.startswith(("application/x-www-form-urlencoded", "multipart/form-data")):
+            form = await request.form()
+            value = form.get(CSRF_FIELD, "")
+            sent = value if isinstance(value, str) else ""
+    if not expected or not sent or not hmac.compare_digest(expected, sent):
+        raise HTTPException(
+            status_code=403, detail="missing or invalid CSRF token; reload the page"
+        )
+
+
+def safe_next(target: str | None) -> str:
+    """Only same-site admin paths are followed after login (no open redirect)."""
+    if (
+        target
+        and target.startswith("/admin")
+        and not target.startswith("//")
+        and "\\" not in target
+    ):
+        return target
+    return "/admin"
+
+
+# --- login throttling ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LoginResult:
+    admin: AdminUser | None
+    locked_for_s: int = 0
+
+
+def attempt_login(
+    session: Session, settings: Settings, username: str, password: str
+) -> LoginResult:
+    """Check credentials. After `login_max_failures` failures in a row, the account is locked for
+    30 s, doubling with each further failure up to 15 min; while locked, even the right password
+    is refused, so guessing is slowed to a few tries per quarter hour."""
+    admin = session.scalar(select(AdminUser).where(AdminUser.username == username.strip()))
+    now = utcnow()
+    if admin is None:
+        verify_password(_DUMMY_HASH, password)
+        return LoginResult(None)
+    if admin.locked_until is not None and admin.locked_until > now:
+        return LoginResult(None, int((admin.locked_until - now).total_seconds()) + 1)
+    if verify_password(admin.password_hash, password):
+        admin.failed_logins = 0
+        admin.locked_until = None
+        admin.last_login_at = now
+        if _hasher.check_needs_rehash(admin.password_hash):
+            admin.password_hash = _hasher.hash(password)
+        audit(session, admin.id, "login", {})
+        return LoginResult(admin)
+    admin.failed_logins += 1
+    over = admin.failed_logins - settings.login_max_failures
+    locked = 0
+    if over >= 0:
+        locked = min(LOCK_MAX_S, LOCK_BASE_S * 2 ** min(over, 20))
+        admin.locked_until = now + timedelta(seconds=locked)
+        audit(session, admin.id, "login_locked", {"failures": admin.failed_logins, "s": locked})
+    return LoginResult(None, locked)
+
+
+# --- API tokens ----------------------------------------------------------------------------
+
+
+def _token_hash(token: str) -> str:
+    return hashlib.sha256(token.encode()).hexdigest()
+
+
+def create_api_token(session: Session, admin: AdminUser, name: str) -> tuple[ApiToken, str]:
+    """A new token; the plaintext is returned once and never stored."""
+    name = name.strip()
+    if not name or len(name) > 120:
+        raise AuthError("name must be 1 to 120 characters")
+    plaintext = TOKEN_PREFIX + secrets.token_urlsafe(32)
+    row = ApiToken(
+        admin_id=admin.id, name=name, prefix=plaintext[:12], token_hash=_token_hash(plaintext)
+    )
+    session.add(row)
+    session.flush()
+    audit(session, admin.id, "api_token_created", {"token_id": row.id, "name": name})
+    return row, plaintext
+
+
+def revoke_api_token(session: Session, admin: AdminUser, token_id: int) -> bool:
+    row = session.get(ApiToken, token_id)
+    if row is None or row.admin_id != admin.id:
+        return False
+    if row.revoked_at is None:
+        row.revoked_at = utcnow()
+        audit(session, admin.id, "api_token_revoked", {"token_id": row.id})
+    return True
+
+
+def admin_for_token(session: Session, plaintext: str) -> AdminUser | None:
+    row = session.scalar(select(ApiToken).where(ApiToken.token_hash == _token_hash(plaintext)))
+    if row is None or row.revoked_at is not None:
+        return None
+    row.last_used_at = utcnow()
+    return session.get(AdminUser, row.admin_id)
+
+
+def require_api_user(request: Request, session: Session = Depends(get_session)) -> AdminUser:
+    """Dependency for /api/v1 researcher endpoints: `Authorization: Bearer <token>`."""
+    header = request.headers.get("authorization", "")
+    scheme, _, value = header.partition(" ")
+    if scheme.lower() != "bearer" or not value.strip():
+        raise HTTPException(
+            status_code=401,
+            detail="an API token is required: Authorization: Bearer <token>",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+    admin = admin_for_token(session, value.strip())
+    if admin is None:
+        raise HTTPException(
+            status_code=401,
+            detail="invalid or revoked API token",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+    return admin

@@ -1,0 +1,233 @@
+"""SQL for the analysis: counts per (condition, level), per-participant facts for the exclusion
+rules, the funnel, times to choose and views per video. Everything filters out preview
+participants. Counting is done by the database (GROUP BY), so the cost of an analysis grows with
+the number of conditions and levels, not of choices, except where exclusion rules need the events.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from sqlalchemy import and_, case, distinct, func, literal, or_, select
+from sqlalchemy.orm import Session
+
+from app.analysis.exclusions import ExclusionRules, ParticipantFacts, evaluate
+from app.models import (
+    Choice,
+    Condition,
+    Experiment,
+    Participant,
+    Stimulus,
+    StimulusSet,
+    Trial,
+    TrialStimulus,
+    ViewEvent,
+)
+
+
+@dataclass(frozen=True)
+class ConditionInfo:
+    id: int
+    label: str
+    set_id: str
+    n_levels: int
+    maximum_rad_p2p: float
+    maximum_pct_p2p: float
+    reference_dof: str
+    target_n: int
+    active: bool
+
+
+def condition_infos(session: Session, experiment_id: int) -> list[ConditionInfo]:
+    rows = session.execute(
+        select(Condition, StimulusSet)
+        .join(StimulusSet, StimulusSet.id == Condition.stimulus_set_id)
+        .where(Condition.experiment_id == experiment_id)
+        .order_by(Condition.id)
+    ).all()
+    return [
+        ConditionInfo(
+            c.id,
+            c.label or s.title or s.id,
+            s.id,
+            s.n_levels,
+            s.maximum_rad_p2p,
+            s.maximum_pct_p2p,
+            s.reference_dof,
+            c.target_n,
+            c.active,
+        )
+        for c, s in rows
+    ]
+
+
+def _real(experiment_id: int):  # noqa: ANN202 - a SQL expression
+    return and_(Participant.experiment_id == experiment_id, Participant.is_preview.is_(False))
+
+
+def level_counts(
+    session: Session,
+    experiment_id: int,
+    n_levels_by_condition: dict[int, int],
+    excluded: Iterable[int] = (),
+) -> dict[int, np.ndarray]:
+    """counts[condition_id][level] over non-preview participants with a choice, minus `excluded`
+    participant ids (subtracted per (condition, level) so the GROUP BY stays one query)."""
+    out = {cid: np.zeros(n, dtype=np.int64) for cid, n in n_levels_by_condition.items()}
+    rows = session.execute(
+        select(Participant.condition_id, Choice.level, func.count())
+        .join(Participant, Participant.id == Choice.participant_id)
+        .where(_real(experiment_id))
+        .group_by(Participant.condition_id, Choice.level)
+    ).all()
+    for cid, level, n in rows:
+        if cid in out and 0 <= level < out[cid].size:
+            out[cid][level] += int(n)
+    excluded = list(excluded)
+    for start in range(0, len(excluded), 5000):
+        chunk = excluded[start : start + 5000]
+        rows = session.execute(
+            select(Participant.condition_id, Choice.level, func.count())
+            .join(Participant, Participant.id == Choice.participant_id)
+            .where(Participant.id.in_(chunk))
+            .group_by(Participant.condition_id, Choice.level)
+        ).all()
+        for cid, level, n in rows:
+            if cid in out and 0 <= level < out[cid].size:
+                out[cid][level] -= int(n)
+    return out
+
+
+def participant_facts(session: Session, experiment_id: int) -> dict[int, ParticipantFacts]:
+    """Facts for the exclusion rules, for every non-preview participant with a choice."""
+    chose = (
+        select(Participant.id)
+        .join(Choice, Choice.participant_id == Participant.id)
+        .where(_real(experiment_id))
+    )
+    offered = dict(
+        session.execute(
+            select(Trial.participant_id, func.count(TrialStimulus.id))
+            .join(TrialStimulus, TrialStimulus.trial_id == Trial.id)
+            .where(Trial.participant_id.in_(chose))
+            .group_by(Trial.participant_id)
+        ).all()
+    )
+    details = ViewEvent.details
+    rate = details["rate"].as_float()
+    dropped = details["dropped_frames"].as_float()
+    total = details["total_frames"].as_float()
+    shown_w = details["displayed_w"].as_float()
+    native_w = details["native_w"].as_float()
+    is_ended = ViewEvent.type == "ended"
+    rate_changed = and_(ViewEvent.type == "ratechange", or_(rate.is_(None), rate != 1.0))
+    playing = details["playing"].as_boolean()
+    hidden_playing = and_(
+        ViewEvent.type == "visibilitychange",
+        details["state"].as_string() == "hidden",
+        or_(playing.is_(None), playing.is_(True)),
+    )
+    frac = case((total > 0, dropped / total), else_=None)
+    ratio = case((native_w > 0, shown_w / native_w), else_=None)
+    rows = session.execute(
+        select(
+            ViewEvent.participant_id,
+            func.count(distinct(case((is_ended, ViewEvent.stimulus_id), else_=None))),
+            func.max(frac),
+            func.sum(case((rate_changed, 1), else_=0)),
+            func.sum(case((hidden_playing, 1), else_=0)),
+            func.min(ratio),
+        )
+        .where(ViewEvent.participant_id.in_(chose))
+        .group_by(ViewEvent.participant_id)
+    ).all()
+    by_pid = {r[0]: r for r in rows}
+    out: dict[int, ParticipantFacts] = {}
+    for (pid,) in session.execute(chose).all():
+        r = by_pid.get(pid)
+        out[pid] = ParticipantFacts(
+            participant_id=pid,
+            n_offered=int(offered.get(pid, 0)),
+            n_ended=int(r[1]) if r else 0,
+            max_dropped_fraction=float(r[2]) if r and r[2] is not None else None,
+            rate_changes=int(r[3] or 0) if r else 0,
+            hidden_while_playing=int(r[4] or 0) if r else 0,
+            min_display_ratio=float(r[5]) if r and r[5] is not None else None,
+        )
+    return out
+
+
+def exclusions(session: Session, experiment: Experiment) -> dict[int, list[str]]:
+    """participant id -> reasons, for the excluded participants only."""
+    rules = ExclusionRules.model_validate(experiment.exclusion_rules or {})
+    if not rules.any_active:
+        return {}
+    out = {}
+    for pid, facts in participant_facts(session, experiment.id).items():
+        reasons = evaluate(facts, rules)
+        if reasons:
+            out[pid] = reasons
+    return out
+
+
+@dataclass(frozen=True)
+class Funnel:
+    arrived: int
+    consented: int
+    watched: int  # played at least one video
+    chose: int
+
+
+def funnel(session: Session, experiment_id: int) -> Funnel:
+    arrived, consented = session.execute(
+        select(func.count(), func.count(Participant.consented_at)).where(_real(experiment_id))
+    ).one()
+    watched = session.scalar(
+        select(func.count(distinct(ViewEvent.participant_id)))
+        .join(Participant, Participant.id == ViewEvent.participant_id)
+        .where(_real(experiment_id), ViewEvent.type == "play")
+    )
+    chose = session.scalar(
+        select(func.count(Choice.id))
+        .join(Participant, Participant.id == Choice.participant_id)
+        .where(_real(experiment_id))
+    )
+    return Funnel(int(arrived), int(consented), int(watched or 0), int(chose or 0))
+
+
+def _seconds_between(session: Session, start, end):  # noqa: ANN001, ANN202 - SQL expressions
+    if session.get_bind().dialect.name == "sqlite":
+        return (func.julianday(end) - func.julianday(start)) * literal(86400.0)
+    return func.extract("epoch", end - start)
+
+
+def median_time_to_choose_s(session: Session, experiment_id: int) -> float | None:
+    """Median seconds from assignment to the choice (non-preview), computed by the database
+    (ORDER BY with OFFSET), so no rows travel."""
+    secs = _seconds_between(session, Participant.assigned_at, Choice.chosen_at).label("s")
+    base = (
+        select(secs)
+        .join(Participant, Participant.id == Choice.participant_id)
+        .where(_real(experiment_id), Participant.assigned_at.is_not(None))
+    )
+    n = session.scalar(select(func.count()).select_from(base.subquery()))
+    if not n:
+        return None
+    ordered = base.order_by(secs)
+    lo = session.scalar(ordered.offset((n - 1) // 2).limit(1))
+    hi = session.scalar(ordered.offset(n // 2).limit(1))
+    return (float(lo) + float(hi)) / 2.0
+
+
+def views_per_level(session: Session, experiment_id: int) -> dict[tuple[int, int], int]:
+    """(condition id, level) -> number of `play` events."""
+    rows = session.execute(
+        select(Participant.condition_id, Stimulus.level, func.count(ViewEvent.id))
+        .join(Participant, Participant.id == ViewEvent.participant_id)
+        .join(Stimulus, Stimulus.id == ViewEvent.stimulus_id)
+        .where(_real(experiment_id), ViewEvent.type == "play")
+        .group_by(Participant.condition_id, Stimulus.level)
+    ).all()
+    return {(int(c), int(lv)): int(n) for c, lv, n in rows if c is not None}

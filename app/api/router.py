@@ -1,0 +1,356 @@
+"""Researcher REST API under /api/v1 (bearer API tokens made in the dashboard), documented in
+OpenAPI: experiments and versions, conditions, stimulus sets with manifests, participants,
+choices and view events (JSON or CSV, streamed, filtered), the analysis (the dashboard's numbers),
+comparisons, pooled rows, the codebook and the publication bundle."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from fastapi import APIRouter, Depends, HTTPException, Query, Request
+from fastapi.responses import Response
+from pydantic import BaseModel, Field
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.admin import experiments as svc
+from app.admin.auth import require_api_user
+from app.analysis import report
+from app.api import exports
+from app.deps import get_session
+from app.models import AdminUser, Experiment, StimulusSet
+
+router = APIRouter(prefix="/api/v1", tags=["researcher"], dependencies=[Depends(require_api_user)])
+
+ERRORS: dict[int | str, dict[str, Any]] = {
+    401: {"description": "missing, invalid or revoked API token"},
+    404: {"description": "no such experiment, condition or set"},
+    422: {"description": "invalid parameter (the message names it)"},
+}
+
+
+def _experiment(session: Session, slug: str) -> Experiment:
+    experiment = svc.get_experiment(session, slug)
+    if experiment is None:
+        raise HTTPException(status_code=404, detail=f"no experiment {slug!r}")
+    return experiment
+
+
+def _experiment_summary(e: Experiment) -> dict[str, Any]:
+    return {
+        "slug": e.slug,
+        "title": e.title,
+        "status": e.status,
+        "design": e.design,
+        "current_version": e.current_version,
+        "created_at": exports._iso(e.created_at),
+        "opened_at": exports._iso(e.opened_at),
+        "closed_at": exports._iso(e.closed_at),
+    }
+
+
+def _conditions(session: Session, e: Experiment) -> list[dict[str, Any]]:
+    return [
+        {
+            "id": c.id,
+            "stimulus_set_id": c.stimulus_set_id,
+            "label": c.label,
+            "target_n": c.target_n,
+            "active": c.active,
+        }
+        for c in svc.conditions_of(session, e)
+    ]
+
+
+def _service_call(fn, *args):  # noqa: ANN001, ANN202
+    try:
+        return fn(*args)
+    except svc.ExperimentServiceError as exc:
+        field, _, msg = str(exc).partition(": ")
+        raise HTTPException(status_code=422, detail={field: msg or str(exc)}) from None
+
+
+# --- experiments ---------------------------------------------------------------------------
+
+
+@router.get("/experiments", responses=ERRORS)
+def list_experiments(session: Session = Depends(get_session)) -> list[dict[str, Any]]:
+    return [
+        _experiment_summary(e) for e in session.scalars(select(Experiment).order_by(Experiment.id))
+    ]
+
+
+@router.post("/experiments", status_code=201, responses=ERRORS)
+def create_experiment(
+    data: svc.ExperimentInput,
+    admin: AdminUser = Depends(require_api_user),
+    session: Session = Depends(get_session),
+) -> dict[str, Any]:
+    experiment = _service_call(svc.create_experiment, session, admin, data)
+    return exports.experiment_document(session, experiment)
+
+
+@router.get("/experiments/{slug}", responses=ERRORS)
+def get_experiment(slug: str, session: Session = Depends(get_session)) -> dict[str, Any]:
+    return exports.experiment_document(session, _experiment(session, slug))
+
+
+@router.put("/experiments/{slug}", responses=ERRORS)
+def update_experiment(
+    slug: str,
+    data: svc.ExperimentInput,
+    admin: AdminUser = Depends(require_api_user),
+    session: Session = Depends(get_session),
+) -> dict[str, Any]:
+    """Replace the editable settings; once opened, a change makes a new version."""
+    experiment = _experiment(session, slug)
+    _service_call(svc.update_experiment, session, admin, experiment, data)
+    return exports.experiment_document(session, experiment)
+
+
+@router.get("/experiments/{slug}/versions", responses=ERRORS)
+def list_versions(slug: str, session: Session = Depends(get_session)) -> list[dict[str, Any]]:
+    return exports.experiment_document(session, _experiment(session, slug))["versions"]
+
+
+@router.get("/experiments/{slug}/conditions", responses=ERRORS)
+def list_conditions(slug: str, session: Session = Depends(get_session)) -> list[dict[str, Any]]:
+    return _conditions(session, _experiment(session, slug))
+
+
+@router.post("/experiments/{slug}/conditions", status_code=201, responses=ERRORS)
+def add_condition(
+    slug: str,
+    data: svc.ConditionInput,
+    admin: AdminUser = Depends(require_api_user),
+    session: Session = Depends(get_session),
+) -> list[dict[str, Any]]:
+    experiment = _experiment(session, slug)
+    _service_call(svc.add_condition, session, admin, experiment, data)
+    return _conditions(session, experiment)
+
+
+class StatusChange(BaseModel):
+    status: Literal["open", "closed"]
+
+
+@router.post("/experiments/{slug}/status", responses=ERRORS)
+def change_status(
+    slug: str,
+    body: StatusChange,
+    admin: AdminUser = Depends(require_api_user),
+    session: Session = Depends(get_session),
+) -> dict[str, Any]:
+    experiment = _experiment(session, slug)
+    fn = svc.open_experiment if body.status == "open" else svc.close_experiment
+    _service_call(fn, session, admin, experiment)
+    return _experiment_summary(experiment)
+
+
+# --- stimulus sets -------------------------------------------------------------------------
+
+
+def _set_summary(s: StimulusSet) -> dict[str, Any]:
+    return {
+        "id": s.id,
+        "title": s.title,
+        "source_kind": s.source_kind,
+        "source_name": s.source_name,
+        "noise_type": s.noise_type,
+        "injection": s.injection,
+        "seed": s.seed,
+        "n_levels": s.n_levels,
+        "reference_dof": s.reference_dof,
+        "reference_nominal_p2p_rad": s.reference_nominal_p2p_rad,
+        "maximum_rad_p2p": s.maximum_rad_p2p,
+        "maximum_pct_p2p": s.maximum_pct_p2p,
+        "imported_at": exports._iso(s.imported_at),
+    }
+
+
+@router.get("/stimulus-sets", responses=ERRORS)
+def list_sets(session: Session = Depends(get_session)) -> list[dict[str, Any]]:
+    return [_set_summary(s) for s in session.scalars(select(StimulusSet).order_by(StimulusSet.id))]
+
+
+@router.get("/stimulus-sets/{set_id}", responses=ERRORS)
+def get_set(set_id: str, session: Session = Depends(get_session)) -> dict[str, Any]:
+    s = session.get(StimulusSet, set_id)
+    if s is None:
+        raise HTTPException(status_code=404, detail=f"no stimulus set {set_id!r}")
+    return {**_set_summary(s), "manifest": s.manifest, "manifest_sha256": s.manifest_sha256}
+
+
+# --- data ----------------------------------------------------------------------------------
+
+
+def filters_dep(
+    condition: int | None = Query(None, description="only this condition id"),
+    completed: bool | None = Query(None, description="true: only participants who chose"),
+    excluded: bool | None = Query(None, description="true: only excluded; false: only included"),
+    since: datetime | None = Query(None, description="arrived (events: stored) at or after, UTC"),
+    until: datetime | None = Query(None, description="arrived (events: stored) before, UTC"),
+) -> exports.Filters:
+    if since and until and exports._aware(since) >= exports._aware(until):
+        raise HTTPException(status_code=422, detail="since: must be earlier than until")
+    return exports.Filters(condition, completed, excluded, since, until)
+
+
+Format = Literal["json", "csv"]
+
+
+@router.get("/experiments/{slug}/participants", responses=ERRORS)
+def participants(
+    request: Request,
+    slug: str,
+    format: Format = "json",  # noqa: A002
+    filters: exports.Filters = Depends(filters_dep),
+    session: Session = Depends(get_session),
+) -> Response:
+    """One row per participant (see /codebook), whether or not they chose."""
+    return exports.export_response(
+        request.app, session, _experiment(session, slug), format, filters
+    )
+
+
+@router.get("/experiments/{slug}/choices", responses=ERRORS)
+def choices(
+    request: Request,
+    slug: str,
+    format: Format = "json",  # noqa: A002
+    filters: exports.Filters = Depends(filters_dep),
+    session: Session = Depends(get_session),
+) -> Response:
+    """One row per participant who chose: ids, condition, set_id, level, amplitude, shown label,
+    times, views, exclusion and reason, comment (see /codebook)."""
+    if filters.completed is False:
+        raise HTTPException(
+            status_code=422,
+            detail="completed: choices are completed; use /participants for the others",
+        )
+    filters = exports.Filters(
+        filters.condition_id, True, filters.excluded, filters.since, filters.until
+    )
+    return exports.export_response(
+        request.app, session, _experiment(session, slug), format, filters
+    )
+
+
+@router.get("/experiments/{slug}/events", responses=ERRORS)
+def events(
+    request: Request,
+    slug: str,
+    format: Format = "json",  # noqa: A002
+    filters: exports.Filters = Depends(filters_dep),
+    session: Session = Depends(get_session),
+) -> Response:
+    """Every view event of the experiment's (non-preview) participants."""
+    return exports.export_response(
+        request.app, session, _experiment(session, slug), format, filters, kind="events"
+    )
+
+
+@router.get("/experiments/{slug}/bundle", responses=ERRORS, response_class=Response)
+def bundle(request: Request, slug: str, session: Session = Depends(get_session)) -> Response:
+    """The publication bundle (zip): choices, events, manifests, experiment versions, analysis,
+    codebook, versions."""
+    return exports.export_response(
+        request.app, session, _experiment(session, slug), "zip", exports.Filters()
+    )
+
+
+@router.get("/codebook")
+def codebook() -> dict[str, Any]:
+    return exports.codebook()
+
+
+class DataRequest(BaseModel):
+    prolific_pid: str = Field(min_length=1, max_length=64)
+
+
+@router.post("/data-requests", responses=ERRORS)
+def delete_participant_data(
+    body: DataRequest,
+    admin: AdminUser = Depends(require_api_user),
+    session: Session = Depends(get_session),
+) -> dict[str, int]:
+    """Delete every record with this Prolific PID (a data-protection request); logged."""
+    n = _service_call(svc.delete_participant_data, session, admin, body.prolific_pid)
+    return {"deleted_participants": n}
+
+
+# --- analysis ------------------------------------------------------------------------------
+
+
+@router.get("/experiments/{slug}/analysis", responses=ERRORS)
+def analysis(
+    slug: str,
+    bootstrap_seed: int = Query(report.DEFAULT_BOOTSTRAP_SEED, ge=0),
+    half_width: float | None = Query(
+        None, gt=0, le=100, description="planner: CI half-width in levels"
+    ),
+    session: Session = Depends(get_session),
+) -> dict[str, Any]:
+    """The results page's numbers: Table 2 per condition and pooled, amplitudes, histogram
+    counts, funnel, exclusions, distribution checks, comparisons, planner."""
+    experiment = _experiment(session, slug)
+    try:
+        return report.experiment_report(
+            session, experiment, bootstrap_seed, planner_half_width=half_width
+        )
+    except (report.AnalysisError, ValueError) as exc:
+        raise HTTPException(status_code=422, detail=str(exc)) from None
+
+
+def _selection(session: Session, selector: str):  # noqa: ANN202
+    from app.admin.router import selection_counts
+
+    try:
+        return selection_counts(session, selector)
+    except report.AnalysisError as exc:
+        raise HTTPException(status_code=422, detail=str(exc)) from None
+
+
+@router.get("/analysis/compare", responses=ERRORS)
+def compare(
+    a: str = Query(..., description="slug (conditions pooled) or slug:condition_id"),
+    b: str = Query(..., description="slug (conditions pooled) or slug:condition_id"),
+    session: Session = Depends(get_session),
+) -> dict[str, Any]:
+    import numpy as np
+
+    ca, la = _selection(session, a)
+    cb, lb = _selection(session, b)
+    width = max(ca.size, cb.size)
+    ca, cb = np.pad(ca, (0, width - ca.size)), np.pad(cb, (0, width - cb.size))
+    return {
+        "a": report.summary_row("a", la, ca, None, report.DEFAULT_BOOTSTRAP_SEED),
+        "b": report.summary_row("b", lb, cb, None, report.DEFAULT_BOOTSTRAP_SEED),
+        "tests": report.comparison_dict(ca, cb),
+    }
+
+
+@router.get("/analysis/pooled", responses=ERRORS)
+def pooled(
+    select_: list[str] = Query(
+        ..., alias="select", description="repeat: slug or slug:condition_id"
+    ),
+    session: Session = Depends(get_session),
+) -> dict[str, Any]:
+    """The paper's "All" row over chosen experiments or conditions (same number of levels)."""
+    import numpy as np
+
+    if len(select_) > 50:
+        raise HTTPException(status_code=422, detail="select: at most 50 selections")
+    parts = [_selection(session, s) for s in select_]
+    sizes = {c.size for c, _ in parts}
+    if len(sizes) != 1:
+        raise HTTPException(
+            status_code=422, detail="select: pooled selections must have the same number of levels"
+        )
+    total = np.sum([c for c, _ in parts], axis=0)
+    row = report.summary_row(
+        "pooled", " + ".join(lbl for _, lbl in parts), total, None, report.DEFAULT_BOOTSTRAP_SEED
+    )
+    return {"pooled": row, "distribution": report.distribution_checks(total)}

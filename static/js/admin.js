@@ -1,0 +1,55 @@
+/* stridelab researcher pages: copy buttons and live precompute-job progress.
+   Loaded from /static (CSP script-src 'self'); no inline scripts anywhere. */
+(function () {
+  "use strict";
+
+  function bindCopy() {
+    document.querySelectorAll("button.copy[data-copy]").forEach(function (button) {
+      button.addEventListener("click", function () {
+        var text = button.getAttribute("data-copy");
+        if (navigator.clipboard && navigator.clipboard.writeText) {
+          navigator.clipboard.writeText(text).then(function () { button.textContent = "Copied"; });
+        } else {
+          var input = button.parentNode.querySelector("input.link");
+          if (input) { input.select(); document.execCommand("copy"); button.textContent = "Copied"; }
+        }
+      });
+    });
+  }
+
+  function pollJob(row) {
+    var id = row.getAttribute("data-job");
+    fetch("/admin/jobs/" + encodeURIComponent(id) + ".json", {
+      credentials: "same-origin", headers: { "Accept": "application/json" }
+    }).then(function (r) {
+      if (!r.ok) throw new Error("HTTP " + r.status);
+      return r.json();
+    }).then(function (job) {
+      row.querySelector(".state").textContent = job.state;
+      row.querySelector(".stage").textContent = job.stage || "";
+      row.querySelector("progress.fraction").value = job.fraction || 0;
+      row.querySelector(".pct").textContent = Math.round((job.fraction || 0) * 100) + "%";
+      row.querySelector(".err").textContent = (job.error || "").slice(0, 200);
+      row.setAttribute("data-state", job.state);
+      if (job.state === "queued" || job.state === "running") {
+        window.setTimeout(function () { pollJob(row); }, 2000);
+      } else if (job.state === "done") {
+        window.location.reload();
+      }
+    }).catch(function () {
+      window.setTimeout(function () { pollJob(row); }, 5000);
+    });
+  }
+
+  function bindJobs() {
+    document.querySelectorAll("tr.job").forEach(function (row) {
+      var state = row.getAttribute("data-state");
+      if (state === "queued" || state === "running") pollJob(row);
+    });
+  }
+
+  document.addEventListener("DOMContentLoaded", function () {
+    bindCopy();
+    bindJobs();
+  });
+})();

@@ -1,0 +1,176 @@
+"""Login, sessions (rotation, cookie flags, expiry, password change), CSRF, throttling, tokens."""
+
+from __future__ import annotations
+
+from datetime import timedelta
+
+from sqlalchemy import select
+
+from app.admin import auth
+from app.db import utcnow
+from app.models import AdminUser, ApiToken, AuditLog
+from tests.app.test_admin_support import PASSWORD, csrf_from, login, make_admin, page_csrf
+
+
+def test_password_is_hashed_with_argon2(session_factory) -> None:  # noqa: ANN001
+    make_admin(session_factory)
+    with session_factory() as session:
+        admin = session.scalar(select(AdminUser))
+        assert admin.password_hash.startswith("$argon2id$")
+        assert PASSWORD not in admin.password_hash
+
+
+def test_short_password_and_duplicate_user_are_refused(session_factory) -> None:  # noqa: ANN001
+    import pytest
+
+    with session_factory() as session:
+        with pytest.raises(auth.AuthError, match="password"):
+            auth.create_admin(session, "bob", "short")
+        auth.create_admin(session, "bob", PASSWORD)
+        with pytest.raises(auth.AuthError, match="already exists"):
+            auth.create_admin(session, "bob", PASSWORD)
+
+
+def test_login_sets_a_safe_cookie_and_rotates(client, session_factory) -> None:  # noqa: ANN001
+    make_admin(session_factory)
+    first = login(client)
+    assert first.status_code == 303 and first.headers["location"] == "/admin"
+    cookie = first.headers["set-cookie"]
+    assert "stridelab_admin=" in cookie
+    assert "HttpOnly" in cookie and "samesite=lax" in cookie.lower()
+    assert "Secure" not in cookie  # http base URL in tests; https sets Secure (below)
+    value1 = client.cookies.get(auth.SESSION_COOKIE)
+    assert client.get("/admin").status_code == 200
+    second = login(client)
+    assert second.status_code == 303
+    assert client.cookies.get(auth.SESSION_COOKIE) != value1  # a fresh session id per login
+
+
+def test_secure_cookie_over_https(settings) -> None:  # noqa: ANN001
+    from fastapi import Response
+
+    https = settings.model_copy(update={"base_url": "https://lab.example.org"})
+    response = Response()
+    auth.set_cookie(https, response, auth.SESSION_COOKIE, "v", 60)
+    assert "Secure" in response.headers["set-cookie"]
+
+
+def test_wrong_password_and_forged_cookie(client, session_factory) -> None:  # noqa: ANN001
+    make_admin(session_factory)
+    bad = login(client, password="not the password")
+    assert bad.status_code == 401
+    assert "Wrong username or password" in bad.text
+    assert login(client, username="nobody").status_code == 401
+    client.cookies.set(auth.SESSION_COOKIE, "eyJ4Ijo.forged")
+    assert client.get("/admin", follow_redirects=False).status_code == 303
+
+
+def test_login_form_needs_its_csrf_token(client, session_factory) -> None:  # noqa: ANN001
+    make_admin(session_factory)
+    client.get("/admin/login")
+    response = client.post(
+        "/admin/login", data={"username": "alice", "password": PASSWORD, "csrf_token": "forged"}
+    )
+    assert response.status_code == 403
+
+
+def test_forms_need_the_session_csrf_token(client, session_factory) -> None:  # noqa: ANN001
+    make_admin(session_factory)
+    login(client)
+    data = {"title": "T", "slug": "t1", "consent_text": "ok"}
+    assert client.post("/admin/experiments", data=data).status_code == 403
+    assert client.post("/admin/experiments", data=data | {"csrf_token": "x"}).status_code == 403
+    token = page_csrf(client, "/admin/experiments/new")
+    ok = client.post(
+        "/admin/experiments", data=data | {"csrf_token": token}, follow_redirects=False
+    )
+    assert ok.status_code == 303
+
+
+def test_repeated_failures_lock_the_account(client, session_factory, settings) -> None:  # noqa: ANN001
+    make_admin(session_factory)
+    for _ in range(settings.login_max_failures - 1):
+        assert login(client, password="wrong password!").status_code == 401
+    locked = login(client, password="wrong password!")
+    assert locked.status_code == 429
+    assert int(locked.headers["retry-after"]) >= auth.LOCK_BASE_S - 1
+    # Even the right password is refused while locked.
+    assert login(client).status_code == 429
+    with session_factory() as session:
+        admin = session.scalar(select(AdminUser))
+        assert admin.locked_until is not None
+        admin.locked_until = utcnow() - timedelta(seconds=1)
+        session.commit()
+    assert login(client).status_code == 303
+    with session_factory() as session:
+        assert session.scalar(select(AdminUser)).failed_logins == 0
+
+
+def test_session_expires_and_ends_on_password_change(client, session_factory, settings) -> None:  # noqa: ANN001
+    make_admin(session_factory)
+    login(client)
+    value = client.cookies.get(auth.SESSION_COOKIE)
+    assert auth.parse_session_cookie(settings, value) is not None
+    import time
+
+    later = time.time() + auth.SESSION_MAX_AGE_S + 5
+    assert auth.parse_session_cookie(settings, value, now_s=later) is None
+    with session_factory() as session:
+        admin = session.scalar(select(AdminUser))
+        admin.password_hash = auth.hash_password("another good password")
+        session.commit()
+    assert client.get("/admin", follow_redirects=False).status_code == 303
+
+
+def test_logout(client, session_factory) -> None:  # noqa: ANN001
+    make_admin(session_factory)
+    login(client)
+    token = page_csrf(client)
+    assert (
+        client.post("/admin/logout", data={"csrf_token": token}, follow_redirects=False).status_code
+        == 303
+    )
+    assert client.get("/admin", follow_redirects=False).status_code == 303
+
+
+def test_next_is_kept_and_open_redirects_refused(client, session_factory) -> None:  # noqa: ANN001
+    make_admin(session_factory)
+    response = client.get("/admin/tokens", follow_redirects=False)
+    assert response.status_code == 303
+    assert response.headers["location"] == "/admin/login?next=%2Fadmin%2Ftokens"
+    assert auth.safe_next("https://evil.example") == "/admin"
+    assert auth.safe_next("//evil.example/admin") == "/admin"
+    assert auth.safe_next("/admin/sets") == "/admin/sets"
+
+
+def test_api_tokens_shown_once_hashed_revocable(client, session_factory) -> None:  # noqa: ANN001
+    make_admin(session_factory)
+    login(client)
+    token_csrf = page_csrf(client, "/admin/tokens")
+    created = client.post("/admin/tokens", data={"name": "laptop", "csrf_token": token_csrf})
+    assert created.status_code == 200
+    assert created.headers["cache-control"] == "no-store"
+    import re
+
+    plaintext = re.search(r'<code class="token">([^<]+)</code>', created.text).group(1)
+    assert plaintext.startswith(auth.TOKEN_PREFIX)
+    assert plaintext not in client.get("/admin/tokens").text  # shown once
+    with session_factory() as session:
+        row = session.scalar(select(ApiToken))
+        assert row.token_hash != plaintext and len(row.token_hash) == 64
+        token_id = row.id
+    headers = {"Authorization": f"Bearer {plaintext}"}
+    assert client.get("/api/v1/experiments", headers=headers).status_code == 200
+    revoke_csrf = csrf_from(client.get("/admin/tokens").text)
+    assert (
+        client.post(
+            f"/admin/tokens/{token_id}/revoke",
+            data={"csrf_token": revoke_csrf},
+            follow_redirects=False,
+        ).status_code
+        == 303
+    )
+    assert client.get("/api/v1/experiments", headers=headers).status_code == 401
+    with session_factory() as session:
+        actions = set(session.scalars(select(AuditLog.action)))
+    assert {"api_token_created", "api_token_revoked", "login"} <= actions
