@@ -55,6 +55,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=DEFAULT_CLIPS_DIR,
         help="folder of .bvh clips (default: %(default)s)",
     )
+    mocap.add_argument(
+        "--leg-length-m",
+        type=float,
+        default=None,
+        help="the subject's leg length that sets the clips' scale (default: CMU subject 09's)",
+    )
+    mocap.add_argument("--json", action="store_true", help="print JSON instead of a table")
     mocap.set_defaults(handler=_delegate("simulation.mocap_report"))
 
 

@@ -133,3 +133,14 @@ def test_figures_noise_writes_both_pngs(capsys, tmp_path):
         assert image.shape[0] >= 300 and image.shape[1] >= 900
         # Not blank: drawn lines make dark pixels.
         assert (image[..., :3].mean(axis=2) < 0.3).mean() > 0.002
+
+
+@pytest.mark.skipif(
+    not (CLIP.is_file() and _has("simulation.mocap_report", "main")), reason="needs the report"
+)
+def test_table_mocap_passes_its_options_to_the_mocap_report(capsys, tmp_path):
+    for name in ("09_01.bvh", "09_02.bvh"):  # two: the report's spreads need more than one
+        (tmp_path / name).symlink_to(CLIPS / name)
+    assert main(["table", "mocap", "--clips", str(tmp_path), "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert len(rows) >= 1 and "09_02" in json.dumps(rows)
