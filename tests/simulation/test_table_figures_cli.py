@@ -144,3 +144,43 @@ def test_table_mocap_passes_its_options_to_the_mocap_report(capsys, tmp_path):
     assert main(["table", "mocap", "--clips", str(tmp_path), "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert len(rows) >= 1 and "09_02" in json.dumps(rows)
+
+
+class _Run:
+    """Stands in for a simulate() Trajectory: the report only reads these three members."""
+
+    def __init__(self, motion, fell_at_s=None):
+        self._motion = motion
+        self.fell = fell_at_s is not None
+        self.fell_at_s = fell_at_s
+
+    def video_motion(self, fps):
+        assert fps == 30.0
+        return self._motion
+
+
+def test_runner_row_scales_the_unperturbed_run_or_reports_a_fall(monkeypatch, tmp_path):
+    import simulation.simulate
+    from tests.simulation.test_scaling import synthetic_motion
+
+    (tmp_path / "male.toml").write_text("")
+    p2p = dict.fromkeys(DEFAULT_NOISE_DOFS, 0.3)
+    p2p["shoulder_l_y"] = p2p["shoulder_r_y"] = 1.2
+    calls = []
+
+    def fake_simulate(runner, *, duration_s, rng, **kwargs):
+        calls.append((runner, duration_s, kwargs))
+        return _Run(synthetic_motion(p2p))
+
+    monkeypatch.setattr(simulation.simulate, "simulate", fake_simulate)
+    row = scaling_report.runner_row("male", duration_s=10.0, fps=30.0, seed=3, params_dir=tmp_path)
+    assert calls == [("male", 10.0, {})]  # unperturbed: no perturbation argument
+    assert row.type_scale["shoulder_y"] == 1.0
+    assert row.type_scale["elbow_y"] == pytest.approx(0.25)
+    assert row.reference_p2p_rad == pytest.approx(1.2)
+
+    monkeypatch.setattr(
+        simulation.simulate, "simulate", lambda *a, **k: _Run(synthetic_motion(p2p), -4.2)
+    )
+    row = scaling_report.runner_row("male", duration_s=10.0, fps=30.0, seed=3, params_dir=tmp_path)
+    assert row.type_scale == {} and "fell at t = -4.20 s (in the warm-up)" in row.note
