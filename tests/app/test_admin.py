@@ -1,0 +1,243 @@
+"""Admin pages: experiments (create, edit, versions, conditions, open and close, preview), results,
+participants, data deletion by Prolific PID, stimulus-set pages; bad input is a 4xx."""
+
+from __future__ import annotations
+
+import pytest
+from sqlalchemy import func, select
+
+from app.analysis import stats
+from app.models import AuditLog, Choice, ExperimentVersion, Participant, ViewEvent
+from tests.app.test_admin_support import (
+    add_choices,
+    login,
+    make_admin,
+    make_experiment,
+    page_csrf,
+)
+
+
+@pytest.fixture
+def admin_client(client, session_factory):  # noqa: ANN001, ANN201
+    make_admin(session_factory)
+    assert login(client).status_code == 303
+    return client
+
+
+def _form(client, url: str, data: dict, csrf_page: str = "/admin"):  # noqa: ANN001, ANN202
+    return client.post(
+        url, data={**data, "csrf_token": page_csrf(client, csrf_page)}, follow_redirects=False
+    )
+
+
+def test_create_edit_open_version(admin_client, make_stimulus_set, session_factory) -> None:  # noqa: ANN001
+    c = admin_client
+    bad = _form(c, "/admin/experiments", {"title": "T", "slug": "Bad Slug!"})
+    assert bad.status_code == 422 and "slug" in bad.text and "lower-case" in bad.text
+    bad = _form(
+        c, "/admin/experiments", {"title": "T", "slug": "ok", "redirect_url": "http://x.example"}
+    )
+    assert bad.status_code == 422 and "https://" in bad.text
+    bad = _form(
+        c, "/admin/experiments", {"title": "T", "slug": "ok", "assignment_timeout_min": "soon"}
+    )
+    assert bad.status_code == 422 and "assignment_timeout_min" in bad.text
+    ok = _form(
+        c,
+        "/admin/experiments",
+        {
+            "title": "Male runner",
+            "slug": "male-1",
+            "consent_text": "I agree v1",
+            "completion_code": "C0DE",
+            "require_all_ended": "on",
+        },
+    )
+    assert ok.status_code == 303 and ok.headers["location"] == "/admin/experiments/male-1"
+    dup = _form(c, "/admin/experiments", {"title": "Again", "slug": "male-1"})
+    assert dup.status_code == 422 and "already exists" in dup.text
+
+    # Opening needs a condition.
+    r = _form(c, "/admin/experiments/male-1/open", {})
+    assert r.status_code == 303 and "error=" in r.headers["location"]
+    page = c.get(r.headers["location"])
+    assert "add at least one stimulus set" in page.text
+
+    set_id = make_stimulus_set()
+    r = _form(
+        c,
+        "/admin/experiments/male-1/conditions",
+        {"stimulus_set_id": set_id, "label": "seed 1", "target_n": "10"},
+    )
+    assert r.status_code == 303 and "error" not in r.headers["location"]
+    r = _form(c, "/admin/experiments/male-1/conditions", {"stimulus_set_id": "nothex"})
+    assert "error=" in r.headers["location"]
+
+    page = c.get("/admin/experiments/male-1")
+    assert "PROLIFIC_PID={{%PROLIFIC_PID%}}&amp;STUDY_ID={{%STUDY_ID%}}" in page.text
+    assert "every offered video watched to its end" in page.text
+    # Before opening, edits stay in version 1.
+    edit = {
+        "title": "Male runner",
+        "consent_text": "I agree v1b",
+        "completion_code": "C0DE",
+        "require_all_ended": "on",
+    }
+    assert _form(c, "/admin/experiments/male-1/edit", edit).status_code == 303
+    assert _form(c, "/admin/experiments/male-1/open", {}).headers["location"] == (
+        "/admin/experiments/male-1"
+    )
+    # After opening, a change makes version 2 and version 1 is kept as it was.
+    edit["consent_text"] = "I agree v2"
+    assert _form(c, "/admin/experiments/male-1/edit", edit).status_code == 303
+    with session_factory() as session:
+        versions = list(
+            session.scalars(select(ExperimentVersion).order_by(ExperimentVersion.version))
+        )
+    assert [v.version for v in versions] == [1, 2]
+    assert versions[0].consent_text == "I agree v1b"
+    assert versions[1].consent_text == "I agree v2"
+    assert versions[0].snapshot["conditions"][0]["stimulus_set_id"] == set_id
+    # An edit that changes nothing makes no version.
+    assert _form(c, "/admin/experiments/male-1/edit", edit).status_code == 303
+    with session_factory() as session:
+        assert session.scalar(select(func.count()).select_from(ExperimentVersion)) == 2
+    assert _form(c, "/admin/experiments/male-1/close", {}).status_code == 303
+    assert "closed" in c.get("/admin/experiments/male-1").text
+    preview = c.get("/admin/experiments/male-1/preview", follow_redirects=False)
+    assert preview.headers["location"] == "/e/male-1?preview=1"
+
+
+def test_bad_input_is_4xx(admin_client) -> None:  # noqa: ANN001
+    c = admin_client
+    assert c.get("/admin/experiments/nope").status_code == 404
+    assert c.get("/admin/experiments/nope/results").status_code == 404
+    assert c.get("/admin/sets/0123456789abcdef").status_code == 404
+    assert c.get("/admin/jobs/999.json").status_code == 404
+    assert c.get("/admin/jobs/abc.json").status_code == 422
+    assert _form(c, "/admin/experiments/nope/open", {}).status_code == 404
+    assert _form(c, "/admin/tokens/99/revoke", {}).status_code == 404
+    assert _form(c, "/admin/tokens", {"name": ""}).status_code == 422
+    assert _form(c, "/admin/data-requests", {"prolific_pid": " "}).status_code == 422
+    assert c.get("/admin/compare?a=nope&b=other").status_code == 422
+    assert c.get("/admin/experiments/nope/export.xml").status_code == 404
+
+
+PAPER_EXP1 = [0] * 4 + [1] * 3 + [2] * 5 + [3] * 6 + [4] * 4 + [5] * 2 + [6] * 3 + [7] * 2 + [9]
+
+
+def test_results_page_table2_histogram_exclusions(
+    admin_client,
+    make_stimulus_set,  # noqa: ANN001
+    session_factory,
+) -> None:
+    set_a = make_stimulus_set(n_levels=10)
+    set_b = make_stimulus_set(n_levels=10)
+    make_experiment(
+        session_factory, "exp", [set_a, set_b], exclusion_rules={"require_all_ended": True}
+    )
+    all_ended = [("play", k, {}) for k in range(10)] + [("ended", k, {}) for k in range(10)]
+    add_choices(session_factory, "exp", PAPER_EXP1, condition_index=0, events=all_ended)
+    add_choices(session_factory, "exp", [4, 5, 5, 6], condition_index=1, events=all_ended)
+    # Preview participants and excluded participants are not counted.
+    add_choices(
+        session_factory, "exp", [9, 9, 9], condition_index=0, preview=True, events=all_ended
+    )
+    excluded = add_choices(
+        session_factory, "exp", [8, 8], condition_index=0, events=[("ended", 0, {})]
+    )
+    page = admin_client.get("/admin/experiments/exp/results")
+    assert page.status_code == 200
+    s = stats.describe(stats.counts_from_choices(PAPER_EXP1, 10))
+    assert f"<td>{s.n}</td>" in page.text
+    assert f"{s.mean:.2f}" in page.text and f"{s.sd:.2f}" in page.text
+    assert f"[{s.ci_low:.3f}, {s.ci_high:.3f}]" in page.text
+    pooled = stats.describe(stats.counts_from_choices(PAPER_EXP1 + [4, 5, 5, 6], 10))
+    assert f"{pooled.mean:.2f}" in page.text
+    assert page.text.count('<svg xmlns="http://www.w3.org/2000/svg" class="histogram"') == 3
+    assert "watched 1 of 10 videos to the end" in page.text
+    for pid in excluded:
+        assert f"<td>{pid}</td>" in page.text
+    assert "Student" in page.text and "Mann" in page.text
+    # The funnel counts real participants only (not the 3 previews).
+    assert f"<td>{len(PAPER_EXP1) + 4 + 2}</td>" in page.text
+    planned = admin_client.get("/admin/experiments/exp/results?half_width=0.5")
+    n_needed = stats.sample_size_for_half_width(pooled.sd, 0.5)
+    assert f"<td>±0.5</td><td>{n_needed}</td>" in planned.text
+    assert admin_client.get("/admin/experiments/exp/results?half_width=-1").status_code == 422
+    assert admin_client.get("/admin/experiments/exp/results?half_width=x").status_code == 422
+
+
+def test_comment_is_escaped(admin_client, make_stimulus_set, session_factory) -> None:  # noqa: ANN001
+    make_experiment(session_factory, "xss", [make_stimulus_set()])
+    add_choices(session_factory, "xss", [1], comment="<script>alert(1)</script>")
+    page = admin_client.get("/admin/experiments/xss/participants")
+    assert "<script>alert(1)</script>" not in page.text
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;" in page.text
+
+
+def test_compare_page(admin_client, make_stimulus_set, session_factory) -> None:  # noqa: ANN001
+    sid = make_stimulus_set(n_levels=10)
+    make_experiment(session_factory, "one", [sid])
+    make_experiment(session_factory, "two", [sid])
+    a = PAPER_EXP1
+    b = [1, 4, 5, 5, 6, 2, 7, 3, 5, 2]
+    add_choices(session_factory, "one", a)
+    add_choices(session_factory, "two", b)
+    page = admin_client.get("/admin/compare?a=one&b=two")
+    assert page.status_code == 200
+    ref = stats.t_test(
+        stats.counts_from_choices(a, 10), stats.counts_from_choices(b, 10), equal_var=True
+    )
+    assert f"p = {ref.p:.3f}" in page.text
+
+
+def test_delete_by_prolific_pid(admin_client, make_stimulus_set, session_factory) -> None:  # noqa: ANN001
+    make_experiment(session_factory, "del", [make_stimulus_set()])
+    ids = add_choices(session_factory, "del", [0, 1], events=[("play", 0, {})])
+    with session_factory() as session:
+        pid = session.get(Participant, ids[0]).prolific_pid
+    r = _form(admin_client, "/admin/data-requests", {"prolific_pid": pid})
+    assert r.status_code == 303 and r.headers["location"].endswith("done=1")
+    with session_factory() as session:
+        assert session.get(Participant, ids[0]) is None
+        assert session.get(Participant, ids[1]) is not None
+        assert session.scalar(select(func.count()).select_from(Choice)) == 1
+        assert session.scalar(select(func.count()).select_from(ViewEvent)) == 1
+        log = session.scalar(select(AuditLog).where(AuditLog.action == "participant_data_deleted"))
+        assert log.details["participants"] == 1
+        assert pid not in str(log.details)
+
+
+def test_set_page_shows_levels_and_videos(admin_client, make_stimulus_set) -> None:  # noqa: ANN001
+    sid = make_stimulus_set(n_levels=3)
+    page = admin_client.get(f"/admin/sets/{sid}")
+    assert page.status_code == 200
+    assert page.text.count(f'<video class="stimulus" src="/media/{sid}/') == 3
+    assert "Scale table" in page.text
+    assert admin_client.get(f"/media/{sid}/level-00.mp4").status_code == 200
+    assert sid in admin_client.get("/admin/sets").text
+
+
+def test_every_page_renders(admin_client, make_stimulus_set, session_factory) -> None:  # noqa: ANN001
+    make_experiment(session_factory, "pages", [make_stimulus_set()])
+    add_choices(session_factory, "pages", [0, 1, 2])
+    for url in (
+        "/admin",
+        "/admin/experiments/new",
+        "/admin/experiments/pages",
+        "/admin/experiments/pages/edit",
+        "/admin/experiments/pages/results",
+        "/admin/experiments/pages/participants",
+        "/admin/compare",
+        "/admin/sets",
+        "/admin/tokens",
+        "/admin/data-requests",
+    ):
+        r = admin_client.get(url)
+        assert r.status_code == 200, url
+        assert "<script>" not in r.text and " style=" not in r.text, url  # CSP: no inline
+    csv = admin_client.get("/admin/experiments/pages/export.csv")
+    assert csv.status_code == 200 and csv.text.count("\n") == 4
+    z = admin_client.get("/admin/experiments/pages/export.zip")
+    assert z.status_code == 200 and z.content[:2] == b"PK"
