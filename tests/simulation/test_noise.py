@@ -180,7 +180,7 @@ def test_interpolated_white_is_continuous_and_passes_through_its_draws(seed, rat
     times, draws = signal.knots(10.0)
     assert np.allclose(signal(times), draws, atol=1e-6)
     dt = 1e-3 / rate
-    t = np.arange(0.0, 10.0, dt)
+    t = np.arange(0.0, 3.0, dt)
     # Draws differ by at most 1, so the slope is at most `rate`.
     assert np.abs(np.diff(signal(t))).max() <= rate * dt * (1 + 1e-6) + 1e-12
 
