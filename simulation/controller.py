@@ -308,7 +308,11 @@ class Controller:
                 targets[f"hip_{side}_y"] = phi + pitch_ref
                 targets[f"hip_{side}_x"] = sgn * (phi_y - roll_ref) + p.step_width_rad
                 targets[f"hip_{side}_z"] = sgn * (self.heading_rad - yaw)
-                tuck = (not landing) or since < p.swing_tuck_time_s
+                # The knee stays tucked until the final flight before this leg's landing (the
+                # other foot has taken off), and at least swing_tuck_time_s after take-off.
+                other = "r" if side == "l" else "l"
+                final_flight = self.state[other] == SWING
+                tuck = (not landing) or (not final_flight) or since < p.swing_tuck_time_s
                 targets[f"knee_{side}_y"] = p.swing_knee_tuck_rad if tuck else p.swing_knee_land_rad
                 targets[f"ankle_{side}_y"] = p.swing_ankle_rad
                 targets[f"ankle_{side}_x"] = 0.0

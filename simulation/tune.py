@@ -24,7 +24,7 @@ import numpy as np
 
 from simulation.bodies import check_runner, geometry
 from simulation.controller import ControllerParams
-from simulation.dofs import ARM_NOISE_DOFS
+from simulation.dofs import ARM_NOISE_DOFS, DOF_NAMES
 
 # name: (low, high) of the tuned parameters; the rest keep their values.
 SEARCH_SPACE: dict[str, tuple[float, float]] = {
@@ -61,8 +61,12 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "flight": 3.0,  # per unit missing flight fraction below 0.2
     "cadence": 2.0,  # per step/s outside 2.7 to 3.3 steps/s
     "force": 1.0,  # per body weight of median stance-peak force above 3.0
-    "tilt": 2.0,  # per rad of mean torso tilt beyond the lean
+    "tilt": 2.0,  # per rad of mean torso tilt
+    "stance": 0.3,  # per 10 ms of median stance time below 0.18 s
+    "hip_range": 0.5,  # per 0.1 rad of per-cycle hip flexion range below HIP_P2P_MIN_RAD
 }
+# 0.6 x the CMU clips' mean hip flexion range (1.36 rad), plus a margin: issue 6's lower bound.
+HIP_P2P_MIN_RAD = 0.9
 
 
 class TuneError(ValueError):
@@ -79,7 +83,8 @@ class TuneConfig:
     episode_s: float = 6.0
     episodes_clean: int = 1
     episodes_noisy: int = 2
-    noise_p2p_rad: tuple[float, ...] = (0.3, 0.65)
+    noise_p2p_rad: tuple[float, ...] = (0.65,)
+    white_p2p_rad: float = 0.2
     processes: int = 2
     max_wall_s: float | None = None
     weights: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_WEIGHTS))
@@ -120,6 +125,26 @@ class SmoothArmNoise:
         return self.amp * np.sin(2 * math.pi * self.freq_hz * t_s + self.phase)
 
 
+class WhiteArmNoise:
+    """Tuning's white noise: uniform draws of `p2p_rad` peak-to-peak on every arm DOF, held for
+    1 / rate_hz (the validation's white-noise check, here with the tuner's own draws)."""
+
+    injection = "sensor"
+    dofs = ARM_NOISE_DOFS
+
+    def __init__(self, p2p_rad: float, rng: np.random.Generator, rate_hz: float = 30.0) -> None:
+        self.p2p_rad = p2p_rad
+        self.rate_hz = rate_hz
+        self.draws = rng.uniform(-0.5, 0.5, size=(4096, len(self.dofs)))
+
+    def __call__(self, t_s: float, cycle_u: float) -> np.ndarray:
+        del cycle_u
+        if t_s < 0:
+            return np.zeros(len(self.dofs))
+        k = int(t_s * self.rate_hz) % self.draws.shape[0]
+        return self.p2p_rad * self.draws[k]
+
+
 def decode(x: np.ndarray, base: ControllerParams) -> ControllerParams:
     values = base.to_dict()
     for xi, (name, (lo, hi)) in zip(np.clip(x, 0.0, 1.0), SEARCH_SPACE.items(), strict=True):
@@ -138,6 +163,7 @@ def encode(params: ControllerParams) -> np.ndarray:
 class Episode:
     seed: int
     noise_p2p_rad: float
+    noise_kind: str = "smooth"  # "smooth" (SmoothArmNoise) or "white" (WhiteArmNoise)
 
 
 def episode_cost(
@@ -150,7 +176,10 @@ def episode_cost(
 
     ss = np.random.SeedSequence(episode.seed)
     sim_rng, noise_rng = (np.random.default_rng(s) for s in ss.spawn(2))
-    noise = SmoothArmNoise(episode.noise_p2p_rad, noise_rng) if episode.noise_p2p_rad > 0 else None
+    noise: SmoothArmNoise | WhiteArmNoise | None = None
+    if episode.noise_p2p_rad > 0:
+        kind = WhiteArmNoise if episode.noise_kind == "white" else SmoothArmNoise
+        noise = kind(episode.noise_p2p_rad, noise_rng)
     tr = simulate(runner, duration_s=duration_s, warmup_s=0.0, rng=sim_rng, perturbation=noise,
                   params=params)  # fmt: skip
     survived = float(tr.times_s[-1]) / duration_s
@@ -166,9 +195,21 @@ def episode_cost(
         "force": max(0.0, g.median_peak_force_bw - 3.0) if math.isfinite(g.median_peak_force_bw)
         else 1.0,
         "tilt": g.mean_tilt_rad,
+        "stance": max(0.0, 0.18 - g.stance_time_s) / 0.01 if math.isfinite(g.stance_time_s)
+        else 3.0,
+        "hip_range": max(0.0, HIP_P2P_MIN_RAD - _hip_p2p(tr)) / 0.1,
     }  # fmt: skip
     cost = sum(weights.get(k, 0.0) * v for k, v in terms.items())
     return cost, terms
+
+
+def _hip_p2p(tr) -> float:
+    from simulation.gait import per_cycle_p2p
+
+    angles = tr.angles_rad()
+    values = [per_cycle_p2p(angles[:, DOF_NAMES.index(f"hip_{s}_y")], tr.cycle_u) for s in "lr"]
+    value = float(np.mean(values))
+    return value if math.isfinite(value) else 0.0
 
 
 def _evaluate(args: tuple) -> float:
@@ -187,7 +228,11 @@ def _episodes(cfg: TuneConfig, generation: int) -> list[Episode]:
     seeds = [int(s) * 2 for s in draws]
     eps = [Episode(s, 0.0) for s in seeds[: cfg.episodes_clean]]
     for j, s in enumerate(seeds[cfg.episodes_clean :]):
-        eps.append(Episode(s, cfg.noise_p2p_rad[j % len(cfg.noise_p2p_rad)]))
+        # Alternate smooth noise (the amplitudes in turn) and white noise held at 30 Hz.
+        if j % 2 == 1 and cfg.white_p2p_rad > 0:
+            eps.append(Episode(s, cfg.white_p2p_rad, "white"))
+        else:
+            eps.append(Episode(s, cfg.noise_p2p_rad[(j // 2) % len(cfg.noise_p2p_rad)]))
     return eps
 
 
@@ -201,9 +246,13 @@ class TuneResult:
 
 
 def tune(
-    cfg: TuneConfig, base: ControllerParams, log: Callable[[str], None] | None = None
+    cfg: TuneConfig,
+    base: ControllerParams,
+    log: Callable[[str], None] | None = None,
+    on_generation: Callable[[int, ControllerParams], None] | None = None,
 ) -> TuneResult:
-    """Run CMA-ES from `base`; returns the decoded CMA mean."""
+    """Run CMA-ES from `base`; returns the decoded CMA mean. `on_generation(g, mean)` sees the
+    decoded mean after every generation (the CLI saves it, so a stopped run leaves its state)."""
     import cma
 
     start = time.monotonic()
@@ -231,6 +280,8 @@ def tune(
             history.append(row)
             if log:
                 log(" ".join(f"{k}={v:.4g}" for k, v in row.items()))
+            if on_generation:
+                on_generation(gen, decode(np.asarray(es.mean), base))
             if cfg.max_wall_s is not None and time.monotonic() - start > cfg.max_wall_s:
                 break
     finally:
@@ -268,6 +319,7 @@ def params_document(cfg: TuneConfig, result: TuneResult) -> dict:
             "episodes_clean": cfg.episodes_clean,
             "episodes_noisy": cfg.episodes_noisy,
             "noise_p2p_rad": list(cfg.noise_p2p_rad),
+            "white_p2p_rad": cfg.white_p2p_rad,
             "result": "CMA-ES mean (not the best-ever candidate)",
             "final_median_cost": result.history[-1]["median"] if result.history else math.nan,
         },

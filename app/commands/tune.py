@@ -55,7 +55,16 @@ def handle(args: argparse.Namespace) -> int:
             log_file.flush()
             print(line, file=sys.stderr)
 
-        result = tune(cfg, base, log)
+        mean_path = log_path.with_suffix(".mean.toml")
+
+        def save_mean(gen: int, mean: object) -> None:
+            import tomli_w
+
+            doc = {"meta": {"generation": gen, "note": "CMA mean while tuning (not validated)"},
+                   "controller": mean.to_dict()}  # type: ignore[attr-defined]  # fmt: skip
+            mean_path.write_bytes(tomli_w.dumps(doc).encode("utf-8"))
+
+        result = tune(cfg, base, log, save_mean)
     out = args.out or params_path(args.runner)
     write_params(out, params_document(cfg, result))
     print(f"wrote {out} ({result.evaluations} evaluations, {result.wall_s:.0f} s)")

@@ -55,17 +55,20 @@ def test_no_external_help_on_any_step(runner):
 
 def test_trajectory_rates_and_video_motion():
     tr = simulate("male", duration_s=1.0, warmup_s=0.5, rng=np.random.default_rng(3))
-    if tr.fell:
-        pytest.skip(f"fell at {tr.fell_at_s}: the survival tests report this")
-    motion = tr.video_motion(30.0)
-    assert motion.n_frames == 31
-    assert motion.dof_names == DOF_NAMES
-    np.testing.assert_allclose(np.diff(motion.times_s), 1 / 30, atol=1e-12)
-    assert motion.times_s[0] == pytest.approx(0.0, abs=1e-12)
     assert tr.times_s[0] == pytest.approx(-0.5)
     assert np.isclose(np.diff(tr.times_s), TIMESTEP_S).all()
-    assert 0 <= motion.cycle_u[0] < 1 and np.all(np.diff(motion.cycle_u) >= 0)
-    np.testing.assert_array_equal(tr.qpos_at_video_rate(30.0)[:, 0], motion.root_pos_m[:, 0])
+    motion = tr.video_motion(30.0)
+    recorded = int(np.sum(tr.times_s >= -1e-9))
+    # 30 physics steps per frame, from t = 0; a fall ends the record early.
+    assert motion.n_frames == (31 if not tr.fell else len(range(0, recorded, 30)))
+    assert motion.dof_names == DOF_NAMES
+    if motion.n_frames:
+        assert motion.times_s[0] == pytest.approx(0.0, abs=1e-12)
+        assert 0 <= motion.cycle_u[0] < 1 and np.all(np.diff(motion.cycle_u) >= 0)
+        np.testing.assert_array_equal(tr.qpos_at_video_rate(30.0)[:, 0], motion.root_pos_m[:, 0])
+    if motion.n_frames > 1:
+        np.testing.assert_allclose(np.diff(motion.times_s), 1 / 30, atol=1e-12)
+    assert tr.physics_motion.n_frames == recorded
     with pytest.raises(SimulationError, match="fps"):
         tr.video_motion(29.0)
     assert tr.model().nu == len(DOF_NAMES)

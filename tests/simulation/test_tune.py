@@ -74,3 +74,10 @@ def test_bad_settings_name_the_setting():
         TuneConfig(runner="male", population=1)
     with pytest.raises(ValueError, match="runner"):
         TuneConfig(runner="robot")
+
+
+def test_cli_rejects_bad_settings(capsys):
+    from app.cli import main
+
+    assert main(["tune", "--runner", "male", "--population", "1"]) == 2
+    assert "population" in capsys.readouterr().err
