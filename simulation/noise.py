@@ -137,14 +137,24 @@ class NoiseSpec:
             "between_knots": "raised cosine" if self.type == "in_phase_sine" else "linear",
         }
 
-    def to_manifest(self) -> dict[str, object]:
-        """The manifest's `noise` section without `injection` (the precompute adds it)."""
+    def to_manifest(
+        self, knot_phases: Mapping[str, tuple[float, float]] | None = None
+    ) -> dict[str, object]:
+        """The manifest's `noise` section without `injection` (the precompute adds it). For the
+        in-phase types, pass the knot phases used so the manifest records where the knots sat."""
+        parameters = self.parameters()
+        if knot_phases is not None and self.type in IN_PHASE_TYPES:
+            parameters["knot_phases"] = {
+                d: {"max": float(knot_phases[d][0]), "min": float(knot_phases[d][1])}
+                for d in self.dofs
+                if d in knot_phases
+            }
         return {
             "type": self.type,
             "dofs": list(self.dofs),
             "resample_hz": self.resample_hz if self.type == "white" else None,
             "seed": self.seed,
-            "parameters": self.parameters(),
+            "parameters": parameters,
         }
 
 

@@ -386,3 +386,12 @@ def test_to_manifest_is_a_valid_noise_section(noise_type):
     info = NoiseInfo(injection="sensor", **section)
     assert info.type == noise_type and info.seed == 42 and info.dofs == list(spec.dofs)
     assert (info.resample_hz == 20.0) == (noise_type == "white")
+
+
+def test_to_manifest_records_the_knot_phases_of_in_phase_noise():
+    spec = NoiseSpec("in_phase_sine", dofs=("shoulder_r_y", "elbow_r_y"))
+    phases = {"shoulder_r_y": (0.25, 0.75), "elbow_r_y": (0.1, 0.6)}
+    section = spec.to_manifest(knot_phases=phases)
+    assert section["parameters"]["knot_phases"]["elbow_r_y"] == {"max": 0.1, "min": 0.6}
+    NoiseInfo(injection="kinematic", **section)
+    assert "knot_phases" not in NoiseSpec("white").to_manifest(knot_phases=phases)["parameters"]
