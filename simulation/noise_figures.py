@@ -2,7 +2,8 @@
 
 Fig. 1: a white (held at 30 Hz) and a sinusoidal unit signal, as in the paper's two panels.
 Fig. 2: an in-phase (raised-cosine) perturbation of a real right-shoulder y trajectory (a motion-
-capture clip, looped), the nominal trajectory and their sum, the desired angle the paper's control
+capture clip, looped, or with `--runner` a simulated runner's unperturbed run), the nominal
+trajectory and their sum, the desired angle the paper's control
 system tracks. Matplotlib's Agg canvas through `Figure` objects: no global pyplot state.
 """
 
@@ -125,6 +126,18 @@ def clip_motion(clip_path: Path, *, duration_s: float = 4.0) -> tuple[Motion, st
     return looped.motion, f"clip {clip.name} (looped)"
 
 
+def runner_motion(runner: str, *, seed: int, duration_s: float = 4.0) -> tuple[Motion, str]:
+    """A simulated runner's unperturbed run after its warm-up, at the physics rate."""
+    from simulation.simulate import simulate
+
+    trajectory = simulate(runner, duration_s=duration_s, rng=np.random.default_rng(seed))
+    if trajectory.fell:
+        raise ValueError(
+            f"the unperturbed run of runner {runner} fell at t = {trajectory.fell_at_s:.2f} s"
+        )
+    return trajectory.physics_motion, f"the simulated {runner} runner"
+
+
 def main(args: argparse.Namespace) -> int:
     """Draw both figures into `args.out`; uses `args.clip`, `args.seed`, `args.amplitude_pct`."""
     from app.cli import CliError
@@ -136,16 +149,20 @@ def main(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CliError(f"--out: {out} exists and is not a folder")
-    if not Path(args.clip).is_file():
+    runner = getattr(args, "runner", None)
+    if runner is None and not Path(args.clip).is_file():
         raise CliError(f"--clip: {args.clip} is not a file")
     out.mkdir(parents=True, exist_ok=True)
     print(draw_fig1(out / FIG1_NAME, seed=args.seed))
     try:
-        motion, source = clip_motion(Path(args.clip))
+        if runner is None:
+            motion, source = clip_motion(Path(args.clip))
+        else:
+            motion, source = runner_motion(runner, seed=args.seed)
     except ImportError as exc:
         raise CliError(f"Fig. 2 needs the mocap module (load_clip, loop_clip): {exc}") from None
     except ValueError as exc:
-        raise CliError(f"--clip: {exc}") from None
+        raise CliError(f"{'--clip' if runner is None else '--runner'}: {exc}") from None
     print(draw_fig2(out / FIG2_NAME, motion, seed=args.seed, amplitude_pct=args.amplitude_pct,
                     source=source))  # fmt: skip
     return 0

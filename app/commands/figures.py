@@ -28,7 +28,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=DEFAULT_CLIPS_DIR / "09_01.bvh",
         help="the clip whose shoulder trajectory Fig. 2 uses (default: %(default)s)",
     )
-    noise.add_argument("--seed", type=int, default=1, help="noise seed (default: 1)")
+    noise.add_argument(
+        "--runner",
+        choices=("male", "female"),
+        default=None,
+        help="draw Fig. 2 from this simulated runner's unperturbed run instead of --clip",
+    )
+    noise.add_argument(
+        "--seed", type=int, default=1, help="noise (and simulation) seed (default: 1)"
+    )
     noise.add_argument(
         "--amplitude-pct",
         type=float,

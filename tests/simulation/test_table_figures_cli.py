@@ -158,6 +158,10 @@ class _Run:
         assert fps == 30.0
         return self._motion
 
+    @property
+    def physics_motion(self):
+        return self._motion
+
 
 def test_runner_row_scales_the_unperturbed_run_or_reports_a_fall(monkeypatch, tmp_path):
     import simulation.simulate
@@ -184,3 +188,23 @@ def test_runner_row_scales_the_unperturbed_run_or_reports_a_fall(monkeypatch, tm
     )
     row = scaling_report.runner_row("male", duration_s=10.0, fps=30.0, seed=3, params_dir=tmp_path)
     assert row.type_scale == {} and "fell at t = -4.20 s (in the warm-up)" in row.note
+
+
+def test_figures_noise_from_a_runner_or_its_fall(monkeypatch, capsys, tmp_path):
+    import matplotlib.image
+
+    import simulation.simulate
+    from tests.simulation.test_scaling import synthetic_motion
+
+    p2p = dict.fromkeys(DEFAULT_NOISE_DOFS, 0.3)
+    p2p["shoulder_l_y"] = p2p["shoulder_r_y"] = 1.5
+    monkeypatch.setattr(
+        simulation.simulate, "simulate", lambda *a, **k: _Run(synthetic_motion(p2p))
+    )
+    assert main(["figures", "noise", "--runner", "male", "--out", str(tmp_path)]) == 0
+    assert matplotlib.image.imread(tmp_path / "noise-fig2.png").shape[1] >= 900
+    monkeypatch.setattr(
+        simulation.simulate, "simulate", lambda *a, **k: _Run(synthetic_motion(p2p), 1.5)
+    )
+    assert main(["figures", "noise", "--runner", "female", "--out", str(tmp_path)]) == 2
+    assert "--runner: the unperturbed run of runner female fell" in capsys.readouterr().err
