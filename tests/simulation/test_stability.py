@@ -254,3 +254,78 @@ def test_one_grid_point_with_two_seeds_matches_limits_toml():
         setup = seed_setup((config, seed))
         survived, _ = run_trial(_Trial(config, setup, float(amps[i])))
         assert survived == (seed not in fell_there), (seed, amps[i])
+
+
+# ---- the pipeline on a synthetic simulation ---------------------------------------------------
+
+
+def _synthetic_run(config, seed, perturbation, *, record=False):
+    """A stand-in for simulate(): a kinematic arm swing of 0.7 s cycles (shoulder y 1.1 rad p2p)
+    that "falls" when the reference DOF's perturbation ever exceeds 0.1 + 0.02 * seed rad."""
+    from simulation.bodies import TIMESTEP_S, build_spec
+    from simulation.dofs import DOF_NAMES
+    from simulation.simulate import ARM_DESIRED_DOFS, Trajectory
+
+    model = build_spec(config.runner).compile()
+    warm = round(config.warmup_s / TIMESTEP_S)
+    n = warm + round(config.horizon_s / TIMESTEP_S) + 1
+    t = (np.arange(n) - warm) * TIMESTEP_S
+    u = (t + config.warmup_s) / 0.7
+    qadr = {d: int(model.jnt_qposadr[model.joint(d).id]) for d in DOF_NAMES}
+    vadr = {d: int(model.jnt_dofadr[model.joint(d).id]) for d in DOF_NAMES}
+    qpos = np.tile(model.qpos0, (n, 1))
+    swing = {"shoulder_l_y": 0.55, "shoulder_r_y": -0.55, "shoulder_l_x": 0.1,
+             "shoulder_r_x": 0.1, "shoulder_l_z": 0.04, "shoulder_r_z": 0.04,
+             "elbow_l_y": 0.08, "elbow_r_y": -0.08}
+    for d, a in swing.items():
+        qpos[:, qadr[d]] = a * np.cos(2 * np.pi * u) + (1.4 if d.startswith("elbow") else 0.1)
+    fell_at = None
+    if perturbation is not None:
+        j = perturbation.dofs.index("shoulder_l_y")
+        for i in range(warm, n, 3):
+            if abs(perturbation(t[i], u[i])[j]) > 0.1 + 0.02 * seed:
+                fell_at = i
+                break
+    m = n if fell_at is None else fell_at + 1
+    arm = qpos[:, [qadr[d] for d in ARM_DESIRED_DOFS]]
+    return Trajectory(
+        runner=config.runner, timestep_s=TIMESTEP_S, warmup_s=warm * TIMESTEP_S, times_s=t[:m],
+        qpos=qpos[:m], qvel=np.zeros((m, model.nv)), foot_force_n=np.zeros((m, 2)),
+        cycle_u=u[:m], fell=fell_at is not None, fell_at_s=None if fell_at is None else t[m - 1],
+        fall_reason=None, touchdowns=[], model_xml="", params_sha256=None,
+        command_speed_m_s=3.5, qpos_adr=qadr, qvel_adr=vadr,
+        arm_desired_rad=arm[:m] if record else None,
+    )
+
+
+def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
+    import simulation.stability as stability
+    from simulation.precompute import read_limit
+    from simulation.set_maximum import set_maximum_for
+    from simulation.validate_stability import write_docs
+
+    monkeypatch.setattr(stability, "_run", _synthetic_run)
+    path = tmp_path / "limits.toml"
+    config = StabilityConfig(runner="male", noise="in_phase_sine", seeds=(0, 1, 2, 3),
+                             criterion=0.75, horizon_s=3.0, warmup_s=0.7)
+    m = stability.measure_and_record(config, workers=1, path=path)
+    s = m.result.search
+    assert m.result.reference_dof == "shoulder_l_y"
+    assert m.result.reference_p2p_rad == pytest.approx(1.1, rel=0.02)  # 30 fps samples
+    assert s.status == "bracketed" and 0.2 <= s.limit <= 0.4
+    # |theta_p| <= A / 2, so every seed survives 0.2 rad; the criterion fails just above.
+    assert all(p.n_survived == 4 for p in s.curve() if p.amplitude <= 0.2)
+    above = [p for p in s.curve() if p.amplitude > s.limit]
+    assert above and above[0].n_survived < 3
+    entry = read_limit("male", "in_phase_sine", "sensor", path)
+    assert entry["limit_rad_p2p"] == s.limit
+    assert entry["kinematic_bound_rad_p2p"] == m.bound.search.limit
+    assert entry["seeds"] == [0, 1, 2, 3] and len(entry["curve_amplitude"]) >= 12
+    assert entry["curve_survivors"] == [p.n_survived for p in s.curve()]
+    # The set's maximum for seed 3 (the most robust) is the limit; it never exceeds the bound.
+    sm = set_maximum_for("male", "in_phase_sine", "sensor", 3, path=path)
+    assert sm.value <= min(s.limit, m.bound.search.limit) + 1e-12
+    docs = tmp_path / "stability.md"
+    write_docs(path, docs)
+    text = docs.read_text()
+    assert f"| male | in_phase_sine | sensor | {s.limit:.3f} | rad |" in text
