@@ -28,6 +28,7 @@ from simulation.stability import (
     SeedSetup,
     StabilityConfig,
     StabilityError,
+    TaskRunner,
     map_tasks,
     seed_setup,
 )
@@ -153,15 +154,23 @@ def compare_injections(runner: str, *, seeds: Sequence[int] = DEFAULT_SEEDS,
                        video_dir: Path | None = None) -> Comparison:
     """Match torque (white, every control step) to sensor noise by RMS arm deviation; compare
     jerk. The sensor amplitude defaults to the paper's preferred 17% of the nominal range."""
-    from simulation.bodies import TIMESTEP_S
-
     seeds = tuple(int(s) for s in seeds)
     rate = control_rate_hz(runner)
     sens = StabilityConfig(runner=runner, noise=sensor_noise, injection="sensor", seeds=seeds,
                            horizon_s=horizon_s)
     torq = StabilityConfig(runner=runner, noise="white", injection="torque", seeds=seeds,
                            horizon_s=horizon_s, resample_hz=rate)
-    sens_setups = map_tasks(seed_setup, [(sens, s) for s in seeds], workers=workers)
+    with TaskRunner(workers=workers) as pool:
+        return _compare(runner, seeds, sensor_noise, sensor_amplitude_rad, sens, torq, rate, pool,
+                        video_dir)
+
+
+def _compare(runner: str, seeds: tuple[int, ...], sensor_noise: str,
+             sensor_amplitude_rad: float | None, sens: StabilityConfig, torq: StabilityConfig,
+             rate: float, pool: TaskRunner, video_dir: Path | None) -> Comparison:
+    from simulation.bodies import TIMESTEP_S
+
+    sens_setups = map_tasks(seed_setup, [(sens, s) for s in seeds], runner=pool)
     fallen = [s.seed for s in sens_setups if s.nominal_fell]
     if fallen:
         raise StabilityError(f"seeds: {fallen} fall without noise; pick seeds that run")
@@ -173,7 +182,7 @@ def compare_injections(runner: str, *, seeds: Sequence[int] = DEFAULT_SEEDS,
 
     def runs(config: StabilityConfig, setups: list[SeedSetup], amp: float,
              keep: bool = False) -> list[RunOut]:
-        return map_tasks(run_arm, [_Run(config, s, amp, keep) for s in setups], workers=workers)
+        return map_tasks(run_arm, [_Run(config, s, amp, keep) for s in setups], runner=pool)
 
     nominal = runs(sens, sens_setups, 0.0)
     sensor = runs(sens, sens_setups, amp_s, keep=video_dir is not None)

@@ -226,51 +226,81 @@ def default_workers() -> int:
     return max(1, os.cpu_count() or 1)
 
 
+class TaskRunner:
+    """Runs module-level functions over tasks, results in task order: here (one worker, no
+    start-up cost), on a spawn process pool kept for the runner's lifetime (MuJoCo and EGL state
+    do not survive fork), or on a Dask scheduler (`dask`, tcp://host:8786). A context manager."""
+
+    def __init__(self, *, workers: int | None = None, dask: str | None = None) -> None:
+        n = default_workers() if workers is None else workers
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise StabilityError(f"workers: a positive integer, got {workers!r}")
+        self.workers = n
+        self.dask = dask
+        self._pool: Any = None
+        self._client: Any = None
+
+    def __enter__(self) -> TaskRunner:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+            self._pool = None
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+
+    def map(self, fn: Callable[[Any], Any], tasks: Sequence[Any]) -> list[Any]:
+        tasks = list(tasks)
+        if not tasks:
+            return []
+        if self.dask is not None:
+            return self._map_dask(fn, tasks)
+        if self.workers == 1 or len(tasks) == 1:
+            return [fn(t) for t in tasks]
+        from concurrent.futures.process import BrokenProcessPool
+
+        if self._pool is None:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._pool = ProcessPoolExecutor(max_workers=self.workers,
+                                             mp_context=mp.get_context("spawn"))
+        try:
+            return list(self._pool.map(fn, tasks))
+        except BrokenProcessPool:
+            self._pool = None
+            raise StabilityError(
+                "workers: a worker process died (out of memory, or the main module lacks an "
+                "`if __name__ == '__main__':` guard under spawn)"
+            ) from None
+
+    def _map_dask(self, fn: Callable[[Any], Any], tasks: list[Any]) -> list[Any]:
+        if self._client is None:
+            try:
+                from distributed import Client
+            except ImportError as exc:
+                raise StabilityError(f"dask: distributed is not installed ({exc})") from None
+            try:
+                self._client = Client(self.dask, timeout="20s")
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise StabilityError(
+                    f"dask: cannot reach the scheduler at {self.dask!r} ({exc})"
+                ) from None
+        return self._client.gather(self._client.map(fn, tasks, pure=False))
+
+
 def map_tasks(fn: Callable[[Any], Any], tasks: Sequence[Any], *, workers: int | None = None,
-              dask: str | None = None) -> list[Any]:
-    """fn over tasks, results in task order. `fn` must be a module-level function (pickled).
-
-    One worker runs here (no start-up cost); more use a spawn pool (MuJoCo and EGL state do not
-    survive fork); `dask` is a scheduler address (tcp://host:8786).
-    """
-    tasks = list(tasks)
-    if not tasks:
-        return []
-    if dask is not None:
-        return _map_dask(fn, tasks, dask)
-    n = default_workers() if workers is None else workers
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise StabilityError(f"workers: a positive integer, got {workers!r}")
-    n = min(n, len(tasks))
-    if n == 1:
-        return [fn(t) for t in tasks]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-    from concurrent.futures.process import BrokenProcessPool
-
-    try:
-        with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as pool:
-            return list(pool.map(fn, tasks))
-    except BrokenProcessPool:
-        raise StabilityError(
-            "workers: a worker process died (out of memory, or the main module lacks an "
-            "`if __name__ == '__main__':` guard under spawn)"
-        ) from None
-
-
-def _map_dask(fn: Callable[[Any], Any], tasks: list[Any], address: str) -> list[Any]:
-    try:
-        from distributed import Client
-    except ImportError as exc:
-        raise StabilityError(f"dask: distributed is not installed ({exc})") from None
-    try:
-        client = Client(address, timeout="20s")
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise StabilityError(f"dask: cannot reach the scheduler at {address!r} ({exc})") from None
-    try:
-        return client.gather(client.map(fn, tasks, pure=False))
-    finally:
-        client.close()
+              dask: str | None = None, runner: TaskRunner | None = None) -> list[Any]:
+    """fn over tasks, results in task order, on `runner` or a TaskRunner made for this call."""
+    if runner is not None:
+        return runner.map(fn, tasks)
+    with TaskRunner(workers=workers, dask=dask) as own:
+        return own.map(fn, tasks)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -458,10 +488,11 @@ class StabilityResult:
 Progress = Callable[[str], None]
 
 
-def prepare_seeds(config: StabilityConfig, *, workers: int | None = None, dask: str | None = None
-                  ) -> list[SeedSetup]:
+def prepare_seeds(config: StabilityConfig, *, workers: int | None = None, dask: str | None = None,
+                  runner: TaskRunner | None = None) -> list[SeedSetup]:
     """Every seed's unperturbed run and noise setup."""
-    return map_tasks(seed_setup, [(config, s) for s in config.seeds], workers=workers, dask=dask)
+    return map_tasks(seed_setup, [(config, s) for s in config.seeds], workers=workers, dask=dask,
+                     runner=runner)
 
 
 def grid_top(setups: Sequence[SeedSetup], injection: str) -> tuple[float, str, float, float]:
@@ -482,15 +513,20 @@ def grid_top(setups: Sequence[SeedSetup], injection: str) -> tuple[float, str, f
 
 def measure_limit(config: StabilityConfig, *, workers: int | None = None, dask: str | None = None,
                   progress: Progress | None = None, setups: list[SeedSetup] | None = None,
-                  started: float | None = None) -> StabilityResult:
+                  started: float | None = None, runner: TaskRunner | None = None
+                  ) -> StabilityResult:
     """The stability limit of `config`, simulated: grid and bisection over the config's seeds
     (`setups`: their unperturbed runs, when the caller made them; `started`: its perf_counter)."""
     from simulation.simulate import load_params
 
+    if runner is None:
+        with TaskRunner(workers=workers, dask=dask) as own:
+            return measure_limit(config, progress=progress, setups=setups, started=started,
+                                 runner=own)
     say = progress or (lambda _msg: None)
     start = time.perf_counter() if started is None else started
     if setups is None:
-        setups = prepare_seeds(config, workers=workers, dask=dask)
+        setups = prepare_seeds(config, runner=runner)
     sim_s = sum(s.sim_s for s in setups)
     top, ref_dof, ref_p2p, gain = grid_top(setups, config.injection)
     factor = 1.0 if config.injection == "sensor" else gain
@@ -501,7 +537,7 @@ def measure_limit(config: StabilityConfig, *, workers: int | None = None, dask: 
 
     def oracle(amplitudes: Sequence[float]) -> list[Survivals]:
         trials = [_Trial(config, s, float(a)) for a in amplitudes for s in setups]
-        out = map_tasks(run_trial, trials, workers=workers, dask=dask)
+        out = runner.map(run_trial, trials)
         totals["sim_s"] += sum(x[1] for x in out)
         n = len(setups)
         rows = [tuple(x[0] for x in out[i * n:(i + 1) * n]) for i in range(len(amplitudes))]
@@ -659,9 +695,10 @@ def measure_and_record(config: StabilityConfig, *, workers: int | None = None,
     from simulation.kinematic_bound import measure_bound
 
     started = time.perf_counter()
-    setups = prepare_seeds(config, workers=workers, dask=dask)
-    result = measure_limit(config, workers=workers, dask=dask, progress=progress, setups=setups,
-                           started=started)
+    with TaskRunner(workers=workers, dask=dask) as runner:
+        setups = prepare_seeds(config, runner=runner)
+        result = measure_limit(config, progress=progress, setups=setups, started=started,
+                               runner=runner)
     bound = measure_bound(config, setups)
     entry = entry_of(result, kinematic_bound=bound.search.limit,
                      kinematic_bound_above_grid=bound.search.above_grid)

@@ -267,10 +267,11 @@ def _synthetic_run(config, seed, perturbation, *, record=False):
     from simulation.simulate import ARM_DESIRED_DOFS, Trajectory
 
     model = build_spec(config.runner).compile()
-    warm = round(config.warmup_s / TIMESTEP_S)
+    warmup_s = 0.7 if config.warmup_s is None else config.warmup_s
+    warm = round(warmup_s / TIMESTEP_S)
     n = warm + round(config.horizon_s / TIMESTEP_S) + 1
     t = (np.arange(n) - warm) * TIMESTEP_S
-    u = (t + config.warmup_s) / 0.7
+    u = (t + warmup_s) / 0.7
     qadr = {d: int(model.jnt_qposadr[model.joint(d).id]) for d in DOF_NAMES}
     vadr = {d: int(model.jnt_dofadr[model.joint(d).id]) for d in DOF_NAMES}
     qpos = np.tile(model.qpos0, (n, 1))
@@ -329,3 +330,19 @@ def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
     write_docs(path, docs)
     text = docs.read_text()
     assert f"| male | in_phase_sine | sensor | {s.limit:.3f} | rad |" in text
+
+
+def test_cli_measures_and_writes_the_entry(tmp_path: Path, monkeypatch, capsys):
+    import simulation.stability as stability
+    from app.cli import main
+
+    monkeypatch.setattr(stability, "_run", _synthetic_run)
+    path = tmp_path / "limits.toml"
+    status = main(["stability", "--runner", "female", "--noise", "white", "--seeds", "4",
+                   "--criterion", "0.75", "--horizon-s", "3", "--workers", "1",
+                   "--limits", str(path)])
+    out = capsys.readouterr().out
+    assert status == 0
+    entry = lookup(read_limits(path), "female", "white", "sensor")
+    assert f"stability limit: {entry['limit_rad_p2p']:.4f} rad p2p on shoulder_l_y" in out
+    assert "kinematic bound:" in out and f"written to {path}" in out
