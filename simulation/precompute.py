@@ -20,7 +20,6 @@ import os
 import shutil
 import tempfile
 import time
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
@@ -51,8 +50,6 @@ SHARED_MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap" /
 # For a clip nothing falls over, so its maximum is given; without one we take the paper's measured
 # stability limit of its male runner (section 5: 0.65 rad peak-to-peak on shoulder y).
 DEFAULT_CLIP_MAXIMUM_RAD = 0.65
-# How often the limit search halves the amplitude when the set's own seed falls at the stated limit.
-LIMIT_SEARCH_STEPS = 6
 STAGES = ("limit search", "motion", "rendering", "encoding")
 
 Progress = Callable[[str, float, float], None]
@@ -167,7 +164,7 @@ class Source:
 
 def _body_xml(body: str, clip: Any = None) -> str:
     if body == "clip":
-        from simulation.clip_body import clip_body_spec
+        from simulation.mocap import clip_body_spec
 
         return clip_body_spec(clip).to_xml()
     from simulation.bodies import build_spec
@@ -176,10 +173,8 @@ def _body_xml(body: str, clip: Any = None) -> str:
 
 
 def _mocap_source(request: SetRequest) -> Source:
-    try:
-        from simulation.mocap import load_clip, loop_clip
-    except ImportError as exc:
-        raise PrecomputeError(f"mocap: the clip reader is not available ({exc})") from None
+    from simulation.looping import loop_clip
+    from simulation.mocap import load_clip
     try:
         clip = load_clip(request.mocap)
         looped = loop_clip(clip, request.duration_s, float(request.fps))
@@ -227,33 +222,49 @@ def _simulate(runner: str, request: SetRequest, seed: int, perturbation: Any) ->
                     perturbation=perturbation)
 
 
+def video_frames(trajectory: Any, request: SetRequest) -> Motion:
+    """The first duration x fps video frames of a run (simulate() also records the frame at
+    t = duration). A run that fell stops early: its last pose is held to the clip's end, the
+    motion says it fell, and the manifest's level says so too."""
+    motion = trajectory.video_motion(float(request.fps))
+    n = request.n_frames
+    if motion.n_frames >= n:
+        return _take(motion, slice(0, n))
+    if not motion.fell or motion.n_frames == 0:
+        raise PrecomputeError(
+            f"runner: the simulation gave {motion.n_frames} video frames, expected {n}")
+    hold = np.r_[np.arange(motion.n_frames), np.full(n - motion.n_frames, motion.n_frames - 1)]
+    held = _take(motion, hold)
+    return replace(held, times_s=np.arange(n) / float(request.fps) + motion.times_s[0],
+                   meta={**motion.meta, "held_after_fall_frames": float(n - motion.n_frames)})
+
+
+def _take(motion: Motion, idx: Any) -> Motion:
+    return replace(motion, times_s=motion.times_s[idx], angles_rad=motion.angles_rad[idx],
+                   root_pos_m=motion.root_pos_m[idx], root_quat_wxyz=motion.root_quat_wxyz[idx],
+                   cycle_u=motion.cycle_u[idx])
+
+
 def _simulation_source(request: SetRequest) -> Source:
     runner = str(request.runner)
     trajectory = _simulate(runner, request, request.seed, None)
-    motion = trajectory.video_motion(float(request.fps))
-    if motion.n_frames != request.n_frames:
+    if trajectory.fell:
         raise PrecomputeError(
-            f"runner: the simulation gave {motion.n_frames} video frames, expected "
-            f"{request.n_frames}")
-    import simulation.simulate as sim
-
+            f"runner: the unperturbed {runner} run with seed {request.seed} falls at "
+            f"t = {trajectory.fell_at_s:.2f} s ({trajectory.fall_reason}; negative times are the "
+            f"warm-up), so it cannot be level 0; check simulation/params/{runner}.toml")
+    motion = video_frames(trajectory, request)
     manifest = {
         "kind": "simulation",
         "runner": runner,
-        "params_sha256": _params_sha256(runner),
-        "timestep_s": float(getattr(trajectory, "timestep_s", None) or _timestep_of(runner)),
-        "warmup_s": float(getattr(trajectory, "warmup_s", None) or getattr(sim, "WARMUP_S", 0.0)),
-        "command_speed_m_s": getattr(trajectory, "command_speed_m_s", None),
+        "params_sha256": str(trajectory.params_sha256 or _params_sha256(runner)),
+        "timestep_s": float(trajectory.timestep_s),
+        "warmup_s": float(trajectory.warmup_s),
+        "command_speed_m_s": float(trajectory.command_speed_m_s),
     }
     id_inputs = {"kind": "simulation", "runner": runner, "params_sha256": manifest["params_sha256"]}
     return Source(manifest=manifest, id_inputs=id_inputs, nominal=motion,
                   body_xml=_body_xml(runner), runner=runner, sim_seed=request.seed)
-
-
-def _timestep_of(runner: str) -> float:
-    from simulation.bodies import build_spec
-
-    return float(build_spec(runner).option.timestep)
 
 
 def resolve_source(request: SetRequest) -> Source:
@@ -280,22 +291,23 @@ def prepared_source(nominal: Motion, body_xml: str, *, name: str) -> Source:
 # Limits
 
 
-def read_limit(runner: str, noise: str, injection: str, path: Path = LIMITS_TOML) -> dict[str, Any]:
+def read_limit(runner: str, noise: str, injection: str, path: Path | None = None
+               ) -> dict[str, Any]:
     """The measured stability limit of a runner, noise type and injection from limits.toml
-    (`[runner.noise.injection]` with `limit_rad_p2p`, ...); PrecomputeError when it is absent."""
+    (schema in `simulation.stability`); PrecomputeError saying what to run when it is absent."""
+    from simulation.stability import lookup, read_limits
+
+    path = LIMITS_TOML if path is None else path
     if not path.is_file():
         raise PrecomputeError(
-            f"limit: 'auto' needs {path}, written by the stability search (`make validate`); "
-            "it does not exist yet: give --limit RAD")
-    try:
-        table = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise PrecomputeError(f"limit: {path} is not valid TOML ({exc})") from None
-    entry = table.get(runner, {}).get(noise, {}).get(injection)
-    if not isinstance(entry, dict) or "limit_rad_p2p" not in entry:
+            f"limit: 'auto' needs {path}, written by the stability search (`stridelab stability`, "
+            "`make validate`); it does not exist yet: run it or give --limit RAD")
+    entry = lookup(read_limits(path), runner, noise, injection)
+    if entry is None:
         raise PrecomputeError(
-            f"limit: {path} has no [{runner}.{noise}.{injection}] entry with limit_rad_p2p; "
-            "run the stability search for it or give --limit RAD")
+            f"limit: {path} has no [{runner}.{noise}.{injection}] entry; run `stridelab "
+            f"stability --runner {runner} --noise {noise} --injection {injection}` or give "
+            "--limit RAD")
     return entry
 
 
@@ -356,18 +368,11 @@ class NoisePerturbation:
 
 def kinematic_motion(nominal: Motion, setup: NoiseSetup, amplitude_rad_p2p: float) -> Motion:
     """The nominal motion with the set's noise added to its joint angles (injection kinematic)."""
-    from simulation.noise import noise_rad
+    from simulation.mocap import apply_kinematic_noise
 
     if amplitude_rad_p2p == 0.0:
         return nominal
-    dofs = tuple(setup.spec.dofs)
-    offsets = noise_rad(setup.signals(), times_s=nominal.times_s - nominal.times_s[0],
-                        cycle_u=nominal.cycle_u, amplitude_rad_p2p=amplitude_rad_p2p,
-                        scale=setup.scale, dofs=dofs)
-    angles = np.array(nominal.angles_rad, dtype=float, copy=True)
-    for j, dof in enumerate(dofs):
-        angles[:, nominal.dof_names.index(dof)] += offsets[:, j]
-    return replace(nominal, angles_rad=angles)
+    return apply_kinematic_noise(nominal, setup.signals(), amplitude_rad_p2p, setup.scale)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -393,6 +398,7 @@ class LevelResult:
     level: int
     files: dict[str, str]  # role (video, poster, trajectory) -> file name
     penetration: bool
+    penetration_depth_m: dict[str, float]
     foot_skate_cm: float
     fell: bool
     timings_s: dict[str, float]
@@ -424,12 +430,7 @@ def level_motion(task: LevelTask) -> Motion:
         return kinematic_motion(task.nominal, task.noise, task.amplitude)
     perturbation = NoisePerturbation(task.noise, str(request.injection), task.amplitude)
     trajectory = _simulate(str(task.runner), request, task.sim_seed, perturbation)
-    motion = trajectory.video_motion(float(request.fps))
-    if motion.n_frames != request.n_frames:
-        raise PrecomputeError(
-            f"level {task.level}: the simulation gave {motion.n_frames} frames, expected "
-            f"{request.n_frames}")
-    return motion
+    return video_frames(trajectory, request)
 
 
 def level_names(level: int) -> dict[str, str]:
@@ -496,6 +497,7 @@ def run_level(task: LevelTask) -> LevelResult:
         if scratch is not None:
             payload = {name: (folder / name).read_bytes() for name in names.values()}
         return LevelResult(level=task.level, files=names, penetration=checks.penetration,
+                           penetration_depth_m=dict(sorted(checks.depth_by_pair_m.items())),
                            foot_skate_cm=checks.foot_skate_cm(), fell=bool(motion.fell),
                            timings_s=timings, payload=payload)
     finally:
@@ -656,13 +658,26 @@ def level_checks(motions: list[Motion], dofs: tuple[str, ...]) -> list[dict[str,
     return out
 
 
+def noise_manifest(request: SetRequest, noise: NoiseSetup, units_per_rad: float | None = None
+                   ) -> dict[str, Any]:
+    """The manifest's `noise` section: the spec's own, the injection, and for torque the units."""
+    section = {**noise.spec.to_manifest(), "injection": request.injection}
+    if request.injection == "torque":
+        parameters = dict(section["parameters"])
+        parameters["torque_units"] = "N m peak-to-peak = amplitude_rad_p2p x gain"
+        if units_per_rad is not None:
+            parameters["gain_nm_per_rad"] = units_per_rad
+        section["parameters"] = parameters
+    return section
+
+
 def set_inputs(request: SetRequest, source: Source, noise: NoiseSetup, maximum: dict[str, Any],
                render_manifest: dict[str, Any]) -> dict[str, Any]:
     """Every input of the set id (never the number of workers, Dask or quiet)."""
     return {
         "schema": SCHEMA,
         "source": source.id_inputs,
-        "noise": {**noise.spec.to_manifest(), "injection": request.injection},
+        "noise": noise_manifest(request, noise),
         "levels": request.levels,
         "maximum_rad_p2p": float(maximum["rad_p2p"]),
         "video": {"fps": request.fps, "duration_s": float(request.duration_s),
@@ -673,13 +688,19 @@ def set_inputs(request: SetRequest, source: Source, noise: NoiseSetup, maximum: 
     }
 
 
-def _maximum(request: SetRequest, source: Source, table: Any, noise: NoiseSetup,
-             progress: Progress | None) -> tuple[dict[str, Any], dict[str, Any] | None, float]:
-    """The set's maximum (rad p2p on the reference DOF), its stability section and the time the
-    limit search took."""
+def _maximum(request: SetRequest, table: Any, progress: Progress | None
+             ) -> tuple[dict[str, Any], dict[str, Any] | None, float, float]:
+    """The set's maximum (rad p2p on the reference DOF; rad-equivalent for torque), its stability
+    section, the seconds the limit search took, and the perturbation's units per rad (the
+    reference servo's gain k in N m / rad for torque injection, else 1)."""
     from simulation.amplitude import pct_of_nominal
 
     ref_p2p = float(table.reference_p2p_rad)
+    units_per_rad = 1.0
+    if request.injection == "torque":
+        from simulation.stability import reference_gain_nm_per_rad
+
+        units_per_rad = reference_gain_nm_per_rad(table.reference_dof)
     if request.limit != "auto":
         if request.limit is None:
             rad = DEFAULT_CLIP_MAXIMUM_RAD
@@ -691,48 +712,40 @@ def _maximum(request: SetRequest, source: Source, table: Any, noise: NoiseSetup,
             stability = {"method": "not searched: the maximum was given (--limit)",
                          "seeds": [request.seed]}
         maximum = {"rad_p2p": rad, "pct_p2p": float(pct_of_nominal(rad, ref_p2p)), "how": how}
-        return maximum, stability, 0.0
-    entry = read_limit(str(request.runner), request.noise, str(request.injection))
-    limit = float(entry["limit_rad_p2p"])
+        return maximum, stability, 0.0, units_per_rad
+
+    from simulation.set_maximum import set_maximum_for
+
+    runner, noise, injection = str(request.runner), request.noise, str(request.injection)
+    entry = read_limit(runner, noise, injection)
     start = time.perf_counter()
-    rad, how = limit, "the stability limit from simulation/results/limits.toml"
-    # The limit holds for the search's seeds; this set's own seed may fall below it, so halve the
-    # step until its top level stays up (the manifest says so).
-    lo, hi = 0.0, limit
     if progress:
-        progress("limit search", 0, LIMIT_SEARCH_STEPS + 1)
-    if _falls(request, source, noise, limit):
-        for step in range(LIMIT_SEARCH_STEPS):
-            mid = 0.5 * (lo + hi)
-            if _falls(request, source, noise, mid):
-                hi = mid
-            else:
-                lo = mid
-            if progress:
-                progress("limit search", step + 1, LIMIT_SEARCH_STEPS + 1)
-        rad = lo
-        how = (f"lowered from the stability limit {limit:.4f} rad p2p: seed {request.seed} fell "
-               f"there; bisection, {LIMIT_SEARCH_STEPS} steps")
+        progress("limit search", 0, 1)
+    # The limit holds for the search's seeds together; this set's own seed may still fall at
+    # some level, and set_maximum steps the maximum down until every level survives.
+    found = set_maximum_for(runner, noise, injection, request.seed, n_levels=request.levels,
+                            path=LIMITS_TOML)
     if progress:
-        progress("limit search", LIMIT_SEARCH_STEPS + 1, LIMIT_SEARCH_STEPS + 1)
-    stability = {
-        "limit_rad_p2p": limit,
-        "limit_pct_p2p": float(entry.get("limit_pct_p2p", pct_of_nominal(limit, ref_p2p))),
+        progress("limit search", 1, 1)
+    rad = float(found.value) / float(found.gain_nm_per_rad)
+    limit_rad = entry.get("limit_rad_p2p", entry.get("limit_rad_equivalent_p2p"))
+    stability: dict[str, Any] = {
+        "limit_rad_p2p": None if limit_rad is None else float(limit_rad),
+        "limit_pct_p2p": None if entry.get("limit_pct_p2p") is None
+        else float(entry["limit_pct_p2p"]),
         "limit_above_grid": bool(entry.get("limit_above_grid", False)),
         "horizon_s": float(entry.get("horizon_s", 10.0)),
         "seeds": [int(s) for s in entry.get("seeds", [])],
         "criterion": str(entry.get("criterion", "")),
         "method": str(entry.get("method", "")),
     }
-    if entry.get("kinematic_bound_rad_p2p") is not None:
-        stability["kinematic_bound_rad_p2p"] = float(entry["kinematic_bound_rad_p2p"])
-    return {"rad_p2p": rad, "pct_p2p": float(pct_of_nominal(rad, ref_p2p)), "how": how}, \
-        stability, time.perf_counter() - start
-
-
-def _falls(request: SetRequest, source: Source, noise: NoiseSetup, amplitude: float) -> bool:
-    perturbation = NoisePerturbation(noise, str(request.injection), amplitude)
-    return bool(_simulate(str(source.runner), request, source.sim_seed, perturbation).fell)
+    bound = entry.get("kinematic_bound_rad_p2p")
+    if bound is None and entry.get("kinematic_bound_nm_p2p") is not None:
+        bound = float(entry["kinematic_bound_nm_p2p"]) / float(found.gain_nm_per_rad)
+    if bound is not None:
+        stability["kinematic_bound_rad_p2p"] = float(bound)
+    maximum = {"rad_p2p": rad, "pct_p2p": float(pct_of_nominal(rad, ref_p2p)), "how": found.how}
+    return maximum, stability, time.perf_counter() - start, float(found.gain_nm_per_rad)
 
 
 def _check_out_dir(out: Path) -> None:
@@ -775,7 +788,8 @@ def build_set(request: SetRequest, out: Path, *, workers: int | None = None,
             f"source: its motion has {src.nominal.n_frames} frames, expected {request.n_frames}")
     noise, table = noise_setup(request, src.nominal)
     timings["source"] = time.perf_counter() - start
-    maximum, stability, timings["limit search"] = _maximum(request, src, table, noise, progress)
+    maximum, stability, timings["limit search"], units_per_rad = _maximum(request, table,
+                                                                           progress)
 
     inputs = set_inputs(request, src, noise, maximum, render_manifest)
     set_id = set_id_of(inputs)
@@ -795,7 +809,9 @@ def build_set(request: SetRequest, out: Path, *, workers: int | None = None,
     try:
         amplitudes = [level_amplitude_rad(k, request.levels, maximum["rad_p2p"])
                       for k in range(request.levels)]
-        tasks = [LevelTask(level=k, amplitude=float(a), request=request, nominal=src.nominal,
+        # Torque noise is applied in N m: the rad(-equivalent) amplitude times the servo gain.
+        tasks = [LevelTask(level=k, amplitude=float(a) * units_per_rad, request=request,
+                           nominal=src.nominal,
                            body_xml=src.body_xml, noise=noise, render_raw=render_manifest,
                            folder=str(work), runner=src.runner, sim_seed=src.sim_seed)
                  for k, a in enumerate(amplitudes)]
@@ -817,6 +833,7 @@ def build_set(request: SetRequest, out: Path, *, workers: int | None = None,
         checks = level_checks(motions, tuple(noise.spec.dofs))
         start = time.perf_counter()
         figures = _figures(work, motions, noise, table, amplitudes)
+        figures.append(_checks_detail(work, results, checks))
         timings["figures"] = time.perf_counter() - start
         ref = float(table.reference_p2p_rad)
         levels = []
@@ -840,7 +857,7 @@ def build_set(request: SetRequest, out: Path, *, workers: int | None = None,
             title=request.title or _title(request, src),
             created_at=datetime.now(UTC).isoformat(timespec="seconds"),
             source=src.manifest,
-            noise={**noise.spec.to_manifest(), "injection": request.injection},
+            noise=noise_manifest(request, noise, units_per_rad),
             scaling=table.to_manifest(),
             stability=stability,
             maximum=maximum,
@@ -903,6 +920,27 @@ def _title(request: SetRequest, source: Source) -> str:
             f"clip {source.manifest.get('clip')} on body {request.body}")
     return (f"{what}, {request.noise} ({request.injection}), seed {request.seed}, "
             f"{request.levels} levels")
+
+
+def _checks_detail(work: Path, results: list[LevelResult], checks: list[dict[str, float]]
+                   ) -> FileEntry:
+    """figures/checks.json: per level, what the manifest's checks summarise, plus the deepest
+    penetration (cm) of every pair of bodies (or body and floor) beyond the tolerance."""
+    from simulation.render import PENETRATION_TOLERANCE_M
+
+    detail = {
+        "penetration_tolerance_cm": 100 * PENETRATION_TOLERANCE_M,
+        "levels": [
+            {"level": r.level, **checks[i], "foot_skate_cm": r.foot_skate_cm,
+             "fell": r.fell, "penetration": r.penetration,
+             "penetration_depth_cm": {k: round(100 * v, 2)
+                                      for k, v in r.penetration_depth_m.items()}}
+            for i, r in enumerate(results)
+        ],
+    }
+    path = work / "figures" / "checks.json"
+    path.write_text(json.dumps(detail, indent=2, sort_keys=True) + "\n")
+    return FileEntry(path="figures/checks.json", sha256=sha256_file(path))
 
 
 def _figures(work: Path, motions: list[Motion], noise: NoiseSetup, table: Any,

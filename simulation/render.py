@@ -259,6 +259,8 @@ class FrameChecks:
     rest_pairs: frozenset[tuple[int, int]]
     penetration: bool = False
     max_depth_m: float = 0.0
+    # The deepest penetration (m) of each pair of bodies ("floor" for the ground) over the clip.
+    depth_by_pair_m: dict[str, float] = field(default_factory=dict)
     # foot -> (contact point in the foot body's frame, that body, contact point in the world)
     _last: dict[int, tuple[np.ndarray, int, np.ndarray]] = field(default_factory=dict)
     _stance_slip_m: dict[int, float] = field(default_factory=dict)
@@ -274,7 +276,7 @@ class FrameChecks:
             if self.floor_id in (g1, g2):
                 other = g2 if g1 == self.floor_id else g1
                 if dist < -PENETRATION_TOLERANCE_M:
-                    self._penetrate(dist)
+                    self._penetrate(dist, other, None)
                 body = int(self.model.geom_bodyid[other])
                 foot = self.foot_bodies.get(body)
                 if foot is not None and (foot not in contacts_by_foot
@@ -282,7 +284,7 @@ class FrameChecks:
                     contacts_by_foot[foot] = (dist, np.array(con.pos), body)
             elif dist < -PENETRATION_TOLERANCE_M and (
                     (min(g1, g2), max(g1, g2)) not in self.rest_pairs):
-                self._penetrate(dist)
+                self._penetrate(dist, g1, g2)
         for foot in set(self._last) | set(contacts_by_foot):
             if foot in self._last and foot in contacts_by_foot:
                 point_local, body, was = self._last[foot]
@@ -299,9 +301,18 @@ class FrameChecks:
                 self._last.pop(foot, None)
                 self._stances.append(self._stance_slip_m.pop(foot, 0.0))
 
-    def _penetrate(self, dist: float) -> None:
+    def _penetrate(self, dist: float, g1: int, g2: int | None) -> None:
+        import mujoco
+
         self.penetration = True
         self.max_depth_m = max(self.max_depth_m, -dist)
+        names = sorted(
+            "floor" if g is None else
+            mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, int(self.model.geom_bodyid[g]))
+            or f"body{int(self.model.geom_bodyid[g])}"
+            for g in (g1, g2))
+        key = " / ".join(names)
+        self.depth_by_pair_m[key] = max(self.depth_by_pair_m.get(key, 0.0), -dist)
 
     def foot_skate_cm(self) -> float:
         """Mean horizontal slip of the ground-contact point per stance (cm); 0 with no stance."""

@@ -4,6 +4,7 @@ sweeps, limits and the command line."""
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 from dataclasses import replace
@@ -26,10 +27,12 @@ from simulation.noise import NOISE_TYPES  # noqa: E402
 from simulation.sweep import SweepError, load_sweep  # noqa: E402
 
 CLIP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap" / "cmu-09" / "09_01.bvh"
-SMALL = {"levels": 3, "duration_s": 1.0, "fps": 30, "width": 160, "height": 120, "limit": 0.4}
+# 0.6 s holds one full gait cycle of the synthetic runner (0.45 s): enough for the scale table.
+SMALL = {"levels": 3, "duration_s": 0.6, "fps": 30, "width": 160, "height": 120, "limit": 0.4}
+N_FRAMES = 18
 
 
-def _source(duration_s: float = 1.0) -> pc.Source:
+def _source(duration_s: float = SMALL["duration_s"]) -> pc.Source:
     return pc.prepared_source(syn.motion(duration_s=duration_s), syn.body_spec().to_xml(),
                               name="synthetic")
 
@@ -71,10 +74,12 @@ def test_set_is_complete_and_verifies(built):
     assert manifest.video.render["lighting"]["shadow_map"] == 1024
     assert manifest.video.width == 160 and manifest.video.fps == 30
     assert {"rendering", "encoding", "motion", "total"} <= set(manifest.timings_s)
-    assert manifest.figures and (built / manifest.figures[0].path).is_file()
+    assert [f.path for f in manifest.figures] == ["figures/arm_dofs.png", "figures/checks.json"]
+    detail = json.loads((built / "figures" / "checks.json").read_text())
+    assert [lv["level"] for lv in detail["levels"]] == [0, 1, 2]
     for lv in manifest.levels:
         info = probe_video(built / lv.video)
-        assert info["frames"] == 30 and info["profile"] == "High" and info["faststart"]
+        assert info["frames"] == N_FRAMES and info["profile"] == "High" and info["faststart"]
         assert (built / lv.poster).read_bytes()[:2] == b"\xff\xd8"
     assert not list(built.parent.glob(".*")), "no temporary folder is left beside the set"
 
@@ -84,7 +89,7 @@ def test_levels_share_the_draws_and_hold_every_frame(built):
     manifest = verify_set(built)
     dofs = list(manifest.noise.dofs)
     idx = [motions[0].dof_names.index(d) for d in dofs]
-    nominal = syn.motion(duration_s=1.0)
+    nominal = syn.motion(duration_s=SMALL["duration_s"])
     np.testing.assert_allclose(motions[0].angles_rad, nominal.angles_rad)
     offsets = [m.angles_rad[:, idx] - motions[0].angles_rad[:, idx] for m in motions]
     assert np.abs(offsets[2]).max() > 0.01
@@ -94,7 +99,7 @@ def test_levels_share_the_draws_and_hold_every_frame(built):
     others = [i for i, d in enumerate(motions[0].dof_names) if d not in dofs]
     np.testing.assert_allclose(motions[2].angles_rad[:, others], motions[0].angles_rad[:, others])
     for m in motions:
-        assert m.n_frames == 30
+        assert m.n_frames == N_FRAMES
     checks = [lv.checks for lv in manifest.levels]
     assert checks[0].rms_arm_deviation_rad == 0.0
     assert checks[2].rms_arm_deviation_rad == pytest.approx(
@@ -110,12 +115,12 @@ def test_a_complete_set_is_reused_and_a_damaged_one_rebuilt(built, tmp_path):
     assert again == built and video.stat().st_mtime_ns == stamp
 
     out = tmp_path / "damaged"
-    short = {"levels": 2, "duration_s": 0.6}
-    first = pc.build_set(_request(**short), out, workers=1, source=_source(0.6))
+    short = {"levels": 2}
+    first = pc.build_set(_request(**short), out, workers=1, source=_source())
     (first / "level-01.npz").write_bytes(b"truncated")
     with pytest.raises(ManifestError, match="level-01.npz"):
         verify_set(first)
-    rebuilt = pc.build_set(_request(**short), out, workers=1, source=_source(0.6))
+    rebuilt = pc.build_set(_request(**short), out, workers=1, source=_source())
     assert rebuilt == first
     verify_set(rebuilt)
 
@@ -130,8 +135,7 @@ def test_an_interrupted_run_leaves_no_set(tmp_path, monkeypatch):
 
     monkeypatch.setattr(pc, "run_level", fail_on_last)
     with pytest.raises(KeyboardInterrupt):
-        pc.build_set(_request(levels=2, duration_s=0.6), tmp_path, workers=1,
-                     source=_source(0.6))
+        pc.build_set(_request(levels=2), tmp_path, workers=1, source=_source())
     assert list(tmp_path.iterdir()) == []
 
 
@@ -230,7 +234,7 @@ def test_limits_file_is_read_or_named(tmp_path):
     missing = tmp_path / "limits.toml"
     with pytest.raises(pc.PrecomputeError, match="does not exist"):
         pc.read_limit("male", "in_phase_sine", "sensor", missing)
-    missing.write_text("[male.white.sensor]\nlimit_rad_p2p = 0.5\n")
+    missing.write_text('[male.white.sensor]\nlimit_rad_p2p = 0.5\nstatus = "bracketed"\n')
     with pytest.raises(pc.PrecomputeError, match=r"\[male.in_phase_sine.sensor\]"):
         pc.read_limit("male", "in_phase_sine", "sensor", missing)
     assert pc.read_limit("male", "white", "sensor", missing)["limit_rad_p2p"] == 0.5
