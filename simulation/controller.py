@@ -63,6 +63,11 @@ class ControllerParams:
     swing_tuck_time_s: float = 0.16
     swing_knee_land_rad: float = 0.25
     swing_ankle_rad: float = 0.15
+    # Blend of the ankle targets in swing and loading: 0 = the joint angle itself, 1 = the ankle
+    # angle that gives the foot that pitch (toes up) in the world frame.
+    ankle_world_weight: float = 0.0
+    # 1: the landing leg's knee stays tucked until the final flight before its landing.
+    tuck_until_final_flight: float = 0.0
     trail_hip_rad: float = -0.25
     swing_hip_kp: float = 400.0
     swing_hip_kd: float = 30.0
@@ -134,6 +139,11 @@ def _rotation_error_world(r_des: np.ndarray, r: np.ndarray) -> np.ndarray:
     return v * (angle / s)
 
 
+def _clip(x: float, lo: float, hi: float) -> float:
+    """Scalar clip without numpy's per-call overhead (called many times per control step)."""
+    return float(min(max(x, lo), hi))
+
+
 def _yaw_of(r: np.ndarray) -> float:
     return math.atan2(r[1, 0], r[0, 0])
 
@@ -152,6 +162,7 @@ class Controller:
         self.vadr = {name: int(model.jnt_dofadr[model.joint(name).id]) for name in DOF_NAMES}
         self.jid = {name: model.joint(name).id for name in DOF_NAMES}
         self.pelvis = model.body("pelvis").id
+        self.foot = {side: model.body(f"foot_{side}").id for side in SIDES}
         self.touch_adr = {
             side: int(model.sensor_adr[model.sensor(f"touch_{side}").id]) for side in SIDES
         }
@@ -220,9 +231,8 @@ class Controller:
             self.stance_time_s = (1 - a) * self.stance_time_s + a * stance
         err = self.p.takeoff_vz_m_s - vz_m_s
         lim = self.p.thrust_offset_limit_rad
-        self.thrust_offset_rad = float(
-            np.clip(self.thrust_offset_rad + self.p.thrust_adapt_rad_per_m_s * err, -lim, lim)
-        )
+        step = self.p.thrust_adapt_rad_per_m_s * err
+        self.thrust_offset_rad = _clip(self.thrust_offset_rad + step, -lim, lim)
         self.state[side] = SWING
         self.state_time_s[side] = 0.0
         self.takeoff_at_s[side] = t_s
@@ -247,7 +257,7 @@ class Controller:
         v_fwd = ch * v_world[0] + sh * v_world[1]
         v_lat = -sh * v_world[0] + ch * v_world[1]
         # Steer back toward the track y = 0 (lateral drift), bounded.
-        self.heading_rad = float(np.clip(-p.steer_k_rad_per_m * data.qpos[1], -0.15, 0.15))
+        self.heading_rad = _clip(-p.steer_k_rad_per_m * data.qpos[1], -0.15, 0.15)
 
         for side in SIDES:
             self.state_time_s[side] += self.dt_s
@@ -300,11 +310,11 @@ class Controller:
                 landing = side == self.next_leg
                 if landing:
                     x_f = v_fwd * self.stance_time_s / 2 + p.k_v_s * (v_fwd - p.speed_m_s)
-                    phi = math.asin(float(np.clip(x_f / length, -0.8, 0.8)))
+                    phi = math.asin(_clip(x_f / length, -0.8, 0.8))
                 else:
                     phi = p.trail_hip_rad
                 y_f = v_lat * self.stance_time_s / 2 + p.k_y_s * v_lat
-                phi_y = math.asin(float(np.clip(y_f / length, -0.5, 0.5)))
+                phi_y = math.asin(_clip(y_f / length, -0.5, 0.5))
                 targets[f"hip_{side}_y"] = phi + pitch_ref
                 targets[f"hip_{side}_x"] = sgn * (phi_y - roll_ref) + p.step_width_rad
                 targets[f"hip_{side}_z"] = sgn * (self.heading_rad - yaw)
@@ -312,9 +322,12 @@ class Controller:
                 # other foot has taken off), and at least swing_tuck_time_s after take-off.
                 other = "r" if side == "l" else "l"
                 final_flight = self.state[other] == SWING
-                tuck = (not landing) or (not final_flight) or since < p.swing_tuck_time_s
+                wait = p.tuck_until_final_flight > 0.5 and not final_flight
+                tuck = (not landing) or wait or since < p.swing_tuck_time_s
                 targets[f"knee_{side}_y"] = p.swing_knee_tuck_rad if tuck else p.swing_knee_land_rad
-                targets[f"ankle_{side}_y"] = p.swing_ankle_rad
+                targets[f"ankle_{side}_y"] = self._ankle_for_foot_pitch(
+                    data, side, p.swing_ankle_rad
+                )
                 targets[f"ankle_{side}_x"] = 0.0
                 kp[hy] = kp[hx] = p.swing_hip_kp
                 kd[hy] = kd[hx] = p.swing_hip_kd
@@ -326,7 +339,9 @@ class Controller:
                 targets[f"ankle_{side}_x"] = 0.0
                 if st == LOADING:
                     targets[f"knee_{side}_y"] = p.load_knee_rad
-                    targets[f"ankle_{side}_y"] = p.load_ankle_rad
+                    targets[f"ankle_{side}_y"] = self._ankle_for_foot_pitch(
+                        data, side, p.load_ankle_rad
+                    )
                     kp[kn], kd[kn] = p.load_knee_kp, p.load_knee_kd
                     kp[ay] = p.load_ankle_kp
                 else:
@@ -348,6 +363,18 @@ class Controller:
         self.torque_mode = {s: False for s in SIDES}
         if stance_sides:
             self._stance_hip_torque(model, data, stance_sides, r_pelvis, w_world)
+
+    def _ankle_for_foot_pitch(self, data: mujoco.MjData, side: str, pitch_rad: float) -> float:
+        """The ankle target for a foot pitch: blended toward the ankle angle that gives the foot
+        that pitch in the world frame (toes up positive), so that it lands and loads at a chosen
+        angle to the ground whatever the leg's inclination."""
+        w = self.p.ankle_world_weight
+        if w <= 0.0:
+            return pitch_rad
+        toes_up = math.asin(_clip(data.xmat[self.foot[side], 6], -1.0, 1.0))
+        q = data.qpos[self.qadr[f"ankle_{side}_y"]]
+        world = _clip(q + (pitch_rad - toes_up), -0.9, 0.55)
+        return (1.0 - w) * pitch_rad + w * world
 
     def _stance_hip_torque(
         self,
@@ -383,7 +410,8 @@ class Controller:
         for side in stance_sides:
             axes = np.stack([data.xaxis[j] for j in self.hip_jids[side]], axis=1)
             # The hip torque tau on the thigh pushes the pelvis with -sum(tau_j a_j).
-            tau = np.linalg.lstsq(axes, -share * torque_pelvis, rcond=None)[0]
+            # Three hinges with independent axes (z, x, y near gimbal-free running angles).
+            tau = np.linalg.solve(axes, -share * torque_pelvis)
             for aid, value in zip(self.hip_acts[side], tau, strict=True):
                 model.actuator_gainprm[aid, 0] = 1.0
                 model.actuator_biasprm[aid, 1] = 0.0
