@@ -97,19 +97,26 @@ def _current_sha(runner: str) -> str | None:
         return None
 
 
-def measure_all(combos: Sequence[tuple[str, str, str]], *, seeds: int, workers: int | None,
-                reuse: bool, path: Path) -> dict[tuple[str, str, str], str]:
-    """Measure each (runner, noise, injection); returns the failures' reasons."""
-    failures: dict[tuple[str, str, str], str] = {}
-    for runner, noise, injection in combos:
+Combo = tuple[str, str, str]
+
+
+def measure_all(combos: Sequence[Combo], *, seeds: int, workers: int | None,
+                reuse: bool, path: Path, rates: dict[Combo, float] | None = None
+                ) -> dict[Combo, str]:
+    """Measure each (runner, noise, injection), at `rates[combo]` Hz where given (white noise's
+    redraw rate), else 30 Hz; returns the failures' reasons."""
+    failures: dict[Combo, str] = {}
+    for combo in combos:
+        runner, noise, injection = combo
+        rate = (rates or {}).get(combo, DEFAULT_RESAMPLE_HZ)
         if reuse:
-            old = lookup(read_limits(path), runner, noise, injection)
+            old = lookup(read_limits(path), runner, noise, injection, rate)
             if old and old.get("params_sha256") == _current_sha(runner):
-                _say(f"-- {runner} {noise} {injection}: reused from {path.name}")
+                _say(f"-- {runner} {noise} {injection} {rate:g} Hz: reused from {path.name}")
                 continue
-        _say(f"-- {runner} {noise} {injection}")
+        _say(f"-- {runner} {noise} {injection} {rate:g} Hz")
         config = StabilityConfig(runner=runner, noise=noise, injection=injection,
-                                 seeds=tuple(range(seeds)))
+                                 seeds=tuple(range(seeds)), resample_hz=rate)
         try:
             m = measure_and_record(config, workers=workers, path=path, progress=_say)
         except (StabilityError, ValueError) as exc:
@@ -244,6 +251,18 @@ def survival_figure(table: dict[str, Any], runner: str, injection: str, out: Pat
     return True
 
 
+def _row(runner: str, noise: str, injection: str, e: dict[str, Any]) -> str:
+    limit = e.get("limit_rad_p2p", e.get("limit_nm_p2p"))
+    bound = e.get("kinematic_bound_rad_p2p", e.get("kinematic_bound_nm_p2p"))
+    goal = "yes" if e["limit_pct_p2p"] >= GOAL_PCT else "**no**"
+    return (
+        f"| {runner} | {noise} | {injection} | {_fmt(limit)} | {e['units']} | "
+        f"{e['limit_pct_p2p']:.1f} | {e['status']} | {_fmt(bound)} | "
+        f"{e['reference_p2p_rad']:.3f} ({e['reference_dof']}) | "
+        f"{e.get('nominal_fell_seeds') or '-'} | {e.get('wall_s', 0):.0f} | {goal} |"
+    )
+
+
 def write_docs(path: Path = LIMITS_TOML, docs: Path = DOCS,
                failures: dict[tuple[str, str, str], str] | None = None) -> None:
     table = read_limits(path)
@@ -276,15 +295,12 @@ def write_docs(path: Path = LIMITS_TOML, docs: Path = DOCS,
                     lines.append(f"| {runner} | {noise} | {inj} | - | - | - | not measured | - | "
                                  "- | - | - | - |")
                     continue
-                limit = e.get("limit_rad_p2p", e.get("limit_nm_p2p"))
-                bound = e.get("kinematic_bound_rad_p2p", e.get("kinematic_bound_nm_p2p"))
-                goal = "yes" if e["limit_pct_p2p"] >= GOAL_PCT else "**no**"
-                lines.append(
-                    f"| {runner} | {noise} | {inj} | {_fmt(limit)} | {e['units']} | "
-                    f"{e['limit_pct_p2p']:.1f} | {e['status']} | {_fmt(bound)} | "
-                    f"{e['reference_p2p_rad']:.3f} ({e['reference_dof']}) | "
-                    f"{e.get('nominal_fell_seeds') or '-'} | {e.get('wall_s', 0):.0f} | {goal} |"
-                )
+                lines.append(_row(runner, noise, inj, e))
+    for runner in RUNNERS:
+        rate = _control_rate(runner)
+        e = lookup(table, runner, "white", "torque", rate) if rate else None
+        if e is not None:
+            lines.append(_row(runner, f"white at {rate:g} Hz (every control step)", "torque", e))
     lines += ["", "Paper, for comparison: male, in_phase_sine, sensor: 0.65 rad, 45% (the paper",
               "does not report the other cells).", ""]
     if missing:
@@ -356,6 +372,16 @@ def write_docs(path: Path = LIMITS_TOML, docs: Path = DOCS,
 # ---- main -----------------------------------------------------------------------------------
 
 
+def _control_rate(runner: str) -> float | None:
+    from simulation.injection_compare import control_rate_hz
+    from simulation.simulate import SimulationError
+
+    try:
+        return control_rate_hz(runner)
+    except SimulationError:
+        return None
+
+
 def _combos(only: Sequence[str] | None) -> list[tuple[str, str, str]]:
     every = [(r, n, i) for r in RUNNERS for n in NOISES for i in INJECTIONS]
     if not only:
@@ -384,8 +410,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     failures: dict[tuple[str, str, str], str] = {}
     if not args.docs_only:
-        failures = measure_all(_combos(args.only), seeds=args.seeds, workers=args.workers,
+        combos = _combos(args.only)
+        failures = measure_all(combos, seeds=args.seeds, workers=args.workers,
                                reuse=args.reuse, path=LIMITS_TOML)
+        if not args.only:
+            # Torque noise as the paper drew it: white, redrawn at every control step.
+            extra = [(r, "white", "torque") for r in RUNNERS]
+            rates = {c: rate for c in extra if (rate := _control_rate(c[0])) is not None}
+            more = measure_all(list(rates), seeds=args.seeds, workers=args.workers,
+                               reuse=args.reuse, path=LIMITS_TOML, rates=rates)
+            for combo, why in more.items():
+                failures.setdefault(combo, f"(at the control rate) {why}")
         if not args.skip_checks:
             for runner in RUNNERS:
                 for name, fn in (("scale", lambda r: scaling_check(r)),
