@@ -22,6 +22,7 @@ from app.admin import experiments as svc
 from app.admin.auth import require_admin, require_csrf
 from app.analysis import plots, report
 from app.analysis.exclusions import ExclusionRules
+from app.analysis.selection import selection_counts
 from app.deps import get_session
 from app.models import (
     AdminUser,
@@ -551,29 +552,6 @@ def compare_page(
         {"experiments": experiments, "result": result, "error": error, "a": a, "b": b},
         status_code=422 if error else 200,
     )
-
-
-def selection_counts(session: Session, selector: str) -> tuple[np.ndarray, str]:
-    """Counts (exclusions applied) for `slug` (conditions pooled) or `slug:condition_id`."""
-    slug, _, cond = selector.partition(":")
-    experiment = svc.get_experiment(session, slug.strip())
-    if experiment is None:
-        raise report.AnalysisError(f"selection: no experiment {slug!r}")
-    data = report.load(session, experiment)
-    parts = [(c, data.counts[c.id]) for c in data.conditions]
-    if cond:
-        try:
-            cid = int(cond)
-        except ValueError:
-            raise report.AnalysisError(f"selection: {cond!r} is not a condition id") from None
-        parts = [(c, n) for c, n in parts if c.id == cid]
-        if not parts:
-            raise report.AnalysisError(f"selection: no condition {cid} in {slug!r}")
-        return parts[0][1], f"{experiment.slug}: {parts[0][0].label}"
-    if not parts:
-        raise report.AnalysisError(f"selection: {slug!r} has no conditions")
-    total, _ = report.pooled_counts(parts)
-    return total, experiment.slug
 
 
 # --- participant data deletion ---------------------------------------------------------------

@@ -17,6 +17,7 @@ from sqlalchemy.orm import Session
 from app.admin import experiments as svc
 from app.admin.auth import require_api_user
 from app.analysis import report
+from app.analysis.selection import selection_counts
 from app.api import exports
 from app.deps import get_session
 from app.models import AdminUser, Experiment, StimulusSet
@@ -304,8 +305,6 @@ def analysis(
 
 
 def _selection(session: Session, selector: str):  # noqa: ANN202
-    from app.admin.router import selection_counts
-
     try:
         return selection_counts(session, selector)
     except report.AnalysisError as exc:

@@ -1,0 +1,50 @@
+"""`stridelab admin create USERNAME`: a researcher account (password asked twice, or read from
+STRIDELAB_ADMIN_PASSWORD for scripts; never taken from the command line, where `ps` shows it)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from app.cli import CliError
+
+PASSWORD_ENV = "STRIDELAB_ADMIN_PASSWORD"
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("admin", help="manage researcher accounts")
+    sub = parser.add_subparsers(dest="admin_command", metavar="ACTION")
+    sub.required = True
+    create = sub.add_parser("create", help="create a researcher account")
+    create.add_argument("username")
+    create.set_defaults(handler=handle_create)
+
+
+def _password() -> str:
+    from_env = os.environ.get(PASSWORD_ENV)
+    if from_env is not None:
+        return from_env
+    if not sys.stdin.isatty():
+        raise CliError(f"no terminal to ask for the password: set {PASSWORD_ENV}")
+    import getpass
+
+    first = getpass.getpass("password: ")
+    if getpass.getpass("again: ") != first:
+        raise CliError("the two passwords differ")
+    return first
+
+
+def handle_create(args: argparse.Namespace) -> int:
+    from app.admin.auth import AuthError, create_admin
+    from app.admin.cli_db import cli_session
+
+    password = _password()
+    try:
+        with cli_session() as session:
+            admin = create_admin(session, args.username, password)
+            username = admin.username
+    except AuthError as exc:
+        raise CliError(str(exc)) from None
+    print(f"created researcher account {username!r}; log in at /admin/login")
+    return 0
