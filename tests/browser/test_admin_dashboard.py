@@ -1,0 +1,62 @@
+"""A researcher in Chromium: log in, open an experiment's results (Table 2 and the histogram,
+screenshot), and see a participant's `<script>` comment shown as text, never run. The pages'
+CSP (no inline scripts or styles) must hold: any violation is a console error."""
+
+from __future__ import annotations
+
+import pytest
+
+from app.analysis import stats
+from tests.app.test_admin_support import PASSWORD, add_choices, make_admin, make_experiment
+
+pytestmark = pytest.mark.browser
+
+LEVELS = [0, 1, 2, 2, 3, 3, 3, 4, 4, 5, 7, 9]
+XSS = '<script>window.__pwned = 1</script><img src=x onerror="window.__pwned = 2">'
+
+
+def test_login_results_histogram_and_escaped_comment(
+    live_server,
+    open_page,
+    screenshot,
+    make_stimulus_set,
+    session_factory,  # noqa: ANN001
+) -> None:
+    make_admin(session_factory, "alice", PASSWORD)
+    make_experiment(session_factory, "male-1", [make_stimulus_set(n_levels=10)])
+    add_choices(session_factory, "male-1", LEVELS)
+    add_choices(session_factory, "male-1", [4], comment=XSS)
+    base = live_server.url
+    rec = open_page()
+    page = rec.page
+
+    page.goto(f"{base}/admin/experiments/male-1/results")
+    page.wait_for_url(f"{base}/admin/login*")
+    page.fill("input[name=username]", "alice")
+    page.fill("input[name=password]", PASSWORD)
+    page.click("button[type=submit]")
+    page.wait_for_url(f"{base}/admin/experiments/male-1/results")
+
+    table = page.locator("#table2")
+    s = stats.describe(stats.counts_from_choices(LEVELS + [4], 10))
+    row = table.locator("tbody tr").first
+    assert row.locator("td").nth(0).inner_text() == str(s.n)
+    assert row.locator("td").nth(1).inner_text() == f"{s.mean:.2f}"
+    assert row.locator("td").nth(5).inner_text() == f"[{s.ci_low:.3f}, {s.ci_high:.3f}]"
+    bars = page.locator("svg.histogram rect.bar")
+    assert bars.count() == 10
+    box = page.locator("svg.histogram").first.bounding_box()
+    assert box and box["width"] > 200 and box["height"] > 80  # the stylesheet sized it
+    # The mode's bar is the tallest and styled as such.
+    assert page.locator("svg.histogram rect.bar.mode").count() == len(s.modes)
+    screenshot(page, "results")
+
+    page.goto(f"{base}/admin/experiments/male-1/participants")
+    comment = page.locator("td.comment", has_text="window.__pwned")
+    assert comment.count() == 1
+    assert comment.inner_text() == XSS  # shown as text
+    assert page.evaluate("window.__pwned === undefined")
+    screenshot(page, "participants")
+
+    assert rec.console_errors == []
+    assert rec.foreign_requests(base) == []
