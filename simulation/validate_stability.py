@@ -190,16 +190,25 @@ def comparison_check(runner: str, *, workers: int | None) -> dict[str, Any]:
     }
 
 
-def write_checks(runner: str, values: dict[str, Any], path: Path) -> None:
+def write_checks(runner: str, name: str, values: dict[str, Any], path: Path) -> None:
+    """Store one check's values under [checks.<runner>], replacing that check's old keys."""
     import tomli_w
 
+    from simulation.stability import SCHEMA
+
     table = read_limits(path)
-    table.setdefault(CHECKS_KEY, {}).setdefault(runner, {}).update(values)
+    slot = table.setdefault(CHECKS_KEY, {}).setdefault(runner, {})
+    for key in [k for k in slot if k.startswith(f"{name}_")]:
+        del slot[key]
+    slot.update(values)
+    ordered = {"schema": SCHEMA, **{k: v for k, v in table.items() if k != "schema"}}
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".toml.tmp")
-    head = path.read_text().split("\n", 2)[:2] if path.is_file() else []
-    comments = "".join(line + "\n" for line in head if line.startswith("#"))
-    tmp.write_text(comments + tomli_w.dumps(table))
+    tmp.write_text(
+        "# Stability limits measured by simulation/stability.py (schema in its docstring).\n"
+        "# Written by `stridelab stability` and `make validate`; do not edit by hand.\n"
+        + tomli_w.dumps(ordered)
+    )
     tmp.replace(path)
 
 
@@ -264,7 +273,8 @@ def _row(runner: str, noise: str, injection: str, e: dict[str, Any]) -> str:
 
 
 def write_docs(path: Path = LIMITS_TOML, docs: Path = DOCS,
-               failures: dict[tuple[str, str, str], str] | None = None) -> None:
+               failures: dict[tuple[str, str, str], str] | None = None,
+               figures: Path = FIGURES) -> None:
     table = read_limits(path)
     failures = failures or {}
     lines = [
@@ -309,8 +319,9 @@ def write_docs(path: Path = LIMITS_TOML, docs: Path = DOCS,
     for runner in RUNNERS:
         for inj in INJECTIONS:
             name = f"stability-{runner}-{inj}.png"
-            if survival_figure(table, runner, inj, FIGURES / name):
-                lines += [f"![{runner} {inj}](figures/{name})", ""]
+            if survival_figure(table, runner, inj, figures / name):
+                rel = os.path.relpath(figures / name, docs.parent)
+                lines += [f"![{runner} {inj}]({rel})", ""]
     checks = table.get(CHECKS_KEY, {})
     lines += ["## 100 s at the paper's preferred level", "",
               "in_phase_sine sensor noise at 17% of the reference DOF's nominal range (the paper's",
@@ -433,7 +444,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     except (StabilityError, ValueError) as exc:
                         values = {f"{name}_error": f"not measured: {exc}"}
                         _say(f"   {exc}")
-                    write_checks(runner, values, LIMITS_TOML)
+                    write_checks(runner, name, values, LIMITS_TOML)
     write_docs(LIMITS_TOML, DOCS, failures)
     _say(f"wrote {DOCS}")
     return 1 if failures else 0

@@ -327,8 +327,10 @@ def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
     sm = set_maximum_for("male", "in_phase_sine", "sensor", 3, path=path)
     assert sm.value <= min(s.limit, m.bound.search.limit) + 1e-12
     docs = tmp_path / "stability.md"
-    write_docs(path, docs)
+    write_docs(path, docs, figures=tmp_path / "figures")
     text = docs.read_text()
+    assert (tmp_path / "figures" / "stability-male-sensor.png").is_file()
+    assert "![male sensor](figures/stability-male-sensor.png)" in text
     assert f"| male | in_phase_sine | sensor | {s.limit:.3f} | rad |" in text
 
 
