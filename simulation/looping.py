@@ -16,9 +16,11 @@ Definitions (stated here once, used by the docs and tests):
   velocities of every DOF and of the root's height and velocity, each normalised by its typical
   frame-to-frame change) for P within 15% of the touchdown-to-touchdown time of the same foot.
 - Seam blending: the mismatch d = q[s+P] - q[s] and the velocity mismatch e are removed by a cubic
-  Hermite correction spread over the whole cycle, c(k) = d h01(k/P) + e P h11(k/P), which is zero
-  with zero slope at the cycle's start: the loop is C1 at the seam and changes no frame by more
-  than |d| (+ a fraction of e P).
+  Hermite correction c(k) = d h01(tau) + beta h11(tau), zero with zero slope at the cycle's start,
+  d with slope e at its end, so the loop is C1 at the seam. tau(k) runs from 0 to 1 over the cycle
+  at a pace that is 1 in flight (both feet off the ground) and STANCE_WEIGHT while a foot is down:
+  the correction happens while no foot is on the ground, so it adds next to no foot skate. The
+  cut is chosen with its seam in flight (see `blended_cycle`).
 """
 
 from __future__ import annotations
@@ -42,6 +44,9 @@ CONTACT_SPEED_M_S = 1.0
 CONTACT_MERGE_GAP_S = 0.05
 CYCLE_SEARCH_FRACTION = 0.15
 FLOOR_PERCENTILE = 2.0
+# The seam correction's pace while a foot is on the ground, relative to flight (see cut_cycle).
+STANCE_WEIGHT = 0.02
+SMOOTH_FRAMES = 9
 
 
 class LoopError(ValueError):
@@ -245,6 +250,9 @@ class Cycle:
     raw_velocity_jump_rad: np.ndarray  # (n,) seam velocity jump (per frame) before blending
     floor_shift_m: float
     heading_rad: float
+    max_correction_rad: float = 0.0  # largest change the seam correction makes to any DOF angle
+    max_cut_mismatch_rad: float = 0.0  # largest |q[s+P] - q[s]| over the DOFs
+    seam_weight: float = 1.0  # flight_weights at the seam: 1 = both feet off the ground
 
     @property
     def period_frames(self) -> int:
@@ -257,36 +265,80 @@ class Cycle:
 
 # How many of the lowest-mismatch cuts are tried for one whose blended seam meets the bound.
 SEAM_CANDIDATES = 400
+# A cut is accepted only if its correction changes no angle by more than this many times the
+# cut's largest angle mismatch (a velocity mismatch corrected over a short flight can otherwise
+# bend the cycle far from the recording).
+MAX_CORRECTION_FACTOR = 2.0
 
 
 def blended_cycle(clip: Clip) -> Cycle:
-    """The clip's cycle: of the cuts in order of seam mismatch, the first whose blended seam keeps
-    every DOF's angle step and velocity change within the clip's own 99th-percentile
-    frame-to-frame values (`seam_report`); the lowest-mismatch cut if none of the first
-    SEAM_CANDIDATES does (its seam report then says so)."""
+    """The clip's cycle: of the cuts in order of seam mismatch, those with the seam in a flight
+    phase (no foot on the ground) first, the first whose blended seam keeps every DOF's angle
+    step and velocity change within the clip's own 99th-percentile frame-to-frame values
+    (`seam_report`) and whose correction stays within MAX_CORRECTION_FACTOR times the cut's
+    mismatch; the first candidate if none of the first SEAM_CANDIDATES does (its seam report
+    then says `meets_bound: false`)."""
     candidates = cycle_candidates(clip.skeleton, clip.motion)
+    contacts = _clip_contacts(clip)
+    down = contacts["l"] | contacts["r"]
+    # seams in flight first: there the correction can run while no foot is on the ground
+    in_flight = [c for c in candidates if not down[c[0]] and not down[c[0] + c[1]]]
+    others = [c for c in candidates if down[c[0]] or down[c[0] + c[1]]]
     first: Cycle | None = None
-    for start, period, _ in candidates[:SEAM_CANDIDATES]:
+    for start, period, _ in (in_flight + others)[:SEAM_CANDIDATES]:
         cycle = cut_cycle(clip, start, period)
         report = seam_report(cycle, clip.motion.angles_rad, clip.motion.dof_names)
-        if report["max_step_over_p99"] <= 1.0 and report["max_velocity_jump_over_p99"] <= 1.0:
+        if (
+            report["max_step_over_p99"] <= 1.0
+            and report["max_velocity_jump_over_p99"] <= 1.0
+            and cycle.max_correction_rad <= MAX_CORRECTION_FACTOR * cycle.max_cut_mismatch_rad
+        ):
             return cycle
         first = first or cycle
     assert first is not None
     return first
 
 
+def flight_weights(clip: Clip, start: int, period: int) -> np.ndarray:
+    """Per frame of the cut (P + 1 values), how fast the seam correction may progress: 1 while
+    both feet are off the ground, STANCE_WEIGHT while a foot is down (so the correction moves no
+    foot in contact), smoothed over SMOOTH_FRAMES so the correction stays C1."""
+    contacts = _clip_contacts(clip)
+    down = contacts["l"] | contacts["r"]
+    w = np.where(down[start : start + period + 1], STANCE_WEIGHT, 1.0)
+    kernel = np.ones(SMOOTH_FRAMES) / SMOOTH_FRAMES
+    padded = np.pad(w, SMOOTH_FRAMES // 2, mode="edge")
+    return np.convolve(padded, kernel, mode="valid")
+
+
+def _clip_contacts(clip: Clip) -> dict[str, np.ndarray]:
+    return foot_contacts(clip.points_fk(), clip.frame_rate_hz)
+
+
+def warped_hermite(weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """h01 and h11 at the warped time tau(k) = W(k) / W(P) (W the running integral of the
+    weights) for k = 0..P-1, and d tau / d k at the seam."""
+    cumulative = np.concatenate([[0.0], np.cumsum(0.5 * (weights[:-1] + weights[1:]))])
+    tau = cumulative / cumulative[-1]
+    h01 = 3 * tau**2 - 2 * tau**3
+    h11 = tau**3 - tau**2
+    return h01[:-1], h11[:-1], float(weights[-1] / cumulative[-1])
+
+
 def cut_cycle(clip: Clip, start: int, period: int) -> Cycle:
     """Cut frames [start, start + period) and blend the seam (see the module docstring)."""
     motion, skeleton = clip.motion, clip.skeleton
     rate = clip.frame_rate_hz
-    k = np.arange(period, dtype=float)
-    h01, h11 = _hermite(k, period)
+    h01, h11_unit, slope = warped_hermite(flight_weights(clip, start, period))
+    # the h11 term matches the velocity at the seam: d c / d k = slope * beta there
+    h11 = h11_unit / slope / period
 
     q = motion.angles_rad
     d = q[start + period] - q[start]
     e = _central(q, start + period) - _central(q, start)
-    angles = q[start : start + period] - np.outer(h01, d) - np.outer(h11 * period, e)
+    correction_q = np.outer(h01, d) + np.outer(h11 * period, e)
+    angles = q[start : start + period] - correction_q
+    seam_weight = float(flight_weights(clip, start, period)[0])
 
     p = motion.root_pos_m
     disp = p[start + period] - p[start]
@@ -333,6 +385,9 @@ def cut_cycle(clip: Clip, start: int, period: int) -> Cycle:
         raw_velocity_jump_rad=np.abs(e),
         floor_shift_m=floor,
         heading_rad=heading,
+        max_correction_rad=float(np.max(np.abs(correction_q))),
+        max_cut_mismatch_rad=float(np.max(np.abs(d))),
+        seam_weight=seam_weight,
     )
 
 
@@ -433,6 +488,9 @@ def seam_report(cycle: Cycle, clip_angles_rad: np.ndarray, dof_names: tuple[str,
         "jump_rad_max": float(np.max(step)),
         "velocity_jump_rad_per_frame_max": float(np.max(jump)),
         "heading_correction_rad": cycle.heading_rad,
+        "max_correction_rad": cycle.max_correction_rad,
+        "max_cut_mismatch_rad": cycle.max_cut_mismatch_rad,
+        "seam_in_flight": bool(cycle.seam_weight > 0.5),
         "floor_shift_m": cycle.floor_shift_m,
     }
 

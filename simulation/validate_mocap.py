@@ -378,18 +378,22 @@ clips) between the runner's joints and the clip's joints scaled about the root b
 {retarget}
 ## Looping
 
-One cycle is cut at the start s and period P (frames at 120 Hz) with the least seam mismatch and
-whose blended seam keeps every DOF within the bound; the seam mismatch in angle and velocity is
-removed by a cubic Hermite correction over the whole cycle. Columns: the largest (over DOFs) seam
+One cycle is cut at the start s and period P (frames at 120 Hz): the cut with the least seam
+mismatch whose seam lies in a flight phase, whose blended seam keeps every DOF within the bound and
+whose correction changes no angle by more than twice the cut's mismatch. The mismatch in angle and
+velocity is removed by a cubic Hermite correction that progresses only while both feet are off the
+ground (50 times slower in stance), so it adds next to no foot skate. Columns: the largest (over
+DOFs) seam
 step and velocity jump as a multiple of the clip's own 99th-percentile frame-to-frame step and
 velocity change, for the plain cut and after blending (bound: 1). Skate: mean horizontal travel of
 a foot during a whole contact, in the clip as recorded and in the loop.
 
 {loop_table}
-The loop's skate is larger than the recording's for some clips: the seam correction is spread
-over the whole cycle, stance included, so a few centimetres of the root's and legs' mismatch
-show up as foot travel. A stance-aware correction (putting it into the swing phase) would remove
-it; not done yet.
+The skate of the recording itself (a few centimetres per contact by this definition: the heel
+and ball travel while within 3 cm of the floor and slower than 1 m/s, which includes the foot's
+roll at touchdown and toe-off and the marker-to-joint conversion) dominates both columns; where the
+loop's differs, it is because the loop's contacts are whole cycles of one cut, the recording's the
+contacts it happens to hold.
 
 ## Reference figures for the runners (`stridelab table mocap`)
 
@@ -414,7 +418,9 @@ range (peak-to-peak within the cycle) across trials; the *extremum spread*, the 
 trials of the cycle's maximum and of its minimum (mean of the two), which is what the paper's
 in-phase noise perturbs (each knot uniform on [-A/2, A/2] gives an extremum spread of at most A);
 the pointwise SD across trials, mean over the phases; the phase of the maximum (mean and circular
-SD across trials, % of the cycle). The last column is the paper's preferred amplitude applied
+SD across trials, % of the cycle). Where a record starts mid-cycle, the phases before its start
+come from its next cycle, so a trace in the figure may step at that phase (the stride-to-stride
+difference within the trial). The last column is the paper's preferred amplitude applied
 through the scaling law: 17% of the DOF's own nominal range, peak-to-peak.
 
 {var_table}

@@ -53,7 +53,12 @@ def test_every_clip_loops_seamlessly(path: Path) -> None:
         for k in (seam - 1, seam):
             change = np.abs(q[k + 1] - 2 * q[k] + q[k - 1])
             assert np.all(change <= p99_change + 1e-12), np.max(change / p99_change)
-    assert looped.seam["meets_bound"]
+    assert looped.seam["meets_bound"] and looped.seam["seam_in_flight"]
+    # the blend stays close to the recording: no angle moved by more than twice the cut's mismatch
+    start = looped.cycle.start_frame
+    recorded = raw[start : start + period]
+    mismatch = np.max(np.abs(raw[start + period] - raw[start]))
+    assert np.max(np.abs(q[:period] - recorded)) <= 2.0 * mismatch + 1e-9
     # the loop repeats: angles periodic, root advanced by the cycle's displacement along +x
     np.testing.assert_allclose(q[period : 2 * period], q[:period], atol=1e-9)
     pos = looped.motion.root_pos_m
