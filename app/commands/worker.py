@@ -1,0 +1,53 @@
+"""`stridelab worker`: the precompute worker that runs the dashboard's jobs one at a time."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "worker",
+        help="run queued precompute jobs one at a time (the dashboard's worker)",
+        description="Run the precompute_jobs queue: claim the oldest queued job, build its set "
+        "into the media folder, import it, repeat. Only one worker runs per var/ folder.",
+    )
+    parser.add_argument("--once", action="store_true",
+                        help="stop when the queue is empty instead of waiting for jobs")
+    parser.add_argument("--poll", type=float, default=2.0, metavar="S",
+                        help="seconds between looks at an empty queue")
+    parser.add_argument("--detach", action="store_true",
+                        help="start the worker in the background (its own session) and return")
+    parser.set_defaults(handler=handle)
+
+
+def handle(args: argparse.Namespace) -> int:
+    from app.admin.cli_db import cli_settings
+    from app.cli import CliError
+    from app.db import is_migrated, make_engine
+
+    if args.poll <= 0:
+        raise CliError(f"--poll: must be > 0 s, got {args.poll}")
+    settings = cli_settings()
+    engine = make_engine(settings)
+    try:
+        if not is_migrated(engine):
+            raise CliError("the database is not migrated: run `stridelab db upgrade` first")
+    finally:
+        engine.dispose()
+
+    from app.jobs import run_worker, start_detached_worker
+
+    if args.detach:
+        pid = start_detached_worker(settings)
+        if pid is None:
+            print("a precompute worker is already running", file=sys.stderr)
+        else:
+            print(f"precompute worker started (pid {pid})")
+        return 0
+    ran = run_worker(settings, once=args.once, poll_s=args.poll)
+    if ran < 0:
+        raise CliError("another precompute worker is already running for this var/ folder")
+    return 0
