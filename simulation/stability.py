@@ -50,6 +50,7 @@ runner, noise type and injection, for the default resample rate (30 Hz):
     criterion_fraction = 0.9
     tolerance = 0.01                  # bisection tolerance (units as above)
     method = "..."                    # a sentence
+    grid_amplitude = [...]            # the 12 grid amplitudes
     curve_amplitude = [...]           # every amplitude simulated (grid and bisection), ascending
     curve_survivors = [...]           # seeds that survived there
     curve_fell_seeds = [[...], ...]   # which seeds fell there
@@ -594,6 +595,7 @@ def entry_of(result: StabilityResult, *, kinematic_bound: float | None = None,
         "criterion_fraction": c.criterion,
         "tolerance": c.tolerance_rad * result.unit_factor,
         "method": method,
+        "grid_amplitude": [p.amplitude for p in s.grid],
         "curve_amplitude": [p.amplitude for p in curve],
         "curve_survivors": [p.n_survived for p in curve],
         "curve_fell_seeds": [[sd for sd, ok in zip(c.seeds, p.survived, strict=True) if not ok]
@@ -674,6 +676,35 @@ def write_entry(entry: dict[str, Any], *, runner: str, noise: str, injection: st
         + tomli_w.dumps(ordered)
     )
     tmp.replace(path)
+
+
+def recheck_grid_point(runner: str, noise: str, injection: str, entry: dict[str, Any], *,
+                       n_seeds: int = 2) -> tuple[float, list[tuple[int, bool, bool]]]:
+    """Re-simulate one grid point of a limits.toml entry with its first `n_seeds` seeds:
+    (amplitude, [(seed, recorded survived, survived now)]).
+
+    The point is one where every recorded seed agreed (the highest all-survive grid amplitude
+    above 0, else the lowest all-fall one): at a mixed point a seed's fate is chaotic, and
+    another CPU's last-bit rounding could flip it without anything being wrong."""
+    amps = list(entry["curve_amplitude"])
+    fell = entry["curve_fell_seeds"]
+    seeds = [int(x) for x in entry["seeds"]]
+    grid = [amps.index(a) for a in entry["grid_amplitude"] if a > 0]
+    up = [i for i in grid if not fell[i]]
+    down = [i for i in grid if len(fell[i]) == len(seeds)]
+    if not up and not down:
+        raise StabilityError("limits: no grid point where every seed agreed")
+    i = up[-1] if up else down[0]
+    chosen = tuple(seeds[:n_seeds])
+    config = StabilityConfig(runner=runner, noise=noise, injection=injection, seeds=chosen,
+                             horizon_s=float(entry["horizon_s"]),
+                             warmup_s=float(entry["warmup_s"]),
+                             resample_hz=float(entry["resample_hz"]))
+    out = []
+    for seed in chosen:
+        survived, _ = run_trial(_Trial(config, seed_setup((config, seed)), float(amps[i])))
+        out.append((seed, seed not in fell[i], survived))
+    return float(amps[i]), out
 
 
 def with_config(config: StabilityConfig, **changes: Any) -> StabilityConfig:

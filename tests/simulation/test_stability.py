@@ -135,11 +135,13 @@ def test_config_names_the_bad_parameter():
 
 
 def test_set_maximum_is_the_smaller_of_limit_and_bound():
-    ok = step_down(0.65, 1.2, seed=1, stability_seeds=range(10), n_levels=10,
-                   level_survives=lambda a: True)
+    ok = step_down(
+        0.65, 1.2, seed=1, stability_seeds=range(10), n_levels=10, level_survives=lambda a: True
+    )
     assert ok.value == 0.65 and ok.won == "stability_limit" and ok.steps_down == 0
-    ok = step_down(1.5, 1.2, seed=1, stability_seeds=range(10), n_levels=10,
-                   level_survives=lambda a: True)
+    ok = step_down(
+        1.5, 1.2, seed=1, stability_seeds=range(10), n_levels=10, level_survives=lambda a: True
+    )
     assert ok.value == 1.2 and ok.won == "kinematic_bound"
 
 
@@ -148,8 +150,9 @@ def test_set_maximum_steps_down_until_every_level_of_the_seed_survives():
     def survives(a: float) -> bool:
         return a < 0.615 and not math.isclose(a, 0.61 * 8 / 9)
 
-    m = step_down(0.65, None, seed=3, stability_seeds=range(10), n_levels=10,
-                  level_survives=survives)
+    m = step_down(
+        0.65, None, seed=3, stability_seeds=range(10), n_levels=10, level_survives=survives
+    )
     assert m.won == "set_seed"
     assert m.steps_down == 5 and math.isclose(m.value, 0.60)
     assert m.fell_levels == (9,)
@@ -159,17 +162,32 @@ def test_set_maximum_steps_down_until_every_level_of_the_seed_survives():
 
 def test_set_maximum_refuses_a_seed_outside_the_stability_seeds():
     with pytest.raises(StabilityError, match="seed"):
-        step_down(0.65, None, seed=42, stability_seeds=range(10), n_levels=10,
-                  level_survives=lambda a: True)
+        step_down(
+            0.65,
+            None,
+            seed=42,
+            stability_seeds=range(10),
+            n_levels=10,
+            level_survives=lambda a: True,
+        )
 
 
 # ---- limits.toml ----------------------------------------------------------------------------
 
 
 def _entry(limit: float) -> dict:
-    return {"units": "rad", "limit_rad_p2p": limit, "limit_pct_p2p": 40.0, "status": "bracketed",
-            "limit_above_grid": False, "resample_hz": 30.0, "horizon_s": 10.0, "seeds": [0, 1],
-            "criterion": "at least 2 of 2 seeds survive 10 s", "method": "test"}
+    return {
+        "units": "rad",
+        "limit_rad_p2p": limit,
+        "limit_pct_p2p": 40.0,
+        "status": "bracketed",
+        "limit_above_grid": False,
+        "resample_hz": 30.0,
+        "horizon_s": 10.0,
+        "seeds": [0, 1],
+        "criterion": "at least 2 of 2 seeds survive 10 s",
+        "method": "test",
+    }
 
 
 def test_limits_toml_round_trip_and_the_precompute_reads_it(tmp_path: Path):
@@ -177,10 +195,10 @@ def test_limits_toml_round_trip_and_the_precompute_reads_it(tmp_path: Path):
 
     path = tmp_path / "limits.toml"
     write_entry(_entry(0.6), runner="male", noise="white", injection="sensor", path=path)
-    write_entry(_entry(0.3), runner="male", noise="white", injection="sensor", resample_hz=60.0,
-                path=path)
-    write_entry(_entry(0.7), runner="female", noise="in_phase_sine", injection="sensor",
-                path=path)
+    write_entry(
+        _entry(0.3), runner="male", noise="white", injection="sensor", resample_hz=60.0, path=path
+    )
+    write_entry(_entry(0.7), runner="female", noise="in_phase_sine", injection="sensor", path=path)
     # Rewriting the default rate keeps the other rate's sub-table.
     write_entry(_entry(0.61), runner="male", noise="white", injection="sensor", path=path)
     table = read_limits(path)
@@ -196,8 +214,13 @@ def test_limits_toml_round_trip_and_the_precompute_reads_it(tmp_path: Path):
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "app", "stability", *args], cwd=REPO,
-                          capture_output=True, text=True, timeout=60)
+    return subprocess.run(
+        [sys.executable, "-m", "app", "stability", *args],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
 
 
 @pytest.mark.parametrize(
@@ -230,30 +253,17 @@ def _measured_entry():
 
 def test_one_grid_point_with_two_seeds_matches_limits_toml():
     from simulation.simulate import load_params
-    from simulation.stability import _Trial, run_trial, seed_setup
+    from simulation.stability import recheck_grid_point
 
     runner, entry = _measured_entry()
     if entry is None:
         pytest.skip("limits.toml has no measured in_phase_sine sensor limit yet")
     if entry["params_sha256"] != load_params(runner).sha256:
         pytest.skip(f"{runner}'s params changed since its limit was measured: rerun the search")
-    amps = entry["curve_amplitude"]
-    fell = entry["curve_fell_seeds"]
-    # The highest simulated amplitude where some seed fell and some survived is the most
-    # informative: both outcomes are checked; else the largest nonzero grid amplitude.
-    candidates = [i for i, a in enumerate(amps) if a > 0 and fell[i]
-                  and len(fell[i]) < len(entry["seeds"])]
-    i = candidates[-1] if candidates else max(i for i, a in enumerate(amps) if a > 0)
-    fell_there = set(fell[i])
-    up = [s for s in entry["seeds"] if s not in fell_there]
-    chosen = ([*sorted(fell_there)[:1], *up[:1]] if fell_there and up else entry["seeds"][:2])
-    config = StabilityConfig(runner=runner, noise="in_phase_sine", injection="sensor",
-                             seeds=tuple(chosen), horizon_s=entry["horizon_s"],
-                             warmup_s=entry["warmup_s"], resample_hz=entry["resample_hz"])
-    for seed in chosen:
-        setup = seed_setup((config, seed))
-        survived, _ = run_trial(_Trial(config, setup, float(amps[i])))
-        assert survived == (seed not in fell_there), (seed, amps[i])
+    amplitude, outcomes = recheck_grid_point(runner, "in_phase_sine", "sensor", entry)
+    assert len(outcomes) == 2
+    for seed, recorded, now in outcomes:
+        assert now == recorded, (seed, amplitude)
 
 
 # ---- the pipeline on a synthetic simulation ---------------------------------------------------
@@ -275,9 +285,16 @@ def _synthetic_run(config, seed, perturbation, *, record=False):
     qadr = {d: int(model.jnt_qposadr[model.joint(d).id]) for d in DOF_NAMES}
     vadr = {d: int(model.jnt_dofadr[model.joint(d).id]) for d in DOF_NAMES}
     qpos = np.tile(model.qpos0, (n, 1))
-    swing = {"shoulder_l_y": 0.55, "shoulder_r_y": -0.55, "shoulder_l_x": 0.1,
-             "shoulder_r_x": 0.1, "shoulder_l_z": 0.04, "shoulder_r_z": 0.04,
-             "elbow_l_y": 0.08, "elbow_r_y": -0.08}
+    swing = {
+        "shoulder_l_y": 0.55,
+        "shoulder_r_y": -0.55,
+        "shoulder_l_x": 0.1,
+        "shoulder_r_x": 0.1,
+        "shoulder_l_z": 0.04,
+        "shoulder_r_z": 0.04,
+        "elbow_l_y": 0.08,
+        "elbow_r_y": -0.08,
+    }
     for d, a in swing.items():
         qpos[:, qadr[d]] = a * np.cos(2 * np.pi * u) + (1.4 if d.startswith("elbow") else 0.1)
     fell_at = None
@@ -290,11 +307,23 @@ def _synthetic_run(config, seed, perturbation, *, record=False):
     m = n if fell_at is None else fell_at + 1
     arm = qpos[:, [qadr[d] for d in ARM_DESIRED_DOFS]]
     return Trajectory(
-        runner=config.runner, timestep_s=TIMESTEP_S, warmup_s=warm * TIMESTEP_S, times_s=t[:m],
-        qpos=qpos[:m], qvel=np.zeros((m, model.nv)), foot_force_n=np.zeros((m, 2)),
-        cycle_u=u[:m], fell=fell_at is not None, fell_at_s=None if fell_at is None else t[m - 1],
-        fall_reason=None, touchdowns=[], model_xml="", params_sha256=None,
-        command_speed_m_s=3.5, qpos_adr=qadr, qvel_adr=vadr,
+        runner=config.runner,
+        timestep_s=TIMESTEP_S,
+        warmup_s=warm * TIMESTEP_S,
+        times_s=t[:m],
+        qpos=qpos[:m],
+        qvel=np.zeros((m, model.nv)),
+        foot_force_n=np.zeros((m, 2)),
+        cycle_u=u[:m],
+        fell=fell_at is not None,
+        fell_at_s=None if fell_at is None else t[m - 1],
+        fall_reason=None,
+        touchdowns=[],
+        model_xml="",
+        params_sha256=None,
+        command_speed_m_s=3.5,
+        qpos_adr=qadr,
+        qvel_adr=vadr,
         arm_desired_rad=arm[:m] if record else None,
     )
 
@@ -307,8 +336,14 @@ def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
 
     monkeypatch.setattr(stability, "_run", _synthetic_run)
     path = tmp_path / "limits.toml"
-    config = StabilityConfig(runner="male", noise="in_phase_sine", seeds=(0, 1, 2, 3),
-                             criterion=0.75, horizon_s=3.0, warmup_s=0.7)
+    config = StabilityConfig(
+        runner="male",
+        noise="in_phase_sine",
+        seeds=(0, 1, 2, 3),
+        criterion=0.75,
+        horizon_s=3.0,
+        warmup_s=0.7,
+    )
     m = stability.measure_and_record(config, workers=1, path=path)
     s = m.result.search
     assert m.result.reference_dof == "shoulder_l_y"
@@ -321,11 +356,22 @@ def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
     entry = read_limit("male", "in_phase_sine", "sensor", path)
     assert entry["limit_rad_p2p"] == s.limit
     assert entry["kinematic_bound_rad_p2p"] == m.bound.search.limit
-    assert entry["seeds"] == [0, 1, 2, 3] and len(entry["curve_amplitude"]) >= 12
+    assert entry["seeds"] == [0, 1, 2, 3] and len(entry["grid_amplitude"]) == 12
+    assert set(entry["grid_amplitude"]) <= set(entry["curve_amplitude"])
     assert entry["curve_survivors"] == [p.n_survived for p in s.curve()]
     # The set's maximum for seed 3 (the most robust) is the limit; it never exceeds the bound.
     sm = set_maximum_for("male", "in_phase_sine", "sensor", 3, path=path)
     assert sm.value <= min(s.limit, m.bound.search.limit) + 1e-12
+    # The make-test recheck agrees with what was recorded, and sees a doctored record.
+    from simulation.stability import recheck_grid_point
+
+    amp, outcomes = recheck_grid_point("male", "in_phase_sine", "sensor", entry)
+    assert amp > 0 and all(rec == now for _s, rec, now in outcomes)
+    i = entry["curve_amplitude"].index(amp)
+    doctored = dict(entry, curve_fell_seeds=[list(f) for f in entry["curve_fell_seeds"]])
+    doctored["curve_fell_seeds"][i] = [] if entry["curve_fell_seeds"][i] else [0, 1, 2, 3]
+    _amp, bad = recheck_grid_point("male", "in_phase_sine", "sensor", doctored)
+    assert any(rec != now for _s, rec, now in bad)
     docs = tmp_path / "stability.md"
     write_docs(path, docs, figures=tmp_path / "figures")
     text = docs.read_text()
@@ -340,9 +386,25 @@ def test_cli_measures_and_writes_the_entry(tmp_path: Path, monkeypatch, capsys):
 
     monkeypatch.setattr(stability, "_run", _synthetic_run)
     path = tmp_path / "limits.toml"
-    status = main(["stability", "--runner", "female", "--noise", "white", "--seeds", "4",
-                   "--criterion", "0.75", "--horizon-s", "3", "--workers", "1",
-                   "--limits", str(path)])
+    status = main(
+        [
+            "stability",
+            "--runner",
+            "female",
+            "--noise",
+            "white",
+            "--seeds",
+            "4",
+            "--criterion",
+            "0.75",
+            "--horizon-s",
+            "3",
+            "--workers",
+            "1",
+            "--limits",
+            str(path),
+        ]
+    )
     out = capsys.readouterr().out
     assert status == 0
     entry = lookup(read_limits(path), "female", "white", "sensor")
