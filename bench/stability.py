@@ -36,11 +36,12 @@ def main(argv: list[str] | None = None) -> int:
     base_wall = time.perf_counter() - start
     base_sim = float(trajectory.times_s[-1] + trajectory.warmup_s)
     base_rate = base_sim / base_wall
-    print(f"baseline: one unperturbed run, {base_sim:.1f} sim-s in {base_wall:.2f} s: "
-          f"{base_rate:.1f} sim-s per wall-s on one core"
-          + (f" (it fell at {trajectory.fell_at_s:.2f} s)" if trajectory.fell else ""))
-    config = StabilityConfig(runner=args.runner, noise=args.noise,
-                             seeds=tuple(range(args.seeds)))
+    print(
+        f"baseline: one unperturbed run, {base_sim:.1f} sim-s in {base_wall:.2f} s: "
+        f"{base_rate:.1f} sim-s per wall-s on one core"
+        + (f" (it fell at {trajectory.fell_at_s:.2f} s)" if trajectory.fell else "")
+    )
+    config = StabilityConfig(runner=args.runner, noise=args.noise, seeds=tuple(range(args.seeds)))
     try:
         result = measure_limit(config, workers=args.workers)
     except StabilityError as exc:
@@ -48,15 +49,21 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     rate = result.sim_s / result.wall_s
     n_sims = len(result.search.curve()) * args.seeds
-    print(f"limit search: {args.runner} {args.noise} sensor, {args.seeds} seeds, "
-          f"{args.workers} workers on {os.cpu_count()} cores")
+    print(
+        f"limit search: {args.runner} {args.noise} sensor, {args.seeds} seeds, "
+        f"{args.workers} workers on {os.cpu_count()} cores"
+    )
     print(f"wall_s {result.wall_s:.1f}")
     print(f"sim_s {result.sim_s:.0f} ({n_sims} seed-amplitude points, zero amplitude reused)")
     print(f"sim_s_per_wall_s {rate:.1f}")
-    print(f"parallel_efficiency {rate / (args.workers * base_rate):.2f} "
-          f"(vs {args.workers} x the one-core baseline)")
-    print(f"limit {result.search.limit:.4f} rad p2p ({result.limit_pct:.1f}% of "
-          f"{result.reference_p2p_rad:.3f}), {result.search.status}")
+    print(
+        f"parallel_efficiency {rate / (args.workers * base_rate):.2f} "
+        f"(vs {args.workers} x the one-core baseline)"
+    )
+    print(
+        f"limit {result.search.limit:.4f} rad p2p ({result.limit_pct:.1f}% of "
+        f"{result.reference_p2p_rad:.3f}), {result.search.status}"
+    )
     return 0
 
 

@@ -54,8 +54,15 @@ def rms_deviation(perturbed_rad: np.ndarray, nominal_rad: np.ndarray) -> float:
     return float(np.sqrt(np.mean(d**2)))
 
 
-def match_amplitude(deviation_of: Callable[[float], float], target: float, *, lo: float,
-                    hi: float, rel_tol: float = 0.03, max_iter: int = 24) -> tuple[float, float]:
+def match_amplitude(
+    deviation_of: Callable[[float], float],
+    target: float,
+    *,
+    lo: float,
+    hi: float,
+    rel_tol: float = 0.03,
+    max_iter: int = 24,
+) -> tuple[float, float]:
     """The amplitude whose deviation matches `target` within rel_tol, by bisection in log
     amplitude on a deviation that grows with amplitude (inf where the run fell). Returns
     (amplitude, its deviation)."""
@@ -106,14 +113,23 @@ def run_arm(task: _Run) -> RunOut:
     pert = None
     if task.amplitude > 0:
         pert = NoisePerturbation(s.noise, c.injection, task.amplitude)
-    tr = simulate(c.runner, duration_s=c.horizon_s, rng=_simulation_rng(s.seed),
-                  perturbation=pert, warmup_s=c.warmup_s)
+    tr = simulate(
+        c.runner,
+        duration_s=c.horizon_s,
+        rng=_simulation_rng(s.seed),
+        perturbation=pert,
+        warmup_s=c.warmup_s,
+    )
     dofs = tuple(s.noise.spec.dofs)
     cols = [tr.qpos_adr[d] for d in dofs]
     rec = tr.times_s >= -0.5 * tr.timestep_s
     vid = tr.video_indices(30.0)
-    return RunOut(tr.fell, tr.qpos[rec][:, cols], tr.qpos[vid][:, cols],
-                  tr.video_motion(30.0) if task.keep_angles else None)
+    return RunOut(
+        tr.fell,
+        tr.qpos[rec][:, cols],
+        tr.qpos[vid][:, cols],
+        tr.video_motion(30.0) if task.keep_angles else None,
+    )
 
 
 @dataclass
@@ -147,27 +163,48 @@ def control_rate_hz(runner: str) -> float:
     return 1.0 / (TIMESTEP_S * load_params(runner).controller.control_every_steps)
 
 
-def compare_injections(runner: str, *, seeds: Sequence[int] = DEFAULT_SEEDS,
-                       sensor_noise: str = "in_phase_sine",
-                       sensor_amplitude_rad: float | None = None,
-                       horizon_s: float = 10.0, workers: int | None = None,
-                       video_dir: Path | None = None) -> Comparison:
+def compare_injections(
+    runner: str,
+    *,
+    seeds: Sequence[int] = DEFAULT_SEEDS,
+    sensor_noise: str = "in_phase_sine",
+    sensor_amplitude_rad: float | None = None,
+    horizon_s: float = 10.0,
+    workers: int | None = None,
+    video_dir: Path | None = None,
+) -> Comparison:
     """Match torque (white, every control step) to sensor noise by RMS arm deviation; compare
     jerk. The sensor amplitude defaults to the paper's preferred 17% of the nominal range."""
     seeds = tuple(int(s) for s in seeds)
     rate = control_rate_hz(runner)
-    sens = StabilityConfig(runner=runner, noise=sensor_noise, injection="sensor", seeds=seeds,
-                           horizon_s=horizon_s)
-    torq = StabilityConfig(runner=runner, noise="white", injection="torque", seeds=seeds,
-                           horizon_s=horizon_s, resample_hz=rate)
+    sens = StabilityConfig(
+        runner=runner, noise=sensor_noise, injection="sensor", seeds=seeds, horizon_s=horizon_s
+    )
+    torq = StabilityConfig(
+        runner=runner,
+        noise="white",
+        injection="torque",
+        seeds=seeds,
+        horizon_s=horizon_s,
+        resample_hz=rate,
+    )
     with TaskRunner(workers=workers) as pool:
-        return _compare(runner, seeds, sensor_noise, sensor_amplitude_rad, sens, torq, rate, pool,
-                        video_dir)
+        return _compare(
+            runner, seeds, sensor_noise, sensor_amplitude_rad, sens, torq, rate, pool, video_dir
+        )
 
 
-def _compare(runner: str, seeds: tuple[int, ...], sensor_noise: str,
-             sensor_amplitude_rad: float | None, sens: StabilityConfig, torq: StabilityConfig,
-             rate: float, pool: TaskRunner, video_dir: Path | None) -> Comparison:
+def _compare(
+    runner: str,
+    seeds: tuple[int, ...],
+    sensor_noise: str,
+    sensor_amplitude_rad: float | None,
+    sens: StabilityConfig,
+    torq: StabilityConfig,
+    rate: float,
+    pool: TaskRunner,
+    video_dir: Path | None,
+) -> Comparison:
     from simulation.bodies import TIMESTEP_S
 
     sens_setups = map_tasks(seed_setup, [(sens, s) for s in seeds], runner=pool)
@@ -177,11 +214,15 @@ def _compare(runner: str, seeds: tuple[int, ...], sensor_noise: str,
     torq_setups = [_torque_setup(torq, s) for s in sens_setups]
     ref_dof = sens_setups[0].reference_dof or ""
     ref_p2p = float(np.mean([s.reference_p2p_rad for s in sens_setups]))
-    amp_s = (PAPER_PREFERRED_PCT / 100.0 * ref_p2p if sensor_amplitude_rad is None
-             else float(sensor_amplitude_rad))
+    amp_s = (
+        PAPER_PREFERRED_PCT / 100.0 * ref_p2p
+        if sensor_amplitude_rad is None
+        else float(sensor_amplitude_rad)
+    )
 
-    def runs(config: StabilityConfig, setups: list[SeedSetup], amp: float,
-             keep: bool = False) -> list[RunOut]:
+    def runs(
+        config: StabilityConfig, setups: list[SeedSetup], amp: float, keep: bool = False
+    ) -> list[RunOut]:
         return map_tasks(run_arm, [_Run(config, s, amp, keep) for s in setups], runner=pool)
 
     nominal = runs(sens, sens_setups, 0.0)
@@ -190,8 +231,14 @@ def _compare(runner: str, seeds: tuple[int, ...], sensor_noise: str,
     def deviation(outs: list[RunOut]) -> float:
         if any(o.fell for o in outs):
             return math.inf
-        return float(np.mean([rms_deviation(o.arm_physics_rad, n.arm_physics_rad)
-                              for o, n in zip(outs, nominal, strict=True)]))
+        return float(
+            np.mean(
+                [
+                    rms_deviation(o.arm_physics_rad, n.arm_physics_rad)
+                    for o, n in zip(outs, nominal, strict=True)
+                ]
+            )
+        )
 
     target = deviation(sensor)
     if not math.isfinite(target):
@@ -207,16 +254,28 @@ def _compare(runner: str, seeds: tuple[int, ...], sensor_noise: str,
     amp_t, _ = match_amplitude(torque_dev, target, lo=0.01 * k * amp_s, hi=200.0 * k * amp_s)
     torque = cache[amp_t]
     dt_video = 1.0 / 30.0
-    jerk_v = {name: float(np.mean([mean_squared_jerk(o.arm_video_rad, dt_video) for o in outs]))
-              for name, outs in (("nominal", nominal), ("sensor", sensor), ("torque", torque))}
-    jerk_p = {name: float(np.mean([mean_squared_jerk(o.arm_physics_rad, TIMESTEP_S)
-                                   for o in outs]))
-              for name, outs in (("nominal", nominal), ("sensor", sensor), ("torque", torque))}
+    jerk_v = {
+        name: float(np.mean([mean_squared_jerk(o.arm_video_rad, dt_video) for o in outs]))
+        for name, outs in (("nominal", nominal), ("sensor", sensor), ("torque", torque))
+    }
+    jerk_p = {
+        name: float(np.mean([mean_squared_jerk(o.arm_physics_rad, TIMESTEP_S) for o in outs]))
+        for name, outs in (("nominal", nominal), ("sensor", sensor), ("torque", torque))
+    }
     result = Comparison(
-        runner=runner, seeds=seeds, reference_dof=ref_dof, reference_p2p_rad=ref_p2p,
-        sensor_noise=sensor_noise, sensor_amplitude_rad=amp_s, torque_noise="white",
-        torque_resample_hz=rate, torque_amplitude_nm=amp_t, rms_deviation_sensor_rad=target,
-        rms_deviation_torque_rad=deviation(torque), jerk_video=jerk_v, jerk_physics=jerk_p,
+        runner=runner,
+        seeds=seeds,
+        reference_dof=ref_dof,
+        reference_p2p_rad=ref_p2p,
+        sensor_noise=sensor_noise,
+        sensor_amplitude_rad=amp_s,
+        torque_noise="white",
+        torque_resample_hz=rate,
+        torque_amplitude_nm=amp_t,
+        rms_deviation_sensor_rad=target,
+        rms_deviation_torque_rad=deviation(torque),
+        jerk_video=jerk_v,
+        jerk_physics=jerk_p,
         fell={"sensor": sum(o.fell for o in sensor), "torque": sum(o.fell for o in torque)},
     )
     if video_dir is not None:
@@ -241,15 +300,30 @@ def _torque_setup(config: StabilityConfig, sensor_setup: SeedSetup) -> SeedSetup
     from simulation.precompute import NoiseSetup
 
     assert sensor_setup.noise is not None
-    spec = NoiseSpec(type="white", dofs=tuple(sensor_setup.noise.spec.dofs),
-                     seed=sensor_setup.seed, resample_hz=config.resample_hz)
-    noise = NoiseSetup(spec=spec, knot_phases=None, scale=dict(sensor_setup.noise.scale),
-                       duration_s=config.horizon_s)
+    spec = NoiseSpec(
+        type="white",
+        dofs=tuple(sensor_setup.noise.spec.dofs),
+        seed=sensor_setup.seed,
+        resample_hz=config.resample_hz,
+    )
+    noise = NoiseSetup(
+        spec=spec,
+        knot_phases=None,
+        scale=dict(sensor_setup.noise.scale),
+        duration_s=config.horizon_s,
+    )
     return replace(sensor_setup, noise=noise)
 
 
-def render_pair(runner: str, sensor_motion: Any, torque_motion: Any, out_dir: Path,
-                *, width: int = 320, height: int = 240) -> tuple[dict[str, str], str]:
+def render_pair(
+    runner: str,
+    sensor_motion: Any,
+    torque_motion: Any,
+    out_dir: Path,
+    *,
+    width: int = 320,
+    height: int = 240,
+) -> tuple[dict[str, str], str]:
     """Two videos of the same seed, sensor and torque noise, with the precompute's renderer.
     Returns ({"sensor": path, "torque": path}, note); no videos and the reason when the
     renderer cannot run here."""
@@ -270,13 +344,20 @@ def render_pair(runner: str, sensor_motion: Any, torque_motion: Any, out_dir: Pa
     try:
         for name, motion in (("sensor", sensor_motion), ("torque", torque_motion)):
             x = motion.root_pos_m[:, 0]
-            model = build_scene(mujoco.MjSpec.from_string(build_spec(runner).to_xml()), settings,
-                                width=width, height=height,
-                                x_range_m=(float(x.min()), float(x.max())))
+            model = build_scene(
+                mujoco.MjSpec.from_string(build_spec(runner).to_xml()),
+                settings,
+                width=width,
+                height=height,
+                x_range_m=(float(x.min()), float(x.max())),
+            )
             path = out_dir / f"injection-{runner}-{name}.mp4"
-            with MotionRenderer(model, settings, width=width, height=height) as drawer, \
-                    VideoWriter(path, fps=30, width=width, height=height,
-                                settings=settings.encode) as writer:
+            with (
+                MotionRenderer(model, settings, width=width, height=height) as drawer,
+                VideoWriter(
+                    path, fps=30, width=width, height=height, settings=settings.encode
+                ) as writer,
+            ):
                 for frame in drawer.frames(motion, 30.0):
                     writer.write(frame)
             paths[name] = str(path)

@@ -106,8 +106,12 @@ def desired_offsets(setup: SeedSetup, injection: str, amplitude: float) -> dict[
     if setup.noise is None or setup.frames_t_s is None or setup.frames_cycle_u is None:
         raise StabilityError(f"seed {setup.seed}: no unperturbed frames to check")
     pert = NoisePerturbation(setup.noise, injection, amplitude)
-    values = np.array([pert(float(t), float(u))
-                       for t, u in zip(setup.frames_t_s, setup.frames_cycle_u, strict=True)])
+    values = np.array(
+        [
+            pert(float(t), float(u))
+            for t, u in zip(setup.frames_t_s, setup.frames_cycle_u, strict=True)
+        ]
+    )
     out: dict[str, np.ndarray] = {}
     for j, dof in enumerate(pert.dofs):
         if injection == "sensor":
@@ -117,8 +121,9 @@ def desired_offsets(setup: SeedSetup, injection: str, amplitude: float) -> dict[
     return out
 
 
-def seed_violation(checker: PoseChecker, setup: SeedSetup, injection: str,
-                   amplitude: float) -> str | None:
+def seed_violation(
+    checker: PoseChecker, setup: SeedSetup, injection: str, amplitude: float
+) -> str | None:
     """Why this seed's desired posture is not human at `amplitude`, or None when it is."""
     if setup.nominal_fell or setup.frames_qpos is None or setup.frames_arm_desired_rad is None:
         return "the unperturbed run fell"
@@ -130,8 +135,9 @@ def seed_violation(checker: PoseChecker, setup: SeedSetup, injection: str,
     )
 
 
-def measure_bound(config: StabilityConfig, setups: Sequence[SeedSetup], *,
-                  checker: PoseChecker | None = None) -> BoundResult:
+def measure_bound(
+    config: StabilityConfig, setups: Sequence[SeedSetup], *, checker: PoseChecker | None = None
+) -> BoundResult:
     """The kinematic bound for the seeds' unperturbed runs (from `stability.prepare_seeds`)."""
     checker = checker or PoseChecker(config.runner)
     top, _ref, _p2p, gain = grid_top(setups, config.injection)
@@ -150,8 +156,14 @@ def measure_bound(config: StabilityConfig, setups: Sequence[SeedSetup], *,
             rows.append(tuple(row))
         return rows
 
-    search = search_limit(oracle, top=top, n_seeds=len(setups), criterion=config.criterion,
-                          n_grid=config.n_grid, tolerance=config.tolerance_rad * factor)
+    search = search_limit(
+        oracle,
+        top=top,
+        n_seeds=len(setups),
+        criterion=config.criterion,
+        n_grid=config.n_grid,
+        tolerance=config.tolerance_rad * factor,
+    )
     return BoundResult(search, "rad" if config.injection == "sensor" else "N m", reasons)
 
 

@@ -50,14 +50,19 @@ class SetMaximum:
 
     @property
     def how(self) -> str:
-        start = "the stability limit" if self.bound is None or self.limit <= self.bound \
+        start = (
+            "the stability limit"
+            if self.bound is None or self.limit <= self.bound
             else "the kinematic bound"
+        )
         text = f"{start} ({min(self.limit, self.bound or self.limit):.4f} {self.units})"
         if self.steps_down:
             step = (min(self.limit, self.bound or self.limit) - self.value) / self.steps_down
-            text += (f", stepped down {self.steps_down} x {step:.4g} {self.units} until every "
-                     f"level of seed {self.seed} survived (levels {list(self.fell_levels)} fell "
-                     "at the start)")
+            text += (
+                f", stepped down {self.steps_down} x {step:.4g} {self.units} until every "
+                f"level of seed {self.seed} survived (levels {list(self.fell_levels)} fell "
+                "at the start)"
+            )
         return text
 
     def to_manifest(self) -> dict[str, Any]:
@@ -66,8 +71,13 @@ class SetMaximum:
 
         rad = self.value / self.gain_nm_per_rad
         out: dict[str, Any] = {
-            "rad_p2p": rad, "units": self.units, "value": self.value, "how": self.how,
-            "won": self.won, "limit": self.limit, "kinematic_bound": self.bound,
+            "rad_p2p": rad,
+            "units": self.units,
+            "value": self.value,
+            "how": self.how,
+            "won": self.won,
+            "limit": self.limit,
+            "kinematic_bound": self.bound,
             "steps_down": self.steps_down,
         }
         if self.reference_p2p_rad:
@@ -113,8 +123,11 @@ def step_down(
     maximum, steps, first_fell = start, 0, None
     while True:
         # The top level is the likeliest to fall: checking it first usually ends a round early.
-        fell = tuple(k for k in range(n_levels - 1, 0, -1)
-                     if not survives(level_amplitude_rad(k, n_levels, maximum)))
+        fell = tuple(
+            k
+            for k in range(n_levels - 1, 0, -1)
+            if not survives(level_amplitude_rad(k, n_levels, maximum))
+        )
         if first_fell is None:
             first_fell = tuple(sorted(fell))
         if not fell:
@@ -125,13 +138,21 @@ def step_down(
             raise StabilityError(
                 f"seed {seed}: some level falls at every maximum down to {step:g} {units}"
             )
-    return SetMaximum(maximum, units, limit, bound, "set_seed" if steps else won, steps, seed,
-                      first_fell)
+    return SetMaximum(
+        maximum, units, limit, bound, "set_seed" if steps else won, steps, seed, first_fell
+    )
 
 
-def set_maximum_for(runner: str, noise: str, injection: str, seed: int, *, n_levels: int = 10,
-                    resample_hz: float = DEFAULT_RESAMPLE_HZ, path: Path = LIMITS_TOML
-                    ) -> SetMaximum:
+def set_maximum_for(
+    runner: str,
+    noise: str,
+    injection: str,
+    seed: int,
+    *,
+    n_levels: int = 10,
+    resample_hz: float = DEFAULT_RESAMPLE_HZ,
+    path: Path = LIMITS_TOML,
+) -> SetMaximum:
     """The maximum of the set (runner, noise, injection, seed) from limits.toml, simulating this
     seed's levels as the set will."""
     entry = lookup(read_limits(path), runner, noise, injection, resample_hz)
@@ -143,18 +164,31 @@ def set_maximum_for(runner: str, noise: str, injection: str, seed: int, *, n_lev
     units = str(entry["units"])
     limit = float(entry["limit_rad_p2p"] if units == "rad" else entry["limit_nm_p2p"])
     bound = entry.get("kinematic_bound_rad_p2p" if units == "rad" else "kinematic_bound_nm_p2p")
-    config = StabilityConfig(runner=runner, noise=noise, injection=injection,
-                             resample_hz=resample_hz, seeds=(int(seed),),
-                             horizon_s=float(entry["horizon_s"]),
-                             warmup_s=float(entry["warmup_s"]))
+    config = StabilityConfig(
+        runner=runner,
+        noise=noise,
+        injection=injection,
+        resample_hz=resample_hz,
+        seeds=(int(seed),),
+        horizon_s=float(entry["horizon_s"]),
+        warmup_s=float(entry["warmup_s"]),
+    )
     setup = seed_setup((config, int(seed)))
     gain = float(entry.get("reference_gain_nm_per_rad", 1.0)) if units != "rad" else 1.0
 
     def level_survives(amplitude: float) -> bool:
         return run_trial(Trial(config, setup, amplitude))[0]
 
-    result = step_down(limit, None if bound is None else float(bound), seed=int(seed),
-                       stability_seeds=[int(s) for s in entry["seeds"]], n_levels=n_levels,
-                       level_survives=level_survives, step=TOLERANCE_RAD * gain, units=units)
-    return SetMaximum(**{**result.__dict__, "reference_p2p_rad": setup.reference_p2p_rad,
-                         "gain_nm_per_rad": gain})
+    result = step_down(
+        limit,
+        None if bound is None else float(bound),
+        seed=int(seed),
+        stability_seeds=[int(s) for s in entry["seeds"]],
+        n_levels=n_levels,
+        level_survives=level_survives,
+        step=TOLERANCE_RAD * gain,
+        units=units,
+    )
+    return SetMaximum(
+        **{**result.__dict__, "reference_p2p_rad": setup.reference_p2p_rad, "gain_nm_per_rad": gain}
+    )

@@ -269,8 +269,9 @@ class TaskRunner:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
 
-            self._pool = ProcessPoolExecutor(max_workers=self.workers,
-                                             mp_context=mp.get_context("spawn"))
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers, mp_context=mp.get_context("spawn")
+            )
         try:
             return list(self._pool.map(fn, tasks))
         except BrokenProcessPool:
@@ -295,8 +296,14 @@ class TaskRunner:
         return self._client.gather(self._client.map(fn, tasks, pure=False))
 
 
-def map_tasks(fn: Callable[[Any], Any], tasks: Sequence[Any], *, workers: int | None = None,
-              dask: str | None = None, runner: TaskRunner | None = None) -> list[Any]:
+def map_tasks(
+    fn: Callable[[Any], Any],
+    tasks: Sequence[Any],
+    *,
+    workers: int | None = None,
+    dask: str | None = None,
+    runner: TaskRunner | None = None,
+) -> list[Any]:
     """fn over tasks, results in task order, on `runner` or a TaskRunner made for this call."""
     if runner is not None:
         return runner.map(fn, tasks)
@@ -333,8 +340,11 @@ class StabilityConfig:
             raise StabilityError(
                 f"injection: one of {', '.join(INJECTIONS)}, got {self.injection!r}"
             )
-        if not (isinstance(self.resample_hz, int | float) and math.isfinite(self.resample_hz)
-                and self.resample_hz > 0):
+        if not (
+            isinstance(self.resample_hz, int | float)
+            and math.isfinite(self.resample_hz)
+            and self.resample_hz > 0
+        ):
             raise StabilityError(f"resample_hz: a positive rate, got {self.resample_hz!r}")
         seeds = tuple(self.seeds)
         if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
@@ -387,8 +397,9 @@ def _spec(config: StabilityConfig, seed: int) -> Any:
     from simulation.noise import NoiseSpec
     from simulation.scaling import DEFAULT_NOISE_DOFS
 
-    return NoiseSpec(type=config.noise, dofs=DEFAULT_NOISE_DOFS, seed=seed,
-                     resample_hz=config.resample_hz)
+    return NoiseSpec(
+        type=config.noise, dofs=DEFAULT_NOISE_DOFS, seed=seed, resample_hz=config.resample_hz
+    )
 
 
 def _run(config: StabilityConfig, seed: int, perturbation: Any, *, record: bool = False) -> Any:
@@ -396,9 +407,14 @@ def _run(config: StabilityConfig, seed: int, perturbation: Any, *, record: bool 
     from simulation.simulate import simulate
 
     # Recording the desired angles only copies ctrl: the run is bit-identical either way.
-    return simulate(config.runner, duration_s=config.horizon_s, rng=_simulation_rng(seed),
-                    perturbation=perturbation, warmup_s=config.warmup_s,
-                    record_arm_desired=record)
+    return simulate(
+        config.runner,
+        duration_s=config.horizon_s,
+        rng=_simulation_rng(seed),
+        perturbation=perturbation,
+        warmup_s=config.warmup_s,
+        record_arm_desired=record,
+    )
 
 
 def seed_setup(task: tuple[StabilityConfig, int]) -> SeedSetup:
@@ -423,14 +439,23 @@ def seed_setup(task: tuple[StabilityConfig, int]) -> SeedSetup:
         raise StabilityError(
             f"seed {seed}: the unperturbed run gives no noise setup ({exc})"
         ) from None
-    setup = NoiseSetup(spec=spec, knot_phases=phases, scale=dict(table.scale),
-                       duration_s=config.horizon_s)
+    setup = NoiseSetup(
+        spec=spec, knot_phases=phases, scale=dict(table.scale), duration_s=config.horizon_s
+    )
     idx = trajectory.video_indices(30.0)
-    return SeedSetup(seed, False, setup, table.reference_dof, float(table.reference_p2p_rad),
-                     dict(table.scale), sim_s, frames_qpos=trajectory.qpos[idx].copy(),
-                     frames_t_s=trajectory.times_s[idx].copy(),
-                     frames_cycle_u=trajectory.cycle_u[idx].copy(),
-                     frames_arm_desired_rad=trajectory.arm_desired_rad[idx].copy())
+    return SeedSetup(
+        seed,
+        False,
+        setup,
+        table.reference_dof,
+        float(table.reference_p2p_rad),
+        dict(table.scale),
+        sim_s,
+        frames_qpos=trajectory.qpos[idx].copy(),
+        frames_t_s=trajectory.times_s[idx].copy(),
+        frames_cycle_u=trajectory.cycle_u[idx].copy(),
+        frames_arm_desired_rad=trajectory.arm_desired_rad[idx].copy(),
+    )
 
 
 @dataclass(frozen=True)
@@ -489,11 +514,17 @@ class StabilityResult:
 Progress = Callable[[str], None]
 
 
-def prepare_seeds(config: StabilityConfig, *, workers: int | None = None, dask: str | None = None,
-                  runner: TaskRunner | None = None) -> list[SeedSetup]:
+def prepare_seeds(
+    config: StabilityConfig,
+    *,
+    workers: int | None = None,
+    dask: str | None = None,
+    runner: TaskRunner | None = None,
+) -> list[SeedSetup]:
     """Every seed's unperturbed run and noise setup."""
-    return map_tasks(seed_setup, [(config, s) for s in config.seeds], workers=workers, dask=dask,
-                     runner=runner)
+    return map_tasks(
+        seed_setup, [(config, s) for s in config.seeds], workers=workers, dask=dask, runner=runner
+    )
 
 
 def grid_top(setups: Sequence[SeedSetup], injection: str) -> tuple[float, str, float, float]:
@@ -512,18 +543,25 @@ def grid_top(setups: Sequence[SeedSetup], injection: str) -> tuple[float, str, f
     return GRID_TOP_FACTOR * ref_p2p * factor, ref_dof, ref_p2p, gain
 
 
-def measure_limit(config: StabilityConfig, *, workers: int | None = None, dask: str | None = None,
-                  progress: Progress | None = None, setups: list[SeedSetup] | None = None,
-                  started: float | None = None, runner: TaskRunner | None = None
-                  ) -> StabilityResult:
+def measure_limit(
+    config: StabilityConfig,
+    *,
+    workers: int | None = None,
+    dask: str | None = None,
+    progress: Progress | None = None,
+    setups: list[SeedSetup] | None = None,
+    started: float | None = None,
+    runner: TaskRunner | None = None,
+) -> StabilityResult:
     """The stability limit of `config`, simulated: grid and bisection over the config's seeds
     (`setups`: their unperturbed runs, when the caller made them; `started`: its perf_counter)."""
     from simulation.simulate import load_params
 
     if runner is None:
         with TaskRunner(workers=workers, dask=dask) as own:
-            return measure_limit(config, progress=progress, setups=setups, started=started,
-                                 runner=own)
+            return measure_limit(
+                config, progress=progress, setups=setups, started=started, runner=own
+            )
     say = progress or (lambda _msg: None)
     start = time.perf_counter() if started is None else started
     if setups is None:
@@ -532,8 +570,10 @@ def measure_limit(config: StabilityConfig, *, workers: int | None = None, dask: 
     top, ref_dof, ref_p2p, gain = grid_top(setups, config.injection)
     factor = 1.0 if config.injection == "sensor" else gain
     fell0 = tuple(s.seed for s in setups if s.nominal_fell)
-    say(f"{config.runner} {config.noise} {config.injection}: reference {ref_dof} "
-        f"{ref_p2p:.3f} rad p2p; seeds falling without noise: {list(fell0) or 'none'}")
+    say(
+        f"{config.runner} {config.noise} {config.injection}: reference {ref_dof} "
+        f"{ref_p2p:.3f} rad p2p; seeds falling without noise: {list(fell0) or 'none'}"
+    )
     totals = {"sim_s": sim_s}
 
     def oracle(amplitudes: Sequence[float]) -> list[Survivals]:
@@ -541,18 +581,30 @@ def measure_limit(config: StabilityConfig, *, workers: int | None = None, dask: 
         out = runner.map(run_trial, trials)
         totals["sim_s"] += sum(x[1] for x in out)
         n = len(setups)
-        rows = [tuple(x[0] for x in out[i * n:(i + 1) * n]) for i in range(len(amplitudes))]
+        rows = [tuple(x[0] for x in out[i * n : (i + 1) * n]) for i in range(len(amplitudes))]
         for a, r in zip(amplitudes, rows, strict=True):
             say(f"  amplitude {a:.4f}: {sum(r)}/{n} survive")
         return rows
 
-    search = search_limit(oracle, top=top, n_seeds=len(setups), criterion=config.criterion,
-                          n_grid=config.n_grid, tolerance=config.tolerance_rad * factor)
+    search = search_limit(
+        oracle,
+        top=top,
+        n_seeds=len(setups),
+        criterion=config.criterion,
+        n_grid=config.n_grid,
+        tolerance=config.tolerance_rad * factor,
+    )
     return StabilityResult(
-        config=config, search=search, units="rad" if config.injection == "sensor" else "N m",
-        reference_dof=ref_dof, reference_p2p_rad=ref_p2p, reference_gain_nm_per_rad=gain,
-        nominal_fell_seeds=fell0, params_sha256=load_params(config.runner).sha256,
-        wall_s=time.perf_counter() - start, sim_s=totals["sim_s"],
+        config=config,
+        search=search,
+        units="rad" if config.injection == "sensor" else "N m",
+        reference_dof=ref_dof,
+        reference_p2p_rad=ref_p2p,
+        reference_gain_nm_per_rad=gain,
+        nominal_fell_seeds=fell0,
+        params_sha256=load_params(config.runner).sha256,
+        wall_s=time.perf_counter() - start,
+        sim_s=totals["sim_s"],
     )
 
 
@@ -560,8 +612,12 @@ def measure_limit(config: StabilityConfig, *, workers: int | None = None, dask: 
 # limits.toml
 
 
-def entry_of(result: StabilityResult, *, kinematic_bound: float | None = None,
-             kinematic_bound_above_grid: bool | None = None) -> dict[str, Any]:
+def entry_of(
+    result: StabilityResult,
+    *,
+    kinematic_bound: float | None = None,
+    kinematic_bound_above_grid: bool | None = None,
+) -> dict[str, Any]:
     """The limits.toml entry of a result (schema at the top of this module)."""
     import mujoco
 
@@ -579,41 +635,46 @@ def entry_of(result: StabilityResult, *, kinematic_bound: float | None = None,
     else:
         entry["limit_nm_p2p"] = s.limit
         entry["limit_rad_equivalent_p2p"] = result.limit_rad_equivalent
-    entry.update({
-        "limit_pct_p2p": result.limit_pct,
-        "status": s.status,
-        "limit_above_grid": s.above_grid,
-        "bracket": list(s.bracket) if s.bracket else [],
-        "reference_dof": result.reference_dof,
-        "reference_p2p_rad": result.reference_p2p_rad,
-        "reference_gain_nm_per_rad": result.reference_gain_nm_per_rad,
-        "resample_hz": c.resample_hz,
-        "horizon_s": c.horizon_s,
-        "warmup_s": _warmup_s(c),
-        "seeds": list(c.seeds),
-        "criterion": c.criterion_text(),
-        "criterion_fraction": c.criterion,
-        "tolerance": c.tolerance_rad * result.unit_factor,
-        "method": method,
-        "grid_amplitude": [p.amplitude for p in s.grid],
-        "curve_amplitude": [p.amplitude for p in curve],
-        "curve_survivors": [p.n_survived for p in curve],
-        "curve_fell_seeds": [[sd for sd, ok in zip(c.seeds, p.survived, strict=True) if not ok]
-                             for p in curve],
-        "nominal_fell_seeds": list(result.nominal_fell_seeds),
-    })
+    entry.update(
+        {
+            "limit_pct_p2p": result.limit_pct,
+            "status": s.status,
+            "limit_above_grid": s.above_grid,
+            "bracket": list(s.bracket) if s.bracket else [],
+            "reference_dof": result.reference_dof,
+            "reference_p2p_rad": result.reference_p2p_rad,
+            "reference_gain_nm_per_rad": result.reference_gain_nm_per_rad,
+            "resample_hz": c.resample_hz,
+            "horizon_s": c.horizon_s,
+            "warmup_s": _warmup_s(c),
+            "seeds": list(c.seeds),
+            "criterion": c.criterion_text(),
+            "criterion_fraction": c.criterion,
+            "tolerance": c.tolerance_rad * result.unit_factor,
+            "method": method,
+            "grid_amplitude": [p.amplitude for p in s.grid],
+            "curve_amplitude": [p.amplitude for p in curve],
+            "curve_survivors": [p.n_survived for p in curve],
+            "curve_fell_seeds": [
+                [sd for sd, ok in zip(c.seeds, p.survived, strict=True) if not ok] for p in curve
+            ],
+            "nominal_fell_seeds": list(result.nominal_fell_seeds),
+        }
+    )
     if kinematic_bound is not None:
         # Same units as the limit, so that the set's maximum is their minimum.
         key = "kinematic_bound_rad_p2p" if result.units == "rad" else "kinematic_bound_nm_p2p"
         entry[key] = kinematic_bound
         entry["kinematic_bound_above_grid"] = bool(kinematic_bound_above_grid)
-    entry.update({
-        "params_sha256": result.params_sha256 or "",
-        "mujoco_version": mujoco.__version__,
-        "computed_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
-        "wall_s": result.wall_s,
-        "sim_s": result.sim_s,
-    })
+    entry.update(
+        {
+            "params_sha256": result.params_sha256 or "",
+            "mujoco_version": mujoco.__version__,
+            "computed_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "wall_s": result.wall_s,
+            "sim_s": result.sim_s,
+        }
+    )
     return entry
 
 
@@ -638,8 +699,13 @@ def read_limits(path: Path = LIMITS_TOML) -> dict[str, Any]:
         raise StabilityError(f"limits: {path} is not valid TOML ({exc})") from None
 
 
-def lookup(table: dict[str, Any], runner: str, noise: str, injection: str,
-           resample_hz: float = DEFAULT_RESAMPLE_HZ) -> dict[str, Any] | None:
+def lookup(
+    table: dict[str, Any],
+    runner: str,
+    noise: str,
+    injection: str,
+    resample_hz: float = DEFAULT_RESAMPLE_HZ,
+) -> dict[str, Any] | None:
     """The entry for a runner, noise, injection and resample rate, or None."""
     entry = table.get(runner, {}).get(noise, {}).get(injection)
     if not isinstance(entry, dict):
@@ -650,8 +716,15 @@ def lookup(table: dict[str, Any], runner: str, noise: str, injection: str,
     return found if isinstance(found, dict) else None
 
 
-def write_entry(entry: dict[str, Any], *, runner: str, noise: str, injection: str,
-                resample_hz: float = DEFAULT_RESAMPLE_HZ, path: Path = LIMITS_TOML) -> None:
+def write_entry(
+    entry: dict[str, Any],
+    *,
+    runner: str,
+    noise: str,
+    injection: str,
+    resample_hz: float = DEFAULT_RESAMPLE_HZ,
+    path: Path = LIMITS_TOML,
+) -> None:
     """Merge one entry into limits.toml (atomically replaced), keeping every other entry."""
     import tomli_w
 
@@ -678,8 +751,9 @@ def write_entry(entry: dict[str, Any], *, runner: str, noise: str, injection: st
     tmp.replace(path)
 
 
-def recheck_grid_point(runner: str, noise: str, injection: str, entry: dict[str, Any], *,
-                       n_seeds: int = 2) -> tuple[float, list[tuple[int, bool, bool]]]:
+def recheck_grid_point(
+    runner: str, noise: str, injection: str, entry: dict[str, Any], *, n_seeds: int = 2
+) -> tuple[float, list[tuple[int, bool, bool]]]:
     """Re-simulate one grid point of a limits.toml entry with its first `n_seeds` seeds:
     (amplitude, [(seed, recorded survived, survived now)]).
 
@@ -696,10 +770,15 @@ def recheck_grid_point(runner: str, noise: str, injection: str, entry: dict[str,
         raise StabilityError("limits: no grid point where every seed agreed")
     i = up[-1] if up else down[0]
     chosen = tuple(seeds[:n_seeds])
-    config = StabilityConfig(runner=runner, noise=noise, injection=injection, seeds=chosen,
-                             horizon_s=float(entry["horizon_s"]),
-                             warmup_s=float(entry["warmup_s"]),
-                             resample_hz=float(entry["resample_hz"]))
+    config = StabilityConfig(
+        runner=runner,
+        noise=noise,
+        injection=injection,
+        seeds=chosen,
+        horizon_s=float(entry["horizon_s"]),
+        warmup_s=float(entry["warmup_s"]),
+        resample_hz=float(entry["resample_hz"]),
+    )
     out = []
     for seed in chosen:
         survived, _ = run_trial(_Trial(config, seed_setup((config, seed)), float(amps[i])))
@@ -718,9 +797,14 @@ class Measured:
     entry: dict[str, Any]
 
 
-def measure_and_record(config: StabilityConfig, *, workers: int | None = None,
-                       dask: str | None = None, path: Path | None = LIMITS_TOML,
-                       progress: Progress | None = None) -> Measured:
+def measure_and_record(
+    config: StabilityConfig,
+    *,
+    workers: int | None = None,
+    dask: str | None = None,
+    path: Path | None = LIMITS_TOML,
+    progress: Progress | None = None,
+) -> Measured:
     """The limit and the kinematic bound of `config`, written to limits.toml (unless path is
     None). The bound reuses the seeds' unperturbed runs."""
     from simulation.kinematic_bound import measure_bound
@@ -728,12 +812,22 @@ def measure_and_record(config: StabilityConfig, *, workers: int | None = None,
     started = time.perf_counter()
     with TaskRunner(workers=workers, dask=dask) as runner:
         setups = prepare_seeds(config, runner=runner)
-        result = measure_limit(config, progress=progress, setups=setups, started=started,
-                               runner=runner)
+        result = measure_limit(
+            config, progress=progress, setups=setups, started=started, runner=runner
+        )
     bound = measure_bound(config, setups)
-    entry = entry_of(result, kinematic_bound=bound.search.limit,
-                     kinematic_bound_above_grid=bound.search.above_grid)
+    entry = entry_of(
+        result,
+        kinematic_bound=bound.search.limit,
+        kinematic_bound_above_grid=bound.search.above_grid,
+    )
     if path is not None:
-        write_entry(entry, runner=config.runner, noise=config.noise, injection=config.injection,
-                    resample_hz=config.resample_hz, path=path)
+        write_entry(
+            entry,
+            runner=config.runner,
+            noise=config.noise,
+            injection=config.injection,
+            resample_hz=config.resample_hz,
+            path=path,
+        )
     return Measured(result, bound, entry)

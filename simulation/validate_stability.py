@@ -100,9 +100,15 @@ def _current_sha(runner: str) -> str | None:
 Combo = tuple[str, str, str]
 
 
-def measure_all(combos: Sequence[Combo], *, seeds: int, workers: int | None,
-                reuse: bool, path: Path, rates: dict[Combo, float] | None = None
-                ) -> dict[Combo, str]:
+def measure_all(
+    combos: Sequence[Combo],
+    *,
+    seeds: int,
+    workers: int | None,
+    reuse: bool,
+    path: Path,
+    rates: dict[Combo, float] | None = None,
+) -> dict[Combo, str]:
     """Measure each (runner, noise, injection), at `rates[combo]` Hz where given (white noise's
     redraw rate), else 30 Hz; returns the failures' reasons."""
     failures: dict[Combo, str] = {}
@@ -115,17 +121,24 @@ def measure_all(combos: Sequence[Combo], *, seeds: int, workers: int | None,
                 _say(f"-- {runner} {noise} {injection} {rate:g} Hz: reused from {path.name}")
                 continue
         _say(f"-- {runner} {noise} {injection} {rate:g} Hz")
-        config = StabilityConfig(runner=runner, noise=noise, injection=injection,
-                                 seeds=tuple(range(seeds)), resample_hz=rate)
+        config = StabilityConfig(
+            runner=runner,
+            noise=noise,
+            injection=injection,
+            seeds=tuple(range(seeds)),
+            resample_hz=rate,
+        )
         try:
             m = measure_and_record(config, workers=workers, path=path, progress=_say)
         except (StabilityError, ValueError) as exc:
             failures[(runner, noise, injection)] = str(exc)
             _say(f"   not measured: {exc}")
             continue
-        _say(f"   limit {m.result.search.limit:.4f} {m.result.units} ({m.result.limit_pct:.1f}%), "
-             f"{m.result.search.status}; bound {m.bound.search.limit:.4f}; "
-             f"{m.result.wall_s:.0f} s wall")
+        _say(
+            f"   limit {m.result.search.limit:.4f} {m.result.units} ({m.result.limit_pct:.1f}%), "
+            f"{m.result.search.status}; bound {m.bound.search.limit:.4f}; "
+            f"{m.result.wall_s:.0f} s wall"
+        )
     return failures
 
 
@@ -137,8 +150,9 @@ def long_run_check(runner: str, *, seeds: int, workers: int | None) -> dict[str,
     from simulation.injection_compare import PAPER_PREFERRED_PCT
     from simulation.stability import _Trial, map_tasks, prepare_seeds, run_trial
 
-    config = StabilityConfig(runner=runner, noise="in_phase_sine", seeds=tuple(range(seeds)),
-                             horizon_s=LONG_RUN_S)
+    config = StabilityConfig(
+        runner=runner, noise="in_phase_sine", seeds=tuple(range(seeds)), horizon_s=LONG_RUN_S
+    )
     start = time.perf_counter()
     setups = prepare_seeds(config, workers=workers)
     standing = [s for s in setups if not s.nominal_fell]
@@ -148,8 +162,10 @@ def long_run_check(runner: str, *, seeds: int, workers: int | None) -> dict[str,
     amp = PAPER_PREFERRED_PCT / 100.0 * ref
     out = map_tasks(run_trial, [_Trial(config, s, amp) for s in setups], workers=workers)
     return {
-        "long_run_s": LONG_RUN_S, "long_run_amplitude_rad_p2p": amp,
-        "long_run_pct_p2p": PAPER_PREFERRED_PCT, "long_run_seeds": list(config.seeds),
+        "long_run_s": LONG_RUN_S,
+        "long_run_amplitude_rad_p2p": amp,
+        "long_run_pct_p2p": PAPER_PREFERRED_PCT,
+        "long_run_seeds": list(config.seeds),
         "long_run_survived": int(sum(ok for ok, _ in out)),
         "long_run_nominal_fell_seeds": [s.seed for s in setups if s.nominal_fell],
         "long_run_wall_s": time.perf_counter() - start,
@@ -166,10 +182,13 @@ def scaling_check(runner: str) -> dict[str, Any]:
     if trajectory.fell:
         raise StabilityError(f"seed 0 falls without noise at {trajectory.fell_at_s:.2f} s")
     table = scale_table(trajectory.video_motion(30.0))
-    return {"scale_type": dict(table.type_scale), "scale_p2p_rad": dict(table.type_p2p_rad),
-            "scale_reference_dof": table.reference_dof,
-            "scale_reference_p2p_rad": float(table.reference_p2p_rad),
-            "scale_cycles": table.n_cycles}
+    return {
+        "scale_type": dict(table.type_scale),
+        "scale_p2p_rad": dict(table.type_p2p_rad),
+        "scale_reference_dof": table.reference_dof,
+        "scale_reference_p2p_rad": float(table.reference_p2p_rad),
+        "scale_cycles": table.n_cycles,
+    }
 
 
 def comparison_check(runner: str, *, workers: int | None) -> dict[str, Any]:
@@ -177,13 +196,16 @@ def comparison_check(runner: str, *, workers: int | None) -> dict[str, Any]:
 
     c = compare_injections(runner, workers=workers, video_dir=FIGURES)
     return {
-        "compare_seeds": list(c.seeds), "compare_sensor_noise": c.sensor_noise,
+        "compare_seeds": list(c.seeds),
+        "compare_sensor_noise": c.sensor_noise,
         "compare_sensor_amplitude_rad": c.sensor_amplitude_rad,
-        "compare_torque_noise": c.torque_noise, "compare_torque_resample_hz": c.torque_resample_hz,
+        "compare_torque_noise": c.torque_noise,
+        "compare_torque_resample_hz": c.torque_resample_hz,
         "compare_torque_amplitude_nm": c.torque_amplitude_nm,
         "compare_rms_sensor_rad": c.rms_deviation_sensor_rad,
         "compare_rms_torque_rad": c.rms_deviation_torque_rad,
-        "compare_jerk_video": c.jerk_video, "compare_jerk_physics": c.jerk_physics,
+        "compare_jerk_video": c.jerk_video,
+        "compare_jerk_physics": c.jerk_physics,
         "compare_fell": c.fell,
         "compare_videos": {k: str(Path(v).relative_to(REPO / "docs")) for k, v in c.videos.items()},
         "compare_note": c.note,
@@ -245,10 +267,17 @@ def survival_figure(table: dict[str, Any], runner: str, injection: str, out: Pat
         plt.close(fig)
         return False
     ax.axhline(0.9, color="grey", lw=0.8, ls="--")
-    ax.axvline(100 * PAPER_LIMIT_RAD / PAPER_NOMINAL_RAD, color="black", lw=0.8, ls="-.",
-               label="paper (male, 0.65 rad)")
-    ax.set_xlabel("amplitude, % of the reference DOF's nominal range"
-                  + (" (torque: tau / k)" if injection == "torque" else ""))
+    ax.axvline(
+        100 * PAPER_LIMIT_RAD / PAPER_NOMINAL_RAD,
+        color="black",
+        lw=0.8,
+        ls="-.",
+        label="paper (male, 0.65 rad)",
+    )
+    ax.set_xlabel(
+        "amplitude, % of the reference DOF's nominal range"
+        + (" (torque: tau / k)" if injection == "torque" else "")
+    )
     ax.set_ylabel("fraction of seeds surviving 10 s")
     ax.set_title(f"{runner} runner, {injection} injection")
     ax.set_ylim(-0.03, 1.03)
@@ -272,9 +301,12 @@ def _row(runner: str, noise: str, injection: str, e: dict[str, Any]) -> str:
     )
 
 
-def write_docs(path: Path = LIMITS_TOML, docs: Path = DOCS,
-               failures: dict[tuple[str, str, str], str] | None = None,
-               figures: Path = FIGURES) -> None:
+def write_docs(
+    path: Path = LIMITS_TOML,
+    docs: Path = DOCS,
+    failures: dict[tuple[str, str, str], str] | None = None,
+    figures: Path = FIGURES,
+) -> None:
     table = read_limits(path)
     failures = failures or {}
     lines = [
@@ -302,8 +334,10 @@ def write_docs(path: Path = LIMITS_TOML, docs: Path = DOCS,
                 if e is None:
                     why = failures.get((runner, noise, inj), "not measured yet")
                     missing.append(f"{runner} {noise} {inj}: {why}")
-                    lines.append(f"| {runner} | {noise} | {inj} | - | - | - | not measured | - | "
-                                 "- | - | - | - |")
+                    lines.append(
+                        f"| {runner} | {noise} | {inj} | - | - | - | not measured | - | "
+                        "- | - | - | - |"
+                    )
                     continue
                 lines.append(_row(runner, noise, inj, e))
     for runner in RUNNERS:
@@ -311,8 +345,12 @@ def write_docs(path: Path = LIMITS_TOML, docs: Path = DOCS,
         e = lookup(table, runner, "white", "torque", rate) if rate else None
         if e is not None:
             lines.append(_row(runner, f"white at {rate:g} Hz (every control step)", "torque", e))
-    lines += ["", "Paper, for comparison: male, in_phase_sine, sensor: 0.65 rad, 45% (the paper",
-              "does not report the other cells).", ""]
+    lines += [
+        "",
+        "Paper, for comparison: male, in_phase_sine, sensor: 0.65 rad, 45% (the paper",
+        "does not report the other cells).",
+        "",
+    ]
     if missing:
         lines += ["### Not measured", ""] + [f"- {m}" for m in missing] + [""]
     lines += ["## Survival curves", ""]
@@ -323,43 +361,61 @@ def write_docs(path: Path = LIMITS_TOML, docs: Path = DOCS,
                 rel = os.path.relpath(figures / name, docs.parent)
                 lines += [f"![{runner} {inj}]({rel})", ""]
     checks = table.get(CHECKS_KEY, {})
-    lines += ["## 100 s at the paper's preferred level", "",
-              "in_phase_sine sensor noise at 17% of the reference DOF's nominal range (the paper's",
-              "preferred level), 10 seeds, 100 s after the warm-up. Target: 10 of 10.", "",
-              "| runner | amplitude (rad p2p) | survived | seeds falling unperturbed |",
-              "|---|---|---|---|"]
+    lines += [
+        "## 100 s at the paper's preferred level",
+        "",
+        "in_phase_sine sensor noise at 17% of the reference DOF's nominal range (the paper's",
+        "preferred level), 10 seeds, 100 s after the warm-up. Target: 10 of 10.",
+        "",
+        "| runner | amplitude (rad p2p) | survived | seeds falling unperturbed |",
+        "|---|---|---|---|",
+    ]
     for runner in RUNNERS:
         c = checks.get(runner, {})
         if "long_run_survived" in c:
-            lines.append(f"| {runner} | {c['long_run_amplitude_rad_p2p']:.3f} | "
-                         f"{c['long_run_survived']} of {len(c['long_run_seeds'])} | "
-                         f"{c['long_run_nominal_fell_seeds'] or '-'} |")
+            lines.append(
+                f"| {runner} | {c['long_run_amplitude_rad_p2p']:.3f} | "
+                f"{c['long_run_survived']} of {len(c['long_run_seeds'])} | "
+                f"{c['long_run_nominal_fell_seeds'] or '-'} |"
+            )
         else:
             lines.append(f"| {runner} | - | {c.get('long_run_error', 'not run yet')} | - |")
-    lines += ["", "## Sensor against torque injection", "",
-              *COMPARE_TEXT.splitlines(), "",
-              "| runner | sensor amplitude (rad) | torque amplitude (N m) | RMS dev sensor / "
-              "torque (rad) | jerk at 30 fps: nominal / sensor / torque | torque / sensor | jerk "
-              "at the physics rate: sensor / torque | videos |",
-              "|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "## Sensor against torque injection",
+        "",
+        *COMPARE_TEXT.splitlines(),
+        "",
+        "| runner | sensor amplitude (rad) | torque amplitude (N m) | RMS dev sensor / "
+        "torque (rad) | jerk at 30 fps: nominal / sensor / torque | torque / sensor | jerk "
+        "at the physics rate: sensor / torque | videos |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for runner in RUNNERS:
         c = checks.get(runner, {})
         if "compare_jerk_video" not in c:
-            lines.append(f"| {runner} | - | - | - | {c.get('compare_error', 'not run yet')} | - | "
-                         "- | - |")
+            lines.append(
+                f"| {runner} | - | - | - | {c.get('compare_error', 'not run yet')} | - | - | - |"
+            )
             continue
         jv, jp = c["compare_jerk_video"], c["compare_jerk_physics"]
-        vids = " ".join(f"[{k}]({v})" for k, v in c.get("compare_videos", {}).items()) or \
-            (c.get("compare_note") or "-")
+        vids = " ".join(f"[{k}]({v})" for k, v in c.get("compare_videos", {}).items()) or (
+            c.get("compare_note") or "-"
+        )
         lines.append(
             f"| {runner} | {c['compare_sensor_amplitude_rad']:.3f} | "
             f"{c['compare_torque_amplitude_nm']:.2f} | {c['compare_rms_sensor_rad']:.4f} / "
             f"{c['compare_rms_torque_rad']:.4f} | {jv['nominal']:.3g} / {jv['sensor']:.3g} / "
             f"{jv['torque']:.3g} | {jv['torque'] / jv['sensor']:.2f} | {jp['sensor']:.3g} / "
-            f"{jp['torque']:.3g} | {vids} |")
-    lines += ["", "## Scale tables of the simulated runners beside the paper's Table 1", "",
-              "| DOF type | " + " | ".join(f"{r} (measured) | {r} (paper)" for r in RUNNERS) + " |",
-              "|---|" + "---|---|" * len(RUNNERS)]
+            f"{jp['torque']:.3g} | {vids} |"
+        )
+    lines += [
+        "",
+        "## Scale tables of the simulated runners beside the paper's Table 1",
+        "",
+        "| DOF type | " + " | ".join(f"{r} (measured) | {r} (paper)" for r in RUNNERS) + " |",
+        "|---|" + "---|---|" * len(RUNNERS),
+    ]
     for dof_type in ("shoulder_x", "shoulder_y", "shoulder_z", "elbow_y"):
         cells = []
         for runner in RUNNERS:
@@ -370,9 +426,11 @@ def write_docs(path: Path = LIMITS_TOML, docs: Path = DOCS,
     for runner in RUNNERS:
         c = checks.get(runner, {})
         if "scale_p2p_rad" in c:
-            refs.append(f"{runner}: reference {c['scale_reference_dof']}, "
-                        f"{c['scale_reference_p2p_rad']:.3f} "
-                        f"rad p2p over {c['scale_cycles']} cycles (paper male: 1.5 rad)")
+            refs.append(
+                f"{runner}: reference {c['scale_reference_dof']}, "
+                f"{c['scale_reference_p2p_rad']:.3f} "
+                f"rad p2p over {c['scale_cycles']} cycles (paper male: 1.5 rad)"
+            )
         else:
             refs.append(f"{runner}: {c.get('scale_error', 'not measured yet')}")
     lines += [""] + [f"- {r}" for r in refs] + [""]
@@ -397,8 +455,13 @@ def _combos(only: Sequence[str] | None) -> list[tuple[str, str, str]]:
     every = [(r, n, i) for r in RUNNERS for n in NOISES for i in INJECTIONS]
     if not only:
         # The paper's check first: if time runs out, the most important cell exists.
-        every.sort(key=lambda c: (c != ("male", "in_phase_sine", "sensor"),
-                                  c[2] != "sensor", c[0] != "male"))
+        every.sort(
+            key=lambda c: (
+                c != ("male", "in_phase_sine", "sensor"),
+                c[2] != "sensor",
+                c[0] != "male",
+            )
+        )
         return every
     out = []
     for item in only:
@@ -422,22 +485,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     failures: dict[tuple[str, str, str], str] = {}
     if not args.docs_only:
         combos = _combos(args.only)
-        failures = measure_all(combos, seeds=args.seeds, workers=args.workers,
-                               reuse=args.reuse, path=LIMITS_TOML)
+        failures = measure_all(
+            combos, seeds=args.seeds, workers=args.workers, reuse=args.reuse, path=LIMITS_TOML
+        )
         if not args.only:
             # Torque noise as the paper drew it: white, redrawn at every control step.
             extra = [(r, "white", "torque") for r in RUNNERS]
             rates = {c: rate for c in extra if (rate := _control_rate(c[0])) is not None}
-            more = measure_all(list(rates), seeds=args.seeds, workers=args.workers,
-                               reuse=args.reuse, path=LIMITS_TOML, rates=rates)
+            more = measure_all(
+                list(rates),
+                seeds=args.seeds,
+                workers=args.workers,
+                reuse=args.reuse,
+                path=LIMITS_TOML,
+                rates=rates,
+            )
             for combo, why in more.items():
                 failures.setdefault(combo, f"(at the control rate) {why}")
         if not args.skip_checks:
             for runner in RUNNERS:
-                for name, fn in (("scale", lambda r: scaling_check(r)),
-                                 ("long_run", lambda r: long_run_check(
-                                     r, seeds=args.seeds, workers=args.workers)),
-                                 ("compare", lambda r: comparison_check(r, workers=args.workers))):
+                for name, fn in (
+                    ("scale", lambda r: scaling_check(r)),
+                    (
+                        "long_run",
+                        lambda r: long_run_check(r, seeds=args.seeds, workers=args.workers),
+                    ),
+                    ("compare", lambda r: comparison_check(r, workers=args.workers)),
+                ):
                     _say(f"-- {runner}: {name} check")
                     try:
                         values = fn(runner)

@@ -26,18 +26,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--noise", required=True, help=", ".join(NOISE_TYPES))
     parser.add_argument("--injection", default="sensor", help="sensor (default) or torque")
     parser.add_argument("--seeds", type=int, default=10, help="number of seeds, 0..N-1 (10)")
-    parser.add_argument("--resample-hz", type=float, default=30.0,
-                        help="white noise's draw rate in Hz (30)")
-    parser.add_argument("--criterion", type=float, default=0.9,
-                        help="fraction of seeds that must survive (0.9: 9 of 10)")
-    parser.add_argument("--horizon-s", type=float, default=10.0,
-                        help="survival horizon after the warm-up, s (10)")
-    parser.add_argument("--workers", type=int, default=None,
-                        help="local worker processes (default: every core)")
-    parser.add_argument("--dask", default=None, metavar="ADDR",
-                        help="run the seeds on a Dask scheduler, e.g. tcp://host:8786")
-    parser.add_argument("--limits", type=Path, default=None,
-                        help="limits file to update (default simulation/results/limits.toml)")
+    parser.add_argument(
+        "--resample-hz", type=float, default=30.0, help="white noise's draw rate in Hz (30)"
+    )
+    parser.add_argument(
+        "--criterion",
+        type=float,
+        default=0.9,
+        help="fraction of seeds that must survive (0.9: 9 of 10)",
+    )
+    parser.add_argument(
+        "--horizon-s", type=float, default=10.0, help="survival horizon after the warm-up, s (10)"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=None, help="local worker processes (default: every core)"
+    )
+    parser.add_argument(
+        "--dask",
+        default=None,
+        metavar="ADDR",
+        help="run the seeds on a Dask scheduler, e.g. tcp://host:8786",
+    )
+    parser.add_argument(
+        "--limits",
+        type=Path,
+        default=None,
+        help="limits file to update (default simulation/results/limits.toml)",
+    )
     parser.add_argument("--no-write", action="store_true", help="print only; leave limits.toml")
     parser.set_defaults(handler=handle)
 
@@ -73,11 +88,22 @@ def handle(args: argparse.Namespace) -> int:
 
     path = None if args.no_write else (args.limits or LIMITS_TOML)
     try:
-        config = StabilityConfig(runner=args.runner, noise=args.noise, injection=args.injection,
-                                 resample_hz=args.resample_hz, seeds=tuple(range(args.seeds)),
-                                 horizon_s=args.horizon_s, criterion=args.criterion)
-        measured = measure_and_record(config, workers=args.workers, dask=args.dask, path=path,
-                                      progress=lambda msg: print(msg, flush=True))
+        config = StabilityConfig(
+            runner=args.runner,
+            noise=args.noise,
+            injection=args.injection,
+            resample_hz=args.resample_hz,
+            seeds=tuple(range(args.seeds)),
+            horizon_s=args.horizon_s,
+            criterion=args.criterion,
+        )
+        measured = measure_and_record(
+            config,
+            workers=args.workers,
+            dask=args.dask,
+            path=path,
+            progress=lambda msg: print(msg, flush=True),
+        )
     except (StabilityError, SimulationError) as exc:
         raise CliError(str(exc)) from None
     r, e = measured.result, measured.entry
@@ -88,14 +114,20 @@ def handle(args: argparse.Namespace) -> int:
         above = " (below the grid: it falls without noise)"
     print(f"stability limit: {limit:.4f} {r.units} p2p on {r.reference_dof}{above}")
     if r.units != "rad":
-        print(f"  = {r.limit_rad_equivalent:.4f} rad equivalent (k = "
-              f"{r.reference_gain_nm_per_rad:g} N m/rad)")
-    print(f"  {r.limit_pct:.1f}% of the nominal {r.reference_p2p_rad:.3f} rad p2p; "
-          f"{config.criterion_text()}; bracket {list(s.bracket) if s.bracket else '-'}")
+        print(
+            f"  = {r.limit_rad_equivalent:.4f} rad equivalent (k = "
+            f"{r.reference_gain_nm_per_rad:g} N m/rad)"
+        )
+    print(
+        f"  {r.limit_pct:.1f}% of the nominal {r.reference_p2p_rad:.3f} rad p2p; "
+        f"{config.criterion_text()}; bracket {list(s.bracket) if s.bracket else '-'}"
+    )
     b = measured.bound.search
     print(f"kinematic bound: {b.limit:.4f} {r.units} p2p ({b.status})")
-    print(f"{r.sim_s:.0f} simulated s in {r.wall_s:.0f} wall s "
-          f"({r.sim_s / max(r.wall_s, 1e-9):.1f} sim-s per wall-s)")
+    print(
+        f"{r.sim_s:.0f} simulated s in {r.wall_s:.0f} wall s "
+        f"({r.sim_s / max(r.wall_s, 1e-9):.1f} sim-s per wall-s)"
+    )
     if path is not None:
         print(f"written to {path}")
     else:
