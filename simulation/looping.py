@@ -370,7 +370,13 @@ def cut_cycle(clip: Clip, start: int, period: int) -> Cycle:
         cycle_u=motion.cycle_u[:period],
     )
     pts = points_fk(skeleton, probe)
-    soles = np.concatenate([pts[f"{n}_{s}"][:, 2] for n in ("toe_tip", "toe") for s in SIDES])
+    # the floor under the lowest surface of the foot capsules (axis points minus their radius)
+    from simulation.clip_body import radius_m
+
+    soles = np.concatenate([
+        pts[f"{n}_{s}"][:, 2] - radius_m(skeleton, f"foot_{s}")
+        for n in ("toe_tip", "toe", "ankle") for s in SIDES
+    ])  # fmt: skip
     floor = float(np.percentile(soles, FLOOR_PERCENTILE))
     pos = pos - np.array([pos[0, 0], float(np.mean(pos[:, 1])), floor])
     return Cycle(

@@ -18,7 +18,13 @@ from typing import Any
 import numpy as np
 
 from simulation.dofs import SIDES
-from simulation.looping import LoopedClip, loop_clip
+from simulation.looping import (
+    CONTACT_HEIGHT_M,
+    CONTACT_SPEED_M_S,
+    STANCE_WEIGHT,
+    LoopedClip,
+    loop_clip,
+)
 from simulation.mocap import (
     CMU_UNIT_M,
     DEFAULT_LEG_LENGTH_M,
@@ -382,16 +388,17 @@ One cycle is cut at the start s and period P (frames at 120 Hz): the cut with th
 mismatch whose seam lies in a flight phase, whose blended seam keeps every DOF within the bound and
 whose correction changes no angle by more than twice the cut's mismatch. The mismatch in angle and
 velocity is removed by a cubic Hermite correction that progresses only while both feet are off the
-ground (50 times slower in stance), so it adds next to no foot skate. Columns: the largest (over
-DOFs) seam
-step and velocity jump as a multiple of the clip's own 99th-percentile frame-to-frame step and
-velocity change, for the plain cut and after blending (bound: 1). Skate: mean horizontal travel of
-a foot during a whole contact, in the clip as recorded and in the loop.
+ground ({1 / STANCE_WEIGHT:.0f} times slower in stance), so it adds next to no foot skate.
+Columns: the largest (over DOFs) seam step and velocity jump as a multiple of the clip's own
+99th-percentile frame-to-frame step and velocity change, for the plain cut and after blending
+(bound: 1). Skate: mean horizontal travel of a foot during a whole contact, in the clip as
+recorded and in the loop.
 
 {loop_table}
 The skate of the recording itself (a few centimetres per contact by this definition: the heel
-and ball travel while within 3 cm of the floor and slower than 1 m/s, which includes the foot's
-roll at touchdown and toe-off and the marker-to-joint conversion) dominates both columns; where the
+and ball travel while within {100 * CONTACT_HEIGHT_M:.0f} cm of the floor and slower than
+{CONTACT_SPEED_M_S} m/s, which includes the foot's roll at touchdown and toe-off and the
+marker-to-joint conversion) dominates both columns; where the
 loop's differs, it is because the loop's contacts are whole cycles of one cut, the recording's the
 contacts it happens to hold.
 

@@ -113,8 +113,12 @@ def test_feet_touch_the_floor_and_skate_is_measured() -> None:
     c = clip("09_02")
     looped = looped_at_clip_rate("09_02")
     points = _points(c, looped)
-    lowest = np.minimum(points["toe_tip_l"][:, 2], points["toe_tip_r"][:, 2])
-    assert abs(np.percentile(lowest, 2)) < 0.02  # floor at z = 0
+    from simulation.clip_body import radius_m
+
+    sole = [points[f"{p}_{s}"][:, 2] for p in ("toe_tip", "toe", "ankle") for s in "lr"]
+    lowest = np.min(sole, axis=0) - radius_m(c.skeleton, "foot_l")
+    assert abs(np.percentile(lowest, 2)) < 0.005  # the foot capsules stand on z = 0
+    assert np.min(lowest) > -0.02
     assert 0.0 < looped.skate_clip_cm < 15.0 and 0.0 < looped.skate_cm < 15.0
     assert looped.seam["skate_cm_loop"] == looped.skate_cm
 

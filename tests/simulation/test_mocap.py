@@ -240,9 +240,10 @@ def test_noise_generators_on_a_looped_clip(noise_type: str) -> None:
 
 
 @pytest.mark.parametrize("runner", ["male", "female"])
-def test_retargeting_onto_the_runners(runner: str) -> None:
+@pytest.mark.parametrize("path", CLIP_PATHS, ids=lambda p: p.stem)
+def test_retargeting_onto_the_runners(path: Path, runner: str) -> None:
     pytest.importorskip("simulation.bodies")
-    errors = retarget_error_cm(clip("09_03"), runner)
+    errors = retarget_error_cm(clip(path.stem), runner)
     # legs are scaled by the leg ratio: their joints land close to the clip's
     for kind in ("hip", "knee", "ankle"):
         assert errors[kind] < 5.0, (kind, errors)
