@@ -282,3 +282,41 @@ def test_table_mocap_cli_errors() -> None:
     from app.cli import main
 
     assert main(["table", "mocap", "--clips", "/nonexistent-folder"]) == 2
+
+
+def _z_up(bvh):  # noqa: ANN001, ANN202
+    """The same recording in a Z-up file: every vector v -> M v, every rotation R -> M R M^T."""
+    from simulation.bvh import POSITION_CHANNELS, euler_from_matrix, local_transforms
+
+    m = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # y up -> z up
+    local_rot, _ = local_transforms(bvh)
+    frames = bvh.frames.copy()
+    joints = []
+    for index, joint in enumerate(bvh.joints):
+        values = bvh.channel_values(index)
+        cols = [c for c in joint.channels if c in POSITION_CHANNELS]
+        if cols:
+            pos = np.zeros((bvh.n_frames, 3))
+            for c in cols:
+                pos[:, "XYZ".index(c[0])] = values[:, joint.channels.index(c)]
+            pos = pos @ m.T
+            for c in cols:
+                frames[:, joint.channel_start + joint.channels.index(c)] = pos[:, "XYZ".index(c[0])]
+        order = joint.rotation_order
+        if order:
+            angles = np.degrees(euler_from_matrix(m @ local_rot[:, index] @ m.T, order))
+            for k, letter in enumerate(order):
+                frames[:, joint.channel_start + joint.channels.index(f"{letter}rotation")] = angles[
+                    :, k
+                ]
+        end = None if joint.end_site is None else m @ joint.end_site
+        joints.append(dataclasses.replace(joint, offset=m @ joint.offset, end_site=end))
+    return dataclasses.replace(bvh, joints=tuple(joints), frames=frames)
+
+
+def test_a_z_up_file_gives_the_same_joint_angles(tmp_path: Path) -> None:
+    base = clip("09_02")
+    variant = _variant_clip(tmp_path, "zup", format_bvh(_z_up(read_bvh(CLIPS / "09_02.bvh"))))
+    np.testing.assert_allclose(variant.axes[2], [0, 0, 1])  # up found on the file's z
+    assert _angle_rms_deg(variant.motion.angles_rad, base.motion.angles_rad) < 1.0
+    np.testing.assert_allclose(variant.motion.root_pos_m, base.motion.root_pos_m, atol=1e-4)
