@@ -30,6 +30,7 @@ from simulation.stability import (
     StabilityError,
     TaskRunner,
     map_tasks,
+    runner_params,
     seed_setup,
 )
 
@@ -119,6 +120,7 @@ def run_arm(task: _Run) -> RunOut:
         rng=_simulation_rng(s.seed),
         perturbation=pert,
         warmup_s=c.warmup_s,
+        params=runner_params(c.runner, c.params_path),
     )
     dofs = tuple(s.noise.spec.dofs)
     cols = [tr.qpos_adr[d] for d in dofs]

@@ -327,6 +327,8 @@ class StabilityConfig:
     n_grid: int = N_GRID
     tolerance_rad: float = TOLERANCE_RAD
     warmup_s: float | None = None  # None: simulate()'s default
+    # A candidate params file (e.g. from `stridelab tune`) instead of simulation/params/<runner>.
+    params_path: str | None = None
 
     def __post_init__(self) -> None:
         from simulation.bodies import RUNNERS
@@ -391,6 +393,7 @@ class SeedSetup:
     frames_t_s: np.ndarray | None = None
     frames_cycle_u: np.ndarray | None = None
     frames_arm_desired_rad: np.ndarray | None = None
+    params_sha256: str | None = None  # of the params file the unperturbed run used
 
 
 def _spec(config: StabilityConfig, seed: int) -> Any:
@@ -414,7 +417,16 @@ def _run(config: StabilityConfig, seed: int, perturbation: Any, *, record: bool 
         perturbation=perturbation,
         warmup_s=config.warmup_s,
         record_arm_desired=record,
+        params=runner_params(config.runner, config.params_path),
     )
+
+
+def runner_params(runner: str, params_path: str | None = None) -> Any:
+    """The runner's params (its own file, or `params_path`). Read at every run (a millisecond
+    against a second of simulation); measure_limit checks the file did not change meanwhile."""
+    from simulation.simulate import load_params
+
+    return load_params(runner, None if params_path is None else Path(params_path))
 
 
 def seed_setup(task: tuple[StabilityConfig, int]) -> SeedSetup:
@@ -455,6 +467,7 @@ def seed_setup(task: tuple[StabilityConfig, int]) -> SeedSetup:
         frames_t_s=trajectory.times_s[idx].copy(),
         frames_cycle_u=trajectory.cycle_u[idx].copy(),
         frames_arm_desired_rad=trajectory.arm_desired_rad[idx].copy(),
+        params_sha256=trajectory.params_sha256,
     )
 
 
@@ -476,6 +489,10 @@ def run_trial(trial: _Trial) -> tuple[bool, float]:
         return True, 0.0  # zero noise is the unperturbed run, which survived (bit-identical)
     perturbation = NoisePerturbation(setup.noise, trial.config.injection, trial.amplitude)
     trajectory = _run(trial.config, setup.seed, perturbation)
+    if trajectory.params_sha256 != setup.params_sha256:
+        raise StabilityError(
+            f"params: the {trial.config.runner} params file changed during the search; rerun it"
+        )
     return (not trajectory.fell), float(trajectory.times_s[-1] + trajectory.warmup_s)
 
 
@@ -543,6 +560,16 @@ def grid_top(setups: Sequence[SeedSetup], injection: str) -> tuple[float, str, f
     return GRID_TOP_FACTOR * ref_p2p * factor, ref_dof, ref_p2p, gain
 
 
+def _one_sha(setups: Sequence[SeedSetup], config: StabilityConfig) -> str | None:
+    shas = {s.params_sha256 for s in setups if not s.nominal_fell}
+    shas.add(runner_params(config.runner, config.params_path).sha256)
+    if len(shas) > 1:
+        raise StabilityError(
+            f"params: the {config.runner} params file changed during the search; rerun it"
+        )
+    return shas.pop()
+
+
 def measure_limit(
     config: StabilityConfig,
     *,
@@ -555,7 +582,6 @@ def measure_limit(
 ) -> StabilityResult:
     """The stability limit of `config`, simulated: grid and bisection over the config's seeds
     (`setups`: their unperturbed runs, when the caller made them; `started`: its perf_counter)."""
-    from simulation.simulate import load_params
 
     if runner is None:
         with TaskRunner(workers=workers, dask=dask) as own:
@@ -602,7 +628,7 @@ def measure_limit(
         reference_p2p_rad=ref_p2p,
         reference_gain_nm_per_rad=gain,
         nominal_fell_seeds=fell0,
-        params_sha256=load_params(config.runner).sha256,
+        params_sha256=_one_sha(setups, config),
         wall_s=time.perf_counter() - start,
         sim_s=totals["sim_s"],
     )

@@ -54,6 +54,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="limits file to update (default simulation/results/limits.toml)",
     )
     parser.add_argument("--no-write", action="store_true", help="print only; leave limits.toml")
+    parser.add_argument(
+        "--params",
+        type=Path,
+        default=None,
+        help="a candidate params file (from `stridelab tune`); needs --no-write "
+        "or --limits, since limits.toml is for the committed params",
+    )
     parser.set_defaults(handler=handle)
 
 
@@ -72,6 +79,13 @@ def _check(args: argparse.Namespace) -> None:
         raise CliError(f"--criterion: a fraction in (0, 1], got {args.criterion}")
     if not (math.isfinite(args.horizon_s) and args.horizon_s > 0):
         raise CliError(f"--horizon-s: must be > 0, got {args.horizon_s}")
+    if args.params is not None:
+        if not args.params.is_file():
+            raise CliError(f"--params: {args.params} is not a file")
+        if not args.no_write and args.limits is None:
+            raise CliError(
+                "--params: give --no-write or --limits (limits.toml is for the committed params)"
+            )
     if args.workers is not None and args.workers < 1:
         raise CliError(f"--workers: at least 1, got {args.workers}")
 
@@ -96,6 +110,7 @@ def handle(args: argparse.Namespace) -> int:
             seeds=tuple(range(args.seeds)),
             horizon_s=args.horizon_s,
             criterion=args.criterion,
+            params_path=None if args.params is None else str(args.params),
         )
         measured = measure_and_record(
             config,

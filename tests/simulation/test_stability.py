@@ -272,6 +272,7 @@ def test_one_grid_point_with_two_seeds_matches_limits_toml():
 def _synthetic_run(config, seed, perturbation, *, record=False):
     """A stand-in for simulate(): a kinematic arm swing of 0.7 s cycles (shoulder y 1.1 rad p2p)
     that "falls" when the reference DOF's perturbation ever exceeds 0.1 + 0.02 * seed rad."""
+    import simulation.stability as stability
     from simulation.bodies import TIMESTEP_S, build_spec
     from simulation.dofs import DOF_NAMES
     from simulation.simulate import ARM_DESIRED_DOFS, Trajectory
@@ -320,7 +321,7 @@ def _synthetic_run(config, seed, perturbation, *, record=False):
         fall_reason=None,
         touchdowns=[],
         model_xml="",
-        params_sha256=None,
+        params_sha256=stability.runner_params(config.runner, config.params_path).sha256,
         command_speed_m_s=3.5,
         qpos_adr=qadr,
         qvel_adr=vadr,
