@@ -189,7 +189,7 @@ def consent(
             response = RedirectResponse(f"/p/{existing.token}", status_code=303)
         else:
             service.check_exclusions(session, experiment, identity)
-            if service.is_full(session, experiment):
+            if not is_preview and service.is_full(session, experiment):
                 raise service.StudyFullError("This study is full. Thank you for your interest.")
             response = _consent_page(request, session, experiment, identity)
     except ParticipationError as exc:

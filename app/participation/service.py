@@ -173,12 +173,13 @@ class ConditionLoad:
     target_n: int
 
 
-def choose_condition(loads: Sequence[ConditionLoad]) -> int | None:
+def choose_condition(loads: Sequence[ConditionLoad], *, allow_full: bool = False) -> int | None:
     """The condition with the lowest taken / target among those not full; ties go to the lowest id.
-    None when every condition is full (or none has a positive target)."""
+    None when every condition is full (or none has a positive target). `allow_full` (previews,
+    which never count) also considers full conditions."""
     best: tuple[Fraction, int] | None = None
     for load in loads:
-        if load.target_n <= 0 or load.taken >= load.target_n:
+        if load.target_n <= 0 or (load.taken >= load.target_n and not allow_full):
             continue
         key = (Fraction(load.taken, load.target_n), load.condition_id)
         if best is None or key < best:
@@ -359,7 +360,8 @@ def enroll(
         return Enrolment(found, resumed=True)
     check_exclusions(session, experiment, identity)
 
-    condition_id = choose_condition(condition_loads(session, experiment, now))
+    loads = condition_loads(session, experiment, now)
+    condition_id = choose_condition(loads, allow_full=identity.is_preview)
     if condition_id is None:
         raise StudyFullError("This study is full. Thank you for your interest.")
     condition = session.get_one(Condition, condition_id)
@@ -512,7 +514,9 @@ class EventsResult:
     duplicates: int
 
 
-def _insert_ignoring_duplicates(session: Session, rows: list[dict[str, Any]]) -> None:
+def _insert_ignoring_duplicates(session: Session, rows: list[dict[str, Any]]) -> int:
+    """Insert the rows, skipping any whose (participant, client id) is already stored, even by a
+    concurrent request; returns how many were inserted."""
     dialect = session.get_bind().dialect.name
     if dialect == "postgresql":
         from sqlalchemy.dialects.postgresql import insert
@@ -520,10 +524,13 @@ def _insert_ignoring_duplicates(session: Session, rows: list[dict[str, Any]]) ->
         from sqlalchemy.dialects.sqlite import insert
     else:  # pragma: no cover - stridelab supports these two
         raise RuntimeError(f"unsupported database dialect {dialect}")
-    statement = insert(ViewEvent).on_conflict_do_nothing(
-        index_elements=["participant_id", "client_event_id"]
+    statement = (
+        insert(ViewEvent)
+        .values(rows)
+        .on_conflict_do_nothing(index_elements=["participant_id", "client_event_id"])
+        .returning(ViewEvent.client_event_id)
     )
-    session.execute(statement, rows)
+    return len(session.execute(statement).all())
 
 
 def record_events(
@@ -568,13 +575,12 @@ def record_events(
                 "details": {**event.details, "position": event.position},
             }
         )
-    if rows:
-        _insert_ignoring_duplicates(session, rows)
+    stored = _insert_ignoring_duplicates(session, rows) if rows else 0
     if batch.client:
         participant.client_info = {**(participant.client_info or {}), **batch.client}
     session.flush()
     received = len(batch.events)
-    return EventsResult(received, len(rows), received - len(rows))
+    return EventsResult(received, stored, received - stored)
 
 
 @dataclass(frozen=True)

@@ -481,3 +481,36 @@ def test_unsupported_design_is_refused(client, make_stimulus_set, session_factor
     made = make_experiment(session_factory, [make_stimulus_set()], design="ab")
     response = client.post(f"/e/{made.slug}", data=consent_form())
     assert response.status_code == 409 and "cannot run yet" in response.text
+
+
+def test_preview_needs_an_admin_session_and_is_flagged(
+    client,
+    make_stimulus_set,
+    session_factory,
+    settings: Settings,  # noqa: ANN001
+) -> None:
+    from app.admin.auth import SESSION_COOKIE, create_admin, make_session_cookie
+
+    made = make_experiment(session_factory, [make_stimulus_set()], status="draft", targets=[1])
+    # Without a researcher's session, preview=1 means nothing: a draft is not there.
+    assert client.get(f"/e/{made.slug}", params={"preview": "1"}).status_code == 404
+    form = consent_form(preview="1", PROLIFIC_PID=PID)
+    assert client.post(f"/e/{made.slug}", data=form).status_code == 404
+    with session_factory() as session:
+        admin = create_admin(session, "researcher", "a-long-test-password-1")
+        session.commit()
+        cookie = make_session_cookie(settings, admin)
+    client.cookies.set(SESSION_COOKIE, cookie, domain="testserver.local")
+    page = client.get(f"/e/{made.slug}", params={"preview": "1", "PROLIFIC_PID": PID})
+    assert page.status_code == 200 and "Preview" in page.text
+    tokens = {_enroll(client, made.slug, preview="1", PROLIFIC_PID=PID) for _ in range(2)}
+    assert len(tokens) == 2  # previews never resume, never block, never fill the study
+    with session_factory() as session:
+        previews = session.scalars(select(Participant)).all()
+        assert len(previews) == 2
+        assert all(
+            p.is_preview and p.prolific_pid is None and p.browser_key is None for p in previews
+        )
+        experiment = session.get_one(Experiment, made.experiment_id)
+        assert not service.is_full(session, experiment)
+    assert "Preview" in client.get(f"/p/{tokens.pop()}").text

@@ -9,7 +9,7 @@ from collections import Counter
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 
-from app.models import Choice, Participant
+from app.models import Choice, Participant, ViewEvent
 from tests.app.test_participation_support import consent_form, make_experiment, token_of
 
 N_ARRIVALS = 20
@@ -109,3 +109,33 @@ def test_racing_choices_store_exactly_one(app, make_stimulus_set, session_factor
     assert sorted(statuses) == [201] + [409] * 7, statuses
     with session_factory() as session:
         assert session.scalar(select(func.count(Choice.id))) == 1
+
+
+def test_racing_copies_of_one_batch_store_each_event_once(
+    app,
+    make_stimulus_set,
+    session_factory,  # noqa: ANN001
+) -> None:
+    """A fetch and a sendBeacon of the same batch can arrive together."""
+    made = make_experiment(session_factory, [make_stimulus_set(n_levels=3)])
+    token = token_of(
+        TestClient(app)
+        .post(f"/e/{made.slug}", data=consent_form(), follow_redirects=False)
+        .headers["location"]
+    )
+    batch = {
+        "events": [
+            {"id": f"racing-event-{k:03d}", "type": "play", "position": k % 3} for k in range(30)
+        ]
+    }
+
+    def send(_k: int) -> dict:
+        response = TestClient(app).post(f"/api/v1/participants/{token}/events", json=batch)
+        assert response.status_code == 200, response.text
+        return response.json()
+
+    results = _simultaneously(4, send)
+    assert all(isinstance(r, dict) for r in results), results
+    assert sum(r["stored"] for r in results) == 30  # the counts tell the truth, too
+    with session_factory() as session:
+        assert session.scalar(select(func.count(ViewEvent.id))) == 30
