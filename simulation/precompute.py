@@ -110,7 +110,8 @@ class SetRequest:
             raise PrecomputeError(f"levels: need at least 2, got {self.levels!r}")
         if not isinstance(self.fps, int) or isinstance(self.fps, bool) or self.fps <= 0:
             raise PrecomputeError(f"fps: must be a positive integer, got {self.fps!r}")
-        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
+        if not (isinstance(self.duration_s, int | float) and not isinstance(self.duration_s, bool)
+                and math.isfinite(self.duration_s) and self.duration_s > 0):
             raise PrecomputeError(f"duration: must be > 0 s, got {self.duration_s!r}")
         if round(self.duration_s * self.fps) < 2:
             raise PrecomputeError("duration: must hold at least 2 frames at this fps")
@@ -159,7 +160,6 @@ class Source:
     body_xml: str
     runner: str | None = None
     sim_seed: int = 0
-    stability: dict[str, Any] | None = None
 
 
 def _body_xml(body: str, clip: Any = None) -> str:
@@ -175,6 +175,7 @@ def _body_xml(body: str, clip: Any = None) -> str:
 def _mocap_source(request: SetRequest) -> Source:
     from simulation.looping import loop_clip
     from simulation.mocap import load_clip
+
     try:
         clip = load_clip(request.mocap)
         looped = loop_clip(clip, request.duration_s, float(request.fps))
@@ -212,12 +213,8 @@ def _simulation_rng(seed: int) -> np.random.Generator:
 
 
 def _simulate(runner: str, request: SetRequest, seed: int, perturbation: Any) -> Any:
-    try:
-        from simulation.simulate import simulate
-    except ImportError as exc:
-        raise PrecomputeError(
-            f"runner: the simulated runners are not available yet ({exc}); use --mocap CLIP.bvh"
-        ) from None
+    from simulation.simulate import simulate
+
     return simulate(runner, duration_s=request.duration_s, rng=_simulation_rng(seed),
                     perturbation=perturbation)
 
@@ -611,6 +608,8 @@ class _Tracker:
         self.progress = progress
         self.state: dict[str, dict[int, float]] = {s: {} for s in ("motion", "rendering",
                                                                    "encoding")}
+        for stage in self.state:  # the stages' clocks start with the tasks, for honest ETAs
+            self._emit(stage)
 
     def drain(self, queue: Any) -> None:
         import queue as queue_module

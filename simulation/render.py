@@ -376,6 +376,8 @@ class MotionRenderer:
         self.camera.distance = float(cam["distance_m"])
         model.vis.global_.fovy = float(cam["fovy_deg"])
         self._options = mujoco.MjvOption()
+        # Sites mark joints and sensors for the checks; participants see only the body.
+        self._options.sitegroup[:] = 0
         self._rest = _rest_pairs(model, self.floor_id)
         self._feet = _foot_bodies(model)
 
