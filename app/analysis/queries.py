@@ -67,22 +67,66 @@ def _real(experiment_id: int):  # noqa: ANN202 - a SQL expression
     return and_(Participant.experiment_id == experiment_id, Participant.is_preview.is_(False))
 
 
-def level_counts(
+@dataclass(frozen=True)
+class Tally:
+    """Counts per (condition, level), the participant totals and the histogram of times to
+    choose (seconds rounded to MEDIAN_RESOLUTION_S), from one GROUP BY."""
+
+    counts: dict[int, np.ndarray]
+    arrived: int
+    consented: int
+    chose: int
+    time_hist: dict[float, int]
+
+
+MEDIAN_RESOLUTION_S = 1.0
+
+
+def _seconds_between(session: Session, start, end):  # noqa: ANN001, ANN202 - SQL expressions
+    if session.get_bind().dialect.name == "sqlite":
+        return (func.julianday(end) - func.julianday(start)) * literal(86400.0)
+    return func.extract("epoch", end - start)
+
+
+def tally(
     session: Session,
     experiment_id: int,
     n_levels_by_condition: dict[int, int],
     excluded: Iterable[int] = (),
-) -> dict[int, np.ndarray]:
-    """counts[condition_id][level] over non-preview participants with a choice, minus `excluded`
-    participant ids (subtracted per (condition, level) so the GROUP BY stays one query)."""
+) -> Tally:
+    """counts[condition_id][level] over non-preview participants with a choice, minus the
+    `excluded` participant ids; how many arrived, consented and chose (before exclusions); and
+    the times from assignment to choice, binned. One scan of the experiment's participants
+    (LEFT JOIN choices) serves all of it: at 100,000 choices each extra scan costs as much as
+    the whole analysis is allowed."""
     out = {cid: np.zeros(n, dtype=np.int64) for cid, n in n_levels_by_condition.items()}
+    bucket = func.round(
+        _seconds_between(session, Participant.assigned_at, Choice.chosen_at) / MEDIAN_RESOLUTION_S
+    ).label("b")
     rows = session.execute(
-        select(Participant.condition_id, Choice.level, func.count())
-        .join(Participant, Participant.id == Choice.participant_id)
+        select(
+            Participant.condition_id,
+            Choice.level,
+            bucket,
+            func.count(),
+            func.count(Participant.consented_at),
+        )
+        .select_from(Participant)
+        .outerjoin(Choice, Choice.participant_id == Participant.id)
         .where(_real(experiment_id))
-        .group_by(Participant.condition_id, Choice.level)
+        .group_by(Participant.condition_id, Choice.level, bucket)
     ).all()
-    for cid, level, n in rows:
+    arrived = consented = chose = 0
+    hist: dict[float, int] = {}
+    for cid, level, b, n, n_consented in rows:
+        arrived += int(n)
+        consented += int(n_consented)
+        if level is None:
+            continue
+        chose += int(n)
+        if b is not None:
+            key = float(b) * MEDIAN_RESOLUTION_S
+            hist[key] = hist.get(key, 0) + int(n)
         if cid in out and 0 <= level < out[cid].size:
             out[cid][level] += int(n)
     excluded = list(excluded)
@@ -97,7 +141,16 @@ def level_counts(
         for cid, level, n in rows:
             if cid in out and 0 <= level < out[cid].size:
                 out[cid][level] -= int(n)
-    return out
+    return Tally(out, arrived, consented, chose, hist)
+
+
+def level_counts(
+    session: Session,
+    experiment_id: int,
+    n_levels_by_condition: dict[int, int],
+    excluded: Iterable[int] = (),
+) -> dict[int, np.ndarray]:
+    return tally(session, experiment_id, n_levels_by_condition, excluded).counts
 
 
 def participant_facts(session: Session, experiment_id: int) -> dict[int, ParticipantFacts]:
@@ -180,54 +233,79 @@ class Funnel:
     chose: int
 
 
-def funnel(session: Session, experiment_id: int) -> Funnel:
-    arrived, consented = session.execute(
-        select(func.count(), func.count(Participant.consented_at)).where(_real(experiment_id))
-    ).one()
+def _experiment_events(experiment_id: int, event_type: str):  # noqa: ANN202 - a SQL query
+    """The experiment's non-preview `event_type` events, driven from the events side (a
+    correlated EXISTS per event), so an experiment without events costs nothing however many
+    participants it has."""
+    member = (
+        select(literal(1))
+        .where(Participant.id == ViewEvent.participant_id, _real(experiment_id))
+        .exists()
+    )
+    return ViewEvent.type == event_type, member
+
+
+def funnel(session: Session, experiment_id: int, t: Tally | None = None) -> Funnel:
+    if t is None:
+        t = tally(session, experiment_id, {})
     watched = session.scalar(
-        select(func.count(distinct(ViewEvent.participant_id)))
-        .join(Participant, Participant.id == ViewEvent.participant_id)
-        .where(_real(experiment_id), ViewEvent.type == "play")
+        select(func.count(distinct(ViewEvent.participant_id))).where(
+            *_experiment_events(experiment_id, "play")
+        )
     )
-    chose = session.scalar(
-        select(func.count(Choice.id))
-        .join(Participant, Participant.id == Choice.participant_id)
-        .where(_real(experiment_id))
-    )
-    return Funnel(int(arrived), int(consented), int(watched or 0), int(chose or 0))
+    return Funnel(t.arrived, t.consented, int(watched or 0), t.chose)
 
 
-def _seconds_between(session: Session, start, end):  # noqa: ANN001, ANN202 - SQL expressions
-    if session.get_bind().dialect.name == "sqlite":
-        return (func.julianday(end) - func.julianday(start)) * literal(86400.0)
-    return func.extract("epoch", end - start)
-
-
-def median_time_to_choose_s(session: Session, experiment_id: int) -> float | None:
-    """Median seconds from assignment to the choice (non-preview), computed by the database
-    (ORDER BY with OFFSET), so no rows travel."""
-    secs = _seconds_between(session, Participant.assigned_at, Choice.chosen_at).label("s")
-    base = (
-        select(secs)
-        .join(Participant, Participant.id == Choice.participant_id)
-        .where(_real(experiment_id), Participant.assigned_at.is_not(None))
-    )
-    n = session.scalar(select(func.count()).select_from(base.subquery()))
-    if not n:
+def median_time_to_choose_s(
+    session: Session, experiment_id: int, t: Tally | None = None
+) -> float | None:
+    """Median seconds from assignment to the choice over non-preview participants who chose
+    (exclusions not applied: it describes the study, not the analysed sample), to the second:
+    the median of the times rounded to MEDIAN_RESOLUTION_S, within half of it of the exact one.
+    """
+    if t is None:
+        t = tally(session, experiment_id, {})
+    if not t.time_hist:
         return None
-    ordered = base.order_by(secs)
-    lo = session.scalar(ordered.offset((n - 1) // 2).limit(1))
-    hi = session.scalar(ordered.offset(n // 2).limit(1))
-    return (float(lo) + float(hi)) / 2.0
+    values = np.array(sorted(t.time_hist))
+    counts = np.array([t.time_hist[v] for v in values], dtype=np.int64)
+    n = int(counts.sum())
+    cum = np.cumsum(counts)
+    lo = values[int(np.searchsorted(cum, (n - 1) // 2 + 1))]
+    hi = values[int(np.searchsorted(cum, n // 2 + 1))]
+    return float((lo + hi) / 2.0)
 
 
 def views_per_level(session: Session, experiment_id: int) -> dict[tuple[int, int], int]:
     """(condition id, level) -> number of `play` events."""
     rows = session.execute(
-        select(Participant.condition_id, Stimulus.level, func.count(ViewEvent.id))
-        .join(Participant, Participant.id == ViewEvent.participant_id)
-        .join(Stimulus, Stimulus.id == ViewEvent.stimulus_id)
-        .where(_real(experiment_id), ViewEvent.type == "play")
-        .group_by(Participant.condition_id, Stimulus.level)
+        select(ViewEvent.stimulus_id, func.count())
+        .where(*_experiment_events(experiment_id, "play"), ViewEvent.stimulus_id.is_not(None))
+        .group_by(ViewEvent.stimulus_id)
     ).all()
-    return {(int(c), int(lv)): int(n) for c, lv, n in rows if c is not None}
+    if not rows:
+        return {}
+    level_of = dict(
+        session.execute(
+            select(Stimulus.id, Stimulus.level).where(Stimulus.id.in_([r[0] for r in rows]))
+        ).all()
+    )
+    set_of = dict(
+        session.execute(
+            select(Stimulus.id, Stimulus.set_id).where(Stimulus.id.in_([r[0] for r in rows]))
+        ).all()
+    )
+    condition_of = dict(
+        session.execute(
+            select(Condition.stimulus_set_id, Condition.id).where(
+                Condition.experiment_id == experiment_id
+            )
+        ).all()
+    )
+    out: dict[tuple[int, int], int] = {}
+    for stimulus_id, n in rows:
+        cid = condition_of.get(set_of.get(stimulus_id))
+        if cid is not None:
+            key = (int(cid), int(level_of[stimulus_id]))
+            out[key] = out.get(key, 0) + int(n)
+    return out

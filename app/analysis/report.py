@@ -172,15 +172,14 @@ class ExperimentData:
     conditions: list[queries.ConditionInfo]
     counts: dict[int, np.ndarray]
     excluded: dict[int, list[str]]
+    tally: queries.Tally
 
 
 def load(session: Session, experiment: Experiment) -> ExperimentData:
     conds = queries.condition_infos(session, experiment.id)
     excluded = queries.exclusions(session, experiment)
-    counts = queries.level_counts(
-        session, experiment.id, {c.id: c.n_levels for c in conds}, excluded.keys()
-    )
-    return ExperimentData(experiment, conds, counts, excluded)
+    t = queries.tally(session, experiment.id, {c.id: c.n_levels for c in conds}, excluded.keys())
+    return ExperimentData(experiment, conds, t.counts, excluded, t)
 
 
 def _amp_info(c: queries.ConditionInfo) -> dict[str, Any]:
@@ -265,8 +264,10 @@ def experiment_report(
             for r in rows + ([pooled] if pooled and "counts" in pooled else [])
         },
         "planner": None,
-        "funnel": asdict(queries.funnel(session, experiment.id)),
-        "median_time_to_choose_s": queries.median_time_to_choose_s(session, experiment.id),
+        "funnel": asdict(queries.funnel(session, experiment.id, data.tally)),
+        "median_time_to_choose_s": queries.median_time_to_choose_s(
+            session, experiment.id, data.tally
+        ),
         "views_per_level": [
             {"condition_id": cid, "level": lv, "plays": n} for (cid, lv), n in sorted(views.items())
         ],
