@@ -153,8 +153,8 @@ def _capsule(body: Any, name: str, start: np.ndarray, end: np.ndarray, radius: f
 
 
 _DEFAULT_RADII_M = {
-    "pelvis": 0.11, "torso": 0.10, "head": 0.095, "upperarm": 0.045, "forearm": 0.037,
-    "hand": 0.033, "thigh": 0.065, "shank": 0.05, "foot": 0.035,
+    "pelvis": 0.08, "torso": 0.10, "head": 0.095, "upperarm": 0.045, "forearm": 0.037,
+    "hand": 0.033, "thigh": 0.055, "shank": 0.045, "foot": 0.035,
 }  # fmt: skip
 
 

@@ -377,7 +377,8 @@ def cut_cycle(clip: Clip, start: int, period: int) -> Cycle:
         pts[f"{n}_{s}"][:, 2] - radius_m(skeleton, f"foot_{s}")
         for n in ("toe_tip", "toe", "ankle") for s in SIDES
     ])  # fmt: skip
-    floor = float(np.percentile(soles, FLOOR_PERCENTILE))
+    # the lowest sole point over the cycle: no frame puts a foot into the floor
+    floor = float(np.min(soles))
     pos = pos - np.array([pos[0, 0], float(np.mean(pos[:, 1])), floor])
     return Cycle(
         angles_rad=angles,

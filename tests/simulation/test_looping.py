@@ -117,8 +117,9 @@ def test_feet_touch_the_floor_and_skate_is_measured() -> None:
 
     sole = [points[f"{p}_{s}"][:, 2] for p in ("toe_tip", "toe", "ankle") for s in "lr"]
     lowest = np.min(sole, axis=0) - radius_m(c.skeleton, "foot_l")
-    assert abs(np.percentile(lowest, 2)) < 0.005  # the foot capsules stand on z = 0
-    assert np.min(lowest) > -0.02
+    # the foot capsules never go below z = 0 and stand on it in stance
+    assert np.min(lowest) == pytest.approx(0.0, abs=1e-9)
+    assert np.percentile(lowest, 10) < 0.02
     assert 0.0 < looped.skate_clip_cm < 15.0 and 0.0 < looped.skate_cm < 15.0
     assert looped.seam["skate_cm_loop"] == looped.skate_cm
 
