@@ -231,15 +231,15 @@ def video_frames(trajectory: Any, request: SetRequest) -> Motion:
         raise PrecomputeError(
             f"runner: the simulation gave {motion.n_frames} video frames, expected {n}")
     hold = np.r_[np.arange(motion.n_frames), np.full(n - motion.n_frames, motion.n_frames - 1)]
-    held = _take(motion, hold)
-    return replace(held, times_s=np.arange(n) / float(request.fps) + motion.times_s[0],
-                   meta={**motion.meta, "held_after_fall_frames": float(n - motion.n_frames)})
+    return _take(motion, hold, times_s=np.arange(n) / float(request.fps) + motion.times_s[0],
+                 meta={**motion.meta, "held_after_fall_frames": float(n - motion.n_frames)})
 
 
-def _take(motion: Motion, idx: Any) -> Motion:
-    return replace(motion, times_s=motion.times_s[idx], angles_rad=motion.angles_rad[idx],
-                   root_pos_m=motion.root_pos_m[idx], root_quat_wxyz=motion.root_quat_wxyz[idx],
-                   cycle_u=motion.cycle_u[idx])
+def _take(motion: Motion, idx: Any, **changes: Any) -> Motion:
+    fields = {"times_s": motion.times_s[idx], "angles_rad": motion.angles_rad[idx],
+              "root_pos_m": motion.root_pos_m[idx], "root_quat_wxyz": motion.root_quat_wxyz[idx],
+              "cycle_u": motion.cycle_u[idx]}
+    return replace(motion, **{**fields, **changes})
 
 
 def _simulation_source(request: SetRequest) -> Source:

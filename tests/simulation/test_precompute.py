@@ -298,3 +298,64 @@ def test_cli_unwritable_out_exits_2(tmp_path, capsys):
     assert cli_main(["precompute", "--mocap", str(CLIP), "--out", str(blocker / "sets"),
                      "--quiet"]) == 2
     assert "out" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not CLIP.is_file(), reason="the shared clips are not beside the repository")
+def test_cli_builds_the_browser_suites_test_set(tmp_path, capsys):
+    out = tmp_path / "sets"
+    argv = ["precompute", "--mocap", str(CLIP), "--noise", "in_phase_sine", "--seed", "1",
+            "--levels", "3", "--duration", "1", "--fps", "30", "--size", "160x120",
+            "--limit", "0.5", "--workers", "1", "--out", str(out)]
+    assert _status(argv) == 0
+    captured = capsys.readouterr()
+    folder = Path(captured.out.strip())
+    assert "rendering [" in captured.err and "ETA" in captured.err
+    manifest = verify_set(folder)
+    assert manifest.source.kind == "mocap" and manifest.source.clip == "09_01"
+    assert manifest.source.loop.cycle_s > 0 and manifest.levels[2].amplitude_rad_p2p == 0.5
+    # build_test_set asks for exactly this set, so it finds it complete and reuses it.
+    assert pc.build_test_set(out) == folder
+    assert _status([*argv, "--quiet"]) == 0
+    assert capsys.readouterr() == ("", "")
+
+
+class _Run:
+    """A stand-in for simulate()'s Trajectory: just what video_frames reads."""
+
+    def __init__(self, motion: Motion) -> None:
+        self.motion = motion
+
+    def video_motion(self, fps: float) -> Motion:
+        return self.motion
+
+
+def test_video_frames_keep_duration_x_fps_and_hold_a_fall():
+    request = _request(duration_s=0.5)  # 15 frames
+    full = syn.motion(duration_s=0.5 + 1 / 30)  # simulate() also records t = duration
+    assert full.n_frames == 16
+    frames = pc.video_frames(_Run(full), request)
+    assert frames.n_frames == 15
+    np.testing.assert_array_equal(frames.angles_rad, full.angles_rad[:15])
+    fell = replace(_take_first(full, 9), fell=True, fell_at_s=0.3)
+    held = pc.video_frames(_Run(fell), request)
+    assert held.n_frames == 15 and held.fell
+    np.testing.assert_array_equal(held.angles_rad[9:], np.repeat(fell.angles_rad[-1:], 6, 0))
+    assert np.all(np.diff(held.times_s) > 0)
+    with pytest.raises(pc.PrecomputeError, match="video frames"):
+        pc.video_frames(_Run(_take_first(full, 9)), request)
+
+
+def _take_first(motion: Motion, n: int) -> Motion:
+    return pc._take(motion, slice(0, n))
+
+
+def test_perturbation_is_zero_in_the_warmup_and_scales_with_amplitude():
+    request = pc._validated_prepared(_request(noise="in_phase_sine"))
+    setup, _ = pc.noise_setup(request, syn.motion(duration_s=2.0))
+    small = pc.NoisePerturbation(setup, "sensor", 0.1)
+    large = pc.NoisePerturbation(setup, "sensor", 0.4)
+    assert small.injection == "sensor" and small.dofs == tuple(setup.spec.dofs)
+    np.testing.assert_array_equal(large(-0.5, 0.0), np.zeros(len(large.dofs)))
+    for t_s, u in ((0.1, 0.3), (0.77, 1.6), (1.5, 3.2)):
+        np.testing.assert_allclose(large(t_s, u), 4 * small(t_s, u), atol=1e-12)
+    assert np.abs(large(0.77, 1.6)).max() > 0
