@@ -723,8 +723,9 @@ def kinematic_limit(
 
 def retarget(motion: Motion, clip: Clip, runner: str) -> tuple[Motion, float]:
     """The clip's motion on a runner's body (`simulation.bodies`): joint angles copied, the root's
-    path scaled by the ratio of the legs (hip to ankle joint), then lifted so the lowest foot
-    sphere of the body touches the floor at its lowest. Returns the motion and the scale."""
+    path scaled by the ratio of the legs (hip to ankle joint), then lifted so that the body's
+    lowest foot sphere, over all frames, just touches the floor. Returns the motion and the
+    scale."""
     from dataclasses import replace
 
     import mujoco
@@ -736,13 +737,10 @@ def retarget(motion: Motion, clip: Clip, runner: str) -> tuple[Motion, float]:
     moved = replace(motion, root_pos_m=motion.root_pos_m * ratio)
     model = build_spec(runner).compile()
     heights = _lowest_foot_geom_z(model, moved)
-    lift = -float(np.percentile(heights, FLOOR_PERCENTILE_RETARGET))
+    lift = -float(np.min(heights))
     moved = replace(moved, root_pos_m=moved.root_pos_m + np.array([0.0, 0.0, lift]))
     del mujoco
     return moved, ratio
-
-
-FLOOR_PERCENTILE_RETARGET = 2.0
 
 
 def _qpos(model: Any, motion: Motion) -> np.ndarray:

@@ -353,7 +353,13 @@ created with funding from NSF EIA-0196217.
 - `simulation/bvh.py` parses any BVH (any channel order and count per joint, hierarchical
   offsets, any frame time; errors name the file and line), writes BVH, and computes forward
   kinematics. It agrees with bvhio (an independent parser) to 1e-4 file units on every joint of
-  every clip (`tests/simulation/test_bvh.py`).
+  every clip (`tests/simulation/test_bvh.py`). Libraries evaluated: bvhio 1.5 (the dev extra)
+  reads any channel layout but builds a Python object per joint and frame (about 0.3 s per clip,
+  float32 precision through PyGLM) and reports errors without the file name; it is our
+  independent reference in the tests. pybvh 0.9 is fast and vectorised but refuses position
+  channels on non-root joints and snaps frame times to 1/N, so it cannot read "any channel order
+  and unit the file declares"; not used. Our parser is numpy, keeps the file's numbers as written
+  and names the file and line of any problem.
 - `simulation/mocap.py` converts a clip to our DOF layout (`simulation.dofs`): axes from the rest
   skeleton (up = hips to head, left = right hip to left hip, snapped to file axes); metres from the
   leg length (hip to ankle joint centre, default {DEFAULT_LEG_LENGTH_M} m: subject 09's 15.23
@@ -378,8 +384,9 @@ the shoulders and neck, which carries into elbows and wrists.
 ## Retargeting onto the runners' bodies
 
 Joint angles copied, root path scaled by the leg ratio (runner's thigh + shank over the clip's
-leg), then lifted so the lowest foot sphere touches the floor. Error: RMS distance (mean over the
-clips) between the runner's joints and the clip's joints scaled about the root by the same ratio.
+leg), then lifted so the lowest foot sphere over all frames touches the floor. Error: RMS
+distance (mean over the clips) between the runner's joints and the clip's joints scaled about the
+root by the same ratio.
 
 {retarget}
 ## Looping
