@@ -81,6 +81,8 @@ class ParticipantFacts:
     rate_changes: int = 0
     hidden_while_playing: int = 0
     min_display_ratio: float | None = None  # displayed width / native width, smallest seen
+    condition_id: int | None = None
+    level: int | None = None  # the level chosen
 
 
 def evaluate(facts: ParticipantFacts, rules: ExclusionRules) -> list[str]:

@@ -6,7 +6,6 @@ the number of conditions and levels, not of choices, except where exclusion rule
 
 from __future__ import annotations
 
-from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,8 +20,6 @@ from app.models import (
     Participant,
     Stimulus,
     StimulusSet,
-    Trial,
-    TrialStimulus,
     ViewEvent,
 )
 
@@ -92,13 +89,13 @@ def tally(
     session: Session,
     experiment_id: int,
     n_levels_by_condition: dict[int, int],
-    excluded: Iterable[int] = (),
+    excluded_per_level: dict[tuple[int, int], int] | None = None,
 ) -> Tally:
     """counts[condition_id][level] over non-preview participants with a choice, minus the
-    `excluded` participant ids; how many arrived, consented and chose (before exclusions); and
-    the times from assignment to choice, binned. One scan of the experiment's participants
-    (LEFT JOIN choices) serves all of it: at 100,000 choices each extra scan costs as much as
-    the whole analysis is allowed."""
+    excluded ones (`excluded_per_level`, from exclusion_details); how many arrived, consented
+    and chose (before exclusions); and the times from assignment to choice, binned. One scan
+    of the experiment's participants (LEFT JOIN choices) serves all of it: at 100,000 choices
+    each extra scan costs as much as the whole analysis is allowed."""
     out = {cid: np.zeros(n, dtype=np.int64) for cid, n in n_levels_by_condition.items()}
     bucket = func.round(
         _seconds_between(session, Participant.assigned_at, Choice.chosen_at) / MEDIAN_RESOLUTION_S
@@ -129,43 +126,28 @@ def tally(
             hist[key] = hist.get(key, 0) + int(n)
         if cid in out and 0 <= level < out[cid].size:
             out[cid][level] += int(n)
-    excluded = list(excluded)
-    for start in range(0, len(excluded), 5000):
-        chunk = excluded[start : start + 5000]
-        rows = session.execute(
-            select(Participant.condition_id, Choice.level, func.count())
-            .join(Participant, Participant.id == Choice.participant_id)
-            .where(Participant.id.in_(chunk))
-            .group_by(Participant.condition_id, Choice.level)
-        ).all()
-        for cid, level, n in rows:
-            if cid in out and 0 <= level < out[cid].size:
-                out[cid][level] -= int(n)
+    for (cid, level), n in (excluded_per_level or {}).items():
+        if cid in out and 0 <= level < out[cid].size:
+            out[cid][level] -= n
     return Tally(out, arrived, consented, chose, hist)
 
 
-def level_counts(
-    session: Session,
-    experiment_id: int,
-    n_levels_by_condition: dict[int, int],
-    excluded: Iterable[int] = (),
-) -> dict[int, np.ndarray]:
-    return tally(session, experiment_id, n_levels_by_condition, excluded).counts
-
-
 def participant_facts(session: Session, experiment_id: int) -> dict[int, ParticipantFacts]:
-    """Facts for the exclusion rules, for every non-preview participant with a choice."""
+    """Facts for the exclusion rules, for every non-preview participant with a choice.
+
+    Offered videos: a `pick_one` trial offers every stimulus of the condition's set (the
+    participant flow builds it so), so the count is the set's number of levels; this spares a
+    scan of trial_stimuli (N rows per participant)."""
     chose = (
-        select(Participant.id)
+        select(Participant.id, Participant.condition_id, Choice.level)
         .join(Choice, Choice.participant_id == Participant.id)
         .where(_real(experiment_id))
     )
-    offered = dict(
+    n_levels = dict(
         session.execute(
-            select(Trial.participant_id, func.count(TrialStimulus.id))
-            .join(TrialStimulus, TrialStimulus.trial_id == Trial.id)
-            .where(Trial.participant_id.in_(chose))
-            .group_by(Trial.participant_id)
+            select(Condition.id, StimulusSet.n_levels)
+            .join(StimulusSet, StimulusSet.id == Condition.stimulus_set_id)
+            .where(Condition.experiment_id == experiment_id)
         ).all()
     )
     details = ViewEvent.details
@@ -184,6 +166,11 @@ def participant_facts(session: Session, experiment_id: int) -> dict[int, Partici
     )
     frac = case((total > 0, dropped / total), else_=None)
     ratio = case((native_w > 0, shown_w / native_w), else_=None)
+    member = (
+        select(literal(1))
+        .where(Participant.id == ViewEvent.participant_id, _real(experiment_id))
+        .exists()
+    )
     rows = session.execute(
         select(
             ViewEvent.participant_id,
@@ -193,36 +180,52 @@ def participant_facts(session: Session, experiment_id: int) -> dict[int, Partici
             func.sum(case((hidden_playing, 1), else_=0)),
             func.min(ratio),
         )
-        .where(ViewEvent.participant_id.in_(chose))
+        .where(member)
         .group_by(ViewEvent.participant_id)
     ).all()
     by_pid = {r[0]: r for r in rows}
     out: dict[int, ParticipantFacts] = {}
-    for (pid,) in session.execute(chose).all():
+    for pid, cid, level in session.execute(chose).all():
         r = by_pid.get(pid)
         out[pid] = ParticipantFacts(
             participant_id=pid,
-            n_offered=int(offered.get(pid, 0)),
+            n_offered=int(n_levels.get(cid, 0)),
             n_ended=int(r[1]) if r else 0,
             max_dropped_fraction=float(r[2]) if r and r[2] is not None else None,
             rate_changes=int(r[3] or 0) if r else 0,
             hidden_while_playing=int(r[4] or 0) if r else 0,
             min_display_ratio=float(r[5]) if r and r[5] is not None else None,
+            condition_id=cid,
+            level=level,
         )
     return out
 
 
-def exclusions(session: Session, experiment: Experiment) -> dict[int, list[str]]:
-    """participant id -> reasons, for the excluded participants only."""
+@dataclass(frozen=True)
+class Excluded:
+    reasons: dict[int, list[str]]  # participant id -> reasons
+    per_level: dict[tuple[int, int], int]  # (condition id, level) -> excluded participants
+
+
+def exclusion_details(session: Session, experiment: Experiment) -> Excluded:
     rules = ExclusionRules.model_validate(experiment.exclusion_rules or {})
     if not rules.any_active:
-        return {}
-    out = {}
+        return Excluded({}, {})
+    reasons: dict[int, list[str]] = {}
+    per_level: dict[tuple[int, int], int] = {}
     for pid, facts in participant_facts(session, experiment.id).items():
-        reasons = evaluate(facts, rules)
-        if reasons:
-            out[pid] = reasons
-    return out
+        found = evaluate(facts, rules)
+        if found:
+            reasons[pid] = found
+            if facts.condition_id is not None and facts.level is not None:
+                key = (facts.condition_id, facts.level)
+                per_level[key] = per_level.get(key, 0) + 1
+    return Excluded(reasons, per_level)
+
+
+def exclusions(session: Session, experiment: Experiment) -> dict[int, list[str]]:
+    """participant id -> reasons, for the excluded participants only."""
+    return exclusion_details(session, experiment).reasons
 
 
 @dataclass(frozen=True)

@@ -177,9 +177,9 @@ class ExperimentData:
 
 def load(session: Session, experiment: Experiment) -> ExperimentData:
     conds = queries.condition_infos(session, experiment.id)
-    excluded = queries.exclusions(session, experiment)
-    t = queries.tally(session, experiment.id, {c.id: c.n_levels for c in conds}, excluded.keys())
-    return ExperimentData(experiment, conds, t.counts, excluded, t)
+    excluded = queries.exclusion_details(session, experiment)
+    t = queries.tally(session, experiment.id, {c.id: c.n_levels for c in conds}, excluded.per_level)
+    return ExperimentData(experiment, conds, t.counts, excluded.reasons, t)
 
 
 def _amp_info(c: queries.ConditionInfo) -> dict[str, Any]:
