@@ -541,7 +541,7 @@ def load_clip(
     right-foot touchdown, from the clip's foot contacts)."""
     from dataclasses import replace
 
-    from simulation.looping import clip_cycle_u
+    from simulation.looping import LoopError, clip_cycle_u
 
     path = Path(path)
     if not path.is_file():
@@ -550,8 +550,16 @@ def load_clip(
     bvh = read_bvh(path)
     motion, skeleton, facts = convert(bvh, leg_length_m=leg_length_m, joints=joints,
                                       name=path.stem)  # fmt: skip
-    cycle_u = clip_cycle_u(skeleton, motion)
-    motion = replace(motion, cycle_u=cycle_u)
+    try:
+        cycle_u = clip_cycle_u(skeleton, motion)
+        cycle_from = "right-foot touchdowns"
+    except LoopError:
+        # no foot touches down (not a gait, or too short): the joint angles' own period, phase 0
+        # at the first frame, so the clip still loads; looping will say what it lacks
+        cycle_u, cycle_from = _periodic_cycle_u(motion), "joint-angle periodicity"
+    meta = dict(motion.meta)
+    meta["cycle_u_from"] = cycle_from
+    motion = replace(motion, cycle_u=cycle_u, meta=meta)
     return Clip(
         name=path.stem,
         path=str(path),
@@ -567,6 +575,17 @@ def load_clip(
         axes=facts["axes"],
         joints=dict(joints),
     )
+
+
+def _periodic_cycle_u(motion: Motion) -> np.ndarray:
+    from simulation.looping import LoopError, periodicity_frames
+
+    rate = 1.0 / float(np.mean(np.diff(motion.times_s)))
+    try:
+        period = periodicity_frames(motion.angles_rad, int(0.4 * rate), int(1.0 * rate))
+    except LoopError:
+        period = motion.n_frames
+    return np.arange(motion.n_frames, dtype=float) / period
 
 
 def load_clips(folder: Path | str, **kwargs: Any) -> list[Clip]:

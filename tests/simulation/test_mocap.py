@@ -320,3 +320,21 @@ def test_a_z_up_file_gives_the_same_joint_angles(tmp_path: Path) -> None:
     np.testing.assert_allclose(variant.axes[2], [0, 0, 1])  # up found on the file's z
     assert _angle_rms_deg(variant.motion.angles_rad, base.motion.angles_rad) < 1.0
     np.testing.assert_allclose(variant.motion.root_pos_m, base.motion.root_pos_m, atol=1e-4)
+
+
+def test_a_clip_without_touchdowns_still_loads(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where no foot touches down (not a gait), the cycle comes from the joint angles' period."""
+    import simulation.looping as looping
+    from simulation.looping import LoopError
+
+    def no_touchdown(*_args: object) -> np.ndarray:
+        raise LoopError("no foot touchdown found")
+
+    assert clip("09_05").motion.meta["cycle_u_from"] == "right-foot touchdowns"
+    monkeypatch.setattr(looping, "clip_cycle_u", no_touchdown)
+    c = load_clip(CLIPS / "09_05.bvh")
+    assert c.motion.meta["cycle_u_from"] == "joint-angle periodicity"
+    assert c.motion.cycle_u[0] == 0.0 and np.all(np.diff(c.motion.cycle_u) > 0)
+    # the period found from the angles is the gait cycle (about 0.75 s at 120 Hz)
+    period_s = 1.0 / (np.diff(c.motion.cycle_u)[0] * c.frame_rate_hz)
+    assert 0.65 < period_s < 0.85
