@@ -658,24 +658,61 @@ def job_status(
     return _job_dict(job)
 
 
-JOB_ARG_FIELDS = ("runner", "mocap", "noise", "injection", "levels", "seed", "limit", "duration_s")
+# Dashboard form fields -> job args (the names of `stridelab precompute`'s SetRequest), with
+# the type each is parsed as; a value that does not parse is a 422 naming the field.
+JOB_FORM_FIELDS: dict[str, type] = {
+    "runner": str,
+    "mocap": str,
+    "noise": str,
+    "injection": str,
+    "levels": int,
+    "seed": int,
+    "limit": str,
+    "duration_s": float,
+    "title": str,
+}
+
+
+def _job_args(form: Any) -> dict[str, Any]:
+    args: dict[str, Any] = {}
+    for name, kind in JOB_FORM_FIELDS.items():
+        raw = form.get(name, "")
+        raw = raw.strip() if isinstance(raw, str) else ""
+        if not raw:
+            continue
+        try:
+            value = kind(raw)
+        except ValueError:
+            raise HTTPException(
+                status_code=422, detail=f"{name}: {raw!r} is not a {kind.__name__}"
+            ) from None
+        if name == "limit" and raw != "auto":
+            try:
+                value = float(raw)
+            except ValueError:
+                raise HTTPException(
+                    status_code=422, detail="limit: give a number of rad or auto"
+                ) from None
+        args[name] = value
+    return args
 
 
 @guarded.post("/jobs", dependencies=[Depends(require_csrf)])
 async def start_job(
     request: Request, admin: AdminUser = Depends(_admin), session: Session = Depends(get_session)
 ) -> Response:
-    """Queue a precompute job with the arguments of `stridelab precompute`; the worker
-    (`stridelab worker`) runs it."""
+    """Queue a precompute job with the arguments of `stridelab precompute` and make sure the
+    detached worker runs (it outlives this process); the sets page shows live progress."""
     from app import jobs
 
-    form = await request.form()
-    args = {k: str(form.get(k, "")).strip() for k in JOB_ARG_FIELDS if str(form.get(k, "")).strip()}
+    args = _job_args(await request.form())
     try:
         job = jobs.enqueue(session, args)
     except ValueError as exc:
         raise HTTPException(status_code=422, detail=str(exc)) from None
     auth.audit(session, admin.id, "job_enqueued", {"job_id": job.id, "args": args})
+    session.commit()  # the worker must see the row
+    jobs.start_detached_worker(request.app.state.settings)
     return _see_other("/admin/sets")
 
 
@@ -685,9 +722,10 @@ def cancel_job(
 ) -> Response:
     from app import jobs
 
-    if session.get(PrecomputeJob, job_id) is None:
-        raise HTTPException(status_code=404, detail=f"no job {job_id}")
-    jobs.cancel(session, job_id)
+    try:
+        jobs.cancel(session, job_id)
+    except jobs.JobError as exc:
+        raise HTTPException(status_code=404, detail=str(exc)) from None
     auth.audit(session, admin.id, "job_cancelled", {"job_id": job_id})
     return _see_other("/admin/sets")
 

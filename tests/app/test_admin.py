@@ -241,3 +241,41 @@ def test_every_page_renders(admin_client, make_stimulus_set, session_factory) ->
     assert csv.status_code == 200 and csv.text.count("\n") == 4
     z = admin_client.get("/admin/experiments/pages/export.zip")
     assert z.status_code == 200 and z.content[:2] == b"PK"
+
+
+def test_precompute_job_start_progress_cancel(admin_client, session_factory, monkeypatch) -> None:  # noqa: ANN001
+    from app import jobs
+    from app.models import PrecomputeJob
+
+    started = []
+    monkeypatch.setattr(jobs, "start_detached_worker", lambda settings: started.append(1))
+    c = admin_client
+    bad = _form(c, "/admin/jobs", {"runner": "male", "levels": "many"}, "/admin/sets")
+    assert bad.status_code == 422 and "levels" in bad.text
+    bad = _form(c, "/admin/jobs", {"noise": "white", "levels": "3"}, "/admin/sets")
+    assert bad.status_code == 422 and "source" in bad.text
+    ok = _form(
+        c,
+        "/admin/jobs",
+        {"runner": "male", "noise": "in_phase_sine", "levels": "3", "limit": "0.5", "seed": "2"},
+        "/admin/sets",
+    )
+    assert ok.status_code == 303, ok.text
+    assert started == [1]
+    with session_factory() as session:
+        job = session.scalar(select(PrecomputeJob))
+        assert job.args == {
+            "runner": "male",
+            "noise": "in_phase_sine",
+            "levels": 3,
+            "limit": 0.5,
+            "seed": 2,
+        }
+        job_id = job.id
+    status = c.get(f"/admin/jobs/{job_id}.json").json()
+    assert status["state"] == "queued" and status["fraction"] == 0.0
+    page = c.get("/admin/sets")
+    assert f'data-job="{job_id}" data-state="queued"' in page.text
+    assert _form(c, f"/admin/jobs/{job_id}/cancel", {}, "/admin/sets").status_code == 303
+    assert c.get(f"/admin/jobs/{job_id}.json").json()["state"] == "cancelled"
+    assert _form(c, "/admin/jobs/999/cancel", {}, "/admin/sets").status_code == 404
