@@ -562,8 +562,26 @@
 
   function donePage(root) {
     var url = root.getAttribute("data-redirect-url");
+    var token = root.getAttribute("data-token");
+    var api = root.getAttribute("data-api");
+    // Events the choice page could not hand over (a network cut just before leaving) are still
+    // in localStorage: send them from here, then forget this participant's page state.
+    var queue = token && api ? new EventQueue(api, token) : null;
+    var drained = queue ? queue.drain(3000) : Promise.resolve(true);
+    var shown = new Promise(function (resolve) { window.setTimeout(resolve, 2500); });
+    drained.then(function (allSent) {
+      if (allSent && token) {
+        try {
+          window.localStorage.removeItem("stridelab:" + token + ":state");
+        } catch (e) {
+          /* nothing stored */
+        }
+      }
+    });
     if (!url) return;
-    window.setTimeout(function () { window.location.assign(url); }, 2500);
+    // The participant sees the code for a moment; the server stored the choice before this
+    // page existed, so leaving for the panel now is safe.
+    Promise.all([drained, shown]).then(function () { window.location.assign(url); });
   }
 
   var root = document.getElementById("participation");

@@ -208,14 +208,20 @@ def test_lost_responses_are_retried_and_stored_once(
     base = live_server.url
     lost = Counter()
 
+    from playwright.sync_api import Error as PlaywrightError
+
     def lose_first_answer(route) -> None:  # noqa: ANN001
         kind = "choice" if route.request.url.endswith("/choice") else "events"
-        response = route.fetch()  # reaches the server, which stores it
-        if lost[kind] == 0:
-            lost[kind] += 1
-            route.fulfill(status=503, body="lost")
-        else:
-            route.fulfill(response=response)
+        try:
+            response = route.fetch()  # reaches the server, which stores it
+            if lost[kind] == 0:
+                lost[kind] += 1
+                route.fulfill(status=503, body="lost")
+            else:
+                route.fulfill(response=response)
+        except PlaywrightError:
+            # A beacon sent as the page leaves: its page is gone before the answer is.
+            pass
 
     page.route("**/api/v1/participants/*/events", lose_first_answer)
     page.route("**/api/v1/participants/*/choice", lose_first_answer)
@@ -335,3 +341,44 @@ def test_redirects_to_the_panel_only_after_the_choice(
     page.wait_for_url(f"{base}/e/panel/declined")
     _participant, _events, choices, _order = _rows(session_factory, token)
     assert len(choices) == 1
+
+
+def test_progress_is_shown_and_play_waits_for_the_whole_file(
+    live_server,
+    open_page,
+    make_stimulus_set,
+    session_factory,  # noqa: ANN001
+) -> None:
+    # About 30 kB per file: at 40 kB/s each takes most of a second, in visible steps.
+    set_id = make_stimulus_set(n_levels=2, n_frames=60, width=640, height=480)
+    _experiment(session_factory, set_id, "slow")
+    record = open_page()
+    page = record.page
+    base = live_server.url
+    page.goto(f"{base}/e/slow?PROLIFIC_PID=slow0network")
+    page.check("#agree")
+    # A slow network (bytes per second), so every file takes a while to arrive.
+    cdp = page.context.new_cdp_session(page)
+    cdp.send("Network.enable")
+    cdp.send(
+        "Network.emulateNetworkConditions",
+        {"offline": False, "latency": 0, "downloadThroughput": 40000, "uploadThroughput": -1},
+    )
+    page.click("#consent-continue")
+    page.wait_for_url(f"{base}/p/*")
+    # Part-way through a file: progress visible, the play control disabled, no source yet.
+    page.wait_for_function(
+        """() => Array.from(document.querySelectorAll('.video-card')).some(c => {
+            const p = c.querySelector('progress');
+            return p.value > 0 && p.value < 100 && c.querySelector('button.play').disabled
+                && !c.querySelector('video').getAttribute('src')
+                && /Loading \\d+%/.test(c.querySelector('.load-text').textContent);
+        })"""
+    )
+    cdp.send(
+        "Network.emulateNetworkConditions",
+        {"offline": False, "latency": 0, "downloadThroughput": -1, "uploadThroughput": -1},
+    )
+    _wait_ready(page, 2)
+    assert page.eval_on_selector_all("button.play", "bs => bs.every(b => !b.disabled)")
+    assert record.console_errors == []
