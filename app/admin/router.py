@@ -22,7 +22,7 @@ from app.admin import experiments as svc
 from app.admin.auth import require_admin, require_csrf
 from app.analysis import plots, report
 from app.analysis.exclusions import ExclusionRules
-from app.analysis.selection import selection_counts
+from app.analysis.selection import padded, selection_counts
 from app.deps import get_session
 from app.models import (
     AdminUser,
@@ -510,46 +510,66 @@ def compare_page(
     request: Request,
     a: str = "",
     b: str = "",
+    pool: str = "",
     admin: AdminUser = Depends(_admin),
     session: Session = Depends(get_session),
 ) -> HTMLResponse:
-    """Compare two experiments or conditions: `a` and `b` are `slug` (all its conditions pooled)
-    or `slug:condition_id`."""
+    """Compare two experiments or conditions (`a`, `b`: `slug`, its conditions pooled, or
+    `slug:condition_id`), and pool several into one row (`pool`: comma-separated selections;
+    the paper's "All")."""
     experiments = list(session.scalars(select(Experiment).order_by(Experiment.slug)))
     result = None
+    pooled = None
     error = ""
-    if a and b:
-        try:
+    seed = report.DEFAULT_BOOTSTRAP_SEED
+    try:
+        if a and b:
             ca, la = selection_counts(session, a)
             cb, lb = selection_counts(session, b)
-            width = max(ca.size, cb.size)
+            ca, cb = padded(ca, cb)
             result = {
                 "a": la,
                 "b": lb,
                 "rows": [
-                    report.summary_row(
-                        "a",
-                        la,
-                        np.pad(ca, (0, width - ca.size)),
-                        None,
-                        report.DEFAULT_BOOTSTRAP_SEED,
-                    ),
-                    report.summary_row(
-                        "b",
-                        lb,
-                        np.pad(cb, (0, width - cb.size)),
-                        None,
-                        report.DEFAULT_BOOTSTRAP_SEED,
-                    ),
+                    report.summary_row("a", la, ca, None, seed),
+                    report.summary_row("b", lb, cb, None, seed),
                 ],
                 "tests": report.comparison_dict(ca, cb),
             }
-        except report.AnalysisError as exc:
-            error = str(exc)
+        selections = [p.strip() for p in pool.split(",") if p.strip()]
+        if len(selections) > 50:
+            raise report.AnalysisError("pool: at most 50 selections")
+        if selections:
+            parts = [selection_counts(session, p) for p in selections]
+            if len({c.size for c, _ in parts}) != 1:
+                raise report.AnalysisError(
+                    "pool: pooled selections must have the same number of levels"
+                )
+            total = np.sum([c for c, _ in parts], axis=0)
+            label = "All: " + " + ".join(lbl for _, lbl in parts)
+            pooled = {
+                "rows": [
+                    report.summary_row(*r)
+                    for r in [(f"part-{i}", lbl, c, None, seed) for i, (c, lbl) in enumerate(parts)]
+                ]
+                + [report.summary_row("pooled", label, total, None, seed)],
+                "distribution": report.distribution_checks(total),
+                "chart": plots.histogram_svg(total, title=label) if total.sum() else "",
+            }
+    except report.AnalysisError as exc:
+        error = str(exc)
     return render(
         request,
         "admin/compare.html",
-        {"experiments": experiments, "result": result, "error": error, "a": a, "b": b},
+        {
+            "experiments": experiments,
+            "result": result,
+            "pooled": pooled,
+            "error": error,
+            "a": a,
+            "b": b,
+            "pool": pool,
+        },
         status_code=422 if error else 200,
     )
 

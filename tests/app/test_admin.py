@@ -279,3 +279,18 @@ def test_precompute_job_start_progress_cancel(admin_client, session_factory, mon
     assert _form(c, f"/admin/jobs/{job_id}/cancel", {}, "/admin/sets").status_code == 303
     assert c.get(f"/admin/jobs/{job_id}.json").json()["state"] == "cancelled"
     assert _form(c, "/admin/jobs/999/cancel", {}, "/admin/sets").status_code == 404
+
+
+def test_pooled_rows_the_papers_all(admin_client, make_stimulus_set, session_factory) -> None:  # noqa: ANN001
+    sid = make_stimulus_set(n_levels=10)
+    groups = {"e1": [1, 2, 3, 3, 4], "e2": [2, 5, 5, 6], "e3": [0, 3, 2, 2]}
+    for slug, levels in groups.items():
+        make_experiment(session_factory, slug, [sid])
+        add_choices(session_factory, slug, levels)
+    page = admin_client.get("/admin/compare?pool=e1,e2,e3")
+    assert page.status_code == 200
+    every = [x for v in groups.values() for x in v]
+    s = stats.describe(stats.counts_from_choices(every, 10))
+    assert f"[{s.ci_low:.3f}, {s.ci_high:.3f}]" in page.text
+    assert "All: e1 + e2 + e3" in page.text
+    assert admin_client.get("/admin/compare?pool=e1,nope").status_code == 422
