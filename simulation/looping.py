@@ -469,7 +469,7 @@ def seam_report(cycle: Cycle, clip_angles_rad: np.ndarray, dof_names: tuple[str,
     ratio_step = float(np.max(step / np.maximum(p99_step, 1e-12)))
     ratio_accel = float(np.max(seam_accel / np.maximum(p99_accel, 1e-12)))
     return {
-        "method": "cubic Hermite correction over the whole cycle (C1 seam)",
+        "method": "cubic Hermite correction paced by the flight phases, seam in flight (C1 seam)",
         "start_frame": cycle.start_frame,
         "period_frames": cycle.period_frames,
         "rate_hz": cycle.rate_hz,

@@ -463,7 +463,8 @@ def convert(
         if parent is None:
             continue
         values, rms = _chain_angles(relative(parent, body), dofs)
-        angles.update(zip(dofs, values, strict=True))
+        # continuous in time: an Euler angle that crosses +-pi must not jump by 2 pi
+        angles.update(zip(dofs, (np.unwrap(v) for v in values), strict=True))
         residual[f"{body}_rms_rad"] = rms
 
     def mean_in(parent: str, point: np.ndarray) -> np.ndarray:

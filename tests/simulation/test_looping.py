@@ -153,3 +153,27 @@ def test_runs_and_gaps() -> None:
 def test_bad_loop_settings(duration_s: float, fps: float) -> None:
     with pytest.raises(LoopError, match="duration_s|fps"):
         loop_clip(clip("09_01"), duration_s, fps)
+
+
+@pytest.mark.parametrize("path", CLIP_PATHS, ids=lambda p: p.stem)
+def test_loops_pass_the_render_checks(path: Path) -> None:
+    """The precompute's per-frame checks (simulation.render.FrameChecks) on the clip body: no body
+    part inside another or under the floor beyond their tolerance."""
+    import mujoco
+
+    from simulation import render
+    from simulation.clip_body import clip_body_spec
+
+    c = clip(path.stem)
+    motion = loop_clip(c, 2.0, 30.0).motion
+    model = render.build_scene(clip_body_spec(c), render.load_render_settings(), width=64,
+                               height=48)  # fmt: skip
+    data = mujoco.MjData(model)
+    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, render.FLOOR_NAME)
+    checks = render.FrameChecks(model=model, floor_id=floor, foot_bodies=render._foot_bodies(model),
+                                rest_pairs=render._rest_pairs(model, floor))  # fmt: skip
+    for qpos in render.QposMap.build(model, motion.dof_names).qpos(model, motion):
+        data.qpos[:] = qpos
+        mujoco.mj_forward(model, data)
+        checks.observe(data)
+    assert not checks.penetration, checks.depth_by_pair_m
