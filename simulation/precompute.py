@@ -185,16 +185,35 @@ def _mocap_source(request: SetRequest) -> Source:
     if motion.n_frames != request.n_frames:
         raise PrecomputeError(
             f"mocap: the looped clip has {motion.n_frames} frames, expected {request.n_frames}")
+    seam = _jsonable(dict(looped.seam))
+    body_xml = _body_xml(request.body, clip)
+    if request.body != "clip":
+        motion, seam["body_floor_shift_m"] = _stand_on_floor(motion, body_xml)
     manifest = {
         "kind": "mocap",
         "clip": str(clip.name),
         "clip_sha256": str(clip.sha256),
         "body": request.body,
-        "loop": {"cycle_s": float(looped.cycle_s), "seam": _jsonable(dict(looped.seam))},
+        "loop": {"cycle_s": float(looped.cycle_s), "seam": seam},
     }
     id_inputs = {k: manifest[k] for k in ("kind", "clip_sha256", "body")}
-    return Source(manifest=manifest, id_inputs=id_inputs, nominal=motion,
-                  body_xml=_body_xml(request.body, clip))
+    return Source(manifest=manifest, id_inputs=id_inputs, nominal=motion, body_xml=body_xml)
+
+
+def _stand_on_floor(motion: Motion, body_xml: str) -> tuple[Motion, float]:
+    """A clip drawn on a runner's body has that body's leg lengths, not the clip's: shift the root
+    up or down so the lowest sole point over the loop touches the floor. Returns the motion and
+    the shift (m, added to the root height)."""
+    import mujoco
+
+    from simulation.render import QposMap, lowest_sole_m
+
+    model = mujoco.MjSpec.from_string(body_xml).compile()
+    qpos = QposMap.build(model, motion.dof_names).qpos(model, motion)
+    shift = -lowest_sole_m(model, qpos)
+    root = motion.root_pos_m.copy()
+    root[:, 2] += shift
+    return replace(motion, root_pos_m=root), float(shift)
 
 
 def _params_sha256(runner: str) -> str:

@@ -341,6 +341,37 @@ def _foot_bodies(model: Any) -> dict[int, int]:
     return feet
 
 
+def lowest_sole_m(model: Any, qpos: np.ndarray) -> float:
+    """The lowest height (m) any foot geom reaches over the frames `qpos` (T, nq): spheres,
+    capsules and boxes exactly, other shapes by their bounding sphere. Used to stand a clip drawn
+    on another body's legs on the floor."""
+    import mujoco
+
+    feet = _foot_bodies(model)
+    if not feet:
+        raise RenderError("the body has no ankle joints, so it has no feet to stand on")
+    geoms = [g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in feet]
+    data = mujoco.MjData(model)
+    lowest = math.inf
+    for frame in np.asarray(qpos, dtype=float):
+        data.qpos[:] = frame
+        mujoco.mj_kinematics(model, data)
+        for g in geoms:
+            size = model.geom_size[g]
+            z_axis = data.geom_xmat[g].reshape(3, 3)[2]  # the world z row of the geom's frame
+            kind = int(model.geom_type[g])
+            if kind == int(mujoco.mjtGeom.mjGEOM_SPHERE):
+                reach = size[0]
+            elif kind == int(mujoco.mjtGeom.mjGEOM_CAPSULE):
+                reach = size[0] + abs(z_axis[2]) * size[1]
+            elif kind == int(mujoco.mjtGeom.mjGEOM_BOX):
+                reach = float(np.abs(z_axis) @ size)
+            else:
+                reach = float(model.geom_rbound[g])
+            lowest = min(lowest, float(data.geom_xpos[g][2]) - reach)
+    return lowest
+
+
 def _rest_pairs(model: Any, floor_id: int) -> frozenset[tuple[int, int]]:
     """Geom pairs that already overlap in the rest pose: designed overlaps at joints, not events."""
     import mujoco

@@ -198,3 +198,23 @@ def test_encoder_rejects_bad_input(tmp_path):
     with VideoWriter(tmp_path / "c.mp4", fps=30, width=160, height=120,
                      settings=settings) as writer, pytest.raises(EncodeError, match="shape"):
         writer.write(np.zeros((10, 10, 3), np.uint8))
+
+
+def test_lowest_sole_point_is_found_over_the_frames():
+    from simulation.render import lowest_sole_m
+
+    settings = load_render_settings()
+    model = build_scene(syn.body_spec(), settings, width=W, height=H)
+    standing = _standing(4)
+    qpos = QposMap.build(model, standing.dof_names).qpos(model, standing)
+    assert lowest_sole_m(model, qpos) == pytest.approx(0.005, abs=1e-9)
+    # Raise the body 10 cm but drop it 3 cm in one frame: that frame is the lowest.
+    qpos[:, 2] += 0.10
+    qpos[2, 2] -= 0.13
+    assert lowest_sole_m(model, qpos) == pytest.approx(0.005 - 0.03, abs=1e-9)
+    # Tip the toes down by 0.3 rad: the box's front corner now reaches lowest.
+    tipped = standing.angles_rad.copy()
+    tipped[:, syn.DOFS.index("ankle_l_y")] = -0.3
+    qmap = QposMap.build(model, standing.dof_names)
+    qpos = qmap.qpos(model, replace(standing, angles_rad=tipped))
+    assert lowest_sole_m(model, qpos) < 0.005 - 0.02
