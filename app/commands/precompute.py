@@ -21,7 +21,8 @@ def register(subparsers: Any) -> None:
     source.add_argument("--mocap", type=Path, metavar="CLIP.bvh", help="a motion-capture clip")
     source.add_argument("--runner", metavar="male|female", help="a simulated runner")
     source.add_argument("--sweep", type=Path, metavar="SWEEP.toml",
-                        help="a sweep file: the product of sources, noise types, injections, seeds")
+                        help="a sweep file: the product of sources, noise types, injections and "
+                        "seeds; the file gives every other set option")
     parser.add_argument("--body", metavar="clip|male|female",
                         help="the body a clip is drawn on (default: the clip's own bone lengths)")
     parser.add_argument("--noise", default="in_phase_sine",

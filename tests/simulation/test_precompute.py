@@ -359,3 +359,25 @@ def test_perturbation_is_zero_in_the_warmup_and_scales_with_amplitude():
     for t_s, u in ((0.1, 0.3), (0.77, 1.6), (1.5, 3.2)):
         np.testing.assert_allclose(large(t_s, u), 4 * small(t_s, u), atol=1e-12)
     assert np.abs(large(0.77, 1.6)).max() > 0
+
+
+def test_simulated_runner_set_when_the_runner_runs(tmp_path):
+    """The simulated path end to end (sensor noise, the runner's own body); it runs once the
+    runner's tuned parameters keep it up through the warm-up and 1.5 s of running."""
+    from simulation.simulate import simulate
+
+    trial = simulate("male", duration_s=1.5, rng=pc._simulation_rng(1))
+    if trial.fell:
+        pytest.skip(f"the male runner falls unperturbed at t = {trial.fell_at_s:.2f} s "
+                    f"({trial.fall_reason}): not tuned yet")
+    request = pc.SetRequest(runner="male", injection="sensor", noise="in_phase_sine", seed=1,
+                            levels=2, duration_s=1.5, fps=30, width=160, height=120, limit=0.2)
+    folder = pc.build_set(request, tmp_path, workers=1)
+    manifest = verify_set(folder)
+    assert manifest.source.kind == "simulation" and manifest.source.runner == "male"
+    assert manifest.stability is not None and manifest.noise.injection == "sensor"
+    motions = _trajectories(folder)
+    assert all(m.n_frames == 45 for m in motions)
+    # Level 0 is the unperturbed run: the same as simulating without noise.
+    np.testing.assert_array_equal(motions[0].angles_rad, trial.video_motion(30.0).angles_rad[:45])
+    assert manifest.levels[1].checks.rms_arm_deviation_rad > 0
