@@ -585,8 +585,13 @@ def _run_pool(tasks: list[LevelTask], workers: int, progress: Progress | None) -
                     results.append(result)
                     tracker.finished(result.level)
         except BaseException:
-            for future in pending:
-                future.cancel()
+            # Interrupted or cancelled: stop the levels in flight too, not just the queued ones
+            # (a level takes minutes at full size). The executor has no public way to do that
+            # before Python 3.14's terminate_workers().
+            running = list((getattr(pool, "_processes", None) or {}).values())
+            pool.shutdown(wait=False, cancel_futures=True)
+            for process in running:
+                process.terminate()
             raise
         tracker.drain(queue)
     queue.close()
