@@ -630,23 +630,12 @@ def set_page(
     if sset is None:
         raise HTTPException(status_code=404, detail=f"no stimulus set {set_id!r}")
     manifest = sset.manifest or {}
-    survival = None
-    stab = manifest.get("stability") or {}
-    curve = stab.get("survival") or []
-    points = [
-        (float(p[0]), float(p[1])) for p in curve if isinstance(p, (list, tuple)) and len(p) == 2
-    ]
-    if points:
-        survival = plots.survival_svg(
-            points, title="Survival over seeds", limit=stab.get("limit_rad_p2p")
-        )
     return render(
         request,
         "admin/set.html",
         {
             "s": sset,
             "m": manifest,
-            "survival": survival,
             "scaling": manifest.get("scaling") or {},
             "levels": manifest.get("levels") or [],
             "figures": [f.get("path") for f in manifest.get("figures") or [] if f.get("path")],

@@ -10,6 +10,7 @@ from app.analysis import stats
 from app.models import AuditLog, Choice, ExperimentVersion, Participant, ViewEvent
 from tests.app.test_admin_support import (
     add_choices,
+    fast_argon2,  # noqa: F401 - autouse fixture
     login,
     make_admin,
     make_experiment,

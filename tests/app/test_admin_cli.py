@@ -14,7 +14,11 @@ from sqlalchemy import select
 from app.analysis import stats
 from app.cli import main
 from app.models import AdminUser
-from tests.app.test_admin_support import add_choices, make_experiment
+from tests.app.test_admin_support import (
+    add_choices,
+    fast_argon2,  # noqa: F401 - autouse fixture
+    make_experiment,
+)
 
 
 @pytest.fixture

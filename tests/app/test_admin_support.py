@@ -9,6 +9,7 @@ import secrets
 from collections.abc import Sequence
 from datetime import timedelta
 
+import pytest
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -28,6 +29,19 @@ from app.models import (
 )
 
 PASSWORD = "correct horse battery"
+
+
+@pytest.fixture(autouse=True)
+def fast_argon2(monkeypatch: pytest.MonkeyPatch) -> None:
+    """argon2id with small costs in tests (the production parameters take ~0.1 s a hash, many
+    times over in these tests); the hash is still argon2id and verified the same way."""
+    from argon2 import PasswordHasher
+
+    fast = PasswordHasher(time_cost=1, memory_cost=1024, parallelism=1)
+    monkeypatch.setattr(auth, "_hasher", fast)
+    monkeypatch.setattr(auth, "_DUMMY_HASH", fast.hash("not a password of anyone"))
+
+
 CSRF_RE = re.compile(r'name="csrf_token" value="([^"]+)"')
 
 

@@ -16,7 +16,12 @@ from sqlalchemy import select
 from app.admin import auth
 from app.analysis import stats
 from app.models import AdminUser
-from tests.app.test_admin_support import add_choices, make_admin, make_experiment
+from tests.app.test_admin_support import (
+    add_choices,
+    fast_argon2,  # noqa: F401 - autouse fixture
+    make_admin,
+    make_experiment,
+)
 
 
 @pytest.fixture

@@ -9,7 +9,14 @@ from sqlalchemy import select
 from app.admin import auth
 from app.db import utcnow
 from app.models import AdminUser, ApiToken, AuditLog
-from tests.app.test_admin_support import PASSWORD, csrf_from, login, make_admin, page_csrf
+from tests.app.test_admin_support import (
+    PASSWORD,
+    csrf_from,
+    fast_argon2,  # noqa: F401 - autouse fixture
+    login,
+    make_admin,
+    page_csrf,
+)
 
 
 def test_password_is_hashed_with_argon2(session_factory) -> None:  # noqa: ANN001

@@ -7,7 +7,13 @@ from __future__ import annotations
 import pytest
 
 from app.analysis import stats
-from tests.app.test_admin_support import PASSWORD, add_choices, make_admin, make_experiment
+from tests.app.test_admin_support import (
+    PASSWORD,
+    add_choices,
+    fast_argon2,  # noqa: F401 - autouse fixture
+    make_admin,
+    make_experiment,
+)
 
 pytestmark = pytest.mark.browser
 
