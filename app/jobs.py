@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -254,6 +255,10 @@ def run_job(factory: sessionmaker[Session], job: PrecomputeJob, settings: Settin
     except JobCancelled:
         _unit_of_work(factory, lambda s: finish(s, job_id, state="cancelled"))
         return "cancelled"
+    except KeyboardInterrupt:
+        _unit_of_work(factory, lambda s: finish(
+            s, job_id, state="failed", error="the worker was stopped while this job ran"))
+        raise
     except Exception as exc:  # noqa: BLE001 - every failure is recorded on the job row
         message = str(exc) if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
         _unit_of_work(factory, lambda s: finish(s, job_id, state="failed", error=message))
@@ -305,6 +310,10 @@ def run_worker(settings: Settings, *, once: bool = False, poll_s: float = 2.0,
     lock = WorkerLock(Path(settings.var_dir) / LOCK_NAME)
     if not lock.acquire():
         return -1
+    if threading.current_thread() is threading.main_thread():
+        # `kill PID` ends the worker the way Ctrl-C does: the job in hand is marked failed and
+        # its temporary folder removed, instead of a row left "running" and litter in media/.
+        signal.signal(signal.SIGTERM, _raise_interrupt)
     engine = make_engine(settings)
     factory = make_sessionmaker(engine)
     ran = 0
@@ -326,6 +335,10 @@ def run_worker(settings: Settings, *, once: bool = False, poll_s: float = 2.0,
     finally:
         engine.dispose()
         lock.release()
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
 
 
 def worker_running(settings: Settings) -> bool:

@@ -47,7 +47,11 @@ def handle(args: argparse.Namespace) -> int:
         else:
             print(f"precompute worker started (pid {pid})")
         return 0
-    ran = run_worker(settings, once=args.once, poll_s=args.poll)
+    try:
+        ran = run_worker(settings, once=args.once, poll_s=args.poll)
+    except KeyboardInterrupt:
+        print("precompute worker stopped", file=sys.stderr)
+        return 0
     if ran < 0:
         raise CliError("another precompute worker is already running for this var/ folder")
     return 0

@@ -154,16 +154,26 @@ def test_cancelling_a_running_job_stops_it_and_leaves_no_set(settings, session_f
     assert not media.exists() or list(media.iterdir()) == []
 
 
-def test_detached_worker_outlives_its_caller(settings):
+@needs_clip
+def test_detached_worker_outlives_its_caller_and_stops_cleanly(settings, session_factory):
+    job_id = _in_session(session_factory, lambda s: jobs.enqueue(s, {**SMALL, "levels": 4}).id)
     pid = jobs.start_detached_worker(settings)
     assert pid is not None
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 120
         while not jobs.worker_running(settings):
             assert time.monotonic() < deadline, "the detached worker did not start"
             time.sleep(0.1)
         assert jobs.start_detached_worker(settings) is None
         assert os.getsid(pid) == pid, "it leads its own session, so it survives the web process"
+        while _state(session_factory, job_id).stage not in ("rendering", "encoding"):
+            assert time.monotonic() < deadline, "the job never started rendering"
+            time.sleep(0.1)
     finally:
         os.kill(pid, signal.SIGTERM)
-        os.waitpid(pid, 0)
+        _, status = os.waitpid(pid, 0)
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+    row = _state(session_factory, job_id)
+    assert row.state == "failed" and "stopped" in row.error
+    media = Path(settings.media_dir)
+    assert not media.exists() or list(media.iterdir()) == [], "no half-built set is left"
