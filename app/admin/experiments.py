@@ -33,6 +33,8 @@ from app.models import (
 from app.models.experiment import DISPLAY_ORDERS
 
 SLUG_RE = re.compile(r"^[a-z0-9][a-z0-9-]{0,78}[a-z0-9]$|^[a-z0-9]$")
+# Path words under /admin/experiments/ that a slug would shadow.
+RESERVED_SLUGS = frozenset({"new"})
 # Designs the participant flow implements today; `ab` and `abc` exist in the model for later.
 SUPPORTED_DESIGNS = ("pick_one",)
 
@@ -64,6 +66,8 @@ class ExperimentInput(BaseModel):
     def _slug(cls, value: str) -> str:
         if not SLUG_RE.match(value):
             raise ValueError("use lower-case letters, digits and hyphens (e.g. male-seed-1)")
+        if value in RESERVED_SLUGS:
+            raise ValueError(f"{value!r} is reserved; choose another slug")
         return value
 
     @field_validator("design")

@@ -221,8 +221,21 @@ def test_set_page_shows_levels_and_videos(admin_client, make_stimulus_set) -> No
 
 
 def test_every_page_renders(admin_client, make_stimulus_set, session_factory) -> None:  # noqa: ANN001
-    make_experiment(session_factory, "pages", [make_stimulus_set()])
+    sid = make_stimulus_set()
+    make_experiment(session_factory, "pages", [sid])
     add_choices(session_factory, "pages", [0, 1, 2])
+    # No choices, one choice, all choices equal, no conditions: pages render, no 500.
+    make_experiment(session_factory, "empty", [sid])
+    make_experiment(session_factory, "one", [sid])
+    add_choices(session_factory, "one", [2])
+    make_experiment(session_factory, "same", [sid])
+    add_choices(session_factory, "same", [1, 1, 1, 1, 1])
+    make_experiment(session_factory, "bare", [])
+    for slug in ("empty", "one", "same", "bare"):
+        assert admin_client.get(f"/admin/experiments/{slug}/results").status_code == 200, slug
+        assert admin_client.get(f"/admin/compare?a={slug}&b=pages").status_code in (200, 422)
+    reserved = _form(admin_client, "/admin/experiments", {"title": "T", "slug": "new"})
+    assert reserved.status_code == 422 and "reserved" in reserved.text
     for url in (
         "/admin",
         "/admin/experiments/new",

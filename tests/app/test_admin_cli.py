@@ -65,6 +65,9 @@ def test_analyze_and_compare(cli_env, make_stimulus_set, session_factory, capsys
     assert main(["analyze", "--experiment", "a", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)["report"]
     assert rep["conditions"][0]["mean"] == pytest.approx(np.mean(A))
+    make_experiment(session_factory, "empty", [sid])
+    assert main(["analyze", "--experiment", "empty"]) == 0
+    assert "x-hat" in capsys.readouterr().out
     assert main(["analyze", "--experiment", "nope"]) == 2
     assert "no experiment 'nope'" in capsys.readouterr().err
     assert main(["analyze", "--experiment", "a", "--compare", "zzz"]) == 2
