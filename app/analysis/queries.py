@@ -33,6 +33,7 @@ class ConditionInfo:
     maximum_rad_p2p: float
     maximum_pct_p2p: float
     reference_dof: str
+    reference_nominal_p2p_rad: float
     target_n: int
     active: bool
 
@@ -53,6 +54,7 @@ def condition_infos(session: Session, experiment_id: int) -> list[ConditionInfo]
             s.maximum_rad_p2p,
             s.maximum_pct_p2p,
             s.reference_dof,
+            s.reference_nominal_p2p_rad,
             c.target_n,
             c.active,
         )

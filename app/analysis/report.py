@@ -64,10 +64,14 @@ def summary_row(
         n_levels = counts.size
 
         def amp(level: float | None) -> dict[str, float] | None:
-            if level is None:
+            # A CI end beyond 0..N-1 (small n) has no amplitude: the set holds none there.
+            if level is None or not -1e-9 <= level <= n_levels - 1 + 1e-9:
                 return None
             a = stats.level_to_amplitude(
-                level, n_levels, amplitude["maximum_rad_p2p"], amplitude["maximum_pct_p2p"]
+                min(max(level, 0.0), n_levels - 1.0),
+                n_levels,
+                amplitude["maximum_rad_p2p"],
+                amplitude["nominal_rad_p2p"],
             )
             return asdict(a)
 
@@ -201,7 +205,9 @@ def pooled_counts(
             f"pool: conditions with different numbers of levels cannot be pooled ({sorted(sizes)})"
         )
     total = np.sum([cnt for _, cnt in parts], axis=0)
-    maxima = {(round(c.maximum_rad_p2p, 9), round(c.maximum_pct_p2p, 9)) for c, _ in parts}
+    maxima = {
+        (round(c.maximum_rad_p2p, 9), round(c.reference_nominal_p2p_rad, 9)) for c, _ in parts
+    }
     amp = _amp_info(parts[0][0]) if len(maxima) == 1 else None
     return total, amp
 

@@ -469,14 +469,18 @@ class Amplitude:
 
 
 def level_to_amplitude(
-    level: float, n_levels: int, maximum_rad_p2p: float, maximum_pct_p2p: float
+    level: float, n_levels: int, maximum_rad_p2p: float, nominal_rad_p2p: float
 ) -> Amplitude:
-    """amplitude(level) = level / (N - 1) * maximum (DESIGN.md): linear in the level, so a mean
-    level maps to the amplitude of the mean, as the paper's "mean corresponds to 17%"."""
-    if n_levels < 2:
-        raise StatsError("n_levels must be at least 2")
-    frac = level / (n_levels - 1)
-    return Amplitude(frac, frac * maximum_rad_p2p, frac * maximum_pct_p2p)
+    """amplitude(level) = level / (N - 1) * maximum, through simulation.amplitude (the one place
+    for this arithmetic). Linear in the level, so a mean level maps to the amplitude of the mean,
+    as the paper's "the mean corresponds to 17%". A level outside 0..N-1 is a StatsError."""
+    from simulation.amplitude import AmplitudeError, choice_to_amplitude
+
+    try:
+        a = choice_to_amplitude(level, n_levels, maximum_rad_p2p, nominal_rad_p2p)
+    except AmplitudeError as exc:
+        raise StatsError(str(exc)) from None
+    return Amplitude(a.fraction_of_maximum, a.amplitude_rad, float(a.pct_of_nominal))
 
 
 @dataclass(frozen=True)

@@ -153,7 +153,10 @@ def test_bootstrap_close_to_scipy_and_reproducible() -> None:
     b = stats.bootstrap_ci(c, np.random.default_rng(42), n_resamples=20_000)
     assert a == b
     ref = sps.bootstrap(
-        (_raw(c),), np.mean, n_resamples=20_000, method="percentile",
+        (_raw(c),),
+        np.mean,
+        n_resamples=20_000,
+        method="percentile",
         rng=np.random.default_rng(5),
     ).confidence_interval
     # Two Monte Carlo estimates of the same quantiles: SE about 0.01 level each at this size.
@@ -209,10 +212,16 @@ def test_sample_size_planner_matches_paper_n10() -> None:
 
 def test_amplitude_of_mean_level() -> None:
     # The paper: 10 levels, maximum 0.65 rad (45 % of 1.5 rad); answer 3 is ~0.23 rad and ~15 %.
-    amp = stats.level_to_amplitude(3, 10, 0.65, 0.65 / 1.5 * 100)
+    amp = stats.level_to_amplitude(3, 10, 0.65, 1.5)
     assert amp.fraction_of_maximum == pytest.approx(1 / 3)
     assert amp.rad_p2p == pytest.approx(0.2167, abs=1e-3)
     assert amp.pct_of_nominal == pytest.approx(14.4, abs=0.1)
+    # The pooled mean 3.32: about 0.24 rad and 16 % ("about 17 %" in the paper's text).
+    mean = stats.level_to_amplitude(3.32, 10, 0.65, 1.5)
+    assert mean.rad_p2p == pytest.approx(0.240, abs=1e-3)
+    assert mean.pct_of_nominal == pytest.approx(16.0, abs=0.1)
+    with pytest.raises(ValueError, match="level"):
+        stats.level_to_amplitude(9.5, 10, 0.65, 1.5)
 
 
 @pytest.mark.parametrize(
