@@ -190,6 +190,7 @@ def _amp_info(c: queries.ConditionInfo) -> dict[str, Any]:
     return {
         "maximum_rad_p2p": c.maximum_rad_p2p,
         "maximum_pct_p2p": c.maximum_pct_p2p,
+        "nominal_rad_p2p": c.reference_nominal_p2p_rad,
         "reference_dof": c.reference_dof,
     }
 
