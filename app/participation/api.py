@@ -31,6 +31,10 @@ from app.participation.service import ParticipationError
 from app.stimuli.router import resolve_media
 
 router = APIRouter(prefix="/api/v1/participants", tags=["participants"])
+# Sessions are function-scoped: the commit happens before the response is sent, so an
+# acknowledgement (201, 200) always means the rows are durable. With FastAPI's default request
+# scope the commit would run after the response, and a crash in between would lose an
+# acknowledged choice.
 
 # Per participant the position -> file mapping never changes, but it is the participant's own.
 FILE_CACHE_CONTROL = "private, max-age=86400"
@@ -55,7 +59,9 @@ def _participant(session: Session, token: str) -> Participant:
 
 
 @router.get("/{token}", response_model=ParticipantStateOut, responses=ERRORS)
-def participant_state(token: str, session: Session = Depends(get_session)) -> ParticipantStateOut:
+def participant_state(
+    token: str, session: Session = Depends(get_session, scope="function")
+) -> ParticipantStateOut:
     participant = _participant(session, token)
     view = service.trial_view(session, participant)
     choice = service.stored_choice(session, view.trial_id)
@@ -88,7 +94,7 @@ def participant_state(token: str, session: Session = Depends(get_session)) -> Pa
 def post_events(
     token: str,
     batch: EventBatchIn,
-    session: Session = Depends(get_session),
+    session: Session = Depends(get_session, scope="function"),
     settings: Settings = Depends(get_settings_dep),
 ) -> EventBatchOut:
     if len(batch.events) > settings.max_event_batch:
@@ -120,7 +126,7 @@ def post_choice(
     token: str,
     body: ChoiceIn,
     response: Response,
-    session: Session = Depends(get_session),
+    session: Session = Depends(get_session, scope="function"),
 ) -> ChoiceOut:
     participant = _participant(session, token)
     try:
@@ -164,7 +170,7 @@ def _file(
 def video(
     token: str,
     position: int,
-    session: Session = Depends(get_session),
+    session: Session = Depends(get_session, scope="function"),
     settings: Settings = Depends(get_settings_dep),
 ) -> FileResponse:
     return _file(token, position, "video", session, settings)
@@ -174,7 +180,7 @@ def video(
 def poster(
     token: str,
     position: int,
-    session: Session = Depends(get_session),
+    session: Session = Depends(get_session, scope="function"),
     settings: Settings = Depends(get_settings_dep),
 ) -> FileResponse:
     return _file(token, position, "poster", session, settings)

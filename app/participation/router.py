@@ -167,7 +167,7 @@ def consent(
     SESSION_ID: str | None = None,
     pid: str | None = None,
     preview: str | None = None,
-    session: Session = Depends(get_session),
+    session: Session = Depends(get_session, scope="function"),
     settings: Settings = Depends(get_settings_dep),
 ) -> Response:
     key, new_key = _browser_key(request)
@@ -210,7 +210,7 @@ def give_consent(
     SESSION_ID: str | None = Form(None),
     pid: str | None = Form(None),
     preview: str | None = Form(None),
-    session: Session = Depends(get_session),
+    session: Session = Depends(get_session, scope="function"),
     settings: Settings = Depends(get_settings_dep),
 ) -> Response:
     key, new_key = _browser_key(request)
@@ -265,7 +265,9 @@ def _participant_and_experiment(session: Session, token: str) -> tuple[Participa
 
 
 @router.get("/p/{token}")
-def choice_page(request: Request, token: str, session: Session = Depends(get_session)) -> Response:
+def choice_page(
+    request: Request, token: str, session: Session = Depends(get_session, scope="function")
+) -> Response:
     try:
         participant, experiment = _participant_and_experiment(session, token)
     except ParticipationError as exc:
@@ -294,7 +296,9 @@ def _safe_redirect(url: str) -> str:
 
 
 @router.get("/p/{token}/done")
-def done_page(request: Request, token: str, session: Session = Depends(get_session)) -> Response:
+def done_page(
+    request: Request, token: str, session: Session = Depends(get_session, scope="function")
+) -> Response:
     try:
         participant, experiment = _participant_and_experiment(session, token)
     except ParticipationError as exc:

@@ -514,3 +514,40 @@ def test_preview_needs_an_admin_session_and_is_flagged(
         experiment = session.get_one(Experiment, made.experiment_id)
         assert not service.is_full(session, experiment)
     assert "Preview" in client.get(f"/p/{tokens.pop()}").text
+
+
+def test_acknowledged_means_committed(
+    live_server,
+    make_stimulus_set,
+    session_factory,
+    monkeypatch,  # noqa: ANN001
+) -> None:
+    """The answer leaves the server only after the commit: with a slow commit, a row is visible
+    to another connection the moment its 303, 200 or 201 arrives."""
+    import time
+
+    import httpx
+    from sqlalchemy.orm import Session
+
+    made = make_experiment(session_factory, [make_stimulus_set()])
+    original_commit = Session.commit
+
+    def slow_commit(self: Session) -> None:
+        time.sleep(0.4)
+        original_commit(self)
+
+    monkeypatch.setattr(Session, "commit", slow_commit)
+    with httpx.Client(base_url=live_server.url) as http:
+        response = http.post(f"/e/{made.slug}", data=consent_form(), follow_redirects=False)
+        assert response.status_code == 303
+        token = token_of(response.headers["location"])
+        with session_factory() as session:
+            assert session.scalar(select(Participant.id).where(Participant.token == token))
+        events = {"events": [_event("ack-event-0001", "play", 0)]}
+        assert http.post(f"/api/v1/participants/{token}/events", json=events).status_code == 200
+        with session_factory() as session:
+            assert session.scalar(select(func.count(ViewEvent.id))) == 1
+        choice = {"id": "ack-choice-01", "position": 0}
+        assert http.post(f"/api/v1/participants/{token}/choice", json=choice).status_code == 201
+        with session_factory() as session:
+            assert session.scalar(select(func.count(Choice.id))) == 1

@@ -32,9 +32,23 @@ def _consent(page, base: str, slug: str, pid: str) -> str:  # noqa: ANN001
 
 
 def _wait_ready(page, n: int) -> None:  # noqa: ANN001
-    page.wait_for_function(
-        "n => document.querySelectorAll('.video-card.ready').length === n", arg=n
-    )
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    try:
+        page.wait_for_function(
+            "n => document.querySelectorAll('.video-card.ready').length === n", arg=n
+        )
+    except PlaywrightTimeout:
+        cards = page.evaluate(
+            """() => Array.from(document.querySelectorAll('.video-card')).map(c => {
+                const v = c.querySelector('video');
+                return {cls: c.className, text: c.querySelector('.load-text').textContent,
+                        src: v.getAttribute('src'), ready: v.readyState, net: v.networkState,
+                        error: v.error ? v.error.code + ' ' + v.error.message : null};
+            })"""
+        )
+        body = page.inner_text("body")[:300]
+        raise AssertionError(f"videos not ready at {page.url}: {cards} {body!r}") from None
 
 
 def _play_to_end(page, position: int, *, tap: bool = False) -> None:  # noqa: ANN001
