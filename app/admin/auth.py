@@ -249,7 +249,10 @@ def attempt_login(
     """Check credentials. After `login_max_failures` failures in a row, the account is locked for
     30 s, doubling with each further failure up to 15 min; while locked, even the right password
     is refused, so guessing is slowed to a few tries per quarter hour."""
-    admin = session.scalar(select(AdminUser).where(AdminUser.username == username.strip()))
+    username = username.strip()
+    admin = None
+    if username and len(username) <= USERNAME_MAX and username.isprintable():
+        admin = session.scalar(select(AdminUser).where(AdminUser.username == username))
     now = utcnow()
     if admin is None:
         verify_password(_DUMMY_HASH, password)
@@ -284,8 +287,8 @@ def _token_hash(token: str) -> str:
 def create_api_token(session: Session, admin: AdminUser, name: str) -> tuple[ApiToken, str]:
     """A new token; the plaintext is returned once and never stored."""
     name = name.strip()
-    if not name or len(name) > 120:
-        raise AuthError("name must be 1 to 120 characters")
+    if not name or len(name) > 120 or not name.isprintable():
+        raise AuthError("name must be 1 to 120 printable characters")
     plaintext = TOKEN_PREFIX + secrets.token_urlsafe(32)
     row = ApiToken(
         admin_id=admin.id, name=name, prefix=plaintext[:12], token_hash=_token_hash(plaintext)

@@ -61,6 +61,11 @@ class ExperimentInput(BaseModel):
     exclude_experiments: list[str] = Field(default_factory=list)
     exclusion_rules: ExclusionRules = Field(default_factory=ExclusionRules)
 
+    @field_validator("*", mode="before")
+    @classmethod
+    def _text(cls, value: Any, info: Any) -> Any:
+        return _no_nul(value, info.field_name)
+
     @field_validator("slug")
     @classmethod
     def _slug(cls, value: str) -> str:
@@ -107,6 +112,11 @@ class ConditionInput(BaseModel):
     label: str = Field(default="", max_length=120)
     target_n: int = Field(default=10, ge=1, le=100_000)
 
+    @field_validator("*", mode="before")
+    @classmethod
+    def _text(cls, value: Any, info: Any) -> Any:
+        return _no_nul(value, info.field_name)
+
 
 def explain(exc: ValidationError) -> dict[str, str]:
     """Field name -> message, for forms and 422 bodies."""
@@ -132,8 +142,31 @@ VERSIONED_FIELDS = (
 )
 
 
+SET_ID_RE = re.compile(r"^[0-9a-f]{16}$")
+
+
 def get_experiment(session: Session, slug: str) -> Experiment | None:
+    """The experiment, or None; a string that cannot be a slug never reaches the database
+    (PostgreSQL refuses NUL characters with an error, which must not become a 500)."""
+    if not isinstance(slug, str) or not SLUG_RE.match(slug):
+        return None
     return session.scalar(select(Experiment).where(Experiment.slug == slug))
+
+
+def get_stimulus_set(session: Session, set_id: str) -> StimulusSet | None:
+    if not isinstance(set_id, str) or not SET_ID_RE.match(set_id):
+        return None
+    return session.get(StimulusSet, set_id)
+
+
+def _no_nul(value: Any, name: str) -> Any:
+    """Text fields may not hold NUL characters (PostgreSQL cannot store them)."""
+    if isinstance(value, str) and "\x00" in value:
+        raise ValueError(f"{name} must not contain NUL characters")
+    if isinstance(value, list):
+        for item in value:
+            _no_nul(item, name)
+    return value
 
 
 def conditions_of(session: Session, experiment: Experiment) -> list[Condition]:
@@ -333,7 +366,7 @@ def delete_participant_data(session: Session, admin: AdminUser, prolific_pid: st
     Prolific PID, in every experiment: one action, logged. The log keeps a hash of the PID, not
     the PID, so the request can be evidenced without keeping the identifier."""
     pid = prolific_pid.strip()
-    if not pid or len(pid) > 64:
+    if not pid or len(pid) > 64 or "\x00" in pid:
         raise ExperimentServiceError("prolific_pid: give the participant's Prolific ID")
     ids = list(session.scalars(select(Participant.id).where(Participant.prolific_pid == pid)))
     n = len(ids)

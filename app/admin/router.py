@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 from urllib.parse import quote
 
 import numpy as np
 from fastapi import APIRouter, Depends, HTTPException, Request
+from fastapi import Path as FPath
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
 from pydantic import ValidationError
@@ -34,6 +35,9 @@ from app.models import (
     PrecomputeJob,
     StimulusSet,
 )
+
+# Integer ids in paths stay within the database's 32-bit integers (a larger one is a 422).
+MAX_ID = 2**31 - 1
 
 TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parent.parent / "templates"))
 
@@ -366,7 +370,7 @@ async def add_condition(
 )
 def toggle_condition(
     slug: str,
-    condition_id: int,
+    condition_id: Annotated[int, FPath(ge=1, le=MAX_ID)],
     action: str,
     admin: AdminUser = Depends(_admin),
     session: Session = Depends(get_session),
@@ -626,7 +630,7 @@ def set_page(
     admin: AdminUser = Depends(_admin),
     session: Session = Depends(get_session),
 ) -> HTMLResponse:
-    sset = session.get(StimulusSet, set_id)
+    sset = svc.get_stimulus_set(session, set_id)
     if sset is None:
         raise HTTPException(status_code=404, detail=f"no stimulus set {set_id!r}")
     manifest = sset.manifest or {}
@@ -659,7 +663,9 @@ def _job_dict(job: PrecomputeJob) -> dict[str, Any]:
 
 @guarded.get("/jobs/{job_id}.json")
 def job_status(
-    job_id: int, admin: AdminUser = Depends(_admin), session: Session = Depends(get_session)
+    job_id: Annotated[int, FPath(ge=1, le=MAX_ID)],
+    admin: AdminUser = Depends(_admin),
+    session: Session = Depends(get_session),
 ) -> dict[str, Any]:
     job = session.get(PrecomputeJob, job_id)
     if job is None:
@@ -689,6 +695,8 @@ def _job_args(form: Any) -> dict[str, Any]:
         raw = raw.strip() if isinstance(raw, str) else ""
         if not raw:
             continue
+        if "\x00" in raw:
+            raise HTTPException(status_code=422, detail=f"{name}: must not contain NUL")
         try:
             value = kind(raw)
         except ValueError:
@@ -727,7 +735,9 @@ async def start_job(
 
 @guarded.post("/jobs/{job_id}/cancel", dependencies=[Depends(require_csrf)])
 def cancel_job(
-    job_id: int, admin: AdminUser = Depends(_admin), session: Session = Depends(get_session)
+    job_id: Annotated[int, FPath(ge=1, le=MAX_ID)],
+    admin: AdminUser = Depends(_admin),
+    session: Session = Depends(get_session),
 ) -> Response:
     from app import jobs
 
@@ -776,7 +786,9 @@ async def create_token(
 
 @guarded.post("/tokens/{token_id}/revoke", dependencies=[Depends(require_csrf)])
 def revoke_token(
-    token_id: int, admin: AdminUser = Depends(_admin), session: Session = Depends(get_session)
+    token_id: Annotated[int, FPath(ge=1, le=MAX_ID)],
+    admin: AdminUser = Depends(_admin),
+    session: Session = Depends(get_session),
 ) -> Response:
     if not auth.revoke_api_token(session, admin, token_id):
         raise HTTPException(status_code=404, detail=f"no token {token_id}")

@@ -4,17 +4,17 @@
 from __future__ import annotations
 
 import numpy as np
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.analysis import report
-from app.models import Experiment
 
 
 def selection_counts(session: Session, selector: str) -> tuple[np.ndarray, str]:
     """Counts per level and a label for the selection."""
     slug, _, cond = selector.strip().partition(":")
-    experiment = session.scalar(select(Experiment).where(Experiment.slug == slug.strip()))
+    from app.admin.experiments import get_experiment
+
+    experiment = get_experiment(session, slug.strip())
     if experiment is None:
         raise report.AnalysisError(f"selection: no experiment {slug!r}")
     data = report.load(session, experiment)

@@ -177,7 +177,7 @@ def list_sets(session: Session = Depends(get_session)) -> list[dict[str, Any]]:
 
 @router.get("/stimulus-sets/{set_id}", responses=ERRORS)
 def get_set(set_id: str, session: Session = Depends(get_session)) -> dict[str, Any]:
-    s = session.get(StimulusSet, set_id)
+    s = svc.get_stimulus_set(session, set_id)
     if s is None:
         raise HTTPException(status_code=404, detail=f"no stimulus set {set_id!r}")
     return {**_set_summary(s), "manifest": s.manifest, "manifest_sha256": s.manifest_sha256}
@@ -187,7 +187,7 @@ def get_set(set_id: str, session: Session = Depends(get_session)) -> dict[str, A
 
 
 def filters_dep(
-    condition: int | None = Query(None, description="only this condition id"),
+    condition: int | None = Query(None, ge=1, le=2**31 - 1, description="only this condition id"),
     completed: bool | None = Query(None, description="true: only participants who chose"),
     excluded: bool | None = Query(None, description="true: only excluded; false: only included"),
     since: datetime | None = Query(None, description="arrived (events: stored) at or after, UTC"),

@@ -308,3 +308,45 @@ def test_pooled_rows_the_papers_all(admin_client, make_stimulus_set, session_fac
     assert f"[{s.ci_low:.3f}, {s.ci_high:.3f}]" in page.text
     assert "All: e1 + e2 + e3" in page.text
     assert admin_client.get("/admin/compare?pool=e1,nope").status_code == 422
+
+
+def test_hostile_input_is_4xx_never_500(admin_client, make_stimulus_set, session_factory) -> None:  # noqa: ANN001
+    """NUL characters (PostgreSQL cannot store them), ids beyond 32 bits, odd selectors."""
+    c = admin_client
+    sid = make_stimulus_set()
+    make_experiment(session_factory, "h", [sid])
+    big = str(2**40)
+    for url in (
+        "/admin/experiments/a%00b",
+        "/admin/experiments/a%00b/results",
+        "/admin/sets/a%00b",
+        f"/admin/jobs/{big}.json",
+        "/admin/compare?a=h%00&b=h",
+        "/admin/compare?pool=h,%00",
+        "/admin/experiments/h/results?half_width=1e400",
+    ):
+        assert c.get(url).status_code in (404, 422), url
+    posts = [
+        ("/admin/experiments", {"title": "T\x00", "slug": "nul"}),
+        ("/admin/experiments/h/edit", {"title": "T", "consent_text": "a\x00b"}),
+        ("/admin/experiments/h/conditions", {"stimulus_set_id": sid[:15] + "\x00"}),
+        (f"/admin/experiments/h/conditions/{big}/deactivate", {}),
+        (f"/admin/tokens/{big}/revoke", {}),
+        ("/admin/tokens", {"name": "x\x00"}),
+        ("/admin/data-requests", {"prolific_pid": "P\x00"}),
+        ("/admin/jobs", {"runner": "male", "title": "a\x00"}),
+        (f"/admin/jobs/{big}/cancel", {}),
+    ]
+    for url, data in posts:
+        r = _form(c, url, data)
+        assert r.status_code in (303, 404, 422), (url, r.status_code)
+        if r.status_code == 303:
+            assert "error=" in r.headers["location"], url
+    login_page = c.get("/admin/login")
+    from tests.app.test_admin_support import csrf_from
+
+    r = c.post(
+        "/admin/login",
+        data={"username": "a\x00", "password": "x", "csrf_token": csrf_from(login_page.text)},
+    )
+    assert r.status_code == 401

@@ -204,3 +204,35 @@ def test_openapi_documents_the_api(api) -> None:  # noqa: ANN001
     assert "/api/v1/experiments/{slug}/choices" in schema["paths"]
     assert "/api/v1/experiments/{slug}/analysis" in schema["paths"]
     assert not any(p.startswith("/admin") for p in schema["paths"])
+
+
+def test_hostile_input_is_4xx_never_500(api, study) -> None:  # noqa: ANN001
+    big = 2**40
+    for url in (
+        "/api/v1/experiments/a%00b",
+        "/api/v1/stimulus-sets/a%00b",
+        f"/api/v1/experiments/study/choices?condition={big}",
+        "/api/v1/analysis/compare?a=study%00&b=other",
+        "/api/v1/analysis/pooled?select=%00",
+        f"/api/v1/experiments/study/analysis?bootstrap_seed={big}",
+    ):
+        r = api.get(url)
+        assert r.status_code in (200, 404, 422), url
+    body = {"title": "T", "slug": "nul", "consent_text": "a\x00"}
+    assert api.post("/api/v1/experiments", json=body).status_code == 422
+    assert api.post("/api/v1/data-requests", json={"prolific_pid": "P\x00"}).status_code == 422
+    assert (
+        api.post(
+            "/api/v1/experiments/study/conditions",
+            json={"stimulus_set_id": study["set_id"], "label": "\x00"},
+        ).status_code
+        == 422
+    )
+    assert (
+        api.post(
+            "/api/v1/experiments",
+            content=b"{not json",
+            headers={"content-type": "application/json"},
+        ).status_code
+        == 422
+    )
