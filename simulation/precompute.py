@@ -217,12 +217,13 @@ def _stand_on_floor(motion: Motion, body_xml: str) -> tuple[Motion, float]:
 
 
 def _params_sha256(runner: str) -> str:
-    params = Path(__file__).resolve().parent / "params"
-    digest = hashlib.sha256()
-    for path in sorted(params.glob(f"{runner}*")):
-        if path.is_file():
-            digest.update(path.name.encode() + b"\0" + path.read_bytes())
-    return digest.hexdigest()
+    """sha256 of the runner's tuned parameters file (what `simulate.load_params` reports)."""
+    from simulation.simulate import params_path
+
+    path = params_path(runner)
+    if not path.is_file():
+        raise PrecomputeError(f"runner: {path} is missing; tune the runner (`stridelab tune`)")
+    return sha256_file(path)
 
 
 def _simulation_rng(seed: int) -> np.random.Generator:
@@ -273,7 +274,7 @@ def _simulation_source(request: SetRequest) -> Source:
     manifest = {
         "kind": "simulation",
         "runner": runner,
-        "params_sha256": str(trajectory.params_sha256 or _params_sha256(runner)),
+        "params_sha256": _params_sha256(runner),
         "timestep_s": float(trajectory.timestep_s),
         "warmup_s": float(trajectory.warmup_s),
         "command_speed_m_s": float(trajectory.command_speed_m_s),
@@ -346,13 +347,24 @@ class NoiseSetup:
         return unit_signals(self.spec, duration_s=self.duration_s, knot_phases=self.knot_phases)
 
 
-def noise_setup(request: SetRequest, nominal: Motion) -> tuple[NoiseSetup, Any]:
-    """The noise of the set from its unperturbed motion: scale table and in-phase knot phases."""
-    from simulation.noise import IN_PHASE_TYPES, NoiseSpec, knot_phases_from_nominal
-    from simulation.scaling import DEFAULT_NOISE_DOFS, scale_table
+def noise_spec(request: SetRequest) -> Any:
+    """The set's NoiseSpec: its type and seed on the default arm DOFs (the paper's)."""
+    from simulation.noise import NoiseSpec
+    from simulation.scaling import DEFAULT_NOISE_DOFS
 
     try:
-        spec = NoiseSpec(type=request.noise, dofs=DEFAULT_NOISE_DOFS, seed=request.seed)
+        return NoiseSpec(type=request.noise, dofs=DEFAULT_NOISE_DOFS, seed=request.seed)
+    except ValueError as exc:
+        raise PrecomputeError(f"noise: {exc}") from None
+
+
+def noise_setup(request: SetRequest, nominal: Motion) -> tuple[NoiseSetup, Any]:
+    """The noise of the set from its unperturbed motion: scale table and in-phase knot phases."""
+    from simulation.noise import IN_PHASE_TYPES, knot_phases_from_nominal
+    from simulation.scaling import scale_table
+
+    spec = noise_spec(request)
+    try:
         table = scale_table(nominal, spec.dofs)
         phases = None
         if spec.type in IN_PHASE_TYPES:
@@ -694,15 +706,35 @@ def noise_manifest(request: SetRequest, noise: NoiseSetup, units_per_rad: float 
     return section
 
 
-def set_inputs(request: SetRequest, source: Source, noise: NoiseSetup, maximum: dict[str, Any],
-               render_manifest: dict[str, Any]) -> dict[str, Any]:
-    """Every input of the set id (never the number of workers, Dask or quiet)."""
+def source_id_inputs(request: SetRequest) -> dict[str, Any]:
+    """What identifies the source without loading or simulating it: the clip file's sha256 and
+    the body it is drawn on, or the runner and the sha256 of its parameters file."""
+    if request.mocap is not None:
+        return {"kind": "mocap", "clip_sha256": sha256_file(Path(request.mocap)),
+                "body": request.body}
+    return {"kind": "simulation", "runner": request.runner,
+            "params_sha256": _params_sha256(str(request.runner))}
+
+
+def maximum_inputs(request: SetRequest) -> dict[str, Any]:
+    """What determines the maximum: the given value, or for `auto` the measured limits entry
+    (the maximum follows from it and the set's seed and levels, which are inputs too)."""
+    if request.limit == "auto":
+        return {"auto": read_limit(str(request.runner), request.noise, str(request.injection))}
+    value = DEFAULT_CLIP_MAXIMUM_RAD if request.limit is None else float(request.limit)
+    return {"rad_p2p": value}
+
+
+def set_inputs(request: SetRequest, source_inputs: dict[str, Any], noise_spec: Any,
+               maximum: dict[str, Any], render_manifest: dict[str, Any]) -> dict[str, Any]:
+    """Every input of the set id (never the number of workers, Dask or quiet). Nothing here
+    needs the motion, so a complete set is found before any simulation or limit search."""
     return {
         "schema": SCHEMA,
-        "source": source.id_inputs,
-        "noise": noise_manifest(request, noise),
+        "source": source_inputs,
+        "noise": {**noise_spec.to_manifest(), "injection": request.injection},
         "levels": request.levels,
-        "maximum_rad_p2p": float(maximum["rad_p2p"]),
+        "maximum": _jsonable(maximum),
         "video": {"fps": request.fps, "duration_s": float(request.duration_s),
                   "width": request.width, "height": request.height},
         "render": render_manifest,
@@ -802,6 +834,17 @@ def build_set(request: SetRequest, out: Path, *, workers: int | None = None,
     settings = load_render_settings(view=request.view)
     render_manifest = settings.to_manifest()
 
+    inputs = set_inputs(request, source.id_inputs if source else source_id_inputs(request),
+                        noise_spec(request), maximum_inputs(request), render_manifest)
+    set_id = set_id_of(inputs)
+    final = out / set_id
+    if final.is_dir():
+        try:
+            verify_set(final)
+            return final
+        except ManifestError:
+            pass  # damaged or stale: rebuilt below and swapped in whole
+
     start = time.perf_counter()
     if progress:
         progress("motion", 0, request.levels)
@@ -813,16 +856,6 @@ def build_set(request: SetRequest, out: Path, *, workers: int | None = None,
     timings["source"] = time.perf_counter() - start
     maximum, stability, timings["limit search"], units_per_rad = _maximum(request, table,
                                                                            progress)
-
-    inputs = set_inputs(request, src, noise, maximum, render_manifest)
-    set_id = set_id_of(inputs)
-    final = out / set_id
-    if final.is_dir():
-        try:
-            verify_set(final)
-            return final
-        except ManifestError:
-            pass  # damaged or stale: rebuilt below and swapped in whole
     try:
         out.mkdir(parents=True, exist_ok=True)
         work = Path(tempfile.mkdtemp(prefix=f".{set_id}-", dir=out))

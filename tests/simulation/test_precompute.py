@@ -152,9 +152,9 @@ def test_set_id_follows_the_inputs_not_the_workers(built, tmp_path):
     for changes in ({}, {"seed": 2}, {"noise": "white"}, {"limit": 0.3}, {"width": 192},
                     {"view": "three_quarter"}):
         request = pc._validated_prepared(_request(**changes))
-        noise, _ = pc.noise_setup(request, src.nominal)
         render = load_render_settings(view=request.view).to_manifest()
-        inputs = pc.set_inputs(request, src, noise, {"rad_p2p": float(request.limit)}, render)
+        inputs = pc.set_inputs(request, src.id_inputs, pc.noise_spec(request),
+                               pc.maximum_inputs(request), render)
         ids.add(pc.set_id_of(inputs))
     assert len(ids) == 6
 
