@@ -284,15 +284,22 @@ def tune(
             if log:
                 log(" ".join(f"{k}={v:.4g}" for k, v in row.items()))
             if on_generation:
-                on_generation(gen, decode(np.asarray(es.mean), base))
+                on_generation(gen, decode(_phenotype_mean(es), base))
             if cfg.max_wall_s is not None and time.monotonic() - start > cfg.max_wall_s:
                 break
     finally:
         if pool:
             pool.close()
             pool.join()
-    mean = np.asarray(es.mean)
+    mean = _phenotype_mean(es)
     return TuneResult(decode(mean, base), mean, history, time.monotonic() - start, evaluations)
+
+
+def _phenotype_mean(es) -> np.ndarray:
+    """The CMA mean in the parameter box. `es.mean` lives in cma's genotype space, which its
+    bound transform folds back into [0, 1]; clipping the genotype instead would put every
+    parameter that drifted past a bound onto that bound, a point the search never sampled."""
+    return np.asarray(es.result.xfavorite, dtype=float)
 
 
 def git_commit() -> str:
