@@ -47,9 +47,12 @@ RUNNERS = ("male", "female")
 INJECTIONS = ("kinematic", "sensor", "torque")
 LIMITS_TOML = Path(__file__).resolve().parent / "results" / "limits.toml"
 SHARED_MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap" / "cmu-09"
-# For a clip nothing falls over, so its maximum is given; without one we take the paper's measured
-# stability limit of its male runner (section 5: 0.65 rad peak-to-peak on shoulder y).
-DEFAULT_CLIP_MAXIMUM_RAD = 0.65
+# For a clip nothing falls over, so its maximum is given. Without one it is the paper's measured
+# stability limit of its male runner as a share of that runner's nominal range (section 5: 0.65 rad
+# peak-to-peak of 1.5 rad on shoulder y, about 43 %), applied to the clip's own reference DOF.
+PAPER_LIMIT_RAD = 0.65
+PAPER_NOMINAL_RAD = 1.5
+DEFAULT_CLIP_MAXIMUM_PCT = 100.0 * PAPER_LIMIT_RAD / PAPER_NOMINAL_RAD
 STAGES = ("limit search", "motion", "rendering", "encoding")
 
 Progress = Callable[[str, float, float], None]
@@ -721,8 +724,9 @@ def maximum_inputs(request: SetRequest) -> dict[str, Any]:
     (the maximum follows from it and the set's seed and levels, which are inputs too)."""
     if request.limit == "auto":
         return {"auto": read_limit(str(request.runner), request.noise, str(request.injection))}
-    value = DEFAULT_CLIP_MAXIMUM_RAD if request.limit is None else float(request.limit)
-    return {"rad_p2p": value}
+    if request.limit is None:
+        return {"pct_of_reference_p2p": DEFAULT_CLIP_MAXIMUM_PCT}
+    return {"rad_p2p": float(request.limit)}
 
 
 def set_inputs(request: SetRequest, source_inputs: dict[str, Any], noise_spec: Any,
@@ -758,8 +762,10 @@ def _maximum(request: SetRequest, table: Any, progress: Progress | None
         units_per_rad = reference_gain_nm_per_rad(table.reference_dof)
     if request.limit != "auto":
         if request.limit is None:
-            rad = DEFAULT_CLIP_MAXIMUM_RAD
-            how = f"default for clips: the paper's male stability limit, {rad} rad p2p"
+            rad = DEFAULT_CLIP_MAXIMUM_PCT / 100.0 * ref_p2p
+            how = (f"default for clips: {DEFAULT_CLIP_MAXIMUM_PCT:.1f} % of the reference DOF's "
+                   f"nominal range, the paper's male stability limit as a share of its range "
+                   f"({PAPER_LIMIT_RAD} of {PAPER_NOMINAL_RAD} rad p2p)")
         else:
             rad, how = float(request.limit), "given (--limit)"
         stability = None

@@ -381,3 +381,13 @@ def test_simulated_runner_set_when_the_runner_runs(tmp_path):
     # Level 0 is the unperturbed run: the same as simulating without noise.
     np.testing.assert_array_equal(motions[0].angles_rad, trial.video_motion(30.0).angles_rad[:45])
     assert manifest.levels[1].checks.rms_arm_deviation_rad > 0
+
+
+def test_a_clip_without_limit_gets_the_papers_share_of_its_own_range():
+    request = pc._validated_prepared(_request(limit=None))
+    _, table = pc.noise_setup(request, syn.motion(duration_s=1.0))
+    maximum, stability, search_s, units = pc._maximum(request, table, None)
+    assert maximum["pct_p2p"] == pytest.approx(100 * 0.65 / 1.5)
+    assert maximum["rad_p2p"] == pytest.approx(0.65 / 1.5 * table.reference_p2p_rad)
+    assert "default" in maximum["how"] and stability is None and search_s == 0 and units == 1
+    assert pc.maximum_inputs(request) != pc.maximum_inputs(_request(limit=0.4))
