@@ -421,7 +421,13 @@
     })());
     this.restore();
     document.addEventListener("visibilitychange", function () {
-      self.queue.push("visibilitychange", null, null, { state: document.visibilityState });
+      // Whether a video was playing as the page was hidden: the analysis may exclude
+      // participants who looked away from a running video, not those who switched tabs between.
+      var playing = self.playingCard();
+      var details = { state: document.visibilityState, playing: playing !== null };
+      if (playing !== null) details.playing_position = playing.position;
+      self.queue.push("visibilitychange", playing ? playing.position : null,
+                      playing ? playing.video.currentTime : null, details);
       if (document.visibilityState === "hidden") self.queue.beacon();
       else self.queue.schedule(0);
     });
@@ -452,6 +458,14 @@
         this.showSelection(this.cards[i]);
       }
     }
+  };
+
+  ChoicePage.prototype.playingCard = function () {
+    for (var i = 0; i < this.cards.length; i++) {
+      var v = this.cards[i].video;
+      if (!v.paused && !v.ended) return this.cards[i];
+    }
+    return null;
   };
 
   ChoicePage.prototype.pauseOthers = function (playing) {

@@ -179,6 +179,22 @@ def test_reload_mid_way_resumes_and_stores_once(
     _wait_ready(page, 5)
     shown = page.eval_on_selector_all(".video-card", "cs => cs.map(c => c.dataset.label)")
     _play_to_end(page, 1)
+    # The tab is hidden while video 0 plays (headless Chromium never hides a page by itself).
+    page.click('.video-card[data-position="0"] button.play')
+    page.evaluate(
+        """() => new Promise(done => {
+            const v = document.getElementById('video-0');
+            const hide = () => {
+                Object.defineProperty(document, 'visibilityState',
+                                      {value: 'hidden', configurable: true});
+                document.dispatchEvent(new Event('visibilitychange'));
+                delete document.visibilityState;
+                done();
+            };
+            if (!v.paused) hide(); else v.addEventListener('playing', hide, {once: true});
+        })"""
+    )
+    page.wait_for_function("() => document.getElementById('video-0').ended")
     page.check('input[name="choice"][value="3"]')
     page.fill("#comment", "half typed")
 
@@ -204,6 +220,10 @@ def test_reload_mid_way_resumes_and_stores_once(
     counts = _by_type_position(events)
     assert counts[("play", 1)] == 1 and counts[("ended", 1)] == 1
     assert counts[("page_load", None)] == 3
+    hidden = [e for e in events if e.type == "visibilitychange" and e.details["state"] == "hidden"]
+    while_playing = [e for e in hidden if e.details["playing"]]
+    assert len(while_playing) == 1 and while_playing[0].details["playing_position"] == 0
+    assert while_playing[0].media_time_s is not None
     assert record.console_errors == []
 
 
