@@ -48,8 +48,20 @@
     });
   }
 
+  // Results pages follow the data as it arrives: a reload every N s while the box is ticked
+  // and the tab is visible (the numbers are computed server-side, so a reload is the update).
+  function bindLive() {
+    var box = document.getElementById("live");
+    if (!box) return;
+    var seconds = parseInt(box.getAttribute("data-interval-s"), 10) || 30;
+    window.setInterval(function () {
+      if (box.checked && document.visibilityState === "visible") window.location.reload();
+    }, seconds * 1000);
+  }
+
   document.addEventListener("DOMContentLoaded", function () {
     bindCopy();
     bindJobs();
+    bindLive();
   });
 })();
