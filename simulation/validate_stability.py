@@ -289,6 +289,26 @@ def survival_figure(table: dict[str, Any], runner: str, injection: str, out: Pat
     return True
 
 
+def _runner_state() -> list[str]:
+    """When and on which params files these docs were written."""
+    from datetime import UTC, datetime
+
+    from simulation.simulate import SimulationError, load_params
+
+    out = [f"Written {datetime.now(UTC):%Y-%m-%d %H:%M} UTC. Params:", ""]
+    for runner in RUNNERS:
+        try:
+            p = load_params(runner)
+        except SimulationError as exc:
+            out.append(f"- {runner}: {exc}")
+            continue
+        note = p.meta.get("note") or ("tuned" if p.meta.get("tuned") else "not tuned")
+        out.append(
+            f"- {runner}: `simulation/params/{runner}.toml` sha256 {str(p.sha256)[:12]}, {note}"
+        )
+    return out
+
+
 def _row(runner: str, noise: str, injection: str, e: dict[str, Any]) -> str:
     limit = e.get("limit_rad_p2p", e.get("limit_nm_p2p"))
     bound = e.get("kinematic_bound_rad_p2p", e.get("kinematic_bound_nm_p2p"))
@@ -315,6 +335,8 @@ def write_docs(
         "Measured by `simulation/stability.py` and written by `make validate`",
         "(`python -m simulation.validate_stability`); the numbers below are read from",
         "`simulation/results/limits.toml`, which `stridelab precompute --limit auto` reads too.",
+        "",
+        *_runner_state(),
         "",
         *METHOD.splitlines(),
         "## Limits",
