@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import stats as sps
 
 from app.analysis import stats
@@ -240,3 +242,31 @@ def test_bad_parameters() -> None:
         stats.sample_size_for_half_width(2.0, 0)
     with pytest.raises(ValueError, match="n >= 2"):
         stats.t_test([1, 0], [3, 3], equal_var=True)
+
+
+# Property checks over arbitrary count vectors (zeros, single levels, ties).
+
+counts_st = st.lists(st.integers(0, 12), min_size=2, max_size=10).filter(lambda c: sum(c) >= 2)
+
+
+@settings(max_examples=60, deadline=None)
+@given(counts_st, counts_st)
+def test_properties_against_scipy(a: list[int], b: list[int]) -> None:
+    width = max(len(a), len(b))
+    ca = np.pad(np.asarray(a), (0, width - len(a)))
+    cb = np.pad(np.asarray(b), (0, width - len(b)))
+    ra, rb = _raw(ca), _raw(cb)
+    s = stats.describe(ca)
+    assert s.mean == pytest.approx(ra.mean())
+    assert s.median == pytest.approx(float(np.median(ra)))
+    assert set(s.modes) == {k for k in range(width) if ca[k] == ca.max()}
+    mw = stats.mann_whitney(ca, cb)
+    if np.unique(np.concatenate([ra, rb])).size > 1:
+        ref = sps.mannwhitneyu(ra, rb, method="asymptotic")
+        assert mw.u == pytest.approx(ref.statistic)
+        assert mw.p == pytest.approx(ref.pvalue, rel=1e-7, abs=1e-12)
+    if ra.var() > 0 and rb.var() > 0:
+        for equal_var in (True, False):
+            ref_t = sps.ttest_ind(ra, rb, equal_var=equal_var)
+            mine = stats.t_test(ca, cb, equal_var=equal_var)
+            assert mine.p == pytest.approx(ref_t.pvalue, rel=1e-7, abs=1e-12)
