@@ -50,8 +50,8 @@ class ProgressBars:
 
     WIDTH = 28
 
-    def __init__(self, stream: TextIO = sys.stderr) -> None:
-        self.stream = stream
+    def __init__(self, stream: TextIO | None = None) -> None:
+        self.stream = stream or sys.stderr  # looked up now: tests and tools swap sys.stderr
         self.tty = stream.isatty()
         self.started: dict[str, float] = {}
         self.shown: dict[str, int] = {}
