@@ -30,12 +30,12 @@ from simulation.stability import (
     StabilityError,
     TaskRunner,
     map_tasks,
-    runner_params,
     seed_setup,
 )
 
 DEFAULT_SEEDS = (0, 1, 2)
 PAPER_PREFERRED_PCT = 17.0  # the paper's preferred noise, % of the reference DOF's nominal range
+MATCH_REL_TOL = 0.03  # torque and sensor deviations match within 3%
 
 
 def mean_squared_jerk(angles_rad: np.ndarray, dt_s: float) -> float:
@@ -107,21 +107,14 @@ class RunOut:
 
 def run_arm(task: _Run) -> RunOut:
     """One run's arm-DOF angles (a pool task)."""
-    from simulation.precompute import NoisePerturbation, _simulation_rng
-    from simulation.simulate import simulate
+    import simulation.stability as stability
+    from simulation.precompute import NoisePerturbation
 
     c, s = task.config, task.setup
     pert = None
     if task.amplitude > 0:
         pert = NoisePerturbation(s.noise, c.injection, task.amplitude)
-    tr = simulate(
-        c.runner,
-        duration_s=c.horizon_s,
-        rng=_simulation_rng(s.seed),
-        perturbation=pert,
-        warmup_s=c.warmup_s,
-        params=runner_params(c.runner, c.params_path),
-    )
+    tr = stability._run(c, s.seed, pert)
     dofs = tuple(s.noise.spec.dofs)
     cols = [tr.qpos_adr[d] for d in dofs]
     rec = tr.times_s >= -0.5 * tr.timestep_s
@@ -150,6 +143,7 @@ class Comparison:
     jerk_video: dict[str, float]  # "nominal" / "sensor" / "torque" -> mean squared jerk
     jerk_physics: dict[str, float]
     fell: dict[str, int]
+    matched: bool = True  # False: no torque amplitude gave the sensor's deviation (see note)
     videos: dict[str, str] = field(default_factory=dict)
     note: str = ""
 
@@ -253,7 +247,9 @@ def _compare(
 
     # Search around the torque that would hold the reference DOF off by the sensor amplitude.
     k = _gain(ref_dof)
-    amp_t, _ = match_amplitude(torque_dev, target, lo=0.01 * k * amp_s, hi=200.0 * k * amp_s)
+    amp_t, _ = match_amplitude(
+        torque_dev, target, lo=0.01 * k * amp_s, hi=200.0 * k * amp_s, rel_tol=MATCH_REL_TOL
+    )
     torque = cache[amp_t]
     dt_video = 1.0 / 30.0
     jerk_v = {
@@ -280,11 +276,19 @@ def _compare(
         jerk_physics=jerk_p,
         fell={"sensor": sum(o.fell for o in sensor), "torque": sum(o.fell for o in torque)},
     )
+    dev_t = result.rms_deviation_torque_rad
+    if not (math.isfinite(dev_t) and abs(dev_t / target - 1.0) <= MATCH_REL_TOL):
+        result.matched = False
+        result.note = (
+            f"not matched: the closest torque amplitude deviates {dev_t:.4g} rad against the "
+            f"sensor's {target:.4g} (the runner falls before torque noise disturbs it as much)"
+        )
     if video_dir is not None:
         (torque_video,) = runs(torq, torq_setups[:1], amp_t, keep=True)
-        result.videos, result.note = render_pair(
+        result.videos, video_note = render_pair(
             runner, sensor[0].motion, torque_video.motion, video_dir
         )
+        result.note = "; ".join(x for x in (result.note, video_note) if x)
     return result
 
 

@@ -209,6 +209,7 @@ def comparison_check(runner: str, *, workers: int | None) -> dict[str, Any]:
         "compare_fell": c.fell,
         "compare_videos": {k: str(Path(v).relative_to(REPO / "docs")) for k, v in c.videos.items()},
         "compare_note": c.note,
+        "compare_matched": c.matched,
     }
 
 
@@ -421,9 +422,8 @@ def write_docs(
             )
             continue
         jv, jp = c["compare_jerk_video"], c["compare_jerk_physics"]
-        vids = " ".join(f"[{k}]({v})" for k, v in c.get("compare_videos", {}).items()) or (
-            c.get("compare_note") or "-"
-        )
+        vids = " ".join(f"[{k}]({v})" for k, v in c.get("compare_videos", {}).items())
+        vids = "; ".join(x for x in (vids, c.get("compare_note", "")) if x) or "-"
         lines.append(
             f"| {runner} | {c['compare_sensor_amplitude_rad']:.3f} | "
             f"{c['compare_torque_amplitude_nm']:.2f} | {c['compare_rms_sensor_rad']:.4f} / "

@@ -300,11 +300,22 @@ def _synthetic_run(config, seed, perturbation, *, record=False):
         qpos[:, qadr[d]] = a * np.cos(2 * np.pi * u) + (1.4 if d.startswith("elbow") else 0.1)
     fell_at = None
     if perturbation is not None:
-        j = perturbation.dofs.index("shoulder_l_y")
+        from scipy.signal import lfilter
+
+        # The servo's target shift (rad), held between control steps, followed through a
+        # first-order lag of 0.05 s; a fall when the reference DOF's shift passes the threshold.
+        k = np.array([stability.reference_gain_nm_per_rad(d) for d in perturbation.dofs])
+        shift = np.zeros((n, len(perturbation.dofs)))
         for i in range(warm, n, 3):
-            if abs(perturbation(t[i], u[i])[j]) > 0.1 + 0.02 * seed:
-                fell_at = i
-                break
+            v = np.asarray(perturbation(t[i], u[i]))
+            shift[i : i + 3] = -v if perturbation.injection == "sensor" else v / k
+        a = TIMESTEP_S / 0.05
+        lagged = lfilter([a], [1.0, a - 1.0], shift, axis=0)
+        j = perturbation.dofs.index("shoulder_l_y")
+        over = np.flatnonzero(np.abs(lagged[:, j]) > 0.1 + 0.02 * seed)
+        fell_at = int(over[0]) if over.size else None
+        for c, d in enumerate(perturbation.dofs):
+            qpos[:, qadr[d]] += lagged[:, c]
     m = n if fell_at is None else fell_at + 1
     arm = qpos[:, [qadr[d] for d in ARM_DESIRED_DOFS]]
     return Trajectory(
@@ -411,3 +422,25 @@ def test_cli_measures_and_writes_the_entry(tmp_path: Path, monkeypatch, capsys):
     entry = lookup(read_limits(path), "female", "white", "sensor")
     assert f"stability limit: {entry['limit_rad_p2p']:.4f} rad p2p on shoulder_l_y" in out
     assert "kinematic bound:" in out and f"written to {path}" in out
+
+
+def test_injection_comparison_on_a_synthetic_simulation(monkeypatch):
+    import simulation.stability as stability
+    from simulation.injection_compare import compare_injections
+
+    monkeypatch.setattr(stability, "_run", _synthetic_run)
+    c = compare_injections(
+        "male", seeds=(0, 1), horizon_s=3.0, workers=1, sensor_amplitude_rad=0.05
+    )
+    assert c.sensor_amplitude_rad == 0.05
+    assert c.torque_resample_hz == pytest.approx(300.0)
+    assert c.fell == {"sensor": 0, "torque": 0}
+    assert c.matched
+    assert abs(c.rms_deviation_torque_rad / c.rms_deviation_sensor_rad - 1) <= 0.03
+    assert c.jerk_video["nominal"] < c.jerk_video["sensor"]
+    assert c.torque_amplitude_nm > 0 and c.videos == {}
+    # At the paper's preferred level this stand-in falls before white torque noise disturbs the
+    # arms as much: the comparison says so instead of reporting an unmatched pair as matched.
+    c = compare_injections("male", seeds=(0, 1), horizon_s=3.0, workers=1)
+    assert c.sensor_amplitude_rad == pytest.approx(0.17 * c.reference_p2p_rad)
+    assert not c.matched and c.note.startswith("not matched")
