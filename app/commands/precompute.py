@@ -52,7 +52,7 @@ class ProgressBars:
 
     def __init__(self, stream: TextIO | None = None) -> None:
         self.stream = stream or sys.stderr  # looked up now: tests and tools swap sys.stderr
-        self.tty = stream.isatty()
+        self.tty = self.stream.isatty()
         self.started: dict[str, float] = {}
         self.shown: dict[str, int] = {}
         self.current: str | None = None
