@@ -157,9 +157,10 @@ def main(argv: list[str] | None = None) -> int:
           "0 for a given maximum)")
     print(f"source (load, loop or simulate, scale table): {timings.get('source', 0.0):.2f} s")
     print(f"levels (motion + rendering + encoding, wall): {levels_wall:.2f} s")
-    print(f"  inside the workers, summed: motion {timings.get('motion', 0.0):.2f} s, "
-          f"rendering {timings.get('rendering', 0.0):.2f} s, "
-          f"encoding {timings.get('encoding', 0.0):.2f} s")
+    summed = {k: timings.get(f"{k}_summed_over_workers", 0.0)
+              for k in ("motion", "rendering", "encoding")}
+    print(f"  inside the workers, summed: motion {summed['motion']:.2f} s, "
+          f"rendering {summed['rendering']:.2f} s, encoding {summed['encoding']:.2f} s")
     print(f"figures: {timings.get('figures', 0.0):.2f} s")
     print(f"total wall: {total:.2f} s")
     print(f"bare Renderer, {processes} process(es) at once: {bare:.2f} frames/s")

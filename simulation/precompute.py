@@ -888,8 +888,11 @@ def build_set(request: SetRequest, out: Path, *, workers: int | None = None,
         for result in results:
             for name, data in result.payload.items():
                 (work / name).write_bytes(data)
+        # CPU-side seconds inside the level tasks, summed over the workers (levels_wall is the
+        # wall time of them all together).
         for stage in ("motion", "rendering", "encoding"):
-            timings[stage] = sum(r.timings_s.get(stage, 0.0) for r in results)
+            timings[f"{stage}_summed_over_workers"] = sum(r.timings_s.get(stage, 0.0)
+                                                          for r in results)
 
         motions = [Motion.load_npz(work / r.files["trajectory"]) for r in results]
         checks = level_checks(motions, tuple(noise.spec.dofs))

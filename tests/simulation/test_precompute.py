@@ -73,7 +73,8 @@ def test_set_is_complete_and_verifies(built):
     assert manifest.noise.injection == "kinematic" and manifest.noise.seed == 1
     assert manifest.video.render["lighting"]["shadow_map"] == 1024
     assert manifest.video.width == 160 and manifest.video.fps == 30
-    assert {"rendering", "encoding", "motion", "total"} <= set(manifest.timings_s)
+    assert {"source", "limit search", "levels_wall", "rendering_summed_over_workers",
+            "encoding_summed_over_workers", "figures", "total"} <= set(manifest.timings_s)
     assert [f.path for f in manifest.figures] == ["figures/arm_dofs.png", "figures/checks.json"]
     detail = json.loads((built / "figures" / "checks.json").read_text())
     assert [lv["level"] for lv in detail["levels"]] == [0, 1, 2]
@@ -162,9 +163,10 @@ def test_set_id_follows_the_inputs_not_the_workers(built, tmp_path):
 def test_dask_local_cluster_gives_the_same_set(built, tmp_path):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
-                                  dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
-        folder = pc.build_set(_request(), tmp_path, dask=client, source=_source())
+                                  dashboard_address=None) as cluster:
+        # An address, as `--dask ADDRESS` gives it: the precompute connects its own client.
+        folder = pc.build_set(_request(), tmp_path, dask=cluster.scheduler_address,
+                              source=_source())
     assert folder.name == built.name
     for a, b in zip(_trajectories(built), _trajectories(folder), strict=True):
         np.testing.assert_array_equal(a.angles_rad, b.angles_rad)
@@ -287,6 +289,15 @@ def test_cli_bad_input_exits_2_and_writes_nothing(argv, tmp_path, capsys):
     out = tmp_path / "out"
     assert _status(["precompute", *argv, "--out", str(out), "--quiet"]) == 2
     assert "error" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_cli_bad_sweep_exits_2_and_writes_nothing(tmp_path, capsys):
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(f'clips = ["{CLIP}"]\nnoise = ["white", "pink"]\n')
+    out = tmp_path / "out"
+    assert _status(["precompute", "--sweep", str(sweep), "--out", str(out)]) == 2
+    assert "pink" in capsys.readouterr().err
     assert not out.exists()
 
 
