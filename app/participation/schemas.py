@@ -53,10 +53,20 @@ def _finite(value: float | None, name: str) -> float | None:
     return value
 
 
+def _no_nul(value: str, name: str) -> str:
+    # PostgreSQL cannot store NUL in text (nor unescape it from JSON): refuse it up front.
+    if "\x00" in value:
+        raise ValueError(f"{name} must not contain NUL characters")
+    return value
+
+
 def _small_flat(details: dict[str, Any]) -> dict[str, Any]:
     """Details are one level of scalars, at most MAX_DETAILS_BYTES of JSON: enough for sizes,
     frame counts and states, and no way to park large blobs in the database."""
     for key, value in details.items():
+        _no_nul(key, "details keys")
+        if isinstance(value, str):
+            _no_nul(value, f"details.{key}")
         if len(key) > 40:
             raise ValueError(f"details key {key[:40]!r}... is longer than 40 characters")
         if value is not None and not isinstance(value, bool | int | float | str):
@@ -125,6 +135,11 @@ class ChoiceIn(BaseModel):
     position: int = Field(ge=0, description="the shown position of the chosen video")
     comment: str = Field(default="", max_length=MAX_COMMENT_CHARS)
     client_ts_ms: float | None = None
+
+    @field_validator("comment")
+    @classmethod
+    def _comment(cls, value: str) -> str:
+        return _no_nul(value, "comment")
 
     @field_validator("client_ts_ms")
     @classmethod

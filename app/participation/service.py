@@ -43,6 +43,8 @@ TOKEN_PATTERN = re.compile(r"^[A-Za-z0-9_-]{22,64}$")
 # is refused rather than stored, so ids can be matched and exported safely.
 EXTERNAL_ID_PATTERN = re.compile(r"^[A-Za-z0-9_.:@-]{1,64}$")
 SUPPORTED_DESIGNS = ("pick_one",)
+# Wider than the admin's slug rule on purpose: this only keeps junk away from the database.
+SLUG_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,80}$")
 
 
 class ParticipationError(ValueError):
@@ -138,6 +140,9 @@ class ConsentTexts:
 
 def experiment_by_slug(session: Session, slug: str, *, preview: bool = False) -> Experiment:
     """The experiment participants join at /e/{slug}: open ones only, drafts too for previews."""
+    # Only a plausible slug reaches the database (PostgreSQL refuses NUL characters outright).
+    if not SLUG_PATTERN.match(slug):
+        raise ExperimentNotFoundError("There is no study at this address.")
     experiment = session.scalar(select(Experiment).where(Experiment.slug == slug))
     if experiment is None or (experiment.status == "draft" and not preview):
         raise ExperimentNotFoundError("There is no study at this address.")

@@ -551,3 +551,53 @@ def test_acknowledged_means_committed(
         assert http.post(f"/api/v1/participants/{token}/choice", json=choice).status_code == 201
         with session_factory() as session:
             assert session.scalar(select(func.count(Choice.id))) == 1
+
+
+def test_hostile_input_is_4xx_on_every_backend(client, make_stimulus_set, session_factory) -> None:  # noqa: ANN001
+    made = make_experiment(session_factory, [make_stimulus_set()])
+    for path in (
+        "/e/%00",
+        "/e/a%00b",
+        "/e/" + "x" * 300,
+        "/p/%00",
+        "/p/" + "a" * 500,
+        "/p/%00/done",
+        "/api/v1/participants/%00",
+    ):
+        response = client.get(path)
+        assert response.status_code == 404, path
+    assert client.post("/e/%00", data=consent_form()).status_code == 404
+    assert client.get(f"/e/{made.slug}", params={"PROLIFIC_PID": "a\x00b"}).status_code == 422
+    assert client.post(f"/e/{made.slug}", data=consent_form(STUDY_ID="\x00")).status_code == 422
+    huge = consent_form()
+    huge["consent_version"] = str(2**70)
+    assert client.post(f"/e/{made.slug}", data=huge).status_code == 409
+    token = _enroll(client, made.slug)
+    events = f"/api/v1/participants/{token}/events"
+    for body in (
+        {"events": [_event("nul-event-01", "play", details={"state": "a\x00"})]},
+        {"events": [_event("nul-event-01", "play", details={"a\x00": 1})]},
+        {"events": [_event("nul-event-01", "play", 2**70)]},
+        {"events": [_event("nul-event-01\x00", "play")]},
+        {"events": [_event("nul-event-01", "play")], "client": {"user_agent": "\x00"}},
+    ):
+        assert client.post(events, json=body).status_code == 422, body
+    big = {
+        "events": [
+            _event("big-event-01", "play", media_time_s=1e300, details={"n": 2**70, "x": -1e300})
+        ]
+    }
+    assert client.post(events, json=big).status_code == 200
+    choice = f"/api/v1/participants/{token}/choice"
+    for body in (
+        {"id": "nul-choice-1", "position": 0, "comment": "no\x00pe"},
+        {"id": "nul-choice-1", "position": 2**70},
+    ):
+        assert client.post(choice, json=body).status_code == 422, body
+    infinite = b'{"id": "inf-choice-1", "position": 0, "client_ts_ms": 1e400}'
+    response = client.post(choice, content=infinite, headers={"content-type": "application/json"})
+    assert response.status_code == 422 and "finite" in response.text
+    assert client.get(f"/api/v1/participants/{token}/videos/{2**70}").status_code == 404
+    nan = b'{"events": [{"id": "nan-event-01", "type": "play", "media_time_s": NaN}]}'
+    response = client.post(events, content=nan, headers={"content-type": "application/json"})
+    assert response.status_code == 422
