@@ -124,8 +124,10 @@ def _seed_data(settings: Settings, n: int, rng: np.random.Generator, events: boo
                 select(Stimulus.id).where(Stimulus.set_id == set_id).order_by(Stimulus.level)
             )
         )
-    levels = np.clip(np.round(rng.normal(3.3, 2.1, size=n)), 0, N_LEVELS - 1).astype(int)
     now = utcnow()
+    levels = np.clip(np.round(rng.normal(3.3, 2.1, size=n)), 0, N_LEVELS - 1).astype(int)
+    # As the participant flow stores them: the choice and the completion at the same instant.
+    chosen = [now + timedelta(seconds=float(x)) for x in rng.uniform(20, 200, size=n)]
     batch = 20_000
     with engine.begin() as conn:
         for start in range(0, n, batch):
@@ -148,7 +150,7 @@ def _seed_data(settings: Settings, n: int, rng: np.random.Generator, events: boo
                         "arrived_at": now,
                         "consented_at": now,
                         "assigned_at": now,
-                        "completed_at": now,
+                        "completed_at": chosen[i - 1],
                     }
                     for i in ids
                 ],
@@ -178,7 +180,7 @@ def _seed_data(settings: Settings, n: int, rng: np.random.Generator, events: boo
                         "shown_label": str(levels[i - 1]),
                         "comment": "",
                         "client_choice_id": f"c{i}",
-                        "chosen_at": now + timedelta(seconds=float(rng.uniform(20, 200))),
+                        "chosen_at": chosen[i - 1],
                     }
                     for i in ids
                 ],
