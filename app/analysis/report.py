@@ -213,6 +213,32 @@ def pooled_counts(
     return total, amp
 
 
+def rules_changed_after_data(session: Session, experiment: Experiment) -> list[int]:
+    """The versions seen by (non-preview) participants whose exclusion rules differ from the
+    current ones: rules are to be stated before data arrive, so the results page says when
+    they were not."""
+    from sqlalchemy import select
+
+    from app.models import ExperimentVersion, Participant
+
+    seen = set(
+        session.scalars(
+            select(Participant.experiment_version)
+            .where(Participant.experiment_id == experiment.id, Participant.is_preview.is_(False))
+            .distinct()
+        )
+    )
+    current = ExclusionRules.model_validate(experiment.exclusion_rules or {}).model_dump()
+    changed = []
+    for v in session.scalars(
+        select(ExperimentVersion).where(ExperimentVersion.experiment_id == experiment.id)
+    ):
+        rules = (v.snapshot or {}).get("exclusion_rules") or {}
+        if v.version in seen and ExclusionRules.model_validate(rules).model_dump() != current:
+            changed.append(v.version)
+    return sorted(changed)
+
+
 def experiment_report(
     session: Session,
     experiment: Experiment,
@@ -286,6 +312,7 @@ def experiment_report(
                 {"participant_id": pid, "reasons": reasons}
                 for pid, reasons in sorted(data.excluded.items())
             ],
+            "changed_after_data": rules_changed_after_data(session, experiment),
         },
         "bootstrap": {
             "method": "percentile",

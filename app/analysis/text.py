@@ -115,6 +115,15 @@ def full_report(rep: dict[str, Any]) -> str:
         f"experiment {e['slug']}: {e['title']} (version {e['version']}, {e['status']})",
         f"exclusion rules: {'; '.join(rep['exclusions']['stated'])}; "
         f"excluded: {rep['exclusions']['n_excluded']}",
+        *(
+            [
+                "WARNING: exclusion rules changed after data arrived (versions "
+                + ", ".join(str(v) for v in rep["exclusions"]["changed_after_data"])
+                + " were seen under other rules)"
+            ]
+            if rep["exclusions"].get("changed_after_data")
+            else []
+        ),
         "",
         table2(rows),
         "",

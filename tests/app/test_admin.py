@@ -350,3 +350,17 @@ def test_hostile_input_is_4xx_never_500(admin_client, make_stimulus_set, session
         data={"username": "a\x00", "password": "x", "csrf_token": csrf_from(login_page.text)},
     )
     assert r.status_code == 401
+
+
+def test_rules_changed_after_data_are_flagged(
+    admin_client, make_stimulus_set, session_factory
+) -> None:  # noqa: ANN001
+    sid = make_stimulus_set()
+    make_experiment(session_factory, "late", [sid])
+    assert _form(admin_client, "/admin/experiments/late/open", {}).status_code == 303
+    add_choices(session_factory, "late", [0, 1])  # seen under version 1, no rules
+    edit = {"title": "Experiment late", "consent_text": "I agree.", "require_all_ended": "on"}
+    assert _form(admin_client, "/admin/experiments/late/edit", edit).status_code == 303
+    page = admin_client.get("/admin/experiments/late/results")
+    assert "the rules were changed after data arrived" in page.text
+    assert "differ from those of version 1," in page.text
