@@ -13,6 +13,7 @@ functions of a picklable `LevelTask`, so the pool's size (and Dask) never change
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -422,6 +423,7 @@ class LevelTask:
     folder: str | None  # where to write; None: return the files' bytes (a remote Dask worker)
     runner: str | None = None
     sim_seed: int = 0
+    progress_queue: str | None = None  # a Dask worker reports to this distributed.Queue
 
 
 @dataclass
@@ -449,9 +451,30 @@ def _init_worker(queue: Any, several: bool) -> None:
         os.environ["LP_NUM_THREADS"] = "1"
 
 
-def _report(level: int, stage: str, done: float, total: float) -> None:
-    if _PROGRESS_QUEUE is not None:
-        _PROGRESS_QUEUE.put((level, stage, done, total))
+def _reporter(task: LevelTask) -> Callable[[str, float, float], None]:
+    """Where a level task sends (stage, done, total): the pool's queue, or on Dask a
+    distributed.Queue through the scheduler. Progress is best effort: a lost report never fails
+    a level."""
+    queue = _PROGRESS_QUEUE
+    if task.progress_queue is not None:
+        try:
+            from distributed import Queue
+
+            queue = Queue(task.progress_queue)
+        except (ImportError, ValueError, OSError):
+            queue = None
+
+    def report(stage: str, done: float, total: float) -> None:
+        if queue is None:
+            return
+        item = (task.level, stage, float(done), float(total))
+        if task.progress_queue is None:
+            queue.put(item)
+            return
+        with contextlib.suppress(Exception):  # see above
+            queue.put(list(item), timeout=5)
+
+    return report
 
 
 def level_motion(task: LevelTask) -> Motion:
@@ -486,11 +509,12 @@ def run_level(task: LevelTask) -> LevelResult:
     names = level_names(task.level)
     try:
         start = time.perf_counter()
-        _report(task.level, "motion", 0, 1)
+        report = _reporter(task)
+        report("motion", 0, 1)
         motion = level_motion(task)
         motion.save_npz(folder / names["trajectory"])
         timings["motion"] = time.perf_counter() - start
-        _report(task.level, "motion", 1, 1)
+        report("motion", 1, 1)
 
         settings = RenderSettings(raw=task.render_raw, view=task.render_raw["camera"]["view"])
         x = motion.root_pos_m[:, 0]
@@ -518,8 +542,8 @@ def run_level(task: LevelTask) -> LevelResult:
                     write_poster(folder / names["poster"], frame,
                                  int(settings.raw["poster"]["quality"]))
                 if i % 10 == 9 or i == n - 1:
-                    _report(task.level, "rendering", i + 1, n)
-                    _report(task.level, "encoding", writer.frames_written, n)
+                    report("rendering", i + 1, n)
+                    report("encoding", writer.frames_written, n)
             t1 = time.perf_counter()
         encode_s += time.perf_counter() - t1  # the flush and the faststart rewrite
         timings["rendering"] = render_s
@@ -625,14 +649,24 @@ def _run_dask(tasks: list[LevelTask], address: str, progress: Progress | None
     except (OSError, TimeoutError, ValueError) as exc:
         raise PrecomputeError(f"dask: cannot reach the scheduler at {address!r} ({exc})") from None
     own = isinstance(address, str)
+    from distributed import Queue
+
+    name = f"stridelab-progress-{os.getpid()}-{time.monotonic_ns()}"
+    queue = Queue(name, client=client)
     try:
-        remote = [replace(task, folder=None) for task in tasks]
+        remote = [replace(task, folder=None, progress_queue=name) for task in tasks]
         futures = [client.submit(run_level, task, pure=False) for task in remote]
         results = []
-        for future in as_completed(futures):
-            result = future.result()
-            results.append(result)
-            tracker.finished(result.level)
+        finished = as_completed(futures)
+        while len(results) < len(futures):
+            for future in finished.next_batch(block=False):
+                result = future.result()
+                results.append(result)
+                tracker.finished(result.level)
+            for level, stage, done, total in queue.get(batch=True):
+                tracker.record(int(level), str(stage), float(done), float(total))
+            if len(results) < len(futures):
+                time.sleep(0.2)
         return results
     finally:
         if own:
@@ -658,8 +692,13 @@ class _Tracker:
                 level, stage, done, total = queue.get_nowait()
             except queue_module.Empty:
                 break
-            self.state[stage][level] = done / total if total else 1.0
-            self._emit(stage)
+            self.record(level, stage, done, total)
+
+    def record(self, level: int, stage: str, done: float, total: float) -> None:
+        if self.state[stage].get(level) == 1.0:
+            return  # a late report after the level finished
+        self.state[stage][level] = done / total if total else 1.0
+        self._emit(stage)
 
     def finished(self, level: int) -> None:
         for stage in self.state:

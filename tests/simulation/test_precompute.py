@@ -165,9 +165,14 @@ def test_dask_local_cluster_gives_the_same_set(built, tmp_path):
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
                                   dashboard_address=None) as cluster:
         # An address, as `--dask ADDRESS` gives it: the precompute connects its own client.
+        seen: list[tuple[str, float]] = []
         folder = pc.build_set(_request(), tmp_path, dask=cluster.scheduler_address,
-                              source=_source())
+                              source=_source(), progress=lambda s, d, t: seen.append((s, d / t)))
     assert folder.name == built.name
+    rendering = [f for s, f in seen if s == "rendering"]
+    assert rendering[-1] == 1.0
+    # The workers report frames as they go (through a distributed.Queue), not only at the end.
+    assert any(0 < f < 1 and f not in (1 / 3, 2 / 3) for f in rendering)
     for a, b in zip(_trajectories(built), _trajectories(folder), strict=True):
         np.testing.assert_array_equal(a.angles_rad, b.angles_rad)
 
