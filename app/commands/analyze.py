@@ -20,6 +20,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="also compare with this experiment (or SLUG:CONDITION_ID)",
     )
     parser.add_argument(
+        "--pool",
+        nargs="+",
+        metavar="SEL",
+        help="also pool these experiments (or SLUG:CONDITION_ID) into one row, the paper's All",
+    )
+    parser.add_argument(
         "--half-width",
         type=float,
         metavar="LEVELS",
@@ -67,8 +73,24 @@ def handle(args: argparse.Namespace) -> int:
                     report.summary_row("b", lb, b, None, seed),
                 ],
             }
+        pooled = None
+        if args.pool:
+            try:
+                parts = [selection_counts(session, sel) for sel in args.pool]
+            except report.AnalysisError as exc:
+                raise CliError(f"--pool: {exc}") from None
+            if len({c.size for c, _ in parts}) != 1:
+                raise CliError("--pool: the selections must have the same number of levels")
+            import numpy as np
+
+            total = np.sum([c for c, _ in parts], axis=0)
+            rows = [
+                report.summary_row(f"p{i}", lbl, c, None, seed) for i, (c, lbl) in enumerate(parts)
+            ]
+            rows.append(report.summary_row("pooled", "All", total, None, seed))
+            pooled = {"rows": rows, "distribution": report.distribution_checks(total)}
     if args.json:
-        print(json.dumps({"report": rep, "compare": comparison}, indent=2))
+        print(json.dumps({"report": rep, "compare": comparison, "pool": pooled}, indent=2))
         return 0
     print(text.full_report(rep))
     if rep["planner"] and rep["planner"].get("requested"):
@@ -78,4 +100,8 @@ def handle(args: argparse.Namespace) -> int:
         print("\ncomparison:")
         print(text.table2(comparison["rows"]))
         print(text.tests(comparison, comparison["a"], comparison["b"]))
+    if pooled:
+        print("\npooled:")
+        print(text.table2(pooled["rows"]))
+        print(text.distribution("All", pooled["distribution"]))
     return 0

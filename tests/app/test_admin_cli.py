@@ -65,6 +65,11 @@ def test_analyze_and_compare(cli_env, make_stimulus_set, session_factory, capsys
     assert main(["analyze", "--experiment", "a", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)["report"]
     assert rep["conditions"][0]["mean"] == pytest.approx(np.mean(A))
+    assert main(["analyze", "--experiment", "a", "--pool", "a", "b"]) == 0
+    out = capsys.readouterr().out
+    pooled = stats.describe(stats.counts_from_choices(A + B, 10))
+    assert f"[{pooled.ci_low:.3f}, {pooled.ci_high:.3f}]" in out
+    assert main(["analyze", "--experiment", "a", "--pool", "a", "zz"]) == 2
     make_experiment(session_factory, "empty", [sid])
     assert main(["analyze", "--experiment", "empty"]) == 0
     assert "x-hat" in capsys.readouterr().out
