@@ -221,6 +221,10 @@
     this.ready = false;
     this.lastTimeS = 0;
     this.pauseCause = null;
+    this.replaying = false;
+    this.wasEnded = false;
+    this.seekTargetS = null;
+    this.seekFromS = null;
     this.bind();
   }
 
@@ -239,8 +243,9 @@
     return d;
   };
 
-  VideoCard.prototype.record = function (type, extra) {
-    this.page.queue.push(type, this.position, this.video.currentTime, this.details(extra));
+  VideoCard.prototype.record = function (type, extra, mediaTimeS) {
+    var t = mediaTimeS === undefined ? this.video.currentTime : mediaTimeS;
+    this.page.queue.push(type, this.position, t, this.details(extra));
   };
 
   VideoCard.prototype.bind = function () {
@@ -261,14 +266,29 @@
       self.playButton.textContent = "Play";
     });
     v.addEventListener("ended", function () {
+      self.wasEnded = true;
       self.record("ended");
       self.playButton.textContent = "Play again";
     });
     v.addEventListener("timeupdate", function () {
       if (!v.seeking) self.lastTimeS = v.currentTime;
     });
+    v.addEventListener("seeking", function () {
+      // Playing an ended video (button or native control) seeks it to 0 by itself.
+      self.replaying = self.wasEnded && v.currentTime === 0;
+      self.wasEnded = false;
+      self.seekTargetS = v.currentTime;
+      self.seekFromS = self.lastTimeS;
+    });
     v.addEventListener("seeked", function () {
-      self.record("seek", { from_s: Math.round(self.lastTimeS * 1000) / 1000 });
+      var from = self.seekFromS === null ? self.lastTimeS : self.seekFromS;
+      var extra = { from_s: Math.round(from * 1000) / 1000 };
+      if (self.replaying) extra.cause = "replay"; // not the participant's own seek
+      self.replaying = false;
+      // The seek's target; by `seeked` a playing video has already moved on a little.
+      self.record("seek", extra, self.seekTargetS === null ? undefined : self.seekTargetS);
+      self.seekTargetS = null;
+      self.seekFromS = null;
       self.lastTimeS = v.currentTime;
     });
     v.addEventListener("waiting", function () { self.record("waiting"); });

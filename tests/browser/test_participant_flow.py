@@ -301,13 +301,25 @@ def test_keyboard_only(live_server, open_page, make_stimulus_set, session_factor
     _tab_to(page, '.video-card[data-position="0"] button.play')
     page.keyboard.press("Enter")
     page.wait_for_function("() => document.getElementById('video-0').ended")
+    # Again ("Play again" keeps the focus): the automatic seek to 0 is marked as a replay.
+    page.evaluate(
+        """() => document.getElementById('video-0').addEventListener(
+            'ended', () => { window.endedAgain = true; }, {once: true})"""
+    )
+    page.keyboard.press("Enter")
+    page.wait_for_function("() => window.endedAgain === true")
     _tab_to(page, 'input[name="choice"]')
     page.keyboard.press("Space")
     _tab_to(page, "#confirm")
     page.keyboard.press("Enter")
     page.wait_for_url(f"{base}/p/{token}/done")
-    _participant, _events, choices, _order = _rows(session_factory, token)
+    _participant, events, choices, _order = _rows(session_factory, token)
     assert len(choices) == 1
+    counts = _by_type_position(events)
+    assert counts[("play", 0)] == 2 and counts[("ended", 0)] == 2
+    seeks = [e for e in events if e.type == "seek"]
+    assert [e.details.get("cause") for e in seeks] == ["replay"]
+    assert seeks[0].media_time_s == 0 and seeks[0].details["from_s"] > 0.4
 
 
 def test_phone_viewport(
