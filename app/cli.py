@@ -49,4 +49,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run the imported module's main, so that handlers' `app.cli.CliError` is the class caught
+    # (as `__main__`, this file would define a second CliError).
+    from app.cli import main as _main
+
+    sys.exit(_main())

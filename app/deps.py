@@ -1,10 +1,19 @@
-"""Request dependencies: the settings and the one session per request (commit or roll back once)."""
+"""Request dependencies: the settings and the one session per request (commit or roll back once).
+
+`get_session` first takes one of the app's database slots (as many as the connection pool holds).
+Without them, a burst larger than the worker thread pool deadlocks: every thread waits for a
+pooled connection while the requests holding the connections wait for a thread to serialise their
+responses (FastAPI validates a sync endpoint's response in the thread pool, before the session's
+teardown commits and returns the connection). Waiting for a slot happens on the event loop, where
+it costs no thread.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import AsyncIterator, Iterator
 
-from fastapi import Request
+import anyio
+from fastapi import Depends, FastAPI, Request
 from sqlalchemy.orm import Session
 
 from app.config import Settings
@@ -15,5 +24,22 @@ def get_settings_dep(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def get_session(request: Request) -> Iterator[Session]:
+def database_slots(app: FastAPI) -> anyio.Semaphore:
+    slots = getattr(app.state, "db_slots", None)
+    if slots is None:
+        settings: Settings = app.state.settings
+        size = 1 if settings.database_url in ("sqlite://", "sqlite:///:memory:") else (
+            settings.db_pool_size + settings.db_max_overflow
+        )
+        slots = anyio.Semaphore(size)
+        app.state.db_slots = slots
+    return slots
+
+
+async def database_slot(request: Request) -> AsyncIterator[None]:
+    async with database_slots(request.app):
+        yield
+
+
+def get_session(request: Request, _slot: None = Depends(database_slot)) -> Iterator[Session]:
     yield from session_scope(request.app.state.session_factory)

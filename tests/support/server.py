@@ -95,8 +95,12 @@ class ServerProcess:
             "STRIDELAB_DB_MAX_OVERFLOW": str(settings.db_max_overflow),
         }
         self.proc: subprocess.Popen[bytes] | None = None
+        # A file, not a pipe: an unread pipe fills up and blocks the server mid-run.
+        self.log_path = Path(settings.var_dir) / f"server-{self.port}.log"
 
     def start(self, timeout_s: float = 30.0) -> None:
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        log = self.log_path.open("ab")
         self.proc = subprocess.Popen(
             [
                 sys.executable,
@@ -122,7 +126,7 @@ class ServerProcess:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
-                err = self.proc.stderr.read().decode() if self.proc.stderr else ""
+                err = self.log_path.read_text(errors="replace")
                 raise RuntimeError(f"server exited with {self.proc.returncode}: {err[-2000:]}")
             try:
                 if httpx.get(f"{self.url}/health/live", timeout=1.0).status_code == 200:
@@ -132,6 +136,11 @@ class ServerProcess:
             time.sleep(0.05)
         self.kill()
         raise RuntimeError("server did not answer /health/live in time")
+
+    def log_tail(self, n_chars: int = 4000) -> str:
+        return (
+            self.log_path.read_text(errors="replace")[-n_chars:] if self.log_path.exists() else ""
+        )
 
     def kill(self) -> None:
         """SIGKILL: no shutdown handlers, no flushing: a crash."""
