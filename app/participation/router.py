@@ -189,8 +189,8 @@ def consent(
             response = RedirectResponse(f"/p/{existing.token}", status_code=303)
         else:
             service.check_exclusions(session, experiment, identity)
-            if not is_preview and service.is_full(session, experiment):
-                raise service.StudyFullError("This study is full. Thank you for your interest.")
+            if not is_preview:
+                service.check_room(session, experiment)
             response = _consent_page(request, session, experiment, identity)
     except ParticipationError as exc:
         response = _refusal(request, exc)

@@ -217,6 +217,19 @@ def condition_loads(session: Session, experiment: Experiment, now: datetime) -> 
     return [ConditionLoad(c.id, counts.get(c.id, 0), c.target_n) for c in conditions]
 
 
+NOT_READY = "This study has no videos to show yet. Please try again later."
+FULL = "This study is full. Thank you for your interest."
+
+
+def check_room(session: Session, experiment: Experiment, now: datetime | None = None) -> None:
+    """StudyFullError unless a new participant could be assigned now."""
+    loads = condition_loads(session, experiment, now or utcnow())
+    if not loads:
+        raise StudyFullError(NOT_READY)
+    if choose_condition(loads) is None:
+        raise StudyFullError(FULL)
+
+
 def is_full(session: Session, experiment: Experiment, now: datetime | None = None) -> bool:
     return choose_condition(condition_loads(session, experiment, now or utcnow())) is None
 
@@ -368,7 +381,7 @@ def enroll(
     loads = condition_loads(session, experiment, now)
     condition_id = choose_condition(loads, allow_full=identity.is_preview)
     if condition_id is None:
-        raise StudyFullError("This study is full. Thank you for your interest.")
+        raise StudyFullError(FULL if loads else NOT_READY)
     condition = session.get_one(Condition, condition_id)
     stimuli = list(
         session.scalars(
@@ -378,7 +391,7 @@ def enroll(
         )
     )
     if not stimuli:
-        raise StudyFullError("This study has no videos to show yet. Please try again later.")
+        raise StudyFullError(NOT_READY)
 
     token = new_token()
     participant = Participant(

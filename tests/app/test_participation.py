@@ -601,3 +601,12 @@ def test_hostile_input_is_4xx_on_every_backend(client, make_stimulus_set, sessio
     nan = b'{"events": [{"id": "nan-event-01", "type": "play", "media_time_s": NaN}]}'
     response = client.post(events, content=nan, headers={"content-type": "application/json"})
     assert response.status_code == 422
+
+
+def test_a_study_without_conditions_is_not_ready(client, session_factory) -> None:  # noqa: ANN001
+    made = make_experiment(session_factory, [])
+    for response in (
+        client.get(f"/e/{made.slug}"),
+        client.post(f"/e/{made.slug}", data=consent_form()),
+    ):
+        assert response.status_code == 409 and "no videos to show yet" in response.text
