@@ -63,13 +63,15 @@ def bare_render(task: tuple[str, dict, object, int, int, int]) -> tuple[int, flo
     camera.elevation = float(settings.camera["elevation_deg"])
     camera.distance = float(settings.camera["distance_m"])
     model.vis.global_.fovy = float(settings.camera["fovy_deg"])
+    options = mujoco.MjvOption()
+    options.sitegroup[:] = 0  # as the pipeline draws it
 
     def frame(i: int) -> None:
         t = i % motion.n_frames
         data.qpos[:] = qpos[t]
         mujoco.mj_forward(model, data)
         camera.lookat[:] = (lookat[t, 0], lookat[t, 1], 0.9)
-        renderer.update_scene(data, camera=camera)
+        renderer.update_scene(data, camera=camera, scene_option=options)
         renderer.render()
 
     for i in range(5):
@@ -129,17 +131,20 @@ def main(argv: list[str] | None = None) -> int:
 
     out = Path(tempfile.mkdtemp(prefix="stridelab-bench-"))
     try:
+        source = resolve_source(request)
+        render_raw = load_render_settings(view=request.view).to_manifest()
+        processes = min(args.workers, request.levels)
+        # The bare rate before and after the pipeline, averaged: on a shared machine the load
+        # drifts, and bracketing the pipeline keeps the ratio honest.
+        bare_before = bare_rate(source, render_raw, width, height, processes, args.bare_frames)
         start = time.perf_counter()
         folder = build_set(request, out, workers=args.workers)
         total = time.perf_counter() - start
         from simulation.manifest import read_manifest
 
-        manifest = read_manifest(folder)
-        timings = manifest.timings_s
-        source = resolve_source(request)
-        render_raw = load_render_settings(view=request.view).to_manifest()
-        processes = min(args.workers, request.levels)
-        bare = bare_rate(source, render_raw, width, height, processes, args.bare_frames)
+        timings = read_manifest(folder).timings_s
+        bare_after = bare_rate(source, render_raw, width, height, processes, args.bare_frames)
+        bare = 0.5 * (bare_before + bare_after)
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
@@ -163,7 +168,10 @@ def main(argv: list[str] | None = None) -> int:
           f"rendering {summed['rendering']:.2f} s, encoding {summed['encoding']:.2f} s")
     print(f"figures: {timings.get('figures', 0.0):.2f} s")
     print(f"total wall: {total:.2f} s")
-    print(f"bare Renderer, {processes} process(es) at once: {bare:.2f} frames/s")
+    print(f"bare Renderer, {processes} process(es) at once: {bare:.2f} frames/s (before the "
+          f"pipeline {bare_before:.2f}, after {bare_after:.2f})")
+    load = os.getloadavg()
+    print(f"load average at the end (1, 5, 15 min): {load[0]:.1f}, {load[1]:.1f}, {load[2]:.1f}")
     print(f"pipeline: {pipeline_fps:.2f} rendered frames/s")
     print(f"(a) pipeline / bare frames/s: {pipeline_fps / bare:.3f} (goal >= 0.9)")
     print(f"(b) total wall / render-bound floor ({floor_s:.1f} s): {total / floor_s:.3f} "
