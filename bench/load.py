@@ -184,85 +184,81 @@ def latency(
     return ok
 
 
-def saturation(settings: Settings, requests: int, concurrency: int, pools: list[int]) -> bool:
-    all_ok = True
-    for pool in pools:
-        pooled = settings.model_copy(update={"db_pool_size": pool, "db_max_overflow": 0})
-        server = ServerProcess(pooled)
-        server.start()
-        rec = Recorder()
+async def _enroll_many(base: str, prefix: str, n: int, rec: Recorder) -> list[str]:
+    sem = asyncio.Semaphore(16)
 
-        async def enroll_all() -> list[str]:
-            sem = asyncio.Semaphore(16)
+    async def one(i: int) -> str | None:
+        async with sem, httpx.AsyncClient(timeout=30.0) as http:
+            return await _enroll(http, base, f"{prefix}-{i:06d}", rec)
 
-            async def one(i: int) -> str | None:
-                async with sem, httpx.AsyncClient(timeout=30.0) as http:
-                    return await _enroll(http, server.url, f"sat{pool}-{i:06d}", rec)
+    tokens = await asyncio.gather(*(one(i) for i in range(n)))
+    return [t for t in tokens if t]
 
-            tokens = await asyncio.gather(*(one(i) for i in range(requests)))
-            return [t for t in tokens if t]
 
-        async def blast(urls_bodies: list[tuple[str, dict | None]]) -> tuple[float, list[float]]:
-            sem = asyncio.Semaphore(concurrency)
-            lat: list[float] = []
-            limits = httpx.Limits(max_connections=concurrency)
-            async with httpx.AsyncClient(timeout=30.0, limits=limits) as http:
+async def _blast(
+    jobs: list[tuple[str, dict | None]], concurrency: int, rec: Recorder
+) -> tuple[float, list[float]]:
+    """Send every request with at most `concurrency` in flight; wall time and latencies."""
+    sem = asyncio.Semaphore(concurrency)
+    lat: list[float] = []
+    limits = httpx.Limits(max_connections=concurrency)
+    async with httpx.AsyncClient(timeout=30.0, limits=limits) as http:
 
-                async def one(url: str, body: dict | None) -> None:
-                    async with sem:
-                        t = time.perf_counter()
-                        try:
-                            r = await (
-                                http.post(url, json=body) if body is not None else http.get(url)
-                            )
-                        except httpx.HTTPError as exc:
-                            rec.errors[f"saturation {type(exc).__name__}"] += 1
-                            return
-                        lat.append(time.perf_counter() - t)
-                        if r.status_code >= 400:
-                            rec.errors["saturation"] += 1
+        async def one(url: str, body: dict | None) -> None:
+            async with sem:
+                t = time.perf_counter()
+                try:
+                    r = await (http.post(url, json=body) if body is not None else http.get(url))
+                except httpx.HTTPError as exc:
+                    rec.errors[f"saturation {type(exc).__name__}"] += 1
+                    return
+                lat.append(time.perf_counter() - t)
+                if r.status_code >= 400:
+                    rec.errors["saturation"] += 1
 
-                t0 = time.perf_counter()
-                await asyncio.gather(*(one(u, b) for u, b in urls_bodies))
-                return time.perf_counter() - t0, lat
+        t0 = time.perf_counter()
+        await asyncio.gather(*(one(u, b) for u, b in jobs))
+        return time.perf_counter() - t0, lat
 
-        try:
-            tokens = asyncio.run(enroll_all())
-            if len(tokens) < requests:
-                print(
-                    f"  enrolment: only {len(tokens)} of {requests} participants enrolled; "
-                    f"errors {dict(rec.errors)}"
-                )
-            if not tokens:
-                return False
-            choice_jobs = [
-                (
-                    f"{server.url}/api/v1/participants/{t}/choice",
-                    {"id": client_id(), "position": 0, "comment": ""},
-                )
-                for t in tokens
-            ]
-            wall_c, lat_c = asyncio.run(blast(choice_jobs))
-            noop_jobs = [(f"{server.url}/health/live", None)] * len(tokens)
-            wall_n, lat_n = asyncio.run(blast(noop_jobs))
-        finally:
-            server.stop()
-        if not lat_c or not lat_n:
-            print(f"  saturation pool={pool}: no request succeeded; errors {dict(rec.errors)}")
-            all_ok = False
-            continue
-        thr_c, thr_n = len(lat_c) / wall_c, len(lat_n) / wall_n
-        p50, p99 = _percentiles(lat_c)
-        ratio = thr_c / thr_n
-        ok = ratio >= 0.3 and not rec.errors
-        all_ok &= ok
-        print(
-            f"  saturation pool={pool:3d} concurrency={concurrency}: choices {thr_c:7.1f}/s "
-            f"(p50 {1000 * p50:.0f} ms, p99 {1000 * p99:.0f} ms), no-op ceiling "
-            f"{thr_n:7.1f}/s; ratio {ratio:.2f} (goal >= 0.3) errors={sum(rec.errors.values())}"
-            f": {'PASS' if ok else 'FAIL'}"
+
+def _saturate(settings: Settings, pool: int, requests: int, concurrency: int) -> bool:
+    pooled = settings.model_copy(update={"db_pool_size": pool, "db_max_overflow": 0})
+    server = ServerProcess(pooled)
+    server.start()
+    rec = Recorder()
+    try:
+        tokens = asyncio.run(_enroll_many(server.url, f"sat{pool}", requests, rec))
+        if len(tokens) < requests:
+            print(f"  enrolment: only {len(tokens)} of {requests} participants enrolled; "
+                  f"errors {dict(rec.errors)}")
+        choice_jobs: list[tuple[str, dict | None]] = [
+            (f"{server.url}/api/v1/participants/{t}/choice",
+             {"id": client_id(), "position": 0, "comment": ""}) for t in tokens
+        ]
+        wall_c, lat_c = asyncio.run(_blast(choice_jobs, concurrency, rec))
+        noop_jobs: list[tuple[str, dict | None]] = [(f"{server.url}/health/live", None)] * len(
+            tokens
         )
-    return all_ok
+        wall_n, lat_n = asyncio.run(_blast(noop_jobs, concurrency, rec))
+    finally:
+        server.stop()
+    if not lat_c or not lat_n:
+        print(f"  saturation pool={pool}: no request succeeded; errors {dict(rec.errors)}")
+        return False
+    thr_c, thr_n = len(lat_c) / wall_c, len(lat_n) / wall_n
+    p50, p99 = _percentiles(lat_c)
+    ratio = thr_c / thr_n
+    ok = ratio >= 0.3 and not rec.errors
+    print(f"  saturation pool={pool:3d} concurrency={concurrency}: choices {thr_c:7.1f}/s "
+          f"(p50 {1000 * p50:.0f} ms, p99 {1000 * p99:.0f} ms), no-op ceiling "
+          f"{thr_n:7.1f}/s; ratio {ratio:.2f} (goal >= 0.3) errors={sum(rec.errors.values())}"
+          f": {'PASS' if ok else 'FAIL'}")
+    return ok
+
+
+def saturation(settings: Settings, requests: int, concurrency: int, pools: list[int]) -> bool:
+    results = [_saturate(settings, pool, requests, concurrency) for pool in pools]
+    return all(results)
 
 
 def _backend_urls(which: str, tmp: Path) -> list[tuple[str, str]]:
