@@ -41,6 +41,14 @@ class BoundResult:
     units: str
     reasons: dict[float, dict[int, str]]  # amplitude -> seed -> first violation found
 
+    def first_reason_above(self, amplitude: float) -> str | None:
+        """One seed's violation at the lowest failing amplitude above `amplitude`."""
+        above = sorted(a for a in self.reasons if a > amplitude)
+        if not above:
+            return None
+        seed, why = next(iter(sorted(self.reasons[above[0]].items())))
+        return f"seed {seed} at {above[0]:.4f} {self.units}: {why}"
+
 
 class PoseChecker:
     """Checks desired arm postures on the runner's model (kinematics only, no dynamics)."""

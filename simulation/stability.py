@@ -57,6 +57,7 @@ runner, noise type and injection, for the default resample rate (30 Hz):
     nominal_fell_seeds = []           # seeds that fell without noise
     kinematic_bound_rad_p2p = 1.2     # simulation.kinematic_bound (sensor; torque: ..._nm_p2p)
     kinematic_bound_above_grid = false
+    kinematic_bound_reason = "..."    # one seed's violation just above the bound
     params_sha256 = "..."             # of simulation/params/<runner>.toml
     mujoco_version = "4.0.0"
     computed_utc = "2026-12-13T18:00:00Z"
@@ -643,6 +644,7 @@ def entry_of(
     *,
     kinematic_bound: float | None = None,
     kinematic_bound_above_grid: bool | None = None,
+    kinematic_bound_reason: str | None = None,
 ) -> dict[str, Any]:
     """The limits.toml entry of a result (schema at the top of this module)."""
     import mujoco
@@ -692,6 +694,8 @@ def entry_of(
         key = "kinematic_bound_rad_p2p" if result.units == "rad" else "kinematic_bound_nm_p2p"
         entry[key] = kinematic_bound
         entry["kinematic_bound_above_grid"] = bool(kinematic_bound_above_grid)
+        if kinematic_bound_reason:
+            entry["kinematic_bound_reason"] = kinematic_bound_reason
     entry.update(
         {
             "params_sha256": result.params_sha256 or "",
@@ -846,6 +850,7 @@ def measure_and_record(
         result,
         kinematic_bound=bound.search.limit,
         kinematic_bound_above_grid=bound.search.above_grid,
+        kinematic_bound_reason=bound.first_reason_above(bound.search.limit),
     )
     if path is not None:
         write_entry(

@@ -374,6 +374,21 @@ def write_docs(
         "does not report the other cells).",
         "",
     ]
+    reasons = []
+    for runner in RUNNERS:
+        for noise in NOISES:
+            for inj in INJECTIONS:
+                e = lookup(table, runner, noise, inj, DEFAULT_RESAMPLE_HZ)
+                if e and e.get("kinematic_bound_reason"):
+                    limit = e.get("limit_rad_p2p", e.get("limit_nm_p2p"))
+                    bound = e.get("kinematic_bound_rad_p2p", e.get("kinematic_bound_nm_p2p"))
+                    won = "stability limit" if limit <= bound else "kinematic bound"
+                    reasons.append(
+                        f"- {runner} {noise} {inj}: a set's maximum starts at the {won}; "
+                        f"just above the bound, {e['kinematic_bound_reason']}"
+                    )
+    if reasons:
+        lines += ["### Which bounds a set's maximum, and what breaks first", "", *reasons, ""]
     if missing:
         lines += ["### Not measured", ""] + [f"- {m}" for m in missing] + [""]
     lines += ["## Survival curves", ""]

@@ -139,6 +139,14 @@ def handle(args: argparse.Namespace) -> int:
     )
     b = measured.bound.search
     print(f"kinematic bound: {b.limit:.4f} {r.units} p2p ({b.status})")
+    if e.get("kinematic_bound_reason"):
+        print(f"  just above it: {e['kinematic_bound_reason']}")
+    start = min(s.limit, b.limit)
+    won = "stability limit" if s.limit <= b.limit else "kinematic bound"
+    print(
+        f"a set's maximum starts at {start:.4f} {r.units} p2p (the {won}), then steps down "
+        "for its own seed"
+    )
     print(
         f"{r.sim_s:.0f} simulated s in {r.wall_s:.0f} wall s "
         f"({r.sim_s / max(r.wall_s, 1e-9):.1f} sim-s per wall-s)"
