@@ -75,3 +75,85 @@ def test_ab_trial_offers_two_stimuli_at_head(settings: Settings, make_stimulus_s
         ).all()
         assert [o.label for o in offered] == ["A", "B"]
     engine.dispose()
+
+
+def test_upgrade_from_first_revision_keeps_data(settings: Settings, make_stimulus_set) -> None:  # noqa: ANN001
+    """Data written at the first revision survives every later migration."""
+    from alembic.script import ScriptDirectory
+    from sqlalchemy import text
+
+    from app.migrate import alembic_config
+
+    set_id = make_stimulus_set(n_levels=3)
+    revisions = list(ScriptDirectory.from_config(alembic_config()).walk_revisions())
+    first = revisions[-1].revision
+    engine = make_engine(settings)
+    with engine.begin() as conn:
+        stimuli = conn.execute(
+            text("SELECT id, level FROM stimuli WHERE set_id = :s ORDER BY level"), {"s": set_id}
+        ).all()
+        manifest = conn.execute(
+            text("SELECT manifest FROM stimulus_sets WHERE id = :s"), {"s": set_id}
+        ).scalar_one()
+    # Go back to the first revision (the set's rows must survive the downgrade too, since every
+    # later migration is additive), write a participant with a trial and a choice in its schema,
+    # then upgrade to the head.
+    downgrade(engine, first)
+    with engine.begin() as conn:
+        assert conn.execute(text("SELECT count(*) FROM stimuli")).scalar_one() == len(stimuli)
+        conn.execute(
+            text(
+                "INSERT INTO experiments (id, slug, title, design, status, display_order,"
+                " label_base,"
+                " assignment_timeout_min, completion_code, redirect_url, exclude_experiments,"
+                " exclusion_rules, consent_text, instructions_text, current_version, created_at)"
+                " VALUES (1, 'kept', 'Kept', 'pick_one', 'open', 'increasing', 0, 30, 'C', '',"
+                " '[]', '{}', 'c', 'i', 1, CURRENT_TIMESTAMP)"
+            )
+        )
+        conn.execute(
+            text(
+                "INSERT INTO participants (id, token, experiment_id, experiment_version, status,"
+                " is_preview, user_agent, client_info, arrived_at)"
+                " VALUES (1, 'tok-kept-000000000000000', 1, 1, 'completed', false, 'ua', '{}',"
+                " CURRENT_TIMESTAMP)"
+            )
+        )
+        conn.execute(
+            text(
+                'INSERT INTO trials (id, participant_id, "index", design, created_at)'
+                " VALUES (1, 1, 0, 'pick_one', CURRENT_TIMESTAMP)"
+            )
+        )
+        for pos, (stim_id, level) in enumerate(stimuli):
+            conn.execute(
+                text(
+                    "INSERT INTO trial_stimuli (trial_id, position, stimulus_id, label)"
+                    " VALUES (1, :p, :s, :l)"
+                ),
+                {"p": pos, "s": stim_id, "l": str(level)},
+            )
+        conn.execute(
+            text(
+                "INSERT INTO choices (trial_id, participant_id, stimulus_id, level, position,"
+                " shown_label, comment, client_choice_id, chosen_at)"
+                " VALUES (1, 1, :s, 2, 2, '2', 'kept comment', 'c-kept', CURRENT_TIMESTAMP)"
+            ),
+            {"s": stimuli[2][0]},
+        )
+    upgrade(engine)
+    assert current_revision(engine) == head_revision()
+    with make_sessionmaker(engine)() as session:
+        choice = session.scalars(select(Choice)).one()
+        assert (choice.level, choice.comment) == (2, "kept comment")
+        participant = session.scalars(select(Participant)).one()
+        assert participant.token == "tok-kept-000000000000000"
+        assert len(session.scalars(select(TrialStimulus)).all()) == len(stimuli)
+    with engine.begin() as conn:
+        assert (
+            conn.execute(
+                text("SELECT manifest FROM stimulus_sets WHERE id = :s"), {"s": set_id}
+            ).scalar_one()
+            == manifest
+        )
+    engine.dispose()
