@@ -152,11 +152,12 @@ class Comparison:
         return self.jerk_video["torque"] / self.jerk_video["sensor"]
 
 
-def control_rate_hz(runner: str) -> float:
+def control_rate_hz(runner: str, params_path: str | None = None) -> float:
     from simulation.bodies import TIMESTEP_S
-    from simulation.simulate import load_params
+    from simulation.stability import runner_params
 
-    return 1.0 / (TIMESTEP_S * load_params(runner).controller.control_every_steps)
+    every = runner_params(runner, params_path).controller.control_every_steps
+    return 1.0 / (TIMESTEP_S * every)
 
 
 def compare_injections(
@@ -168,11 +169,12 @@ def compare_injections(
     horizon_s: float = 10.0,
     workers: int | None = None,
     video_dir: Path | None = None,
+    params_path: str | None = None,
 ) -> Comparison:
     """Match torque (white, every control step) to sensor noise by RMS arm deviation; compare
     jerk. The sensor amplitude defaults to the paper's preferred 17% of the nominal range."""
     seeds = tuple(int(s) for s in seeds)
-    rate = control_rate_hz(runner)
+    rate = control_rate_hz(runner, params_path)
     sens = StabilityConfig(
         runner=runner, noise=sensor_noise, injection="sensor", seeds=seeds, horizon_s=horizon_s
     )
@@ -183,6 +185,7 @@ def compare_injections(
         seeds=seeds,
         horizon_s=horizon_s,
         resample_hz=rate,
+        params_path=params_path,
     )
     with TaskRunner(workers=workers) as pool:
         return _compare(
