@@ -868,7 +868,6 @@ def build_set(request: SetRequest, out: Path, *, workers: int | None = None,
 
     `workers`: local processes (default: the number of cores); `dask`: a scheduler address or a
     `distributed.Client`. `source` replaces the request's clip or runner (tests, new bodies)."""
-    from simulation.amplitude import fraction_of_maximum, level_amplitude_rad, pct_of_nominal
     from simulation.render import load_render_settings
 
     request = request.validated() if source is None else _validated_prepared(request)
@@ -883,13 +882,74 @@ def build_set(request: SetRequest, out: Path, *, workers: int | None = None,
                         noise_spec(request), maximum_inputs(request), render_manifest)
     set_id = set_id_of(inputs)
     final = out / set_id
-    if final.is_dir():
-        try:
-            verify_set(final)
+    if _complete(final):
+        return final
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise PrecomputeError(f"out: cannot write to {out} ({exc.strerror or exc})") from None
+    with _SetLock(out / f".{set_id}.lock"):
+        # Whoever held the lock before us may have just finished this very set.
+        if _complete(final):
             return final
-        except ManifestError:
-            pass  # damaged or stale: rebuilt below and swapped in whole
+        # Holding the lock, no one else is building this set: temporary folders of it are
+        # leftovers of a run that was killed outright.
+        for stale in out.glob(f".{set_id}-*"):
+            shutil.rmtree(stale, ignore_errors=True)
+        return _build_new(request, out, set_id, inputs, settings, render_manifest, timings,
+                          wall, workers=workers, dask=dask, progress=progress, source=source)
 
+
+def _complete(folder: Path) -> bool:
+    if not folder.is_dir():
+        return False
+    try:
+        verify_set(folder)
+        return True
+    except ManifestError:
+        return False  # damaged or stale: rebuilt and swapped in whole
+
+
+class _SetLock:
+    """An exclusive lock file per set id: two processes asked for the same set build it once.
+    The holder removes the file on release; a waiter that then wakes on the removed file tries
+    again on the path's current file, so the lock stays exclusive and leaves nothing behind."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._handle: Any = None
+
+    def __enter__(self) -> _SetLock:
+        import fcntl
+
+        while True:
+            handle = self.path.open("a")
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            try:
+                if os.stat(self.path).st_ino == os.fstat(handle.fileno()).st_ino:
+                    self._handle = handle
+                    return self
+            except FileNotFoundError:
+                pass
+            handle.close()
+
+    def __exit__(self, *exc: object) -> None:
+        import fcntl
+
+        with contextlib.suppress(FileNotFoundError):
+            self.path.unlink()
+        fcntl.flock(self._handle, fcntl.LOCK_UN)
+        self._handle.close()
+
+
+def _build_new(request: SetRequest, out: Path, set_id: str, inputs: dict[str, Any],
+               settings: Any, render_manifest: dict[str, Any], timings: dict[str, float],
+               wall: float, *, workers: int | None, dask: Any, progress: Progress | None,
+               source: Source | None) -> Path:
+    """The set built in a temporary folder and renamed to `out/<set_id>` when complete."""
+    from simulation.amplitude import fraction_of_maximum, level_amplitude_rad, pct_of_nominal
+
+    final = out / set_id
     start = time.perf_counter()
     if progress:
         progress("motion", 0, request.levels)
@@ -902,7 +962,6 @@ def build_set(request: SetRequest, out: Path, *, workers: int | None = None,
     maximum, stability, timings["limit search"], units_per_rad = _maximum(request, table,
                                                                            progress)
     try:
-        out.mkdir(parents=True, exist_ok=True)
         work = Path(tempfile.mkdtemp(prefix=f".{set_id}-", dir=out))
     except OSError as exc:
         raise PrecomputeError(f"out: cannot write to {out} ({exc.strerror or exc})") from None

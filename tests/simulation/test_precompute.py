@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -407,3 +408,36 @@ def test_a_clip_without_limit_gets_the_papers_share_of_its_own_range():
     assert maximum["rad_p2p"] == pytest.approx(0.65 / 1.5 * table.reference_p2p_rad)
     assert "default" in maximum["how"] and stability is None and search_s == 0 and units == 1
     assert pc.maximum_inputs(request) != pc.maximum_inputs(_request(limit=0.4))
+
+
+def test_a_killed_runs_leftovers_are_cleared_and_the_lock_is_exclusive(tmp_path):
+    import threading
+
+    request = pc._validated_prepared(_request())
+    from simulation.render import load_render_settings
+
+    inputs = pc.set_inputs(request, _source().id_inputs, pc.noise_spec(request),
+                           pc.maximum_inputs(request), load_render_settings().to_manifest())
+    set_id = pc.set_id_of(inputs)
+    leftover = tmp_path / f".{set_id}-killed"
+    leftover.mkdir()
+    (leftover / "level-00.mp4").write_bytes(b"half")
+    order: list[str] = []
+    lock = tmp_path / f".{set_id}.lock"
+
+    def second() -> None:
+        with pc._SetLock(lock):
+            order.append("second")
+
+    with pc._SetLock(lock):
+        waiter = threading.Thread(target=second)
+        waiter.start()
+        time.sleep(0.3)
+        order.append("first")
+    waiter.join(timeout=10)
+    assert order == ["first", "second"]
+    assert not lock.exists(), "the holder removes the lock file"
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(pc, "_build_new", lambda *a, **k: sorted(p.name for p in tmp_path.iterdir()))
+        seen = pc.build_set(_request(), tmp_path, workers=1, source=_source())
+    assert seen == [f".{set_id}.lock"], "the killed run's folder is gone before the build starts"
