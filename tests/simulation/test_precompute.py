@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -15,9 +14,6 @@ import numpy as np
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-sys.path.insert(0, str(Path(__file__).parent))
-
-import _synthetic as syn  # noqa: E402
 
 from app.cli import main as cli_main  # noqa: E402
 from simulation import precompute as pc  # noqa: E402
@@ -26,6 +22,7 @@ from simulation.manifest import ManifestError, verify_set  # noqa: E402
 from simulation.motion import Motion  # noqa: E402
 from simulation.noise import NOISE_TYPES  # noqa: E402
 from simulation.sweep import SweepError, load_sweep  # noqa: E402
+from tests.simulation import _synthetic as syn  # noqa: E402
 
 CLIP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap" / "cmu-09" / "09_01.bvh"
 # 0.6 s holds one full gait cycle of the synthetic runner (0.45 s): enough for the scale table.

@@ -3,17 +3,12 @@
 from __future__ import annotations
 
 import os
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-sys.path.insert(0, str(Path(__file__).parent))
-
-import _synthetic as syn  # noqa: E402
 
 from simulation.encode import (  # noqa: E402
     EncodeError,
@@ -33,6 +28,7 @@ from simulation.render import (  # noqa: E402
     follow_lookat_m,
     load_render_settings,
 )
+from tests.simulation import _synthetic as syn  # noqa: E402
 
 W, H, FPS = 160, 120, 30
 
