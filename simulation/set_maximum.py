@@ -28,6 +28,7 @@ from simulation.stability import (
     lookup,
     read_limits,
     run_trial,
+    runner_params,
     seed_setup,
 )
 from simulation.stability import _Trial as Trial
@@ -160,6 +161,15 @@ def set_maximum_for(
         raise StabilityError(
             f"limits: no entry for {runner} {noise} {injection} at {resample_hz:g} Hz in {path}; "
             f"run `stridelab stability --runner {runner} --noise {noise} --injection {injection}`"
+        )
+    current = runner_params(runner).sha256
+    if entry.get("params_sha256") and entry["params_sha256"] != current:
+        # A limit belongs to the controller it was measured on; a re-tuned runner needs its own.
+        raise StabilityError(
+            f"limits: the {runner} {noise} {injection} entry in {path} was measured with other "
+            f"params (sha256 {str(entry['params_sha256'])[:12]}, now {str(current)[:12]}); "
+            f"rerun `stridelab stability --runner {runner} --noise {noise} "
+            f"--injection {injection}`"
         )
     units = str(entry["units"])
     limit = float(entry["limit_rad_p2p"] if units == "rad" else entry["limit_nm_p2p"])

@@ -374,6 +374,17 @@ def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
     # The set's maximum for seed 3 (the most robust) is the limit; it never exceeds the bound.
     sm = set_maximum_for("male", "in_phase_sine", "sensor", 3, path=path)
     assert sm.value <= min(s.limit, m.bound.search.limit) + 1e-12
+    # A limit measured with other params is refused, not used.
+    stale = dict(entry, params_sha256="0" * 64)
+    stability.write_entry(
+        stale,
+        runner="male",
+        noise="in_phase_sine",
+        injection="sensor",
+        path=tmp_path / "stale.toml",
+    )
+    with pytest.raises(StabilityError, match="other params"):
+        set_maximum_for("male", "in_phase_sine", "sensor", 3, path=tmp_path / "stale.toml")
     # The make-test recheck agrees with what was recorded, and sees a doctored record.
     from simulation.stability import recheck_grid_point
 
