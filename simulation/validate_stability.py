@@ -314,9 +314,12 @@ def _row(runner: str, noise: str, injection: str, e: dict[str, Any]) -> str:
     limit = e.get("limit_rad_p2p", e.get("limit_nm_p2p"))
     bound = e.get("kinematic_bound_rad_p2p", e.get("kinematic_bound_nm_p2p"))
     goal = "yes" if e["limit_pct_p2p"] >= GOAL_PCT else "**no**"
+    status = e["status"]
+    if e.get("params_sha256") != _current_sha(runner):
+        status += " (**stale**: measured with other params)"
     return (
         f"| {runner} | {noise} | {injection} | {_fmt(limit)} | {e['units']} | "
-        f"{e['limit_pct_p2p']:.1f} | {e['status']} | {_fmt(bound)} | "
+        f"{e['limit_pct_p2p']:.1f} | {status} | {_fmt(bound)} | "
         f"{e['reference_p2p_rad']:.3f} ({e['reference_dof']}) | "
         f"{e.get('nominal_fell_seeds') or '-'} | {e.get('wall_s', 0):.0f} | {goal} |"
     )
