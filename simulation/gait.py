@@ -129,17 +129,32 @@ def gait_summary(traj, mass_kg: float, skip_s: float = 1.0) -> GaitSummary:
     )
 
 
+HEADING_SPAN_S = 1.0
+
+
+def travel_heading_rad(times_s: np.ndarray, pos_m: np.ndarray, start_s: float) -> float:
+    """Direction of running: of the pelvis's horizontal displacement over HEADING_SPAN_S from
+    start_s (about three steps, so the pelvis's yaw and sway within a stride cancel out)."""
+    i, j = np.searchsorted(times_s, [start_s, start_s + HEADING_SPAN_S])
+    j = min(j, len(times_s) - 1)
+    d = pos_m[j, :2] - pos_m[i, :2]
+    return float(math.atan2(d[1], d[0]))
+
+
 def windowed_drift(traj, window_s: float = 10.0, start_s: float = 0.0) -> tuple[float, float]:
-    """Worst heading change (rad) and lateral displacement (m) over consecutive windows."""
+    """Worst heading change (rad) and lateral displacement (m) over consecutive windows. The
+    heading is the direction of travel at the window's start and at its end (each over
+    HEADING_SPAN_S); the lateral displacement is the pelvis's, across the initial heading."""
     t = traj.times_s
-    quat, pos = traj.qpos[:, 3:7], traj.qpos[:, 0:3]
-    yaw = np.unwrap(_yaw(quat))
+    pos = traj.qpos[:, 0:3]
     worst_h = worst_y = 0.0
     a = start_s
     while a + window_s <= t[-1] + 1e-9:
+        h0 = travel_heading_rad(t, pos, a)
+        h1 = travel_heading_rad(t, pos, a + window_s - HEADING_SPAN_S)
+        worst_h = max(worst_h, abs(math.remainder(h1 - h0, 2 * math.pi)))
         i, j = np.searchsorted(t, [a, a + window_s - 1e-9])
         j = min(j, len(t) - 1)
-        worst_h = max(worst_h, abs(yaw[j] - yaw[i]))
         worst_y = max(worst_y, abs(pos[j, 1] - pos[i, 1]))
         a += window_s
     return float(worst_h), float(worst_y)

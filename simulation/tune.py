@@ -56,6 +56,8 @@ SEARCH_SPACE: dict[str, tuple[float, float]] = {
     "thrust_ankle_kp": (100.0, 1000.0),
     "takeoff_vz_m_s": (0.3, 1.2),
     "loading_max_s": (0.04, 0.2),
+    "arm_phase_rad": (1.0, 3.0),
+    "steer_k_rad_per_m": (0.0, 0.3),
 }
 
 DEFAULT_WEIGHTS: dict[str, float] = {
@@ -67,6 +69,8 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "tilt": 2.0,  # per rad of mean torso tilt
     "stance": 0.3,  # per 10 ms of median stance time below 0.18 s
     "hip_range": 0.5,  # per 0.1 rad of per-cycle hip flexion range below HIP_P2P_MIN_RAD
+    "opposition": 1.0,  # per 0.1 of same-side shoulder-y/hip-y correlation above -0.6
+    "lateral": 1.0,  # per m of lateral drift per 10 s above 0.5 m
 }
 # 0.6 x the CMU clips' mean hip flexion range (1.36 rad), plus a margin: issue 6's lower bound.
 HIP_P2P_MIN_RAD = 0.9
@@ -201,6 +205,8 @@ def episode_cost(
         "stance": max(0.0, 0.18 - g.stance_time_s) / 0.01 if math.isfinite(g.stance_time_s)
         else 3.0,
         "hip_range": max(0.0, HIP_P2P_MIN_RAD - _hip_p2p(tr)) / 0.1,
+        "opposition": max(0.0, _worst_opposition(tr) + 0.6) / 0.1,
+        "lateral": max(0.0, g.lateral_drift_m_per_10s - 0.5),
     }  # fmt: skip
     cost = sum(weights.get(k, 0.0) * v for k, v in terms.items())
     return cost, terms
@@ -213,6 +219,17 @@ def _hip_p2p(tr) -> float:
     values = [per_cycle_p2p(angles[:, DOF_NAMES.index(f"hip_{s}_y")], tr.cycle_u) for s in "lr"]
     value = float(np.mean(values))
     return value if math.isfinite(value) else 0.0
+
+
+def _worst_opposition(tr) -> float:
+    """The larger of the two sides' shoulder-y/hip-y correlations (opposition: negative)."""
+    from simulation.gait import arm_leg_correlation
+
+    angles = tr.angles_rad()[:: max(1, round(1 / (30.0 * tr.timestep_s)))]
+    if angles.shape[0] < 10:
+        return 1.0
+    values = [arm_leg_correlation(angles, s) for s in "lr"]
+    return float(max(values)) if all(math.isfinite(v) for v in values) else 1.0
 
 
 def _evaluate(args: tuple) -> float:
