@@ -438,3 +438,32 @@ def test_a_killed_runs_leftovers_are_cleared_and_the_lock_is_exclusive(tmp_path)
         patch.setattr(pc, "_build_new", lambda *a, **k: sorted(p.name for p in tmp_path.iterdir()))
         seen = pc.build_set(_request(), tmp_path, workers=1, source=_source())
     assert seen == [f".{set_id}.lock"], "the killed run's folder is gone before the build starts"
+
+
+def test_limit_auto_takes_the_sets_maximum_from_limits_toml(tmp_path, monkeypatch):
+    """`--limit auto` on a simulated runner: the entry's limit, stepped down by set_maximum if the
+    set's own seed falls (runs once the runner stays up)."""
+    from simulation.manifest import sha256_file
+    from simulation.simulate import params_path, simulate
+
+    trial = simulate("male", duration_s=1.5, rng=pc._simulation_rng(1))
+    if trial.fell:
+        pytest.skip("the male runner falls unperturbed: not tuned yet")
+    limits = tmp_path / "limits.toml"
+    limits.write_text(
+        '[male.in_phase_sine.sensor]\nunits = "rad"\nlimit_rad_p2p = 0.25\nlimit_pct_p2p = 20.0\n'
+        'status = "bracketed"\nlimit_above_grid = false\nhorizon_s = 1.5\nwarmup_s = 5.0\n'
+        f'seeds = [1, 2]\ncriterion = "test"\nmethod = "test entry"\n'
+        f'params_sha256 = "{sha256_file(params_path("male"))}"\n')
+    monkeypatch.setattr(pc, "LIMITS_TOML", limits)
+    request = pc.SetRequest(runner="male", noise="in_phase_sine", seed=1, levels=2,
+                            duration_s=1.5, fps=30, width=160, height=120)
+    seen: list[str] = []
+    folder = pc.build_set(request, tmp_path / "sets", workers=1,
+                          progress=lambda s, d, t: seen.append(s))
+    manifest = verify_set(folder)
+    assert manifest.stability.limit_rad_p2p == 0.25 and manifest.stability.seeds == [1, 2]
+    assert 0 < manifest.maximum.rad_p2p <= 0.25 and "stability limit" in manifest.maximum.how
+    assert manifest.levels[1].amplitude_rad_p2p == manifest.maximum.rad_p2p
+    assert not manifest.levels[1].fell
+    assert "limit search" in seen and manifest.timings_s["limit search"] > 0
