@@ -78,7 +78,7 @@ _REQUIRED = {
     "camera": ("azimuth_deg", "elevation_deg", "distance_m", "fovy_deg", "follow_window_s",
                "lookat_height_m"),
     "lighting": ("shadows", "shadow_map", "light_offset_m", "light_cutoff_deg", "diffuse",
-                 "ambient", "headlight_diffuse"),
+                 "ambient", "headlight_diffuse", "fill_diffuse"),
     "ground": ("check_m", "rgb1", "rgb2", "margin_m"),
     "sky": ("rgb",),
     "poster": ("fraction", "quality"),
@@ -192,6 +192,9 @@ def build_scene(body_spec: Any, settings: RenderSettings, *, width: int, height:
         ambient=list(lighting["ambient"]), castshadow=bool(lighting["shadows"]),
     )
     light.mode = mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM
+    fill = spec.worldbody.add_light(name="stridelab_fill", pos=[0.0, 0.0, 10.0], dir=[0, 0, -1],
+                                    diffuse=list(lighting["fill_diffuse"]), castshadow=False)
+    fill.type = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
     spec.visual.headlight.diffuse = list(lighting["headlight_diffuse"])
     spec.visual.headlight.ambient = [0.1, 0.1, 0.1]
     spec.visual.quality.shadowsize = settings.shadow_map

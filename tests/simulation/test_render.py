@@ -100,7 +100,10 @@ def test_scene_has_floor_shadow_map_and_buffer():
     assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_NAME) >= 0
     assert model.vis.quality.shadowsize == 1024
     assert model.vis.global_.offwidth >= 1920 and model.vis.global_.offheight >= 1080
-    assert model.nlight == 1 and bool(model.light_castshadow[0])
+    key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_LIGHT, "stridelab_key")
+    fill = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_LIGHT, "stridelab_fill")
+    assert model.nlight == 2 and bool(model.light_castshadow[key])
+    assert not model.light_castshadow[fill]
 
 
 def test_qpos_map_places_root_and_dofs_by_name():
