@@ -4,8 +4,7 @@ seconds per wall second, in one controlled run (no noise, fixed seed).
     python bench/simulate.py [--runner male] [--duration-s 10]
 
 Prints `ratio <mj_step time / total loop time>` and `sim_s_per_wall_s <value>`. The mj_step time
-is measured by running the same number of bare mj_step calls on a copy of the run's states
-(the stepping itself, without the controller, recording or fall checks).
+is measured inside the run itself (mj_step wrapped in a timer), so both come from one run.
 """
 
 from __future__ import annotations
@@ -24,31 +23,31 @@ from simulation.simulate import simulate  # noqa: E402
 
 
 def measure(runner: str, duration_s: float, seed: int) -> dict[str, float]:
-    t0 = time.perf_counter()
-    tr = simulate(runner, duration_s=duration_s, warmup_s=0.0, rng=np.random.default_rng(seed))
-    loop_wall = time.perf_counter() - t0
-    # Re-time the physics alone: one mj_step from each recorded state, same model, same controls
-    # regime (the actuators are PD servos, so stepping from the recorded state costs the same).
-    model = tr.model()
-    data = mujoco.MjData(model)
-    n = tr.n_steps - 1
-    t0 = time.perf_counter()
-    for i in range(n):
-        data.qpos[:] = tr.qpos[i]
-        data.qvel[:] = tr.qvel[i]
-        mujoco.mj_step(model, data)
-    copy_and_step = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    for i in range(n):
-        data.qpos[:] = tr.qpos[i]
-        data.qvel[:] = tr.qvel[i]
-    copy_only = time.perf_counter() - t0
-    step_wall = copy_and_step - copy_only
-    simulated = n * tr.timestep_s
+    """One simulate() run with mj_step wrapped in a timer: the time inside it, exactly as the
+    loop calls it, over the whole call's wall time (model build and recording included)."""
+    original = mujoco.mj_step
+    inside = [0.0]
+    calls = [0]
+
+    def timed_step(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        start = time.perf_counter()
+        original(model, data)
+        inside[0] += time.perf_counter() - start
+        calls[0] += 1
+
+    mujoco.mj_step = timed_step
+    try:
+        t0 = time.perf_counter()
+        tr = simulate(runner, duration_s=duration_s, warmup_s=0.0, rng=np.random.default_rng(seed))
+        loop_wall = time.perf_counter() - t0
+    finally:
+        mujoco.mj_step = original
+    n = max(calls[0], 1)
+    simulated = calls[0] * tr.timestep_s
     return {
-        "ratio": step_wall / loop_wall,
+        "ratio": inside[0] / loop_wall,
         "sim_s_per_wall_s": simulated / loop_wall,
-        "mj_step_us": 1e6 * step_wall / n,
+        "mj_step_us": 1e6 * inside[0] / n,
         "loop_us_per_step": 1e6 * loop_wall / n,
         "simulated_s": simulated,
         "fell": float(tr.fell),

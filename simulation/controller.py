@@ -128,24 +128,27 @@ def arm_targets_rad(p: ControllerParams, cycle_u: float) -> dict[str, float]:
     return out
 
 
-def _rotation_error_world(r_des: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Rotation vector (world frame) taking r to r_des; exact axis, sin-approximated angle."""
-    e = r_des @ r.T
-    v = 0.5 * np.array([e[2, 1] - e[1, 2], e[0, 2] - e[2, 0], e[1, 0] - e[0, 1]])
-    s = np.linalg.norm(v)
-    if s < 1e-9:
-        return v
-    angle = math.atan2(s, 0.5 * (np.trace(e) - 1.0))
-    return v * (angle / s)
-
-
 def _clip(x: float, lo: float, hi: float) -> float:
     """Scalar clip without numpy's per-call overhead (called many times per control step)."""
     return float(min(max(x, lo), hi))
 
 
-def _yaw_of(r: np.ndarray) -> float:
-    return math.atan2(r[1, 0], r[0, 0])
+def _cross(a: list[float], b: list[float]) -> list[float]:
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _dot(a: list[float], b: list[float]) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _solve3(cols: list[list[float]], b: list[float]) -> list[float]:
+    """x with x0 c0 + x1 c1 + x2 c2 = b (Cramer's rule; a 3x3 without numpy's call overhead)."""
+    c0, c1, c2 = cols
+    c12, c20, c01 = _cross(c1, c2), _cross(c2, c0), _cross(c0, c1)
+    det = _dot(c0, c12)
+    if abs(det) < 1e-9:
+        return [0.0, 0.0, 0.0]
+    return [_dot(b, c12) / det, _dot(b, c20) / det, _dot(b, c01) / det]
 
 
 class Controller:
@@ -158,6 +161,7 @@ class Controller:
         self.leg_length_m = geo.thigh_m + geo.shank_m
         self.dt_s = model.opt.timestep * params.control_every_steps
         self.act = {name: model.actuator(name).id for name in DOF_NAMES}
+        self.names_by_act = [model.actuator(i).name for i in range(model.nu)]
         self.qadr = {name: int(model.jnt_qposadr[model.joint(name).id]) for name in DOF_NAMES}
         self.vadr = {name: int(model.jnt_dofadr[model.joint(name).id]) for name in DOF_NAMES}
         self.jid = {name: model.joint(name).id for name in DOF_NAMES}
@@ -248,11 +252,14 @@ class Controller:
             self.last_right_td_s = t_s
         self.time_s = t_s
         contact = self._contacts(data)
-        r_pelvis = data.xmat[self.pelvis].reshape(3, 3)
-        w_pelvis = data.qvel[3:6]  # free joint angular velocity, local frame
-        w_world = r_pelvis @ w_pelvis
-        v_world = data.qvel[0:3]
-        yaw = _yaw_of(r_pelvis)
+        # Plain floats from here on: numpy's per-call overhead dominates 3-vector arithmetic.
+        xm = data.xmat[self.pelvis].tolist()
+        r_pelvis = (xm[0:3], xm[3:6], xm[6:9])
+        qv = data.qvel[0:6].tolist()
+        v_world = qv[0:3]
+        wl = qv[3:6]  # free joint angular velocity, local frame
+        w_world = [sum(r_pelvis[i][k] * wl[k] for k in range(3)) for i in range(3)]
+        yaw = math.atan2(r_pelvis[1][0], r_pelvis[0][0])
         ch, sh = math.cos(self.heading_rad), math.sin(self.heading_rad)
         v_fwd = ch * v_world[0] + sh * v_world[1]
         v_lat = -sh * v_world[0] + ch * v_world[1]
@@ -286,8 +293,8 @@ class Controller:
         kd = self.kd0.copy()
 
         # Pelvis attitude reference and measured pitch/roll in the heading frame.
-        pitch = math.atan2(r_pelvis[0, 2] * ch + r_pelvis[1, 2] * sh, r_pelvis[2, 2])
-        roll = math.atan2(-(-sh * r_pelvis[0, 2] + ch * r_pelvis[1, 2]), r_pelvis[2, 2])
+        pitch = math.atan2(r_pelvis[0][2] * ch + r_pelvis[1][2] * sh, r_pelvis[2][2])
+        roll = math.atan2(-(-sh * r_pelvis[0][2] + ch * r_pelvis[1][2]), r_pelvis[2][2])
         wgt = p.hip_frame_weight
         pitch_ref = wgt * pitch + (1 - wgt) * p.lean_rad
         roll_ref = wgt * roll
@@ -352,9 +359,7 @@ class Controller:
                 del ax
             del hz
 
-        ctrl = data.ctrl
-        for name, value in targets.items():
-            ctrl[self.act[name]] = value
+        data.ctrl[:] = [targets[name] for name in self.names_by_act]
 
         # Servo gains for this period; the stance hip becomes a pure torque source.
         model.actuator_gainprm[:, 0] = kp
@@ -381,42 +386,52 @@ class Controller:
         model: mujoco.MjModel,
         data: mujoco.MjData,
         stance_sides: list[str],
-        r_pelvis: np.ndarray,
-        w_world: np.ndarray,
+        r_pelvis: tuple[list[float], list[float], list[float]],
+        w_world: list[float],
     ) -> None:
+        # Plain floats: these few 3-vector operations cost more in numpy call overhead than in
+        # arithmetic, and they run every control step of every stance.
         p = self.p
         c, s = math.cos(self.heading_rad), math.sin(self.heading_rad)
-        rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         cl, sl = math.cos(p.lean_rad), math.sin(p.lean_rad)
-        ry = np.array([[cl, 0.0, sl], [0.0, 1.0, 0.0], [-sl, 0.0, cl]])
-        err = _rotation_error_world(rz @ ry, r_pelvis)
-        # Gains in the heading frame: x roll, y pitch, z yaw.
-        err_h = rz.T @ err
-        w_h = rz.T @ w_world
-        torque_h = np.array(
-            [
-                p.torso_kp_roll * err_h[0] - p.torso_kd_roll * w_h[0],
-                p.torso_kp_pitch * err_h[1] - p.torso_kd_pitch * w_h[1],
-                p.torso_kp_yaw * err_h[2] - p.torso_kd_yaw * w_h[2],
-            ]
-        )
-        torque_pelvis = rz @ torque_h
-        swing_sides = [x for x in SIDES if x not in stance_sides]
+        # Desired pelvis orientation Rz(heading) Ry(lean), rows.
+        rd = ((c * cl, -s, c * sl), (s * cl, c, s * sl), (-sl, 0.0, cl))
+        r = r_pelvis
+        # E = Rd R^T; the rotation vector of E (world frame) is the attitude error.
+        e = [[sum(rd[i][k] * r[j][k] for k in range(3)) for j in range(3)] for i in range(3)]
+        v = [0.5 * (e[2][1] - e[1][2]), 0.5 * (e[0][2] - e[2][0]), 0.5 * (e[1][0] - e[0][1])]
+        sin_a = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        if sin_a > 1e-9:
+            f = math.atan2(sin_a, 0.5 * (e[0][0] + e[1][1] + e[2][2] - 1.0)) / sin_a
+            v = [f * v[0], f * v[1], f * v[2]]
+        w = w_world
+        # Gains in the heading frame (x roll, y pitch, z yaw): rotate by -heading about z.
+        ex, ey, ez = c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]
+        wx, wy, wz = c * w[0] + s * w[1], -s * w[0] + c * w[1], w[2]
+        tx = p.torso_kp_roll * ex - p.torso_kd_roll * wx
+        ty = p.torso_kp_pitch * ey - p.torso_kd_pitch * wy
+        tz = p.torso_kp_yaw * ez - p.torso_kd_yaw * wz
+        torque = [c * tx - s * ty, s * tx + c * ty, tz]
         # The swing hip's torque acts on the pelvis too: the stance hip supplies the remainder.
-        for sw in swing_sides:
+        force = data.actuator_force
+        for sw in SIDES:
+            if sw in stance_sides:
+                continue
             for aid, jid in zip(self.hip_acts[sw], self.hip_jids[sw], strict=True):
-                torque_pelvis = torque_pelvis + data.actuator_force[aid] * data.xaxis[jid]
-        share = 1.0 / len(stance_sides)
+                a = data.xaxis[jid].tolist()
+                f_sw = float(force[aid])
+                torque = [torque[0] + f_sw * a[0], torque[1] + f_sw * a[1], torque[2] + f_sw * a[2]]
+        share = -1.0 / len(stance_sides)
+        rhs = [share * torque[0], share * torque[1], share * torque[2]]
         for side in stance_sides:
-            axes = np.stack([data.xaxis[j] for j in self.hip_jids[side]], axis=1)
-            # The hip torque tau on the thigh pushes the pelvis with -sum(tau_j a_j).
-            # Three hinges with independent axes (z, x, y near gimbal-free running angles).
-            tau = np.linalg.solve(axes, -share * torque_pelvis)
-            for aid, value in zip(self.hip_acts[side], tau, strict=True):
-                model.actuator_gainprm[aid, 0] = 1.0
-                model.actuator_biasprm[aid, 1] = 0.0
-                model.actuator_biasprm[aid, 2] = 0.0
-                data.ctrl[aid] = value
+            # The hip torque tau on the thigh pushes the pelvis with -sum(tau_j a_j): solve
+            # sum(tau_j a_j) = rhs for the three hinges (independent axes away from gimbal lock).
+            tau = _solve3([data.xaxis[j].tolist() for j in self.hip_jids[side]], rhs)
+            acts = self.hip_acts[side]
+            model.actuator_gainprm[acts, 0] = 1.0
+            model.actuator_biasprm[acts, 1] = 0.0
+            model.actuator_biasprm[acts, 2] = 0.0
+            data.ctrl[acts] = tau
             self.torque_mode[side] = True
 
     def gain_of(self, model: mujoco.MjModel, dof: str) -> float:
