@@ -36,7 +36,9 @@ def motion_ranges(name: str, motion: Motion) -> RangeRow:
     for kind in RANGE_DOFS:
         joint, axis = kind.split("_")
         values = [per_cycle_p2p(motion.dof(f"{joint}_{s}_{axis}"), motion.cycle_u) for s in "lr"]
-        p2p[kind] = float(np.nanmean(values))
+        finite = [v for v in values if math.isfinite(v)]
+        # A clip too short for one full gait cycle has no per-cycle range: NaN, left out.
+        p2p[kind] = float(np.mean(finite)) if finite else math.nan
     u = motion.cycle_u
     n_cycles = u[-1] - u[0]
     cycle_s = (
