@@ -375,28 +375,6 @@ def test_perturbation_is_zero_in_the_warmup_and_scales_with_amplitude():
     assert np.abs(large(0.77, 1.6)).max() > 0
 
 
-def test_simulated_runner_set_when_the_runner_runs(tmp_path):
-    """The simulated path end to end (sensor noise, the runner's own body); it runs once the
-    runner's tuned parameters keep it up through the warm-up and 1.5 s of running."""
-    from simulation.simulate import simulate
-
-    trial = simulate("male", duration_s=1.5, rng=pc._simulation_rng(1))
-    if trial.fell:
-        pytest.skip(f"the male runner falls unperturbed at t = {trial.fell_at_s:.2f} s "
-                    f"({trial.fall_reason}): not tuned yet")
-    request = pc.SetRequest(runner="male", injection="sensor", noise="in_phase_sine", seed=1,
-                            levels=2, duration_s=1.5, fps=30, width=160, height=120, limit=0.2)
-    folder = pc.build_set(request, tmp_path, workers=1)
-    manifest = verify_set(folder)
-    assert manifest.source.kind == "simulation" and manifest.source.runner == "male"
-    assert manifest.stability is not None and manifest.noise.injection == "sensor"
-    motions = _trajectories(folder)
-    assert all(m.n_frames == 45 for m in motions)
-    # Level 0 is the unperturbed run: the same as simulating without noise.
-    np.testing.assert_array_equal(motions[0].angles_rad, trial.video_motion(30.0).angles_rad[:45])
-    assert manifest.levels[1].checks.rms_arm_deviation_rad > 0
-
-
 def test_a_clip_without_limit_gets_the_papers_share_of_its_own_range():
     request = pc._validated_prepared(_request(limit=None))
     _, table = pc.noise_setup(request, syn.motion(duration_s=1.0))
@@ -440,15 +418,17 @@ def test_a_killed_runs_leftovers_are_cleared_and_the_lock_is_exclusive(tmp_path)
     assert seen == [f".{set_id}.lock"], "the killed run's folder is gone before the build starts"
 
 
-def test_limit_auto_takes_the_sets_maximum_from_limits_toml(tmp_path, monkeypatch):
-    """`--limit auto` on a simulated runner: the entry's limit, stepped down by set_maximum if the
-    set's own seed falls (runs once the runner stays up)."""
+def test_simulated_runner_set_with_limit_auto(tmp_path, monkeypatch):
+    """The simulated path end to end (sensor noise, the runner's own body) with `--limit auto`:
+    the entry's limit, stepped down by set_maximum if the set's own seed falls. It runs once the
+    runner's tuned parameters keep it up through the warm-up and 1.5 s of running."""
     from simulation.manifest import sha256_file
     from simulation.simulate import params_path, simulate
 
     trial = simulate("male", duration_s=1.5, rng=pc._simulation_rng(1))
     if trial.fell:
-        pytest.skip("the male runner falls unperturbed: not tuned yet")
+        pytest.skip(f"the male runner falls unperturbed at t = {trial.fell_at_s:.2f} s "
+                    f"({trial.fall_reason}): not tuned yet")
     limits = tmp_path / "limits.toml"
     limits.write_text(
         '[male.in_phase_sine.sensor]\nunits = "rad"\nlimit_rad_p2p = 0.25\nlimit_pct_p2p = 20.0\n'
@@ -467,3 +447,10 @@ def test_limit_auto_takes_the_sets_maximum_from_limits_toml(tmp_path, monkeypatc
     assert manifest.levels[1].amplitude_rad_p2p == manifest.maximum.rad_p2p
     assert not manifest.levels[1].fell
     assert "limit search" in seen and manifest.timings_s["limit search"] > 0
+    assert manifest.source.kind == "simulation" and manifest.source.runner == "male"
+    assert manifest.noise.injection == "sensor"
+    motions = _trajectories(folder)
+    assert all(m.n_frames == 45 for m in motions)
+    # Level 0 is the unperturbed run: the same as simulating without noise.
+    np.testing.assert_array_equal(motions[0].angles_rad, trial.video_motion(30.0).angles_rad[:45])
+    assert manifest.levels[1].checks.rms_arm_deviation_rad > 0
