@@ -19,6 +19,7 @@ import subprocess
 import sys
 import threading
 import time
+import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import timedelta
@@ -261,6 +262,9 @@ def run_job(factory: sessionmaker[Session], job: PrecomputeJob, settings: Settin
         raise
     except Exception as exc:  # noqa: BLE001 - every failure is recorded on the job row
         message = str(exc) if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
+        if not isinstance(exc, ValueError):
+            # Not a bad input but a fault: its traceback goes to the worker's log.
+            traceback.print_exc()
         _unit_of_work(factory, lambda s: finish(s, job_id, state="failed", error=message))
         return "failed"
     finally:
