@@ -1,8 +1,10 @@
 """Sensor against torque injection (paper section 3: why the paper perturbs the servo's sensed
 angle, Eq. 5, rather than its torque, Eq. 4).
 
-The two are matched by the disturbance they cause, the RMS arm-angle deviation from the same
-seed's unperturbed run, and then compared by the mean squared jerk of the arm DOFs (the paper
+The two are matched by the disturbance they cause: the RMS of the arm angles about the same
+seed's unperturbed arm swing at the same gait phase (a chaotic gait drifts in time against its
+unperturbed run, so a time-aligned difference would measure the drift, not the noise), and then
+compared by the mean squared jerk of the arm DOFs (the paper
 found torque noise jerky and unnatural). The algebra is not the difference: tau_p = -k theta_p IS
 sensor noise (tests/simulation/test_injection.py shows it to 1e-9); the difference is the waveform.
 Sensor noise uses a smooth in-phase waveform in rad; torque noise its own white waveform in N m,
@@ -48,11 +50,33 @@ def mean_squared_jerk(angles_rad: np.ndarray, dt_s: float) -> float:
     return float(np.mean(jerk**2))
 
 
-def rms_deviation(perturbed_rad: np.ndarray, nominal_rad: np.ndarray) -> float:
-    """RMS over time and DOFs of the difference (rad); the shorter series sets the length."""
-    n = min(perturbed_rad.shape[0], nominal_rad.shape[0])
-    d = np.asarray(perturbed_rad[:n], dtype=float) - np.asarray(nominal_rad[:n], dtype=float)
-    return float(np.sqrt(np.mean(d**2)))
+PHASE_BINS = 60
+
+
+def phase_profile(
+    cycle_u: np.ndarray, angles_rad: np.ndarray, bins: int = PHASE_BINS
+) -> np.ndarray:
+    """(bins, n) mean angle per gait-phase bin over a run's cycles (the nominal arm swing)."""
+    phase = np.mod(np.asarray(cycle_u, dtype=float), 1.0)
+    idx = np.minimum((phase * bins).astype(int), bins - 1)
+    out = np.empty((bins, angles_rad.shape[1]))
+    for b in range(bins):
+        sel = idx == b
+        if not sel.any():
+            raise StabilityError(f"cycle_u: no sample in gait-phase bin {b} of {bins}")
+        out[b] = angles_rad[sel].mean(axis=0)
+    return out
+
+
+def phase_aligned_rms(cycle_u: np.ndarray, angles_rad: np.ndarray, profile: np.ndarray) -> float:
+    """RMS (rad) of the angles about the nominal profile at each sample's own gait phase, so the
+    gait drifting in time against the unperturbed run is not counted as deviation."""
+    bins = profile.shape[0]
+    x = np.mod(np.asarray(cycle_u, dtype=float), 1.0) * bins - 0.5
+    lo = np.floor(x).astype(int)
+    w = (x - lo)[:, None]
+    ref = (1 - w) * profile[lo % bins] + w * profile[(lo + 1) % bins]
+    return float(np.sqrt(np.mean((np.asarray(angles_rad) - ref) ** 2)))
 
 
 def match_amplitude(
@@ -103,6 +127,7 @@ class RunOut:
     arm_physics_rad: np.ndarray  # (N, 8) after the warm-up
     arm_video_rad: np.ndarray  # (F, 8) at 30 fps
     motion: Any = None  # the video Motion when keep_angles
+    cycle_u: np.ndarray | None = None  # (N,) the controller's gait coordinate after the warm-up
 
 
 def run_arm(task: _Run) -> RunOut:
@@ -124,6 +149,7 @@ def run_arm(task: _Run) -> RunOut:
         tr.qpos[rec][:, cols],
         tr.qpos[vid][:, cols],
         tr.video_motion(30.0) if task.keep_angles else None,
+        tr.cycle_u[rec].copy(),
     )
 
 
@@ -140,6 +166,7 @@ class Comparison:
     torque_amplitude_nm: float
     rms_deviation_sensor_rad: float
     rms_deviation_torque_rad: float
+    rms_deviation_nominal_rad: float  # the unperturbed runs about their own profile
     jerk_video: dict[str, float]  # "nominal" / "sensor" / "torque" -> mean squared jerk
     jerk_physics: dict[str, float]
     fell: dict[str, int]
@@ -227,14 +254,16 @@ def _compare(
     nominal = runs(sens, sens_setups, 0.0)
     sensor = runs(sens, sens_setups, amp_s, keep=video_dir is not None)
 
+    profiles = [phase_profile(n.cycle_u, n.arm_physics_rad) for n in nominal]
+
     def deviation(outs: list[RunOut]) -> float:
         if any(o.fell for o in outs):
             return math.inf
         return float(
             np.mean(
                 [
-                    rms_deviation(o.arm_physics_rad, n.arm_physics_rad)
-                    for o, n in zip(outs, nominal, strict=True)
+                    phase_aligned_rms(o.cycle_u, o.arm_physics_rad, prof)
+                    for o, prof in zip(outs, profiles, strict=True)
                 ]
             )
         )
@@ -275,6 +304,7 @@ def _compare(
         torque_amplitude_nm=amp_t,
         rms_deviation_sensor_rad=target,
         rms_deviation_torque_rad=deviation(torque),
+        rms_deviation_nominal_rad=deviation(nominal),
         jerk_video=jerk_v,
         jerk_physics=jerk_p,
         fell={"sensor": sum(o.fell for o in sensor), "torque": sum(o.fell for o in torque)},

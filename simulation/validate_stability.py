@@ -77,7 +77,8 @@ METHOD = """\
 """
 
 COMPARE_TEXT = """\
-Matched by the RMS deviation of the arm DOFs from the same seed's unperturbed run: sensor noise
+Matched by the RMS of the arm DOF angles about the same seed's unperturbed arm swing at the same
+gait phase (the nominal's own stride-to-stride RMS in brackets): sensor noise
 at 17% of the nominal range (in_phase_sine); torque noise white, redrawn every control step, in
 N m scaled by the scale table, its amplitude bisected until its RMS deviation is within 3% of
 the sensor one. Jerk: mean squared third difference of the arm DOF angles (rad^2/s^6).
@@ -204,6 +205,7 @@ def comparison_check(runner: str, *, workers: int | None) -> dict[str, Any]:
         "compare_torque_amplitude_nm": c.torque_amplitude_nm,
         "compare_rms_sensor_rad": c.rms_deviation_sensor_rad,
         "compare_rms_torque_rad": c.rms_deviation_torque_rad,
+        "compare_rms_nominal_rad": c.rms_deviation_nominal_rad,
         "compare_jerk_video": c.jerk_video,
         "compare_jerk_physics": c.jerk_physics,
         "compare_fell": c.fell,
@@ -445,7 +447,8 @@ def write_docs(
         lines.append(
             f"| {runner} | {c['compare_sensor_amplitude_rad']:.3f} | "
             f"{c['compare_torque_amplitude_nm']:.2f} | {c['compare_rms_sensor_rad']:.4f} / "
-            f"{c['compare_rms_torque_rad']:.4f} | {jv['nominal']:.3g} / {jv['sensor']:.3g} / "
+            f"{c['compare_rms_torque_rad']:.4f} ({c.get('compare_rms_nominal_rad', math.nan):.4f})"
+            f" | {jv['nominal']:.3g} / {jv['sensor']:.3g} / "
             f"{jv['torque']:.3g} | {jv['torque'] / jv['sensor']:.2f} | {jp['sensor']:.3g} / "
             f"{jp['torque']:.3g} | {vids} |"
         )

@@ -8,7 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from simulation.injection_compare import match_amplitude, mean_squared_jerk, rms_deviation
+from simulation.injection_compare import (
+    match_amplitude,
+    mean_squared_jerk,
+    phase_aligned_rms,
+    phase_profile,
+)
 from simulation.stability import StabilityError, reference_gain_nm_per_rad
 
 ARM = ("shoulder_l_x", "shoulder_l_y", "shoulder_l_z", "elbow_l_y",
@@ -27,8 +32,11 @@ class _Wave:
     def __call__(self, t_s: float, cycle_u: float) -> np.ndarray:
         if t_s < 0:
             return np.zeros(len(ARM))
-        theta = 0.5 * self.amplitude * np.sin(2 * np.pi * (1.3 + 0.4 * np.arange(len(ARM))) * t_s
-                                              + np.arange(len(ARM)))
+        theta = (
+            0.5
+            * self.amplitude
+            * np.sin(2 * np.pi * (1.3 + 0.4 * np.arange(len(ARM))) * t_s + np.arange(len(ARM)))
+        )
         return theta if self.k is None else -self.k * theta
 
 
@@ -37,11 +45,18 @@ def _run(perturbation, gains: list | None = None):
 
     hook = None
     if gains is not None:
+
         def hook(model, data):
             gains.append(model.actuator_gainprm[[model.actuator(d).id for d in ARM], 0].copy())
 
-    return simulate("male", duration_s=0.5, warmup_s=0.2, rng=np.random.default_rng(7),
-                    perturbation=perturbation, step_hook=hook)
+    return simulate(
+        "male",
+        duration_s=0.5,
+        warmup_s=0.2,
+        rng=np.random.default_rng(7),
+        perturbation=perturbation,
+        step_hook=hook,
+    )
 
 
 def test_torque_minus_k_theta_reproduces_sensor_injection_to_1e_9():
@@ -73,10 +88,20 @@ def test_mean_squared_jerk_of_a_cubic_is_its_constant_third_derivative():
         mean_squared_jerk(np.zeros((3, 2)), dt)
 
 
-def test_rms_deviation():
-    a = np.zeros((10, 2))
-    b = np.full((12, 2), 0.1)
-    assert rms_deviation(b, a) == pytest.approx(0.1)
+def test_phase_aligned_deviation_ignores_drift_in_time_and_sees_noise():
+    t = np.arange(0, 10, 1 / 900)
+    u = t / 0.7
+    swing = np.stack([0.5 * np.sin(2 * np.pi * u), 1.4 + 0.1 * np.cos(2 * np.pi * u)], axis=1)
+    profile = phase_profile(u, swing)
+    # The same swing with its gait running 3% slower: far off in time, on the profile in phase.
+    u_slow = t / 0.721
+    slow = np.stack(
+        [0.5 * np.sin(2 * np.pi * u_slow), 1.4 + 0.1 * np.cos(2 * np.pi * u_slow)], axis=1
+    )
+    assert np.sqrt(np.mean((slow - swing) ** 2)) > 0.1
+    assert phase_aligned_rms(u_slow, slow, profile) < 0.01
+    noisy = slow + np.random.default_rng(0).uniform(-0.1, 0.1, size=slow.shape)
+    assert phase_aligned_rms(u_slow, noisy, profile) == pytest.approx(0.1 / np.sqrt(3), rel=0.1)
 
 
 def test_match_amplitude_on_a_monotone_deviation_with_falls_above():
