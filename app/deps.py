@@ -10,7 +10,9 @@ it costs no thread.
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import AsyncIterator, Iterator
+from weakref import WeakKeyDictionary
 
 import anyio
 from fastapi import Depends, FastAPI, Request
@@ -25,14 +27,23 @@ def get_settings_dep(request: Request) -> Settings:
 
 
 def database_slots(app: FastAPI) -> anyio.Semaphore:
-    slots = getattr(app.state, "db_slots", None)
+    """The slots of the running event loop. A server has one loop per process; tests may drive
+    one app from several loops (one per TestClient), and a semaphore belongs to a single loop."""
+    per_loop: WeakKeyDictionary[asyncio.AbstractEventLoop, anyio.Semaphore] | None = getattr(
+        app.state, "db_slots", None
+    )
+    if per_loop is None:
+        per_loop = WeakKeyDictionary()
+        app.state.db_slots = per_loop
+    loop = asyncio.get_running_loop()
+    slots = per_loop.get(loop)
     if slots is None:
         settings: Settings = app.state.settings
         size = 1 if settings.database_url in ("sqlite://", "sqlite:///:memory:") else (
             settings.db_pool_size + settings.db_max_overflow
         )
         slots = anyio.Semaphore(size)
-        app.state.db_slots = slots
+        per_loop[loop] = slots
     return slots
 
 
