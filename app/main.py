@@ -6,9 +6,10 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 
+import swagger_ui_bundle
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse, PlainTextResponse
+from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -17,6 +18,16 @@ from app.db import is_migrated, make_engine, make_sessionmaker
 from app.security_headers import SecurityHeadersMiddleware
 
 STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
+SWAGGER_UI_URL = "/static/vendor/swagger-ui"
+# Swagger UI from the swagger-ui-bundle package, started by a static script (the CSP allows no
+# inline script).
+DOCS_PAGE = f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>stridelab API</title>
+<link rel="stylesheet" href="{SWAGGER_UI_URL}/swagger-ui.css"></head>
+<body><div id="swagger-ui"></div>
+<script src="{SWAGGER_UI_URL}/swagger-ui-bundle.js"></script>
+<script src="/static/js/api-docs.js"></script></body></html>
+"""
 
 
 class NotMigratedError(RuntimeError):
@@ -50,6 +61,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=__version__,
         description="Perceptual experiments on noise in animated human running.",
         lifespan=lifespan,
+        docs_url=None,  # served below from vendored files: nothing loads from a CDN
+        redoc_url=None,
     )
     app.state.settings = settings
     app.state.engine = engine
@@ -69,7 +82,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(participation_api_router)
     app.include_router(admin_router)
     app.include_router(api_router)
+    app.mount(
+        SWAGGER_UI_URL, StaticFiles(directory=swagger_ui_bundle.swagger_ui_path), name="swagger"
+    )
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+
+    @app.get("/docs", include_in_schema=False)
+    def docs() -> HTMLResponse:
+        return HTMLResponse(DOCS_PAGE)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -82,9 +102,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             }
             for e in exc.errors()
         ]
-        summary = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in errors[:5]
-        )
+        summary = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in errors[:5])
         return JSONResponse(
             {"detail": errors, "message": f"invalid request: {summary}"}, status_code=422
         )

@@ -5,6 +5,7 @@ secret in any log line."""
 from __future__ import annotations
 
 import logging
+import re
 
 import pytest
 
@@ -141,8 +142,6 @@ def test_no_secret_in_logs(
         session.commit()
     caplog.set_level(logging.DEBUG)
     page = client.get("/admin/login")
-    import re
-
     csrf = re.search(r'name="csrf_token" value="([^"]+)"', page.text)
     form = {"username": "logger", "password": password}
     if csrf:
@@ -154,3 +153,13 @@ def test_no_secret_in_logs(
     text = "\n".join(r.getMessage() for r in caplog.records)
     assert password not in text
     assert api_token not in text
+
+
+def test_api_docs_load_nothing_from_the_internet(client) -> None:  # noqa: ANN001
+    page = client.get("/docs")
+    assert page.status_code == 200
+    refs = re.findall(r'(?:src|href)="([^"]+)"', page.text)
+    assert refs and all(ref.startswith("/") for ref in refs), refs
+    for ref in refs:
+        assert client.get(ref).status_code == 200, ref
+    assert "<script>" not in page.text.replace(" ", "")  # the CSP allows no inline script
