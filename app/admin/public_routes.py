@@ -32,16 +32,14 @@ class PublicRoute:
 PUBLIC_ROUTES: tuple[PublicRoute, ...] = (
     PublicRoute("/health", "load-balancer health and liveness checks", subtree=True),
     PublicRoute("/media/{set_id}/{file_path:path}", "stimulus videos (content-addressed)"),
-    PublicRoute("/static", "CSS and JS"),
+    PublicRoute("/static", "CSS and JS, and the vendored Swagger UI", subtree=True),
     PublicRoute("/e/{slug}", "participant entry: consent, instructions", subtree=True),
     PublicRoute("/p/{token}", "participant choice page and done page", subtree=True),
     PublicRoute("/api/v1/participants/{token}", "participant events and choice", subtree=True),
     PublicRoute("/admin/login", "the login form itself"),
     # The API's description; it holds no data.
     PublicRoute("/openapi.json", "OpenAPI schema"),
-    PublicRoute("/docs", "OpenAPI UI"),
-    PublicRoute("/docs/oauth2-redirect", "OpenAPI UI"),
-    PublicRoute("/redoc", "OpenAPI UI"),
+    PublicRoute("/docs", "OpenAPI UI (vendored Swagger UI)"),
 )
 
 
