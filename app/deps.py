@@ -39,8 +39,10 @@ def database_slots(app: FastAPI) -> anyio.Semaphore:
     slots = per_loop.get(loop)
     if slots is None:
         settings: Settings = app.state.settings
-        size = 1 if settings.database_url in ("sqlite://", "sqlite:///:memory:") else (
-            settings.db_pool_size + settings.db_max_overflow
+        size = (
+            1
+            if settings.database_url in ("sqlite://", "sqlite:///:memory:")
+            else (settings.db_pool_size + settings.db_max_overflow)
         )
         slots = anyio.Semaphore(size)
         per_loop[loop] = slots
@@ -52,5 +54,13 @@ async def database_slot(request: Request) -> AsyncIterator[None]:
         yield
 
 
-def get_session(request: Request, _slot: None = Depends(database_slot)) -> Iterator[Session]:
+def get_session(
+    request: Request, _slot: None = Depends(database_slot, scope="function")
+) -> Iterator[Session]:
     yield from session_scope(request.app.state.session_factory)
+
+
+# Every route takes its session through this: "function" scope runs the commit when the endpoint
+# returns, before the response is sent (FastAPI's default scope would send the response first, so
+# an acknowledged write could still be lost to a crash).
+SESSION = Depends(get_session, scope="function")

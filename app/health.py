@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter
 from sqlalchemy import text
 from sqlalchemy.orm import Session
 
-from app.deps import get_session
+from app.deps import SESSION
 
 router = APIRouter()
 
@@ -18,6 +18,6 @@ def live() -> dict[str, str]:
 
 
 @router.get("/health", tags=["health"])
-def health(session: Session = Depends(get_session)) -> dict[str, str]:
+def health(session: Session = SESSION) -> dict[str, str]:
     session.execute(text("SELECT 1"))
     return {"status": "ok"}

@@ -21,13 +21,13 @@ from urllib.parse import quote
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
-from fastapi import Depends, HTTPException, Request, Response
+from fastapi import HTTPException, Request, Response
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.config import Settings
 from app.db import utcnow
-from app.deps import get_session
+from app.deps import SESSION
 from app.models import AdminUser, ApiToken, AuditLog
 
 SESSION_COOKIE = "stridelab_admin"
@@ -182,7 +182,7 @@ def current_admin_optional(request: Request, session: Session) -> AdminUser | No
     return found[0]
 
 
-def require_admin(request: Request, session: Session = Depends(get_session)) -> AdminUser:
+def require_admin(request: Request, session: Session = SESSION) -> AdminUser:
     """Dependency for /admin pages: a logged-in researcher, else a redirect to the login page
     (GET) or 401 (anything else)."""
     admin = current_admin_optional(request, session)
@@ -317,7 +317,7 @@ def admin_for_token(session: Session, plaintext: str) -> AdminUser | None:
     return session.get(AdminUser, row.admin_id)
 
 
-def require_api_user(request: Request, session: Session = Depends(get_session)) -> AdminUser:
+def require_api_user(request: Request, session: Session = SESSION) -> AdminUser:
     """Dependency for /api/v1 researcher endpoints: `Authorization: Bearer <token>`."""
     header = request.headers.get("authorization", "")
     scheme, _, value = header.partition(" ")

@@ -24,7 +24,7 @@ from app.admin.auth import require_admin, require_csrf
 from app.analysis import plots, report
 from app.analysis.exclusions import ExclusionRules
 from app.analysis.selection import padded, selection_counts
-from app.deps import get_session
+from app.deps import SESSION
 from app.models import (
     AdminUser,
     ApiToken,
@@ -111,7 +111,7 @@ def login_form(request: Request, next: str = "/admin") -> HTMLResponse:  # noqa:
 
 
 @public.post("/login")
-async def login(request: Request, session: Session = Depends(get_session)) -> Response:
+async def login(request: Request, session: Session = SESSION) -> Response:
     settings = request.app.state.settings
     form = await request.form()
     username = str(form.get("username", ""))[:200]
@@ -161,7 +161,7 @@ def logout(request: Request) -> Response:
 
 @guarded.get("", response_class=HTMLResponse)
 def dashboard(
-    request: Request, admin: AdminUser = Depends(_admin), session: Session = Depends(get_session)
+    request: Request, admin: AdminUser = Depends(_admin), session: Session = SESSION
 ) -> HTMLResponse:
     experiments = list(session.scalars(select(Experiment).order_by(Experiment.created_at.desc())))
     chosen = dict(
@@ -251,7 +251,7 @@ def new_experiment(request: Request, admin: AdminUser = Depends(_admin)) -> HTML
 
 @guarded.post("/experiments", dependencies=[Depends(require_csrf)])
 async def create_experiment(
-    request: Request, admin: AdminUser = Depends(_admin), session: Session = Depends(get_session)
+    request: Request, admin: AdminUser = Depends(_admin), session: Session = SESSION
 ) -> Response:
     values = _form_input(await request.form())
     try:
@@ -274,7 +274,7 @@ def experiment_page(
     request: Request,
     slug: str,
     admin: AdminUser = Depends(_admin),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
     error: str = "",
 ) -> HTMLResponse:
     experiment = _experiment_or_404(session, slug)
@@ -306,7 +306,7 @@ def edit_experiment_form(
     request: Request,
     slug: str,
     admin: AdminUser = Depends(_admin),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> HTMLResponse:
     experiment = _experiment_or_404(session, slug)
     values = {name: getattr(experiment, name) for name in svc.VERSIONED_FIELDS}
@@ -319,7 +319,7 @@ async def edit_experiment(
     request: Request,
     slug: str,
     admin: AdminUser = Depends(_admin),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> Response:
     experiment = _experiment_or_404(session, slug)
     values = _form_input(await request.form())
@@ -343,7 +343,7 @@ async def add_condition(
     request: Request,
     slug: str,
     admin: AdminUser = Depends(_admin),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> Response:
     experiment = _experiment_or_404(session, slug)
     form = await request.form()
@@ -373,7 +373,7 @@ def toggle_condition(
     condition_id: Annotated[int, FPath(ge=1, le=MAX_ID)],
     action: str,
     admin: AdminUser = Depends(_admin),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> Response:
     if action not in ("activate", "deactivate"):
         raise HTTPException(status_code=404, detail="action must be activate or deactivate")
@@ -390,7 +390,7 @@ def open_or_close(
     slug: str,
     action: str,
     admin: AdminUser = Depends(_admin),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> Response:
     experiment = _experiment_or_404(session, slug)
     try:
@@ -407,7 +407,7 @@ def open_or_close(
 
 @guarded.get("/experiments/{slug}/preview")
 def preview(
-    slug: str, admin: AdminUser = Depends(_admin), session: Session = Depends(get_session)
+    slug: str, admin: AdminUser = Depends(_admin), session: Session = SESSION
 ) -> Response:
     """The participant flow, as a flagged preview participant (never counted)."""
     experiment = _experiment_or_404(session, slug)
@@ -435,7 +435,7 @@ def results_page(
     slug: str,
     half_width: str = "",
     admin: AdminUser = Depends(_admin),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> HTMLResponse:
     experiment = _experiment_or_404(session, slug)
     hw = _parse_half_width(half_width)
@@ -495,7 +495,7 @@ def participants_page(
     request: Request,
     slug: str,
     admin: AdminUser = Depends(_admin),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> HTMLResponse:
     experiment = _experiment_or_404(session, slug)
     from app.analysis import queries
@@ -516,7 +516,7 @@ def compare_page(
     b: str = "",
     pool: str = "",
     admin: AdminUser = Depends(_admin),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> HTMLResponse:
     """Compare two experiments or conditions (`a`, `b`: `slug`, its conditions pooled, or
     `slug:condition_id`), and pool several into one row (`pool`: comma-separated selections;
@@ -585,7 +585,7 @@ def compare_page(
 def data_requests_page(
     request: Request,
     admin: AdminUser = Depends(_admin),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
     done: str = "",
 ) -> HTMLResponse:
     log = list(
@@ -601,7 +601,7 @@ def data_requests_page(
 
 @guarded.post("/data-requests", dependencies=[Depends(require_csrf)])
 async def delete_by_pid(
-    request: Request, admin: AdminUser = Depends(_admin), session: Session = Depends(get_session)
+    request: Request, admin: AdminUser = Depends(_admin), session: Session = SESSION
 ) -> Response:
     form = await request.form()
     try:
@@ -616,7 +616,7 @@ async def delete_by_pid(
 
 @guarded.get("/sets", response_class=HTMLResponse)
 def sets_page(
-    request: Request, admin: AdminUser = Depends(_admin), session: Session = Depends(get_session)
+    request: Request, admin: AdminUser = Depends(_admin), session: Session = SESSION
 ) -> HTMLResponse:
     sets = list(session.scalars(select(StimulusSet).order_by(StimulusSet.imported_at.desc())))
     jobs = list(session.scalars(select(PrecomputeJob).order_by(PrecomputeJob.id.desc()).limit(20)))
@@ -628,7 +628,7 @@ def set_page(
     request: Request,
     set_id: str,
     admin: AdminUser = Depends(_admin),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> HTMLResponse:
     sset = svc.get_stimulus_set(session, set_id)
     if sset is None:
@@ -665,7 +665,7 @@ def _job_dict(job: PrecomputeJob) -> dict[str, Any]:
 def job_status(
     job_id: Annotated[int, FPath(ge=1, le=MAX_ID)],
     admin: AdminUser = Depends(_admin),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> dict[str, Any]:
     job = session.get(PrecomputeJob, job_id)
     if job is None:
@@ -716,7 +716,7 @@ def _job_args(form: Any) -> dict[str, Any]:
 
 @guarded.post("/jobs", dependencies=[Depends(require_csrf)])
 async def start_job(
-    request: Request, admin: AdminUser = Depends(_admin), session: Session = Depends(get_session)
+    request: Request, admin: AdminUser = Depends(_admin), session: Session = SESSION
 ) -> Response:
     """Queue a precompute job with the arguments of `stridelab precompute` and make sure the
     detached worker runs (it outlives this process); the sets page shows live progress."""
@@ -737,7 +737,7 @@ async def start_job(
 def cancel_job(
     job_id: Annotated[int, FPath(ge=1, le=MAX_ID)],
     admin: AdminUser = Depends(_admin),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> Response:
     from app import jobs
 
@@ -754,7 +754,7 @@ def cancel_job(
 
 @guarded.get("/tokens", response_class=HTMLResponse)
 def tokens_page(
-    request: Request, admin: AdminUser = Depends(_admin), session: Session = Depends(get_session)
+    request: Request, admin: AdminUser = Depends(_admin), session: Session = SESSION
 ) -> HTMLResponse:
     return render(request, "admin/tokens.html", {"tokens": _tokens(session, admin), "new": None})
 
@@ -769,7 +769,7 @@ def _tokens(session: Session, admin: AdminUser) -> list[ApiToken]:
 
 @guarded.post("/tokens", dependencies=[Depends(require_csrf)])
 async def create_token(
-    request: Request, admin: AdminUser = Depends(_admin), session: Session = Depends(get_session)
+    request: Request, admin: AdminUser = Depends(_admin), session: Session = SESSION
 ) -> HTMLResponse:
     form = await request.form()
     try:
@@ -788,7 +788,7 @@ async def create_token(
 def revoke_token(
     token_id: Annotated[int, FPath(ge=1, le=MAX_ID)],
     admin: AdminUser = Depends(_admin),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> Response:
     if not auth.revoke_api_token(session, admin, token_id):
         raise HTTPException(status_code=404, detail=f"no token {token_id}")
@@ -804,7 +804,7 @@ def export_download(
     slug: str,
     fmt: str,
     admin: AdminUser = Depends(_admin),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> Response:
     from app.api import exports
 

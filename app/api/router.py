@@ -19,7 +19,7 @@ from app.admin.auth import require_api_user
 from app.analysis import report
 from app.analysis.selection import selection_counts
 from app.api import exports
-from app.deps import get_session
+from app.deps import SESSION
 from app.models import AdminUser, Experiment, StimulusSet
 
 router = APIRouter(prefix="/api/v1", tags=["researcher"], dependencies=[Depends(require_api_user)])
@@ -76,7 +76,7 @@ def _service_call(fn, *args):  # noqa: ANN001, ANN202
 
 
 @router.get("/experiments", responses=ERRORS)
-def list_experiments(session: Session = Depends(get_session)) -> list[dict[str, Any]]:
+def list_experiments(session: Session = SESSION) -> list[dict[str, Any]]:
     return [
         _experiment_summary(e) for e in session.scalars(select(Experiment).order_by(Experiment.id))
     ]
@@ -86,14 +86,14 @@ def list_experiments(session: Session = Depends(get_session)) -> list[dict[str, 
 def create_experiment(
     data: svc.ExperimentInput,
     admin: AdminUser = Depends(require_api_user),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> dict[str, Any]:
     experiment = _service_call(svc.create_experiment, session, admin, data)
     return exports.experiment_document(session, experiment)
 
 
 @router.get("/experiments/{slug}", responses=ERRORS)
-def get_experiment(slug: str, session: Session = Depends(get_session)) -> dict[str, Any]:
+def get_experiment(slug: str, session: Session = SESSION) -> dict[str, Any]:
     return exports.experiment_document(session, _experiment(session, slug))
 
 
@@ -102,7 +102,7 @@ def update_experiment(
     slug: str,
     data: svc.ExperimentInput,
     admin: AdminUser = Depends(require_api_user),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> dict[str, Any]:
     """Replace the editable settings; once opened, a change makes a new version."""
     experiment = _experiment(session, slug)
@@ -111,12 +111,12 @@ def update_experiment(
 
 
 @router.get("/experiments/{slug}/versions", responses=ERRORS)
-def list_versions(slug: str, session: Session = Depends(get_session)) -> list[dict[str, Any]]:
+def list_versions(slug: str, session: Session = SESSION) -> list[dict[str, Any]]:
     return exports.experiment_document(session, _experiment(session, slug))["versions"]
 
 
 @router.get("/experiments/{slug}/conditions", responses=ERRORS)
-def list_conditions(slug: str, session: Session = Depends(get_session)) -> list[dict[str, Any]]:
+def list_conditions(slug: str, session: Session = SESSION) -> list[dict[str, Any]]:
     return _conditions(session, _experiment(session, slug))
 
 
@@ -125,7 +125,7 @@ def add_condition(
     slug: str,
     data: svc.ConditionInput,
     admin: AdminUser = Depends(require_api_user),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> list[dict[str, Any]]:
     experiment = _experiment(session, slug)
     _service_call(svc.add_condition, session, admin, experiment, data)
@@ -141,7 +141,7 @@ def change_status(
     slug: str,
     body: StatusChange,
     admin: AdminUser = Depends(require_api_user),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> dict[str, Any]:
     experiment = _experiment(session, slug)
     fn = svc.open_experiment if body.status == "open" else svc.close_experiment
@@ -171,12 +171,12 @@ def _set_summary(s: StimulusSet) -> dict[str, Any]:
 
 
 @router.get("/stimulus-sets", responses=ERRORS)
-def list_sets(session: Session = Depends(get_session)) -> list[dict[str, Any]]:
+def list_sets(session: Session = SESSION) -> list[dict[str, Any]]:
     return [_set_summary(s) for s in session.scalars(select(StimulusSet).order_by(StimulusSet.id))]
 
 
 @router.get("/stimulus-sets/{set_id}", responses=ERRORS)
-def get_set(set_id: str, session: Session = Depends(get_session)) -> dict[str, Any]:
+def get_set(set_id: str, session: Session = SESSION) -> dict[str, Any]:
     s = svc.get_stimulus_set(session, set_id)
     if s is None:
         raise HTTPException(status_code=404, detail=f"no stimulus set {set_id!r}")
@@ -207,7 +207,7 @@ def participants(
     slug: str,
     format: Format = "json",  # noqa: A002
     filters: exports.Filters = Depends(filters_dep),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> Response:
     """One row per participant (see /codebook), whether or not they chose."""
     return exports.export_response(
@@ -221,7 +221,7 @@ def choices(
     slug: str,
     format: Format = "json",  # noqa: A002
     filters: exports.Filters = Depends(filters_dep),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> Response:
     """One row per participant who chose: ids, condition, set_id, level, amplitude, shown label,
     times, views, exclusion and reason, comment (see /codebook)."""
@@ -244,7 +244,7 @@ def events(
     slug: str,
     format: Format = "json",  # noqa: A002
     filters: exports.Filters = Depends(filters_dep),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> Response:
     """Every view event of the experiment's (non-preview) participants."""
     return exports.export_response(
@@ -253,7 +253,7 @@ def events(
 
 
 @router.get("/experiments/{slug}/bundle", responses=ERRORS, response_class=Response)
-def bundle(request: Request, slug: str, session: Session = Depends(get_session)) -> Response:
+def bundle(request: Request, slug: str, session: Session = SESSION) -> Response:
     """The publication bundle (zip): choices, events, manifests, experiment versions, analysis,
     codebook, versions."""
     return exports.export_response(
@@ -274,7 +274,7 @@ class DataRequest(BaseModel):
 def delete_participant_data(
     body: DataRequest,
     admin: AdminUser = Depends(require_api_user),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> dict[str, int]:
     """Delete every record with this Prolific PID (a data-protection request); logged."""
     n = _service_call(svc.delete_participant_data, session, admin, body.prolific_pid)
@@ -291,7 +291,7 @@ def analysis(
     half_width: float | None = Query(
         None, gt=0, le=100, description="planner: CI half-width in levels"
     ),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> dict[str, Any]:
     """The results page's numbers: Table 2 per condition and pooled, amplitudes, histogram
     counts, funnel, exclusions, distribution checks, comparisons, planner."""
@@ -315,7 +315,7 @@ def _selection(session: Session, selector: str):  # noqa: ANN202
 def compare(
     a: str = Query(..., description="slug (conditions pooled) or slug:condition_id"),
     b: str = Query(..., description="slug (conditions pooled) or slug:condition_id"),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> dict[str, Any]:
     import numpy as np
 
@@ -335,7 +335,7 @@ def pooled(
     select_: list[str] = Query(
         ..., alias="select", description="repeat: slug or slug:condition_id"
     ),
-    session: Session = Depends(get_session),
+    session: Session = SESSION,
 ) -> dict[str, Any]:
     """The paper's "All" row over chosen experiments or conditions (same number of levels)."""
     import numpy as np

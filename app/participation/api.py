@@ -16,7 +16,7 @@ from fastapi.responses import FileResponse
 from sqlalchemy.orm import Session
 
 from app.config import Settings
-from app.deps import get_session, get_settings_dep
+from app.deps import SESSION, get_settings_dep
 from app.models import Participant
 from app.participation import service
 from app.participation.schemas import (
@@ -60,7 +60,7 @@ def _participant(session: Session, token: str) -> Participant:
 
 @router.get("/{token}", response_model=ParticipantStateOut, responses=ERRORS)
 def participant_state(
-    token: str, session: Session = Depends(get_session, scope="function")
+    token: str, session: Session = SESSION
 ) -> ParticipantStateOut:
     participant = _participant(session, token)
     view = service.trial_view(session, participant)
@@ -94,7 +94,7 @@ def participant_state(
 def post_events(
     token: str,
     batch: EventBatchIn,
-    session: Session = Depends(get_session, scope="function"),
+    session: Session = SESSION,
     settings: Settings = Depends(get_settings_dep),
 ) -> EventBatchOut:
     if len(batch.events) > settings.max_event_batch:
@@ -126,7 +126,7 @@ def post_choice(
     token: str,
     body: ChoiceIn,
     response: Response,
-    session: Session = Depends(get_session, scope="function"),
+    session: Session = SESSION,
 ) -> ChoiceOut:
     participant = _participant(session, token)
     try:
@@ -170,7 +170,7 @@ def _file(
 def video(
     token: str,
     position: int,
-    session: Session = Depends(get_session, scope="function"),
+    session: Session = SESSION,
     settings: Settings = Depends(get_settings_dep),
 ) -> FileResponse:
     return _file(token, position, "video", session, settings)
@@ -180,7 +180,7 @@ def video(
 def poster(
     token: str,
     position: int,
-    session: Session = Depends(get_session, scope="function"),
+    session: Session = SESSION,
     settings: Settings = Depends(get_settings_dep),
 ) -> FileResponse:
     return _file(token, position, "poster", session, settings)

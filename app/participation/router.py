@@ -19,7 +19,7 @@ from markupsafe import Markup, escape
 from sqlalchemy.orm import Session
 
 from app.config import Settings
-from app.deps import get_session, get_settings_dep
+from app.deps import SESSION, get_settings_dep
 from app.models import Experiment, Participant
 from app.participation import service
 from app.participation.service import Identity, ParticipationError
@@ -167,7 +167,7 @@ def consent(
     SESSION_ID: str | None = None,
     pid: str | None = None,
     preview: str | None = None,
-    session: Session = Depends(get_session, scope="function"),
+    session: Session = SESSION,
     settings: Settings = Depends(get_settings_dep),
 ) -> Response:
     key, new_key = _browser_key(request)
@@ -210,7 +210,7 @@ def give_consent(
     SESSION_ID: str | None = Form(None),
     pid: str | None = Form(None),
     preview: str | None = Form(None),
-    session: Session = Depends(get_session, scope="function"),
+    session: Session = SESSION,
     settings: Settings = Depends(get_settings_dep),
 ) -> Response:
     key, new_key = _browser_key(request)
@@ -266,7 +266,7 @@ def _participant_and_experiment(session: Session, token: str) -> tuple[Participa
 
 @router.get("/p/{token}")
 def choice_page(
-    request: Request, token: str, session: Session = Depends(get_session, scope="function")
+    request: Request, token: str, session: Session = SESSION
 ) -> Response:
     try:
         participant, experiment = _participant_and_experiment(session, token)
@@ -297,7 +297,7 @@ def _safe_redirect(url: str) -> str:
 
 @router.get("/p/{token}/done")
 def done_page(
-    request: Request, token: str, session: Session = Depends(get_session, scope="function")
+    request: Request, token: str, session: Session = SESSION
 ) -> Response:
     try:
         participant, experiment = _participant_and_experiment(session, token)
