@@ -10,6 +10,7 @@ from sqlalchemy import (
     Boolean,
     Float,
     ForeignKey,
+    Index,
     Integer,
     String,
     Text,
@@ -28,6 +29,13 @@ class Participant(Base):
     __table_args__ = (
         UniqueConstraint("experiment_id", "prolific_pid"),
         UniqueConstraint("experiment_id", "browser_key"),
+        # The results' counts per condition read only this index.
+        Index(
+            "ix_participants_experiment_preview_condition",
+            "experiment_id",
+            "is_preview",
+            "condition_id",
+        ),
     )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -120,6 +128,10 @@ class ViewEvent(Base):
 
 class Choice(Base):
     __tablename__ = "choices"
+    __table_args__ = (
+        # Counts per (condition, level) and the time to choose come from this index alone.
+        Index("ix_choices_participant_level_chosen", "participant_id", "level", "chosen_at"),
+    )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     trial_id: Mapped[int] = mapped_column(ForeignKey("trials.id", ondelete="CASCADE"), unique=True)
