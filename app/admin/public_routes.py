@@ -40,6 +40,7 @@ PUBLIC_ROUTES: tuple[PublicRoute, ...] = (
     # The API's description; it holds no data.
     PublicRoute("/openapi.json", "OpenAPI schema"),
     PublicRoute("/docs", "OpenAPI UI (vendored Swagger UI)"),
+    PublicRoute("/favicon.ico", "the site icon"),
 )
 
 

@@ -63,9 +63,6 @@ class PageRecord:
         if msg.type != "error":
             return
         where = (msg.location or {}).get("url", "")
-        # Chromium asks for /favicon.ico by itself; stridelab has none and needs none.
-        if where.endswith("/favicon.ico"):
-            return
         self.console_errors.append(f"{msg.text} ({where})")
 
     def foreign_requests(self, origin: str) -> list[str]:
