@@ -48,9 +48,12 @@ RUNNERS = ("male", "female")
 INJECTIONS = ("kinematic", "sensor", "torque")
 LIMITS_TOML = Path(__file__).resolve().parent / "results" / "limits.toml"
 SHARED_MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap" / "cmu-09"
-# For a clip nothing falls over, so its maximum is given. Without one it is the paper's measured
+# For a clip nothing falls over, so its maximum is given (radians) or found by a rule. `kinematic`
+# (the default for clips): the largest amplitude keeping the perturbed joints in their range and the
+# hands out of the torso (`simulation.mocap.kinematic_limit`). `paper-ratio`: the paper's measured
 # stability limit of its male runner as a share of that runner's nominal range (section 5: 0.65 rad
 # peak-to-peak of 1.5 rad on shoulder y, about 43 %), applied to the clip's own reference DOF.
+CLIP_LIMIT_RULES = ("kinematic", "paper-ratio")
 PAPER_LIMIT_RAD = 0.65
 PAPER_NOMINAL_RAD = 1.5
 DEFAULT_CLIP_MAXIMUM_PCT = 100.0 * PAPER_LIMIT_RAD / PAPER_NOMINAL_RAD
@@ -125,16 +128,24 @@ class SetRequest:
                 raise PrecomputeError(
                     f"size: {name} must be a positive even number (yuv420p), got {value!r}")
         limit = self.limit
-        if limit is None and self.runner is not None:
-            limit = "auto"
+        if limit is None:
+            limit = "auto" if self.runner is not None else "kinematic"
         if limit == "auto":
             if self.runner is None:
-                raise PrecomputeError("limit: 'auto' is for simulated runners; give a clip RAD")
-        elif limit is not None:
+                raise PrecomputeError(
+                    "limit: 'auto' is for simulated runners; a clip takes kinematic, "
+                    "paper-ratio or RAD")
+        elif limit in CLIP_LIMIT_RULES:
+            if self.runner is not None:
+                raise PrecomputeError(
+                    f"limit: {limit!r} is for clips; a simulated runner takes auto or RAD")
+        else:
             try:
                 limit = float(limit)
             except (TypeError, ValueError):
-                raise PrecomputeError(f"limit: expected 'auto' or radians, got {limit!r}") from None
+                raise PrecomputeError(
+                    "limit: expected auto (runners), kinematic or paper-ratio (clips), or "
+                    f"radians, got {limit!r}") from None
             if not (math.isfinite(limit) and limit > 0):
                 raise PrecomputeError(f"limit: must be > 0 rad peak-to-peak, got {limit!r}")
         from simulation.render import VIEWS
@@ -164,6 +175,10 @@ class Source:
     body_xml: str
     runner: str | None = None
     sim_seed: int = 0
+    # For the kinematic maximum of a clip: its skeleton and its looped motion on that skeleton
+    # (the criterion is the clip's own body, whichever body the set is drawn on).
+    skeleton: Any = None
+    skeleton_motion: Motion | None = None
 
 
 def _body_xml(body: str, clip: Any = None) -> str:
@@ -178,7 +193,7 @@ def _body_xml(body: str, clip: Any = None) -> str:
 
 def _mocap_source(request: SetRequest) -> Source:
     from simulation.looping import loop_clip
-    from simulation.mocap import load_clip
+    from simulation.mocap import load_clip, retarget, retarget_error_cm
 
     try:
         clip = load_clip(request.mocap)
@@ -192,7 +207,26 @@ def _mocap_source(request: SetRequest) -> Source:
     seam = _jsonable(dict(looped.seam))
     body_xml = _body_xml(request.body, clip)
     if request.body != "clip":
+        # Joint angles copied, the root path scaled by the ratio of the legs so the feet do not
+        # skate; the noise is added to these angles afterwards, so every level has the same
+        # root path. retarget() lifts the lowest foot sphere to the floor; the render's sole
+        # (every foot geom) may sit a little lower, hence the residual shift.
+        try:
+            motion, leg_scale = retarget(looped.motion, clip, str(request.body))
+            error_cm = retarget_error_cm(clip, str(request.body))
+        except ValueError as exc:
+            raise PrecomputeError(f"body: retargeting onto {request.body}: {exc}") from None
         motion, seam["body_floor_shift_m"] = _stand_on_floor(motion, body_xml)
+        error_cm.pop("leg_ratio", None)
+        seam["retarget"] = _jsonable({
+            "body": request.body,
+            "leg_scale": float(leg_scale),
+            "root_path": "scaled by leg_scale (body's hip-to-ankle over the clip's)",
+            "position_error_cm": {k: round(float(v), 3) for k, v in error_cm.items()},
+            "position_error": "RMS over the clip's frames, per joint kind, to the clip's joints "
+                              "scaled by leg_scale about the root (simulation.mocap."
+                              "retarget_error_cm); *_from_shoulder: the arm chain alone",
+        })
     manifest = {
         "kind": "mocap",
         "clip": str(clip.name),
@@ -201,7 +235,8 @@ def _mocap_source(request: SetRequest) -> Source:
         "loop": {"cycle_s": float(looped.cycle_s), "seam": seam},
     }
     id_inputs = {k: manifest[k] for k in ("kind", "clip_sha256", "body")}
-    return Source(manifest=manifest, id_inputs=id_inputs, nominal=motion, body_xml=body_xml)
+    return Source(manifest=manifest, id_inputs=id_inputs, nominal=motion, body_xml=body_xml,
+                  skeleton=clip.skeleton, skeleton_motion=looped.motion)
 
 
 def _stand_on_floor(motion: Motion, body_xml: str) -> tuple[Motion, float]:
@@ -763,7 +798,14 @@ def maximum_inputs(request: SetRequest) -> dict[str, Any]:
     (the maximum follows from it and the set's seed and levels, which are inputs too)."""
     if request.limit == "auto":
         return {"auto": read_limit(str(request.runner), request.noise, str(request.injection))}
-    if request.limit is None:
+    if request.limit == "kinematic":
+        # The maximum follows from the clip, the noise draws and the criterion's code (all
+        # inputs of the id already); the rule is named so it is never mistaken for another.
+        from simulation.mocap import HAND_RADIUS_M, TORSO_RADIUS_M
+
+        return {"rule": "kinematic", "criteria": ["joint range", "hand in torso"],
+                "torso_radius_m": TORSO_RADIUS_M, "hand_radius_m": HAND_RADIUS_M}
+    if request.limit in (None, "paper-ratio"):
         return {"pct_of_reference_p2p": DEFAULT_CLIP_MAXIMUM_PCT}
     return {"rad_p2p": float(request.limit)}
 
@@ -786,11 +828,30 @@ def set_inputs(request: SetRequest, source_inputs: dict[str, Any], noise_spec: A
     }
 
 
-def _maximum(request: SetRequest, table: Any, progress: Progress | None
+def kinematic_maximum(source: Source, noise: NoiseSetup) -> dict[str, Any]:
+    """The clip's maximum by the kinematic criterion (`simulation.mocap.kinematic_limit`) on the
+    set's own noise draws: rad_p2p, criterion, where and how."""
+    from simulation.mocap import kinematic_limit
+
+    if source.skeleton is None or source.skeleton_motion is None:
+        raise PrecomputeError(
+            "limit: 'kinematic' needs a clip's skeleton; this source has none, give "
+            "--limit RAD or paper-ratio")
+    found = kinematic_limit(source.skeleton, source.skeleton_motion, noise.signals(), noise.scale)
+    if not found["rad_p2p"] > 0:
+        raise PrecomputeError(
+            f"limit: the kinematic criterion allows no noise on this clip ({found['criterion']}, "
+            f"{found['where']}); give --limit RAD")
+    return found
+
+
+def _maximum(request: SetRequest, table: Any, progress: Progress | None,
+             kinematic: Callable[[], dict[str, Any]] | None = None
              ) -> tuple[dict[str, Any], dict[str, Any] | None, float, float]:
     """The set's maximum (rad p2p on the reference DOF; rad-equivalent for torque), its stability
     section, the seconds the limit search took, and the perturbation's units per rad (the
-    reference servo's gain k in N m / rad for torque injection, else 1)."""
+    reference servo's gain k in N m / rad for torque injection, else 1). `kinematic` finds a
+    clip's maximum by the kinematic criterion (`kinematic_maximum`), for `--limit kinematic`."""
     from simulation.amplitude import pct_of_nominal
 
     ref_p2p = float(table.reference_p2p_rad)
@@ -799,14 +860,28 @@ def _maximum(request: SetRequest, table: Any, progress: Progress | None
         from simulation.stability import reference_gain_nm_per_rad
 
         units_per_rad = reference_gain_nm_per_rad(table.reference_dof)
+    if request.limit == "kinematic":
+        if kinematic is None:
+            raise PrecomputeError("limit: 'kinematic' needs the clip (its skeleton and motion)")
+        start = time.perf_counter()
+        if progress:
+            progress("limit search", 0, 1)
+        found = kinematic()
+        if progress:
+            progress("limit search", 1, 1)
+        rad = float(found["rad_p2p"])
+        how = (f"rule kinematic (--limit kinematic): {found['how']}; on the clip's own "
+               f"skeleton, the set's noise draws and duration")
+        maximum = {"rad_p2p": rad, "pct_p2p": float(pct_of_nominal(rad, ref_p2p)), "how": how}
+        return maximum, None, time.perf_counter() - start, units_per_rad
     if request.limit != "auto":
-        if request.limit is None:
+        if request.limit in (None, "paper-ratio"):
             rad = DEFAULT_CLIP_MAXIMUM_PCT / 100.0 * ref_p2p
-            how = (f"default for clips: {DEFAULT_CLIP_MAXIMUM_PCT:.1f} % of the reference DOF's "
-                   f"nominal range, the paper's male stability limit as a share of its range "
-                   f"({PAPER_LIMIT_RAD} of {PAPER_NOMINAL_RAD} rad p2p)")
+            how = (f"rule paper-ratio (--limit paper-ratio): {DEFAULT_CLIP_MAXIMUM_PCT:.1f} % of "
+                   f"the reference DOF's nominal range, the paper's male stability limit as a "
+                   f"share of its range ({PAPER_LIMIT_RAD} of {PAPER_NOMINAL_RAD} rad p2p)")
         else:
-            rad, how = float(request.limit), "given (--limit)"
+            rad, how = float(request.limit), "given (--limit RAD)"
         stability = None
         if request.runner is not None:
             stability = {"method": "not searched: the maximum was given (--limit)",
@@ -959,8 +1034,8 @@ def _build_new(request: SetRequest, out: Path, set_id: str, inputs: dict[str, An
             f"source: its motion has {src.nominal.n_frames} frames, expected {request.n_frames}")
     noise, table = noise_setup(request, src.nominal)
     timings["source"] = time.perf_counter() - start
-    maximum, stability, timings["limit search"], units_per_rad = _maximum(request, table,
-                                                                           progress)
+    maximum, stability, timings["limit search"], units_per_rad = _maximum(
+        request, table, progress, kinematic=lambda: kinematic_maximum(src, noise))
     try:
         work = Path(tempfile.mkdtemp(prefix=f".{set_id}-", dir=out))
     except OSError as exc:
@@ -1043,9 +1118,11 @@ def _build_new(request: SetRequest, out: Path, set_id: str, inputs: dict[str, An
 
 
 def _validated_prepared(request: SetRequest) -> SetRequest:
-    """A prepared source stands in for the clip: validate the rest as for a clip."""
+    """A prepared source stands in for the clip: validate the rest as for a clip. It has no clip
+    skeleton for the kinematic criterion, so without a limit it takes the paper's ratio."""
     marker = Path(__file__)
-    checked = replace(request, mocap=marker, runner=None).validated()
+    limit = "paper-ratio" if request.limit is None else request.limit
+    checked = replace(request, mocap=marker, runner=None, limit=limit).validated()
     return replace(checked, mocap=None)
 
 

@@ -33,9 +33,12 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--duration", type=float, default=10.0, help="clip duration (s)")
     parser.add_argument("--fps", type=int, default=30, help="video frame rate (1/s)")
     parser.add_argument("--size", default="640x480", help="WIDTHxHEIGHT, both even")
-    parser.add_argument("--limit", metavar="auto|RAD",
-                        help="the top level's amplitude (rad peak-to-peak on the reference DOF); "
-                        "auto (runners): the stability limit in simulation/results/limits.toml")
+    parser.add_argument("--limit", metavar="auto|kinematic|paper-ratio|RAD",
+                        help="the top level's amplitude (rad peak-to-peak on the reference DOF), "
+                        "or a rule: auto (runners, the default): the stability limit in "
+                        "simulation/results/limits.toml; kinematic (clips, the default): the "
+                        "largest keeping the arm joints in range and the hands out of the torso; "
+                        "paper-ratio (clips): the paper's limit as a share of the clip's range")
     parser.add_argument("--view", help="camera: side | three_quarter (default: render.toml)")
     parser.add_argument("--workers", type=int, default=None,
                         help="local worker processes (default: the number of cores)")
@@ -88,7 +91,7 @@ class ProgressBars:
 
 def _requests(args: argparse.Namespace) -> list[Any]:
     from app.cli import CliError
-    from simulation.precompute import PrecomputeError, SetRequest
+    from simulation.precompute import CLIP_LIMIT_RULES, PrecomputeError, SetRequest
     from simulation.sweep import load_sweep, parse_size
 
     try:
@@ -96,11 +99,13 @@ def _requests(args: argparse.Namespace) -> list[Any]:
             return load_sweep(args.sweep)
         width, height = parse_size(args.size)
         limit: str | float | None = args.limit
-        if limit not in (None, "auto"):
+        if limit not in (None, "auto", *CLIP_LIMIT_RULES):
             try:
                 limit = float(limit)
             except ValueError:
-                raise CliError(f"--limit: expected auto or radians, got {args.limit!r}") from None
+                raise CliError(
+                    f"--limit: expected auto, kinematic, paper-ratio or radians, got "
+                    f"{args.limit!r}") from None
         request = SetRequest(
             mocap=args.mocap, runner=args.runner, body=args.body, noise=args.noise,
             injection=args.injection, seed=args.seed, levels=args.levels,

@@ -375,14 +375,106 @@ def test_perturbation_is_zero_in_the_warmup_and_scales_with_amplitude():
     assert np.abs(large(0.77, 1.6)).max() > 0
 
 
-def test_a_clip_without_limit_gets_the_papers_share_of_its_own_range():
-    request = pc._validated_prepared(_request(limit=None))
-    _, table = pc.noise_setup(request, syn.motion(duration_s=1.0))
-    maximum, stability, search_s, units = pc._maximum(request, table, None)
-    assert maximum["pct_p2p"] == pytest.approx(100 * 0.65 / 1.5)
-    assert maximum["rad_p2p"] == pytest.approx(0.65 / 1.5 * table.reference_p2p_rad)
-    assert "default" in maximum["how"] and stability is None and search_s == 0 and units == 1
+def test_limit_paper_ratio_gets_the_papers_share_of_the_clips_own_range():
+    # A prepared source has no clip skeleton for the kinematic rule: without a limit it takes the
+    # paper's ratio, the same rule as --limit paper-ratio.
+    for limit in ("paper-ratio", None):
+        request = pc._validated_prepared(_request(limit=limit))
+        assert request.limit == "paper-ratio"
+        _, table = pc.noise_setup(request, syn.motion(duration_s=1.0))
+        maximum, stability, search_s, units = pc._maximum(request, table, None)
+        assert maximum["pct_p2p"] == pytest.approx(100 * 0.65 / 1.5)
+        assert maximum["rad_p2p"] == pytest.approx(0.65 / 1.5 * table.reference_p2p_rad)
+        assert maximum["how"].startswith("rule paper-ratio")
+        assert stability is None and search_s == 0 and units == 1
     assert pc.maximum_inputs(request) != pc.maximum_inputs(_request(limit=0.4))
+    # a prepared source cannot take the kinematic rule: it says what to give instead
+    request = pc._validated_prepared(_request(limit="kinematic"))
+    noise, _ = pc.noise_setup(request, syn.motion(duration_s=1.0))
+    with pytest.raises(pc.PrecomputeError, match="skeleton"):
+        pc.kinematic_maximum(_source(1.0), noise)
+
+
+@pytest.mark.skipif(not CLIP.is_file(), reason="the shared clips are not beside the repository")
+def test_limit_rules_for_clips_are_validated_and_in_the_set_id():
+    clip = replace(_request(), mocap=CLIP)
+    assert replace(clip, limit=None).validated().limit == "kinematic"  # the clips' default
+    assert replace(clip, limit="paper-ratio").validated().limit == "paper-ratio"
+    assert replace(clip, limit="0.3").validated().limit == 0.3
+    runner = replace(clip, mocap=None, runner="male", injection="sensor")
+    for bad, match in ((replace(clip, limit="auto"), "runners"),
+                       (replace(clip, limit="steep"), "kinematic or paper-ratio"),
+                       (replace(runner, limit="kinematic"), "for clips"),
+                       (replace(runner, limit="paper-ratio"), "for clips")):
+        with pytest.raises(pc.PrecomputeError, match=match):
+            bad.validated()
+    ids = {json.dumps(pc.maximum_inputs(replace(clip, limit=rule).validated()), sort_keys=True)
+           for rule in ("kinematic", "paper-ratio", 0.4)}
+    assert len(ids) == 3
+
+
+@pytest.mark.skipif(not CLIP.is_file(), reason="the shared clips are not beside the repository")
+def test_limit_kinematic_is_the_clips_own_criterion_on_the_sets_draws():
+    from simulation.mocap import kinematic_limit
+
+    request = replace(_request(), mocap=CLIP, duration_s=1.0, limit="kinematic").validated()
+    src = pc.resolve_source(request)
+    noise, table = pc.noise_setup(request, src.nominal)
+    seen = []
+    maximum, stability, search_s, units = pc._maximum(
+        request, table, lambda *a: seen.append(a),
+        kinematic=lambda: pc.kinematic_maximum(src, noise))
+    direct = kinematic_limit(src.skeleton, src.nominal, noise.signals(), noise.scale)
+    assert 0 < maximum["rad_p2p"] == pytest.approx(direct["rad_p2p"])
+    assert maximum["how"].startswith("rule kinematic")
+    assert direct["criterion"] in ("joint range", "hand in torso")
+    assert direct["criterion"] in maximum["how"] and direct["where"] in maximum["how"]
+    assert stability is None and units == 1 and search_s > 0
+    assert ("limit search", 1, 1) in seen
+    # another seed draws other noise, so the criterion binds elsewhere
+    other = replace(request, seed=7)
+    noise7, _ = pc.noise_setup(other, src.nominal)
+    assert pc.kinematic_maximum(src, noise7)["rad_p2p"] != pytest.approx(direct["rad_p2p"])
+
+
+@pytest.mark.skipif(not CLIP.is_file(), reason="the shared clips are not beside the repository")
+def test_cli_clip_on_the_male_body_is_retargeted_with_the_kinematic_maximum(tmp_path, capsys):
+    """A 1-s, 2-level set of a clip drawn on the male body, no --limit: the root path is the
+    looped clip's scaled by the leg ratio, the joint angles are the clip's, the retargeting is in
+    the manifest, and the maximum is the kinematic rule's."""
+    from simulation.bodies import geometry
+    from simulation.looping import loop_clip
+    from simulation.mocap import load_clip
+
+    out = tmp_path / "sets"
+    argv = ["precompute", "--mocap", str(CLIP), "--body", "male", "--levels", "2",
+            "--duration", "1", "--size", "160x120", "--workers", "1", "--quiet", "--out",
+            str(out)]
+    assert _status(argv) == 0
+    folder = next(out.iterdir())
+    manifest = verify_set(folder)
+    clip = load_clip(CLIP)
+    looped = loop_clip(clip, 1.0, 30.0).motion
+    geo = geometry("male")
+    ratio = (geo.thigh_m + geo.shank_m) / clip.leg_length_m
+    retarget = manifest.source.loop.seam["retarget"]
+    assert retarget["body"] == "male" and retarget["leg_scale"] == pytest.approx(ratio)
+    assert {"knee", "ankle", "elbow", "wrist"} <= set(retarget["position_error_cm"])
+    assert all(np.isfinite(v) for v in retarget["position_error_cm"].values())
+    level0, level1 = _trajectories(folder)
+    np.testing.assert_allclose(level0.root_pos_m[:, :2], ratio * looped.root_pos_m[:, :2],
+                               atol=1e-9)
+    travel = np.ptp(looped.root_pos_m[:, 0])
+    assert abs(ratio - 1) * travel > 1e-3, "the scaled path differs measurably from the clip's"
+    # z: scaled, then one constant lift so the body stands on the floor
+    lift = level0.root_pos_m[:, 2] - ratio * looped.root_pos_m[:, 2]
+    np.testing.assert_allclose(lift, lift[0], atol=1e-9)
+    np.testing.assert_allclose(level0.angles_rad, looped.angles_rad, atol=1e-12)
+    # the noise goes on the joint angles after retargeting: every level has the same root path
+    np.testing.assert_array_equal(level1.root_pos_m, level0.root_pos_m)
+    assert np.abs(level1.angles_rad - level0.angles_rad).max() > 0.01
+    assert manifest.maximum.how.startswith("rule kinematic")
+    assert manifest.levels[1].amplitude_rad_p2p == pytest.approx(manifest.maximum.rad_p2p)
 
 
 def test_a_killed_runs_leftovers_are_cleared_and_the_lock_is_exclusive(tmp_path):
