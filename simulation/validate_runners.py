@@ -130,6 +130,11 @@ def validate(runner: str, n_seeds: int, processes: int, long_s: float) -> tuple[
     falls = ", ".join(f"{r['fell_at_s']:.1f} s ({r['reason']})" for r in r35 if r["fell"])
     check(f"{long_s:.0f} s without noise at 3.5 m/s (5 seeds)", survived == 5,
           f"{survived}/5" + (f"; falls at {falls}" if falls else ""), "5/5")  # fmt: skip
+    for r in results:
+        if r["job"].speed_m_s != 3.5:
+            fell_text = f"fell at {r['fell_at_s']:.1f} s ({r['reason']})" if r["fell"] else "ran"
+            check(f"{long_s:.0f} s without noise at {r['job'].speed_m_s} m/s (seed "
+                  f"{r['job'].seed})", not r["fell"], fell_text, "no fall")  # fmt: skip
     clean = [r for r in results if "gait" in r]
     if clean:
         g = [r["gait"] for r in clean if r["job"].speed_m_s == 3.5] or [clean[0]["gait"]]

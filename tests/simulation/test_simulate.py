@@ -8,8 +8,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from simulation.bodies import RUNNERS, TIMESTEP_S
+from simulation.bodies import RUNNERS, TIMESTEP_S, geometry
 from simulation.dofs import DOF_NAMES
+from simulation.gait import gait_summary, stances, travel_heading_rad
+from simulation.noise import NoiseSpec, knot_phases_from_nominal, unit_signals
+from simulation.scaling import scale_table
 from simulation.simulate import (
     MujocoVersionError,
     SimulationError,
@@ -17,6 +20,7 @@ from simulation.simulate import (
     params_path,
     simulate,
 )
+from simulation.validate_runners import NoisePerturbation, held_out_seed
 
 
 @pytest.mark.parametrize("runner", RUNNERS)
@@ -120,3 +124,51 @@ def test_bad_arguments_name_the_parameter(kwargs, match):
 def test_unknown_runner():
     with pytest.raises(ValueError, match="runner"):
         simulate("robot", duration_s=1.0, rng=np.random.default_rng(0))
+
+
+def test_stances_and_heading_from_synthetic_records():
+    dt = 0.01
+    t = np.arange(100) * dt
+    contact = np.zeros((100, 2), dtype=bool)
+    contact[10:30, 0] = True  # left stance 0.10 to 0.29 s
+    contact[45:60, 1] = True  # right stance 0.45 to 0.59 s
+    force = np.ones(100)
+    st = stances(t, contact, force)
+    assert [(s.side, s.start_s) for s in st] == [("l", 0.10), ("r", 0.45)]
+    assert st[0].end_s == pytest.approx(0.29)
+    pos = np.stack([t * 3.0, t * 3.0 * math.tan(0.1), np.zeros_like(t)], axis=1)
+    assert travel_heading_rad(t, pos, 0.0) == pytest.approx(0.1, abs=1e-9)
+
+
+# Issue 6's short targets for every runner (the long ones are in `make validate`): 100 s without
+# noise from one held-out seed, and in-phase-sine arm noise of 0.65 rad peak-to-peak on shoulder y
+# (other arm DOFs by the runner's own scale table) surviving 10 s on 5 held-out seeds.
+
+
+@pytest.mark.parametrize("runner", RUNNERS)
+def test_runs_100_s_with_flight(runner):
+    tr = simulate(runner, duration_s=100.0, rng=np.random.default_rng(held_out_seed(0)))
+    assert not tr.fell, f"fell at {tr.fell_at_s} s: {tr.fall_reason}"
+    g = gait_summary(tr, geometry(runner).mass_kg, skip_s=0.0)
+    assert g.frac_steps_with_flight > 0.95
+    assert g.duty_factor < 0.45
+
+
+@pytest.mark.parametrize("runner", RUNNERS)
+def test_in_phase_arm_noise_headroom(runner):
+    nominal = simulate(runner, duration_s=10.0, rng=np.random.default_rng(held_out_seed(100)))
+    assert not nominal.fell, f"nominal run fell at {nominal.fell_at_s} s"
+    motion = nominal.video_motion(30.0)
+    table = scale_table(motion)
+    knots = {d: knot_phases_from_nominal(motion.cycle_u, motion.dof(d)) for d in table.dofs}
+    scale = {d: table.scale[d] / table.scale["shoulder_r_y"] for d in table.dofs}
+    fell = []
+    for k in range(5):
+        spec = NoiseSpec(type="in_phase_sine", seed=held_out_seed(1000 + k))
+        pert = NoisePerturbation(unit_signals(spec, duration_s=10.0, knot_phases=knots),
+                                 spec.dofs, 0.65, scale)  # fmt: skip
+        tr = simulate(runner, duration_s=10.0, rng=np.random.default_rng(held_out_seed(1000 + k)),
+                      perturbation=pert)  # fmt: skip
+        if tr.fell:
+            fell.append((k, tr.fell_at_s))
+    assert not fell, f"fell (seed index, time): {fell}"
