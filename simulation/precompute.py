@@ -870,8 +870,9 @@ def _maximum(request: SetRequest, table: Any, progress: Progress | None,
         if progress:
             progress("limit search", 1, 1)
         rad = float(found["rad_p2p"])
-        how = (f"rule kinematic (--limit kinematic): {found['how']}; on the clip's own "
-               f"skeleton, the set's noise draws and duration")
+        detail = str(found["how"]).removeprefix("kinematic: ")
+        how = (f"rule kinematic (--limit kinematic): {detail}; on the clip's own skeleton, the "
+               f"set's noise draws and duration")
         maximum = {"rad_p2p": rad, "pct_p2p": float(pct_of_nominal(rad, ref_p2p)), "how": how}
         return maximum, None, time.perf_counter() - start, units_per_rad
     if request.limit != "auto":
