@@ -59,7 +59,11 @@ def default_precompute_args(out_dir: Path) -> list[str]:
             "put a BVH running clip there (CMU subject 09, mocap.cs.cmu.edu) or build a set with "
             "`stridelab precompute` and copy it into the media folder"
         )
-    return ["precompute", "--mocap", str(DEFAULT_CLIP), "--injection", "kinematic", *common]
+    # The paper's ratio (its 0.65 rad maximum on a 1.5 rad swing, about 43 %) applied to the clip's
+    # own reference range: the kinematic bound of 09_01 (a hand reaching the torso) lies at 130 %
+    # of the swing, far beyond the noise levels the paper's participants chose between.
+    return ["precompute", "--mocap", str(DEFAULT_CLIP), "--injection", "kinematic",
+            "--limit", "paper-ratio", *common]
 
 
 def _male_runner_ready() -> bool:
