@@ -67,14 +67,12 @@ def default_precompute_args(out_dir: Path) -> list[str]:
 
 
 def _male_runner_ready() -> bool:
-    params = REPO_ROOT / "simulation" / "params" / "male.toml"
-    limits = REPO_ROOT / "simulation" / "results" / "limits.toml"
-    if not (params.is_file() and limits.is_file()):
+    """The male runner is tuned and its in_phase_sine sensor limit is measured."""
+    if not (REPO_ROOT / "simulation" / "params" / "male.toml").is_file():
         return False
-    import tomllib
+    from simulation.stability import lookup, read_limits
 
-    data = tomllib.loads(limits.read_text())
-    return "male" in data.get("limits", data)
+    return lookup(read_limits(), "male", "in_phase_sine", "sensor") is not None
 
 
 def _has_sets(media_dir: Path) -> bool:
