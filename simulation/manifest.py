@@ -107,6 +107,32 @@ class StabilityInfo(_Strict):
     seeds: list[int] = Field(default_factory=list)
     criterion: str = ""
     method: str = ""
+    # The limit search's survival curve (every amplitude simulated, ascending): rad p2p on the
+    # reference DOF (rad-equivalent, tau / k, for torque injection) and the seeds surviving there.
+    curve_amplitudes_rad: list[float] = Field(default_factory=list)
+    curve_survivors: list[int] = Field(default_factory=list)
+    # The criterion as a share of the seeds that must survive (0.9 for "9 of 10").
+    criterion_fraction: float | None = Field(default=None, ge=0, le=1)
+
+    @model_validator(mode="after")
+    def _curve_consistent(self) -> StabilityInfo:
+        amps, surv = self.curve_amplitudes_rad, self.curve_survivors
+        if len(amps) != len(surv):
+            raise ValueError(
+                f"curve_survivors has {len(surv)} entries but curve_amplitudes_rad has "
+                f"{len(amps)}: they must be the same length")
+        if any(not (a >= 0 and a < float("inf")) for a in amps):
+            raise ValueError("curve_amplitudes_rad must be finite and >= 0")
+        if any(b < a for a, b in zip(amps, amps[1:], strict=False)):
+            raise ValueError("curve_amplitudes_rad must be ascending")
+        if any(n < 0 for n in surv):
+            raise ValueError("curve_survivors must be >= 0")
+        if surv and not self.seeds:
+            raise ValueError("curve_survivors needs the seeds it counts (seeds is empty)")
+        if any(n > len(self.seeds) for n in surv):
+            raise ValueError(
+                f"curve_survivors must be at most the number of seeds ({len(self.seeds)})")
+        return self
 
 
 class LevelChecks(_Strict):

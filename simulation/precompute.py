@@ -915,6 +915,15 @@ def _maximum(request: SetRequest, table: Any, progress: Progress | None,
         "criterion": str(entry.get("criterion", "")),
         "method": str(entry.get("method", "")),
     }
+    gain = float(found.gain_nm_per_rad)
+    amps, survivors = entry.get("curve_amplitude"), entry.get("curve_survivors")
+    if amps is not None and survivors is not None:
+        # Torque entries count in N m; the manifest keeps the rad-equivalent (tau / k), the
+        # unit of the set's maximum and levels.
+        stability["curve_amplitudes_rad"] = [float(a) / gain for a in amps]
+        stability["curve_survivors"] = [int(n) for n in survivors]
+    if entry.get("criterion_fraction") is not None:
+        stability["criterion_fraction"] = float(entry["criterion_fraction"])
     bound = entry.get("kinematic_bound_rad_p2p")
     if bound is None and entry.get("kinematic_bound_nm_p2p") is not None:
         bound = float(entry["kinematic_bound_nm_p2p"]) / float(found.gain_nm_per_rad)

@@ -5,6 +5,7 @@ participant's data. Thin: the work is in app.admin.experiments, app.admin.auth, 
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Annotated, Any
 from urllib.parse import quote
@@ -623,6 +624,52 @@ def sets_page(
     return render(request, "admin/sets.html", {"sets": sets, "jobs": jobs})
 
 
+_CRITERION = re.compile(r"(\d+)\s+of\s+(\d+)")
+
+
+def _criterion_fraction(stability: dict[str, Any]) -> float | None:
+    """The criterion as a share of the seeds; manifests older than `criterion_fraction` carry only
+    the sentence ("at least 9 of 10 seeds survive 10 s")."""
+    if stability.get("criterion_fraction") is not None:
+        return float(stability["criterion_fraction"])
+    found = _CRITERION.search(str(stability.get("criterion", "")))
+    if found and int(found.group(2)) > 0:
+        return int(found.group(1)) / int(found.group(2))
+    return None
+
+
+def _survival(sset: StimulusSet, manifest: dict[str, Any]) -> tuple[str | None, str | None]:
+    """The set's survival curve as SVG, or why there is none."""
+    stability = manifest.get("stability") or {}
+    amps = stability.get("curve_amplitudes_rad") or []
+    survivors = stability.get("curve_survivors") or []
+    seeds = stability.get("seeds") or []
+    scaling = manifest.get("scaling") or {}
+    nominal = (scaling.get("nominal_p2p_rad") or {}).get(scaling.get("reference_dof"))
+    nominal = nominal or sset.reference_nominal_p2p_rad
+    if amps and len(amps) == len(survivors) and seeds and nominal:
+        svg = plots.survival_svg(
+            [float(a) for a in amps],
+            [int(n) for n in survivors],
+            n_seeds=len(seeds),
+            nominal_p2p_rad=float(nominal),
+            criterion_fraction=_criterion_fraction(stability),
+            limit_rad=stability.get("limit_rad_p2p"),
+            limit_above_grid=bool(stability.get("limit_above_grid")),
+            maximum_rad=sset.maximum_rad_p2p,
+            title=f"survival over {len(seeds)} seeds against amplitude, set {sset.id}",
+        )
+        return svg, None
+    how = str((manifest.get("maximum") or {}).get("how", ""))
+    if how.startswith("given"):
+        return None, "no survival curve: the maximum was given (--limit RAD)"
+    if how.startswith("rule"):
+        return None, f"no survival curve: the maximum was set by the {how}"
+    if stability.get("limit_rad_p2p") is not None:
+        return None, "no survival curve: this set's manifest predates the curve fields"
+    return None, f"no survival curve: the maximum came from {how or 'an unstated rule'}"
+
+
 @guarded.get("/sets/{set_id}", response_class=HTMLResponse)
 def set_page(
     request: Request,
@@ -634,12 +681,15 @@ def set_page(
     if sset is None:
         raise HTTPException(status_code=404, detail=f"no stimulus set {set_id!r}")
     manifest = sset.manifest or {}
+    survival, no_survival = _survival(sset, manifest)
     return render(
         request,
         "admin/set.html",
         {
             "s": sset,
             "m": manifest,
+            "survival_svg": survival,
+            "no_survival": no_survival,
             "scaling": manifest.get("scaling") or {},
             "levels": manifest.get("levels") or [],
             "figures": [f.get("path") for f in manifest.get("figures") or [] if f.get("path")],

@@ -4,6 +4,7 @@ forbids inline styles; SVG presentation attributes (fill, x, y) are not styles a
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from html import escape
 
@@ -60,5 +61,147 @@ def histogram_svg(
         f'<text class="axis-label" x="{PAD_L + plot_w / 2:.1f}" y="{HEIGHT - 4}"'
         ' text-anchor="middle">level chosen as most natural</text>'
     )
+    parts.append("</svg>")
+    return "".join(parts)
+
+
+SURV_W = 480
+SURV_H = 260
+# Room above the plot for the second (% of nominal) axis.
+S_PAD_L, S_PAD_R, S_PAD_T, S_PAD_B = 44, 14, 40, 40
+
+
+def _nice_ticks(top: float, n: int = 5) -> list[float]:
+    """Round tick values from 0 to `top` (about n of them)."""
+    if not top > 0:
+        return [0.0]
+    raw = top / n
+    magnitude = 10.0 ** math.floor(math.log10(raw))
+    step = next(m * magnitude for m in (1, 2, 2.5, 5, 10) if m * magnitude >= raw)
+    count = int(math.floor(top / step + 1e-9))
+    return [k * step for k in range(count + 1)]
+
+
+def survival_svg(
+    amplitudes_rad: Sequence[float],
+    survivors: Sequence[int],
+    *,
+    n_seeds: int,
+    nominal_p2p_rad: float,
+    criterion_fraction: float | None,
+    limit_rad: float | None,
+    limit_above_grid: bool = False,
+    maximum_rad: float | None = None,
+    title: str,
+) -> str:
+    """The stability search's survival curve: the fraction of `n_seeds` that survived at each
+    amplitude (rad p2p on the reference DOF, bottom axis; % of `nominal_p2p_rad`, top axis), the
+    criterion as a dashed horizontal line, the limit (and the set's maximum) as vertical lines.
+    Colours are SVG presentation attributes, since the CSP forbids inline styles."""
+    if len(amplitudes_rad) != len(survivors):
+        raise ValueError(
+            f"survivors has {len(survivors)} entries but amplitudes_rad has {len(amplitudes_rad)}")
+    if not amplitudes_rad:
+        raise ValueError("amplitudes_rad must not be empty")
+    if n_seeds < 1:
+        raise ValueError("n_seeds must be at least 1")
+    if not nominal_p2p_rad > 0:
+        raise ValueError("nominal_p2p_rad must be > 0")
+    if any(n < 0 or n > n_seeds for n in survivors):
+        raise ValueError(f"survivors must lie in 0..n_seeds ({n_seeds})")
+    marks = [a for a in (limit_rad, maximum_rad) if a is not None]
+    top_rad = max([*amplitudes_rad, *marks])
+    top_rad = top_rad if top_rad > 0 else 1.0
+    plot_w = SURV_W - S_PAD_L - S_PAD_R
+    plot_h = SURV_H - S_PAD_T - S_PAD_B
+    x0, y0 = S_PAD_L, S_PAD_T + plot_h
+
+    def x_of(rad: float) -> float:
+        return x0 + plot_w * rad / top_rad
+
+    def y_of(fraction: float) -> float:
+        return y0 - plot_h * fraction
+
+    parts = [
+        f'<svg xmlns="http://www.w3.org/2000/svg" class="survival" viewBox="0 0 {SURV_W} {SURV_H}"'
+        f' role="img" aria-label="{escape(title)}">',
+        f"<title>{escape(title)}</title>",
+        f'<line class="axis" x1="{x0}" y1="{y0}" x2="{x0 + plot_w}" y2="{y0}" stroke="#444"/>',
+        f'<line class="axis" x1="{x0}" y1="{S_PAD_T}" x2="{x0 + plot_w}" y2="{S_PAD_T}"'
+        ' stroke="#444"/>',
+        f'<line class="axis" x1="{x0}" y1="{S_PAD_T}" x2="{x0}" y2="{y0}" stroke="#444"/>',
+    ]
+    for frac in (0.0, 0.25, 0.5, 0.75, 1.0):
+        parts.append(
+            f'<text class="tick" x="{x0 - 4}" y="{y_of(frac) + 4:.1f}" text-anchor="end"'
+            f' font-size="10" fill="#333">{frac:g}</text>'
+        )
+    for rad in _nice_ticks(top_rad):
+        parts.append(
+            f'<text class="tick" x="{x_of(rad):.1f}" y="{y0 + 14}" text-anchor="middle"'
+            f' font-size="10" fill="#333">{rad:g}</text>'
+        )
+    top_pct = 100.0 * top_rad / nominal_p2p_rad
+    for pct in _nice_ticks(top_pct):
+        x = x0 + plot_w * pct / top_pct
+        parts.append(
+            f'<text class="tick" x="{x:.1f}" y="{S_PAD_T - 5}" text-anchor="middle"'
+            f' font-size="10" fill="#333">{pct:g}</text>'
+        )
+    parts.append(
+        f'<text class="axis-label" x="{x0 + plot_w / 2:.1f}" y="{SURV_H - 6}"'
+        ' text-anchor="middle" font-size="11" fill="#222">amplitude on the reference DOF'
+        ' (rad peak-to-peak)</text>'
+    )
+    parts.append(
+        f'<text class="axis-label" x="{x0 + plot_w / 2:.1f}" y="{S_PAD_T - 20}"'
+        ' text-anchor="middle" font-size="11" fill="#222">% of the nominal range'
+        f' ({nominal_p2p_rad:.3f} rad)</text>'
+    )
+    parts.append(
+        f'<text class="axis-label" x="12" y="{S_PAD_T + plot_h / 2:.1f}" text-anchor="middle"'
+        f' font-size="11" fill="#222" transform="rotate(-90 12 {S_PAD_T + plot_h / 2:.1f})">'
+        f'surviving fraction of {n_seeds} seeds</text>'
+    )
+    if criterion_fraction is not None:
+        y = y_of(criterion_fraction)
+        parts.append(
+            f'<line class="criterion" x1="{x0}" y1="{y:.1f}" x2="{x0 + plot_w}" y2="{y:.1f}"'
+            ' stroke="#b35900" stroke-dasharray="5 4">'
+            f"<title>criterion: {criterion_fraction:g} of the seeds survive</title></line>"
+        )
+    if limit_rad is not None:
+        x = x_of(limit_rad)
+        label = "limit above the grid" if limit_above_grid else "limit"
+        parts.append(
+            f'<line class="limit" x1="{x:.1f}" y1="{S_PAD_T}" x2="{x:.1f}" y2="{y0}"'
+            f' stroke="#c00" stroke-width="1.5"><title>{label}: {limit_rad:.3f} rad p2p'
+            f" ({100.0 * limit_rad / nominal_p2p_rad:.1f} %)</title></line>"
+        )
+        parts.append(
+            f'<text class="mark" x="{x - 3:.1f}" y="{S_PAD_T + 12}" text-anchor="end"'
+            f' font-size="10" fill="#c00">{label} {limit_rad:.3f}</text>'
+        )
+    if maximum_rad is not None:
+        x = x_of(maximum_rad)
+        parts.append(
+            f'<line class="maximum" x1="{x:.1f}" y1="{S_PAD_T}" x2="{x:.1f}" y2="{y0}"'
+            f' stroke="#0a6" stroke-dasharray="2 3"><title>set maximum: {maximum_rad:.3f} rad'
+            f" p2p ({100.0 * maximum_rad / nominal_p2p_rad:.1f} %)</title></line>"
+        )
+    points = " ".join(
+        f"{x_of(a):.1f},{y_of(n / n_seeds):.1f}"
+        for a, n in zip(amplitudes_rad, survivors, strict=True)
+    )
+    parts.append(
+        f'<polyline class="curve" points="{points}" fill="none" stroke="#1f4e99"'
+        ' stroke-width="1.5"/>'
+    )
+    for a, n in zip(amplitudes_rad, survivors, strict=True):
+        parts.append(
+            f'<circle class="point" cx="{x_of(a):.1f}" cy="{y_of(n / n_seeds):.1f}" r="3"'
+            f' fill="#1f4e99"><title>{a:.3f} rad ({100.0 * a / nominal_p2p_rad:.1f} %):'
+            f" {n} of {n_seeds} survived</title></circle>"
+        )
     parts.append("</svg>")
     return "".join(parts)

@@ -364,3 +364,41 @@ def test_rules_changed_after_data_are_flagged(
     page = admin_client.get("/admin/experiments/late/results")
     assert "the rules were changed after data arrived" in page.text
     assert "differ from those of version 1," in page.text
+
+
+def test_set_page_draws_the_survival_curve(
+    admin_client, make_stimulus_set, session_factory  # noqa: ANN001
+) -> None:
+    """A set whose manifest carries the limit search's curve gets it as inline SVG (no script, no
+    style attribute under the CSP); a set whose maximum was given says why it has none."""
+    from app.models import StimulusSet
+    from simulation.manifest import StabilityInfo
+
+    given = make_stimulus_set(tag="given")
+    searched = make_stimulus_set(tag="searched", maximum_rad=0.5)
+    stability = StabilityInfo(
+        limit_rad_p2p=0.55, limit_pct_p2p=50.0, seeds=list(range(10)),
+        criterion="at least 9 of 10 seeds survive 10 s", criterion_fraction=0.9,
+        curve_amplitudes_rad=[0.0, 0.3, 0.55, 0.6, 0.9],
+        curve_survivors=[10, 10, 9, 7, 2],
+    )
+    with session_factory() as session:
+        row = session.get(StimulusSet, searched)
+        row.manifest = {**row.manifest, "stability": stability.model_dump(mode="json"),
+                        "maximum": {**row.manifest["maximum"], "how": "stability limit"}}
+        session.commit()
+
+    page = admin_client.get(f"/admin/sets/{searched}").text
+    svg = page[page.index('<svg xmlns="http://www.w3.org/2000/svg" class="survival"'):]
+    svg = svg[: svg.index("</svg>")]
+    assert svg.count('<circle class="point"') == 5
+    assert "7 of 10 survived" in svg and "0.600 rad" in svg
+    assert '<line class="criterion"' in svg and "criterion: 0.9 of the seeds" in svg
+    assert '<line class="limit"' in svg and "limit: 0.550 rad p2p" in svg
+    assert "% of the nominal range" in svg
+    assert "style=" not in page and "<script" not in svg
+    assert "no survival curve" not in page
+
+    page = admin_client.get(f"/admin/sets/{given}").text
+    assert 'class="survival"' not in page
+    assert "no survival curve: the maximum was given" in page

@@ -526,6 +526,8 @@ def test_simulated_runner_set_with_limit_auto(tmp_path, monkeypatch):
         '[male.in_phase_sine.sensor]\nunits = "rad"\nlimit_rad_p2p = 0.25\nlimit_pct_p2p = 20.0\n'
         'status = "bracketed"\nlimit_above_grid = false\nhorizon_s = 1.5\nwarmup_s = 5.0\n'
         f'seeds = [1, 2]\ncriterion = "test"\nmethod = "test entry"\n'
+        'criterion_fraction = 0.5\ncurve_amplitude = [0.0, 0.25, 0.3]\n'
+        'curve_survivors = [2, 1, 0]\n'
         f'params_sha256 = "{sha256_file(params_path("male"))}"\n')
     monkeypatch.setattr(pc, "LIMITS_TOML", limits)
     request = pc.SetRequest(runner="male", noise="in_phase_sine", seed=1, levels=2,
@@ -535,6 +537,9 @@ def test_simulated_runner_set_with_limit_auto(tmp_path, monkeypatch):
                           progress=lambda s, d, t: seen.append(s))
     manifest = verify_set(folder)
     assert manifest.stability.limit_rad_p2p == 0.25 and manifest.stability.seeds == [1, 2]
+    assert manifest.stability.curve_amplitudes_rad == [0.0, 0.25, 0.3]
+    assert manifest.stability.curve_survivors == [2, 1, 0]
+    assert manifest.stability.criterion_fraction == 0.5
     assert 0 < manifest.maximum.rad_p2p <= 0.25 and "stability limit" in manifest.maximum.how
     assert manifest.levels[1].amplitude_rad_p2p == manifest.maximum.rad_p2p
     assert not manifest.levels[1].fell
@@ -546,3 +551,54 @@ def test_simulated_runner_set_with_limit_auto(tmp_path, monkeypatch):
     # Level 0 is the unperturbed run: the same as simulating without noise.
     np.testing.assert_array_equal(motions[0].angles_rad, trial.video_motion(30.0).angles_rad[:45])
     assert manifest.levels[1].checks.rms_arm_deviation_rad > 0
+
+
+def test_stability_curve_validates_and_a_mismatch_is_named():
+    from pydantic import ValidationError
+
+    from simulation.manifest import StabilityInfo
+
+    ok = StabilityInfo(seeds=[0, 1, 2], curve_amplitudes_rad=[0.0, 0.2, 0.4],
+                       curve_survivors=[3, 2, 0], criterion_fraction=0.9)
+    assert ok.curve_survivors == [3, 2, 0]
+    assert StabilityInfo().curve_amplitudes_rad == [], "manifests without a curve still validate"
+    for bad, field in (
+        ({"curve_amplitudes_rad": [0.0, 0.2], "curve_survivors": [3]}, "curve_survivors"),
+        ({"curve_amplitudes_rad": [0.0, 0.2], "curve_survivors": [3, 4]}, "curve_survivors"),
+        ({"curve_amplitudes_rad": [0.2, 0.1], "curve_survivors": [3, 3]}, "curve_amplitudes_rad"),
+        ({"curve_amplitudes_rad": [-0.1], "curve_survivors": [3]}, "curve_amplitudes_rad"),
+        ({"criterion_fraction": 1.5}, "criterion_fraction"),
+    ):
+        with pytest.raises(ValidationError, match=field):
+            StabilityInfo(seeds=[0, 1, 2], **bad)
+
+
+@pytest.mark.parametrize("injection, gain", [("sensor", 1.0), ("torque", 120.0)])
+def test_limit_auto_copies_the_curve_in_rad(injection, gain, tmp_path, monkeypatch):
+    """`--limit auto` puts the limits entry's survival curve in the stability section, in rad
+    (torque entries count N m: divided by the reference gain k)."""
+    from simulation import set_maximum
+    from simulation.set_maximum import SetMaximum
+
+    units = "rad" if injection == "sensor" else "N m"
+    limits = tmp_path / "limits.toml"
+    limits.write_text(
+        f'[male.in_phase_sine.{injection}]\nunits = "{units}"\nlimit_rad_p2p = 0.5\n'
+        'status = "bracketed"\nseeds = [0, 1]\ncriterion_fraction = 0.5\n'
+        f'curve_amplitude = [0.0, {0.5 * gain}, {0.6 * gain}]\ncurve_survivors = [2, 1, 0]\n')
+    monkeypatch.setattr(pc, "LIMITS_TOML", limits)
+    found = SetMaximum(value=0.5 * gain, units=units, limit=0.5 * gain, bound=None,
+                       won="limit", steps_down=0, seed=0, fell_levels=(), gain_nm_per_rad=gain)
+    monkeypatch.setattr(set_maximum, "set_maximum_for", lambda *a, **k: found)
+
+    class Table:
+        reference_p2p_rad = 1.0
+        reference_dof = "shoulder_l_y"
+
+    request = pc.SetRequest(runner="male", noise="in_phase_sine", injection=injection,
+                            limit="auto", seed=0, levels=2)
+    maximum, stability, _, _ = pc._maximum(request, Table(), None)
+    assert maximum["rad_p2p"] == pytest.approx(0.5)
+    assert stability["curve_amplitudes_rad"] == pytest.approx([0.0, 0.5, 0.6])
+    assert stability["curve_survivors"] == [2, 1, 0]
+    assert stability["criterion_fraction"] == 0.5
