@@ -67,12 +67,15 @@ def default_precompute_args(out_dir: Path) -> list[str]:
 
 
 def _male_runner_ready() -> bool:
-    """The male runner is tuned and its in_phase_sine sensor limit is measured."""
+    """The male runner is tuned and its in_phase_sine sensor limit was measured on these params."""
     if not (REPO_ROOT / "simulation" / "params" / "male.toml").is_file():
         return False
-    from simulation.stability import lookup, read_limits
+    from simulation.stability import lookup, read_limits, runner_params
 
-    return lookup(read_limits(), "male", "in_phase_sine", "sensor") is not None
+    entry = lookup(read_limits(), "male", "in_phase_sine", "sensor")
+    if entry is None:
+        return False
+    return entry.get("params_sha256") == runner_params("male").sha256
 
 
 def _has_sets(media_dir: Path) -> bool:
