@@ -1,6 +1,7 @@
 """Server-side SVG charts (no JavaScript, no library from the internet): the histogram of choices
-(the paper's Fig. 5). Styling is through classes defined in static/css/admin.css, because the CSP
-forbids inline styles; SVG presentation attributes (fill, x, y) are not styles and are allowed."""
+(the paper's Fig. 5) and a set's survival curve from its stability search. The histogram is styled
+through classes defined in static/css/admin.css, the survival curve through SVG presentation
+attributes (fill, stroke, x, y), because the CSP forbids inline styles and those are not styles."""
 
 from __future__ import annotations
 
@@ -179,7 +180,8 @@ def survival_svg(
             f" ({100.0 * limit_rad / nominal_p2p_rad:.1f} %)</title></line>"
         )
         parts.append(
-            f'<text class="mark" x="{x - 3:.1f}" y="{S_PAD_T + 12}" text-anchor="end"'
+            # Bottom right of the line: past the limit the curve has dropped, so this is clear.
+            f'<text class="mark" x="{x + 3:.1f}" y="{y0 - 6}" text-anchor="start"'
             f' font-size="10" fill="#c00">{label} {limit_rad:.3f}</text>'
         )
     if maximum_rad is not None:
