@@ -5,6 +5,7 @@ has measured limits, one recomputed grid point."""
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -256,10 +257,17 @@ def test_one_grid_point_with_two_seeds_matches_limits_toml():
     from simulation.stability import recheck_grid_point
 
     runner, entry = _measured_entry()
+    # A committed runner whose limit is missing or was measured on other params would publish a
+    # limit that is not its own: in CI that fails rather than skips.
+    stale = None
     if entry is None:
-        pytest.skip("limits.toml has no measured in_phase_sine sensor limit yet")
-    if entry["params_sha256"] != load_params(runner).sha256:
-        pytest.skip(f"{runner}'s params changed since its limit was measured: rerun the search")
+        stale = "limits.toml has no measured in_phase_sine sensor limit"
+    elif entry["params_sha256"] != load_params(runner).sha256:
+        stale = f"{runner}'s params changed since its limit was measured: rerun the search"
+    if stale:
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail(stale)
+        pytest.skip(stale)
     amplitude, outcomes = recheck_grid_point(runner, "in_phase_sine", "sensor", entry)
     assert len(outcomes) == 2
     for seed, recorded, now in outcomes:

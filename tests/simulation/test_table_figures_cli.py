@@ -107,18 +107,6 @@ def test_unknown_table_or_runner_is_an_argparse_error(capsys):
     assert exc.value.code == 2
 
 
-@pytest.mark.skipif(_has("simulation.mocap_report"), reason="the mocap helper tests its report")
-def test_table_mocap_without_its_module_is_a_clear_error(capsys):
-    assert main(["table", "mocap"]) == 2
-    assert "simulation.mocap_report" in capsys.readouterr().err
-
-
-@pytest.mark.skipif(_has("simulation.runner_figures"), reason="the runner helper tests it")
-def test_figures_runner_without_its_module_is_a_clear_error(capsys, tmp_path):
-    assert main(["figures", "runner", "--runner", "male", "--out", str(tmp_path)]) == 2
-    assert "simulation.runner_figures" in capsys.readouterr().err
-
-
 @needs_clips
 def test_figures_noise_writes_both_pngs(capsys, tmp_path):
     import matplotlib.image
