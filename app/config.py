@@ -36,6 +36,8 @@ class Settings(BaseSettings):
     secret_key: str = ""
     base_url: str = "http://127.0.0.1:8000"
     var_dir: Path = VAR_DIR
+    # Default: 1 on SQLite (one writer: a larger pool only queues writers inside SQLite and
+    # stretches p99 under load, bench/load.py), 5 on PostgreSQL.
     db_pool_size: int = Field(default=5, ge=1, le=200)
     db_max_overflow: int = Field(default=0, ge=0, le=200)
     sqlite_busy_timeout_ms: int = Field(default=5000, ge=0)
@@ -68,6 +70,8 @@ class Settings(BaseSettings):
     def _defaults(self) -> Settings:
         if not self.database_url:
             self.database_url = f"sqlite:///{self.var_dir / 'stridelab.db'}"
+        if "db_pool_size" not in self.model_fields_set and self.is_sqlite:
+            self.db_pool_size = 1
         if self.env == "production" and len(self.secret_key) < 32:
             raise ValueError(
                 "STRIDELAB_SECRET_KEY must be set to at least 32 characters in production"

@@ -44,3 +44,14 @@ def test_development_secret_is_generated_once(tmp_path: Path) -> None:
     first = s.resolved_secret_key()
     assert len(first) >= 32
     assert load_settings(var_dir=tmp_path).resolved_secret_key() == first
+
+
+def test_pool_defaults_to_one_on_sqlite_and_an_explicit_value_wins(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.delenv("STRIDELAB_DB_POOL_SIZE", raising=False)
+    assert load_settings(database_url="sqlite:///x.db").db_pool_size == 1
+    assert load_settings(database_url="postgresql://u@h/db").db_pool_size == 5
+    assert load_settings(database_url="sqlite:///x.db", db_pool_size=4).db_pool_size == 4
+    monkeypatch.setenv("STRIDELAB_DB_POOL_SIZE", "3")
+    assert load_settings(database_url="sqlite:///x.db").db_pool_size == 3
