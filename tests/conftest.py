@@ -33,6 +33,11 @@ PG_URL_ENV = "STRIDELAB_TEST_DATABASE_URL"
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+# Tests that read the shared motion-capture clips skip when a checkout has no ../shared beside it;
+# CI always has it, so there a missing folder is an error, never a silent skip.
+if IN_CI and not MOCAP_DIR.is_dir():
+    raise pytest.UsageError(f"CI=true but the shared clips are missing: {MOCAP_DIR}")
+
 
 def _backends() -> list[str]:
     if os.environ.get(PG_URL_ENV):
