@@ -1,7 +1,7 @@
 """Benchmark of simulate(): share of the loop's wall time spent inside mj_step, and simulated
 seconds per wall second, in one controlled run (no noise, fixed seed).
 
-    python bench/simulate.py [--runner male] [--duration-s 10]
+    python bench/simulate.py [--runner male] [--duration-s 20]
 
 Prints `ratio <mj_step time / total loop time>` and `sim_s_per_wall_s <value>`. The mj_step time
 is measured inside the run itself (mj_step wrapped in a timer), so both come from one run.
@@ -10,6 +10,7 @@ is measured inside the run itself (mj_step wrapped in a timer), so both come fro
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -54,17 +55,28 @@ def measure(runner: str, duration_s: float, seed: int) -> dict[str, float]:
     }
 
 
+GOAL_RATIO = 0.6  # issue 6: time inside mj_step over the loop's wall time
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runner", default="male", choices=("male", "female"))
-    ap.add_argument("--duration-s", type=float, default=10.0)
+    ap.add_argument("--runner", default=None, choices=("male", "female"),
+                    help="one runner (default: both, one after the other)")  # fmt: skip
+    ap.add_argument("--duration-s", type=float, default=20.0)
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
-    r = measure(args.runner, args.duration_s, args.seed)
-    print(f"ratio {r['ratio']:.3f}")
-    print(f"sim_s_per_wall_s {r['sim_s_per_wall_s']:.2f}")
-    print(f"mj_step_us {r['mj_step_us']:.1f}  loop_us_per_step {r['loop_us_per_step']:.1f}  "
-          f"simulated_s {r['simulated_s']:.2f}  fell {bool(r['fell'])}")  # fmt: skip
+    runners = (args.runner,) if args.runner else ("male", "female")
+    worst = math.inf
+    for runner in runners:
+        r = measure(runner, args.duration_s, args.seed)
+        worst = min(worst, r["ratio"])
+        print(f"{runner}: ratio {r['ratio']:.3f}")
+        print(f"{runner}: sim_s_per_wall_s {r['sim_s_per_wall_s']:.2f}")
+        print(f"{runner}: mj_step_us {r['mj_step_us']:.1f}  loop_us_per_step "
+              f"{r['loop_us_per_step']:.1f}  simulated_s {r['simulated_s']:.2f}  "
+              f"fell {bool(r['fell'])}")  # fmt: skip
+    verdict = "pass" if worst >= GOAL_RATIO else "FAIL"
+    print(f"goal: ratio >= {GOAL_RATIO} for every runner: worst {worst:.3f}, {verdict}")
     return 0
 
 

@@ -69,6 +69,10 @@ class ControllerParams:
     # 1: the landing leg's knee stays tucked until the final flight before its landing.
     tuck_until_final_flight: float = 0.0
     trail_hip_rad: float = -0.25
+    # Leg retraction: the landing leg's hip swings this much past its placement angle while the
+    # other foot is still on the ground, and comes back to it in the final flight (people's thigh
+    # peaks in late swing and retracts before touch-down; it widens the hip's range).
+    swing_hip_overshoot_rad: float = 0.0
     swing_hip_kp: float = 400.0
     swing_hip_kd: float = 30.0
     # Stance leg.
@@ -118,14 +122,24 @@ def arm_targets_rad(p: ControllerParams, cycle_u: float) -> dict[str, float]:
     """
     c = math.cos(2.0 * math.pi * cycle_u + p.arm_phase_rad)
     out: dict[str, float] = {}
-    for side, sign in (("r", -1.0), ("l", 1.0)):
-        out[f"shoulder_{side}_z"] = p.shoulder_rotation_rad
-        out[f"shoulder_{side}_x"] = p.shoulder_abduction_rad
-        out[f"shoulder_{side}_y"] = p.shoulder_offset_rad + sign * p.shoulder_swing_amp_rad * c
-        out[f"elbow_{side}_y"] = p.elbow_rad + sign * p.elbow_swing_amp_rad * c
-        out[f"wrist_{side}_x"] = 0.0
-        out[f"wrist_{side}_y"] = 0.0
+    for (z, x, y, elbow, wx, wy), sign in _ARM_NAMES:
+        out[z] = p.shoulder_rotation_rad
+        out[x] = p.shoulder_abduction_rad
+        out[y] = p.shoulder_offset_rad + sign * p.shoulder_swing_amp_rad * c
+        out[elbow] = p.elbow_rad + sign * p.elbow_swing_amp_rad * c
+        out[wx] = 0.0
+        out[wy] = 0.0
     return out
+
+
+_ARM_NAMES = tuple(
+    (
+        (f"shoulder_{side}_z", f"shoulder_{side}_x", f"shoulder_{side}_y", f"elbow_{side}_y",
+         f"wrist_{side}_x", f"wrist_{side}_y"),
+        sign,
+    )
+    for side, sign in (("r", -1.0), ("l", 1.0))
+)  # fmt: skip
 
 
 def _clip(x: float, lo: float, hi: float) -> float:
@@ -177,6 +191,19 @@ class Controller:
             self.kp0[self.act[name]] = kp
             self.kd0[self.act[name]] = kd
         self.hip_acts = {s: [self.act[f"hip_{s}_{a}"] for a in "zxy"] for s in SIDES}
+        # Per side: the leg's actuator ids (hip z, x, y, knee, ankle y) and qpos addresses of the
+        # hip's z, x, y, looked up once (the control step runs 150 to 300 times a second).
+        self.leg_acts = {
+            s: tuple(self.act[n] for n in (f"hip_{s}_z", f"hip_{s}_x", f"hip_{s}_y",
+                                           f"knee_{s}_y", f"ankle_{s}_y"))
+            for s in SIDES
+        }  # fmt: skip
+        self.hip_qadr = {s: tuple(self.qadr[f"hip_{s}_{a}"] for a in "zxy") for s in SIDES}
+        self.leg_names = {
+            s: (f"hip_{s}_z", f"hip_{s}_x", f"hip_{s}_y", f"knee_{s}_y", f"ankle_{s}_y",
+                f"ankle_{s}_x")
+            for s in SIDES
+        }  # fmt: skip
         self.hip_jids = {s: [self.jid[f"hip_{s}_{a}"] for a in "zxy"] for s in SIDES}
         self.reset()
 
@@ -258,7 +285,10 @@ class Controller:
         qv = data.qvel[0:6].tolist()
         v_world = qv[0:3]
         wl = qv[3:6]  # free joint angular velocity, local frame
-        w_world = [sum(r_pelvis[i][k] * wl[k] for k in range(3)) for i in range(3)]
+        w_world = [
+            0 + r_pelvis[i][0] * wl[0] + r_pelvis[i][1] * wl[1] + r_pelvis[i][2] * wl[2]
+            for i in range(3)
+        ]  # the leading 0 keeps the sum's rounding, so trajectories stay bit-identical
         yaw = math.atan2(r_pelvis[1][0], r_pelvis[0][0])
         ch, sh = math.cos(self.heading_rad), math.sin(self.heading_rad)
         v_fwd = ch * v_world[0] + sh * v_world[1]
@@ -306,57 +336,54 @@ class Controller:
 
         stance_sides = [s for s in SIDES if self.state[s] != SWING]
         length = self.leg_length_m
+        qpos = data.qpos
         for side in SIDES:
             sgn = 1.0 if side == "l" else -1.0
             st = self.state[side]
-            hz, hx, hy = (self.act[f"hip_{side}_{a}"] for a in "zxy")
-            kn, ay, ax = (self.act[n] for n in (f"knee_{side}_y", f"ankle_{side}_y",
-                                                f"ankle_{side}_x"))  # fmt: skip
+            n_hz, n_hx, n_hy, n_kn, n_ay, n_ax = self.leg_names[side]
+            hz, hx, hy, kn, ay = self.leg_acts[side]
             if st == SWING:
                 since = t_s - self.takeoff_at_s[side] if self.takeoff_at_s[side] >= 0 else 1.0
                 landing = side == self.next_leg
+                other = "r" if side == "l" else "l"
+                final_flight = self.state[other] == SWING
                 if landing:
                     x_f = v_fwd * self.stance_time_s / 2 + p.k_v_s * (v_fwd - p.speed_m_s)
                     phi = math.asin(_clip(x_f / length, -0.8, 0.8))
+                    if not final_flight:
+                        phi += p.swing_hip_overshoot_rad
                 else:
                     phi = p.trail_hip_rad
                 y_f = v_lat * self.stance_time_s / 2 + p.k_y_s * v_lat
                 phi_y = math.asin(_clip(y_f / length, -0.5, 0.5))
-                targets[f"hip_{side}_y"] = phi + pitch_ref
-                targets[f"hip_{side}_x"] = sgn * (phi_y - roll_ref) + p.step_width_rad
-                targets[f"hip_{side}_z"] = sgn * (self.heading_rad - yaw)
+                targets[n_hy] = phi + pitch_ref
+                targets[n_hx] = sgn * (phi_y - roll_ref) + p.step_width_rad
+                targets[n_hz] = sgn * (self.heading_rad - yaw)
                 # The knee stays tucked until the final flight before this leg's landing (the
                 # other foot has taken off), and at least swing_tuck_time_s after take-off.
-                other = "r" if side == "l" else "l"
-                final_flight = self.state[other] == SWING
                 wait = p.tuck_until_final_flight > 0.5 and not final_flight
                 tuck = (not landing) or wait or since < p.swing_tuck_time_s
-                targets[f"knee_{side}_y"] = p.swing_knee_tuck_rad if tuck else p.swing_knee_land_rad
-                targets[f"ankle_{side}_y"] = self._ankle_for_foot_pitch(
-                    data, side, p.swing_ankle_rad
-                )
-                targets[f"ankle_{side}_x"] = 0.0
+                targets[n_kn] = p.swing_knee_tuck_rad if tuck else p.swing_knee_land_rad
+                targets[n_ay] = self._ankle_for_foot_pitch(data, side, p.swing_ankle_rad)
+                targets[n_ax] = 0.0
                 kp[hy] = kp[hx] = p.swing_hip_kp
                 kd[hy] = kd[hx] = p.swing_hip_kd
             else:
-                q = data.qpos
-                targets[f"hip_{side}_y"] = q[self.qadr[f"hip_{side}_y"]]
-                targets[f"hip_{side}_x"] = q[self.qadr[f"hip_{side}_x"]]
-                targets[f"hip_{side}_z"] = q[self.qadr[f"hip_{side}_z"]]
-                targets[f"ankle_{side}_x"] = 0.0
+                qz, qx, qy = self.hip_qadr[side]
+                targets[n_hy] = qpos[qy]
+                targets[n_hx] = qpos[qx]
+                targets[n_hz] = qpos[qz]
+                targets[n_ax] = 0.0
                 if st == LOADING:
-                    targets[f"knee_{side}_y"] = p.load_knee_rad
-                    targets[f"ankle_{side}_y"] = self._ankle_for_foot_pitch(
-                        data, side, p.load_ankle_rad
-                    )
+                    targets[n_kn] = p.load_knee_rad
+                    targets[n_ay] = self._ankle_for_foot_pitch(data, side, p.load_ankle_rad)
                     kp[kn], kd[kn] = p.load_knee_kp, p.load_knee_kd
                     kp[ay] = p.load_ankle_kp
                 else:
-                    targets[f"knee_{side}_y"] = p.thrust_knee_rad - 0.5 * self.thrust_offset_rad
-                    targets[f"ankle_{side}_y"] = p.thrust_ankle_rad - self.thrust_offset_rad
+                    targets[n_kn] = p.thrust_knee_rad - 0.5 * self.thrust_offset_rad
+                    targets[n_ay] = p.thrust_ankle_rad - self.thrust_offset_rad
                     kp[kn] = p.thrust_knee_kp
                     kp[ay] = p.thrust_ankle_kp
-                del ax
             del hz
 
         data.ctrl[:] = [targets[name] for name in self.names_by_act]
@@ -398,7 +425,10 @@ class Controller:
         rd = ((c * cl, -s, c * sl), (s * cl, c, s * sl), (-sl, 0.0, cl))
         r = r_pelvis
         # E = Rd R^T; the rotation vector of E (world frame) is the attitude error.
-        e = [[sum(rd[i][k] * r[j][k] for k in range(3)) for j in range(3)] for i in range(3)]
+        e = [
+            [0 + rd[i][0] * r[j][0] + rd[i][1] * r[j][1] + rd[i][2] * r[j][2] for j in range(3)]
+            for i in range(3)
+        ]
         v = [0.5 * (e[2][1] - e[1][2]), 0.5 * (e[0][2] - e[2][0]), 0.5 * (e[1][0] - e[0][1])]
         sin_a = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
         if sin_a > 1e-9:

@@ -8,8 +8,8 @@ compared by the mean squared jerk of the arm DOFs (the paper
 found torque noise jerky and unnatural). The algebra is not the difference: tau_p = -k theta_p IS
 sensor noise (tests/simulation/test_injection.py shows it to 1e-9); the difference is the waveform.
 Sensor noise uses a smooth in-phase waveform in rad; torque noise its own white waveform in N m,
-redrawn at every control step (simulate() calls a perturbation once per control step, so the
-control rate, 300 Hz, is the fastest possible redraw; the paper redrew torque noise every step).
+redrawn at every physics step (900 Hz; simulate() evaluates the perturbation before every physics
+step for a redraw rate above the control rate), as the paper redrew it.
 
 Deviation and jerk are over the arm noise DOFs (shoulder x, y, z and elbow, both sides) after the
 warm-up; jerk = third finite difference / dt^3, in rad/s^3, at the video rate (30 fps: what a
@@ -187,6 +187,13 @@ def control_rate_hz(runner: str, params_path: str | None = None) -> float:
     return 1.0 / (TIMESTEP_S * every)
 
 
+def physics_rate_hz() -> float:
+    """The physics rate (Hz): the torque noise's redraw rate here, one draw per physics step."""
+    from simulation.bodies import TIMESTEP_S
+
+    return 1.0 / TIMESTEP_S
+
+
 def compare_injections(
     runner: str,
     *,
@@ -198,10 +205,10 @@ def compare_injections(
     video_dir: Path | None = None,
     params_path: str | None = None,
 ) -> Comparison:
-    """Match torque (white, every control step) to sensor noise by RMS arm deviation; compare
+    """Match torque (white, every physics step) to sensor noise by RMS arm deviation; compare
     jerk. The sensor amplitude defaults to the paper's preferred 17% of the nominal range."""
     seeds = tuple(int(s) for s in seeds)
-    rate = control_rate_hz(runner, params_path)
+    rate = physics_rate_hz()
     sens = StabilityConfig(
         runner=runner, noise=sensor_noise, injection="sensor", seeds=seeds, horizon_s=horizon_s
     )

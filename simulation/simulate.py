@@ -273,11 +273,15 @@ def simulate(
     params: RunnerParams | ControllerParams | None = None,
     record_arm_desired: bool = False,
     step_hook: Callable[[mujoco.MjModel, mujoco.MjData], None] | None = None,
+    perturbation_rate: str = "control",
 ) -> Trajectory:
     """Simulate `runner` for warm-up + duration_s seconds; stops early at a fall.
 
     `params` overrides the runner's params file (tuning uses it); `step_hook(model, data)` is called
     before every physics step (the tests use it to check that nothing but the joints acts).
+    `perturbation_rate` is "control" (the perturbation is evaluated once per control step and held)
+    or "physics" (evaluated before every physics step: torque noise redrawn every step, as the
+    paper's; it costs a Python call per step, so only that comparison uses it).
     """
     check_runner(runner)
     if not (isinstance(duration_s, int | float) and duration_s > 0 and math.isfinite(duration_s)):
@@ -310,6 +314,11 @@ def simulate(
         unknown = [d for d in perturbation.dofs if d not in DOF_NAMES]
         if unknown:
             raise SimulationError(f"perturbation.dofs has unknown DOF(s): {', '.join(unknown)}")
+    if perturbation_rate not in ("control", "physics"):
+        raise SimulationError(
+            f"perturbation_rate must be 'control' or 'physics'; got {perturbation_rate!r}"
+        )
+    per_physics_step = perturbation is not None and perturbation_rate == "physics"
 
     spec = build_spec(runner)
     model = spec.compile()
@@ -328,6 +337,10 @@ def simulate(
     cyc = np.empty(total + 1)
     arm_des = np.empty((total + 1, len(ARM_DESIRED_DOFS))) if record_arm_desired else None
     touch_adr = [int(model.sensor_adr[model.sensor(f"touch_{s}").id]) for s in ("l", "r")]
+    # A slice when the two touch sensors are adjacent: a view costs less than fancy indexing.
+    touch: list[int] | slice = (
+        slice(touch_adr[0], touch_adr[0] + 2) if touch_adr[1] == touch_adr[0] + 1 else touch_adr
+    )
     pert_acts = (
         np.array([model.actuator(d).id for d in perturbation.dofs]) if perturbation else None
     )
@@ -341,7 +354,10 @@ def simulate(
             controller.step(model, data, t_s)
             if arm_des is not None:
                 arm_des_now = data.ctrl[arm_acts].copy()
-            if perturbation is not None:
+            if per_physics_step:
+                # The controller's own targets for the perturbed servos, before any perturbation.
+                pert_base = data.ctrl[pert_acts].copy()
+            elif perturbation is not None:
                 value = np.asarray(perturbation(t_s, controller.cycle_u), dtype=float)
                 if t_s < 0:
                     value = np.zeros_like(value)
@@ -358,18 +374,24 @@ def simulate(
                 last = i
                 qpos[i] = data.qpos
                 qvel[i] = data.qvel
-                force[i] = data.sensordata[touch_adr]
+                force[i] = data.sensordata[touch]
                 cyc[i] = controller.cycle_u
                 if arm_des is not None:
                     arm_des[i] = arm_des_now
                 break
         qpos[i] = data.qpos
         qvel[i] = data.qvel
-        force[i] = data.sensordata[touch_adr]
+        force[i] = data.sensordata[touch]
         cyc[i] = controller.cycle_u
         if arm_des is not None:
             arm_des[i] = arm_des_now
         if i < total:
+            if per_physics_step and t_s >= 0:
+                value = np.asarray(perturbation(t_s, controller.cycle_u), dtype=float)
+                if perturbation.injection == "sensor":
+                    data.ctrl[pert_acts] = pert_base - value
+                else:
+                    data.ctrl[pert_acts] = pert_base + value / model.actuator_gainprm[pert_acts, 0]
             if step_hook is not None:
                 step_hook(model, data)
             mujoco.mj_step(model, data)

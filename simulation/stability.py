@@ -407,9 +407,15 @@ def _spec(config: StabilityConfig, seed: int) -> Any:
 
 
 def _run(config: StabilityConfig, seed: int, perturbation: Any, *, record: bool = False) -> Any:
+    from simulation.bodies import TIMESTEP_S
     from simulation.precompute import _simulation_rng
     from simulation.simulate import simulate
 
+    params = runner_params(config.runner, config.params_path)
+    # A redraw faster than the control rate (white torque noise every physics step) needs the
+    # perturbation evaluated every physics step; slower ones are exact at the control rate.
+    control_hz = 1.0 / (TIMESTEP_S * params.controller.control_every_steps)
+    rate = "physics" if config.resample_hz > control_hz * (1 + 1e-9) else "control"
     # Recording the desired angles only copies ctrl: the run is bit-identical either way.
     return simulate(
         config.runner,
@@ -418,7 +424,8 @@ def _run(config: StabilityConfig, seed: int, perturbation: Any, *, record: bool 
         perturbation=perturbation,
         warmup_s=config.warmup_s,
         record_arm_desired=record,
-        params=runner_params(config.runner, config.params_path),
+        params=params,
+        perturbation_rate=rate,
     )
 
 

@@ -42,6 +42,7 @@ SEARCH_SPACE: dict[str, tuple[float, float]] = {
     "swing_tuck_time_s": (0.05, 0.25),
     "swing_knee_land_rad": (0.05, 0.6),
     "trail_hip_rad": (-0.6, 0.3),
+    "swing_hip_overshoot_rad": (0.0, 0.4),
     "swing_hip_kp": (80.0, 900.0),
     "swing_hip_kd": (5.0, 60.0),
     "swing_ankle_rad": (-0.3, 0.4),
@@ -67,13 +68,15 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "cadence": 2.0,  # per step/s outside 2.7 to 3.3 steps/s
     "force": 1.0,  # per body weight of median stance-peak force above 3.0
     "tilt": 2.0,  # per rad of mean torso tilt
-    "stance": 0.3,  # per 10 ms of median stance time below 0.18 s
-    "hip_range": 0.5,  # per 0.1 rad of per-cycle hip flexion range below HIP_P2P_MIN_RAD
+    "stance": 1.0,  # per 10 ms of median stance time below STANCE_MIN_S
+    "hip_range": 1.5,  # per 0.1 rad of per-cycle hip flexion range below HIP_P2P_MIN_RAD
     "opposition": 1.0,  # per 0.1 of same-side shoulder-y/hip-y correlation above -0.6
     "lateral": 1.0,  # per m of lateral drift per 10 s above 0.5 m
 }
 # 0.6 x the CMU clips' mean hip flexion range (1.36 rad), plus a margin: issue 6's lower bound.
 HIP_P2P_MIN_RAD = 0.9
+# Issue 6's lower bound on the median stance time (0.18 s) plus a margin.
+STANCE_MIN_S = 0.19
 
 
 class TuneError(ValueError):
@@ -90,6 +93,9 @@ class TuneConfig:
     episode_s: float = 6.0
     episodes_clean: int = 1
     episodes_noisy: int = 2
+    # Noise-free episodes at a slower command (issue 6 asks for 3.0 as well as 3.5 m/s).
+    episodes_slow: int = 1
+    slow_speed_m_s: float = 3.0
     noise_p2p_rad: tuple[float, ...] = (0.65,)
     white_p2p_rad: float = 0.2
     processes: int = 2
@@ -171,6 +177,7 @@ class Episode:
     seed: int
     noise_p2p_rad: float
     noise_kind: str = "smooth"  # "smooth" (SmoothArmNoise) or "white" (WhiteArmNoise)
+    speed_m_s: float | None = None  # the command; None: the params' own speed
 
 
 def episode_cost(
@@ -187,11 +194,12 @@ def episode_cost(
     if episode.noise_p2p_rad > 0:
         kind = WhiteArmNoise if episode.noise_kind == "white" else SmoothArmNoise
         noise = kind(episode.noise_p2p_rad, noise_rng)
+    command = params.speed_m_s if episode.speed_m_s is None else episode.speed_m_s
     tr = simulate(runner, duration_s=duration_s, warmup_s=0.0, rng=sim_rng, perturbation=noise,
-                  params=params)  # fmt: skip
+                  params=params, command_speed_m_s=episode.speed_m_s)  # fmt: skip
     survived = float(tr.times_s[-1]) / duration_s
     g = gait_summary(tr, geometry(runner).mass_kg, skip_s=min(1.0, 0.3 * duration_s))
-    speed_err = abs(g.mean_speed_m_s - params.speed_m_s) / params.speed_m_s
+    speed_err = abs(g.mean_speed_m_s - command) / command
     cadence = g.step_frequency_hz
     cad_pen = max(0.0, 2.7 - cadence) + max(0.0, cadence - 3.3)
     terms = {
@@ -202,7 +210,7 @@ def episode_cost(
         "force": max(0.0, g.median_peak_force_bw - 3.0) if math.isfinite(g.median_peak_force_bw)
         else 1.0,
         "tilt": g.mean_tilt_rad,
-        "stance": max(0.0, 0.18 - g.stance_time_s) / 0.01 if math.isfinite(g.stance_time_s)
+        "stance": max(0.0, STANCE_MIN_S - g.stance_time_s) / 0.01 if math.isfinite(g.stance_time_s)
         else 3.0,
         "hip_range": max(0.0, HIP_P2P_MIN_RAD - _hip_p2p(tr)) / 0.1,
         "opposition": max(0.0, _worst_opposition(tr) + 0.6) / 0.1,
@@ -243,11 +251,13 @@ def _evaluate(args: tuple) -> float:
 
 def _episodes(cfg: TuneConfig, generation: int) -> list[Episode]:
     seq = np.random.SeedSequence(cfg.seed, spawn_key=(1, generation))
-    draws = seq.generate_state(cfg.episodes_clean + cfg.episodes_noisy)
+    n_clean, n_noisy = cfg.episodes_clean, cfg.episodes_noisy
+    draws = seq.generate_state(n_clean + n_noisy + cfg.episodes_slow)
     # Tuning seeds are even; held-out validation seeds are odd: they can never coincide.
     seeds = [int(s) * 2 for s in draws]
-    eps = [Episode(s, 0.0) for s in seeds[: cfg.episodes_clean]]
-    for j, s in enumerate(seeds[cfg.episodes_clean :]):
+    eps = [Episode(s, 0.0) for s in seeds[:n_clean]]
+    eps += [Episode(s, 0.0, speed_m_s=cfg.slow_speed_m_s) for s in seeds[n_clean + n_noisy :]]
+    for j, s in enumerate(seeds[n_clean : n_clean + n_noisy]):
         # Alternate smooth noise (the amplitudes in turn) and white noise held at 30 Hz.
         if j % 2 == 1 and cfg.white_p2p_rad > 0:
             eps.append(Episode(s, cfg.white_p2p_rad, "white"))
@@ -345,6 +355,8 @@ def params_document(cfg: TuneConfig, result: TuneResult) -> dict:
             "episode_s": cfg.episode_s,
             "episodes_clean": cfg.episodes_clean,
             "episodes_noisy": cfg.episodes_noisy,
+            "episodes_slow": cfg.episodes_slow,
+            "slow_speed_m_s": cfg.slow_speed_m_s,
             "noise_p2p_rad": list(cfg.noise_p2p_rad),
             "white_p2p_rad": cfg.white_p2p_rad,
             "result": "CMA-ES mean (not the best-ever candidate)",

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from simulation.injection_compare import physics_rate_hz
 from simulation.stability import (
     DEFAULT_RESAMPLE_HZ,
     LIMITS_TOML,
@@ -79,7 +80,7 @@ METHOD = """\
 COMPARE_TEXT = """\
 Matched by the RMS of the arm DOF angles about the same seed's unperturbed arm swing at the same
 gait phase (the nominal's own stride-to-stride RMS in brackets): sensor noise
-at 17% of the nominal range (in_phase_sine); torque noise white, redrawn every control step, in
+at 17% of the nominal range (in_phase_sine); torque noise white, redrawn every physics step, in
 N m scaled by the scale table, its amplitude bisected until its RMS deviation is within 3% of
 the sensor one. Jerk: mean squared third difference of the arm DOF angles (rad^2/s^6).
 """
@@ -368,11 +369,11 @@ def write_docs(
                     )
                     continue
                 lines.append(_row(runner, noise, inj, e))
+    rate = physics_rate_hz()
     for runner in RUNNERS:
-        rate = _control_rate(runner)
-        e = lookup(table, runner, "white", "torque", rate) if rate else None
+        e = lookup(table, runner, "white", "torque", rate)
         if e is not None:
-            lines.append(_row(runner, f"white at {rate:g} Hz (every control step)", "torque", e))
+            lines.append(_row(runner, f"white at {rate:g} Hz (every physics step)", "torque", e))
     lines += [
         "",
         "Paper, for comparison: male, in_phase_sine, sensor: 0.65 rad, 45% (the paper",
@@ -484,16 +485,6 @@ def write_docs(
 # ---- main -----------------------------------------------------------------------------------
 
 
-def _control_rate(runner: str) -> float | None:
-    from simulation.injection_compare import control_rate_hz
-    from simulation.simulate import SimulationError
-
-    try:
-        return control_rate_hz(runner)
-    except SimulationError:
-        return None
-
-
 def _combos(only: Sequence[str] | None) -> list[tuple[str, str, str]]:
     every = [(r, n, i) for r in RUNNERS for n in NOISES for i in INJECTIONS]
     if not only:
@@ -532,9 +523,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             combos, seeds=args.seeds, workers=args.workers, reuse=args.reuse, path=LIMITS_TOML
         )
         if not args.only:
-            # Torque noise as the paper drew it: white, redrawn at every control step.
-            extra = [(r, "white", "torque") for r in RUNNERS]
-            rates = {c: rate for c in extra if (rate := _control_rate(c[0])) is not None}
+            # Torque noise as the paper drew it: white, redrawn at every physics step.
+            rates = {(r, "white", "torque"): physics_rate_hz() for r in RUNNERS}
             more = measure_all(
                 list(rates),
                 seeds=args.seeds,
@@ -544,7 +534,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 rates=rates,
             )
             for combo, why in more.items():
-                failures.setdefault(combo, f"(at the control rate) {why}")
+                failures.setdefault(combo, f"(at the physics rate) {why}")
         if not args.skip_checks:
             for runner in RUNNERS:
                 for name, fn in (

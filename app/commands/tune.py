@@ -30,19 +30,45 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="where to write the params (default simulation/params/<runner>.toml)",
     )
     p.add_argument("--log", type=Path, default=None, help="progress log file (default var/tune/)")
+    p.add_argument(
+        "--weight",
+        action="append",
+        default=[],
+        metavar="TERM=VALUE",
+        help="override one objective weight (repeatable), e.g. --weight stance=2",
+    )
     p.set_defaults(handler=handle)
 
 
 def handle(args: argparse.Namespace) -> int:
     from app.cli import CliError
     from simulation.simulate import SimulationError, load_params, params_path
-    from simulation.tune import TuneConfig, TuneError, params_document, tune, write_params
+    from simulation.tune import (
+        DEFAULT_WEIGHTS,
+        TuneConfig,
+        TuneError,
+        params_document,
+        tune,
+        write_params,
+    )
 
+    weights = dict(DEFAULT_WEIGHTS)
+    for item in args.weight:
+        name, sep, value = item.partition("=")
+        if not sep or name not in DEFAULT_WEIGHTS:
+            raise CliError(
+                f"--weight: expected TERM=VALUE with TERM one of {', '.join(DEFAULT_WEIGHTS)}; "
+                f"got {item!r}"
+            )
+        try:
+            weights[name] = float(value)
+        except ValueError:
+            raise CliError(f"--weight {name}: not a number: {value!r}") from None
     try:
         cfg = TuneConfig(runner=args.runner, seed=args.seed, generations=args.generations,
                          population=args.population, episode_s=args.episode_s,
                          processes=args.processes, max_wall_s=args.max_wall_s,
-                         sigma0=args.sigma0)  # fmt: skip
+                         sigma0=args.sigma0, weights=weights)  # fmt: skip
         base = load_params(args.runner, args.start).controller
     except (TuneError, SimulationError) as exc:
         raise CliError(str(exc)) from None

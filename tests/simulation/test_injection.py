@@ -40,7 +40,7 @@ class _Wave:
         return theta if self.k is None else -self.k * theta
 
 
-def _run(perturbation, gains: list | None = None):
+def _run(perturbation, gains: list | None = None, rate: str = "control"):
     from simulation.simulate import simulate
 
     hook = None
@@ -56,6 +56,7 @@ def _run(perturbation, gains: list | None = None):
         rng=np.random.default_rng(7),
         perturbation=perturbation,
         step_hook=hook,
+        perturbation_rate=rate,
     )
 
 
@@ -113,3 +114,48 @@ def test_match_amplitude_on_a_monotone_deviation_with_falls_above():
     assert abs(dev / target - 1) <= 0.01 and amp == pytest.approx(7.0, rel=0.02)
     with pytest.raises(StabilityError, match="match"):
         match_amplitude(lambda a: 1e-6 * a, 1.0, lo=0.1, hi=10.0)
+
+
+class _Counting(_Wave):
+    """_Wave that records the times it is called at (after the warm-up)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.times: list[float] = []
+
+    def __call__(self, t_s: float, cycle_u: float) -> np.ndarray:
+        if t_s >= 0:
+            self.times.append(t_s)
+        return super().__call__(t_s, cycle_u)
+
+
+def test_physics_rate_evaluates_the_perturbation_before_every_physics_step():
+    from simulation.bodies import TIMESTEP_S
+    from simulation.simulate import load_params
+
+    every = load_params("male").controller.control_every_steps
+    per_step = _Counting("torque", as_torque=True)
+    physics = _run(per_step, rate="physics")
+    held = _Counting("torque", as_torque=True)
+    control = _run(held, rate="control")
+    steps = round(0.5 / TIMESTEP_S)
+    # Every physics step after the warm-up (the last recorded state is not stepped from).
+    assert len(per_step.times) == steps
+    assert np.allclose(np.diff(per_step.times), TIMESTEP_S)
+    assert len(held.times) == steps // every + 1
+    # A waveform that changes within a control period gives a different run when evaluated
+    # every step than when held, so the option does something.
+    assert np.max(np.abs(physics.qpos[-1] - control.qpos[-1])) > 1e-6
+
+
+def test_physics_rate_torque_minus_k_theta_still_reproduces_sensor_injection():
+    sensor = _run(_Wave("sensor"), rate="physics")
+    torque = _run(_Wave("torque", as_torque=True), rate="physics")
+    assert np.max(np.abs(sensor.qpos - torque.qpos)) < 1e-9
+
+
+def test_unknown_perturbation_rate_is_refused():
+    from simulation.simulate import SimulationError
+
+    with pytest.raises(SimulationError, match="perturbation_rate must be 'control' or 'physics'"):
+        _run(_Wave("sensor"), rate="video")
