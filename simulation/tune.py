@@ -90,7 +90,9 @@ class TuneConfig:
     generations: int = 60
     population: int = 12
     sigma0: float = 0.15
-    episode_s: float = 6.0
+    # 15 s: a 6-s episode cannot see a mode slower than itself; tuned on 6 s with the stance
+    # and hip-range weights raised, both runners decayed after about 8 s (docs/runners.md).
+    episode_s: float = 15.0
     episodes_clean: int = 1
     episodes_noisy: int = 2
     # Noise-free episodes at a slower command (issue 6 asks for 3.0 as well as 3.5 m/s).

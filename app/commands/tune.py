@@ -13,7 +13,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="tuning seed (default 0)")
     p.add_argument("--generations", type=int, default=60)
     p.add_argument("--population", type=int, default=12)
-    p.add_argument("--episode-s", type=float, default=6.0, help="simulated seconds per episode")
+    p.add_argument("--episode-s", type=float, default=15.0, help="simulated seconds per episode")
     p.add_argument("--processes", type=int, default=2, help="worker processes (at most 2 here)")
     p.add_argument("--max-wall-s", type=float, default=None, help="stop after this wall time")
     p.add_argument("--sigma0", type=float, default=0.15, help="initial step in the unit box")
