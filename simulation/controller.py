@@ -144,7 +144,7 @@ _ARM_NAMES = tuple(
 
 def _clip(x: float, lo: float, hi: float) -> float:
     """Scalar clip without numpy's per-call overhead (called many times per control step)."""
-    return float(min(max(x, lo), hi))
+    return float(lo if x < lo else (hi if x > hi else x))
 
 
 def _cross(a: list[float], b: list[float]) -> list[float]:
@@ -223,6 +223,8 @@ class Controller:
         self.heading_rad = 0.0
         self.time_s = 0.0
         self.torque_mode = {"l": False, "r": False}
+        # The leg states whose servo gains the model holds (None: not written yet).
+        self._gains_key: tuple[int, int] | None = None
         self.arm_desired_rad: dict[str, float] = {}
         self.touchdowns: list[tuple[float, str]] = []
         self.started = False
@@ -319,8 +321,11 @@ class Controller:
 
         targets = arm_targets_rad(p, self.cycle_u % 1.0)
         self.arm_desired_rad = targets
-        kp = self.kp0.copy()
-        kd = self.kd0.copy()
+        # The gains depend on the two legs' states only: computed and written when they change.
+        key = (self.state["l"], self.state["r"])
+        need_gains = key != self._gains_key
+        kp = self.kp0.copy() if need_gains else self.kp0
+        kd = self.kd0.copy() if need_gains else self.kd0
 
         # Pelvis attitude reference and measured pitch/roll in the heading frame.
         pitch = math.atan2(r_pelvis[0][2] * ch + r_pelvis[1][2] * sh, r_pelvis[2][2])
@@ -366,8 +371,9 @@ class Controller:
                 targets[n_kn] = p.swing_knee_tuck_rad if tuck else p.swing_knee_land_rad
                 targets[n_ay] = self._ankle_for_foot_pitch(data, side, p.swing_ankle_rad)
                 targets[n_ax] = 0.0
-                kp[hy] = kp[hx] = p.swing_hip_kp
-                kd[hy] = kd[hx] = p.swing_hip_kd
+                if need_gains:
+                    kp[hy] = kp[hx] = p.swing_hip_kp
+                    kd[hy] = kd[hx] = p.swing_hip_kd
             else:
                 qz, qx, qy = self.hip_qadr[side]
                 targets[n_hy] = qpos[qy]
@@ -377,21 +383,30 @@ class Controller:
                 if st == LOADING:
                     targets[n_kn] = p.load_knee_rad
                     targets[n_ay] = self._ankle_for_foot_pitch(data, side, p.load_ankle_rad)
-                    kp[kn], kd[kn] = p.load_knee_kp, p.load_knee_kd
-                    kp[ay] = p.load_ankle_kp
+                    if need_gains:
+                        kp[kn], kd[kn] = p.load_knee_kp, p.load_knee_kd
+                        kp[ay] = p.load_ankle_kp
                 else:
                     targets[n_kn] = p.thrust_knee_rad - 0.5 * self.thrust_offset_rad
                     targets[n_ay] = p.thrust_ankle_rad - self.thrust_offset_rad
-                    kp[kn] = p.thrust_knee_kp
-                    kp[ay] = p.thrust_ankle_kp
+                    if need_gains:
+                        kp[kn] = p.thrust_knee_kp
+                        kp[ay] = p.thrust_ankle_kp
             del hz
 
         data.ctrl[:] = [targets[name] for name in self.names_by_act]
 
         # Servo gains for this period; the stance hip becomes a pure torque source.
-        model.actuator_gainprm[:, 0] = kp
-        model.actuator_biasprm[:, 1] = -kp
-        model.actuator_biasprm[:, 2] = -kd
+        if need_gains:
+            self._gains_key = key
+            model.actuator_gainprm[:, 0] = kp
+            model.actuator_biasprm[:, 1] = -kp
+            model.actuator_biasprm[:, 2] = -kd
+            for side in stance_sides:
+                acts = self.hip_acts[side]
+                model.actuator_gainprm[acts, 0] = 1.0
+                model.actuator_biasprm[acts, 1] = 0.0
+                model.actuator_biasprm[acts, 2] = 0.0
         self.torque_mode = {s: False for s in SIDES}
         if stance_sides:
             self._stance_hip_torque(model, data, stance_sides, r_pelvis, w_world)
@@ -457,11 +472,7 @@ class Controller:
             # The hip torque tau on the thigh pushes the pelvis with -sum(tau_j a_j): solve
             # sum(tau_j a_j) = rhs for the three hinges (independent axes away from gimbal lock).
             tau = _solve3([data.xaxis[j].tolist() for j in self.hip_jids[side]], rhs)
-            acts = self.hip_acts[side]
-            model.actuator_gainprm[acts, 0] = 1.0
-            model.actuator_biasprm[acts, 1] = 0.0
-            model.actuator_biasprm[acts, 2] = 0.0
-            data.ctrl[acts] = tau
+            data.ctrl[self.hip_acts[side]] = tau
             self.torque_mode[side] = True
 
     def gain_of(self, model: mujoco.MjModel, dof: str) -> float:

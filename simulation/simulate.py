@@ -237,6 +237,7 @@ class _FallCheck:
                 allowed[g] = True
         allowed[self.floor] = True
         self.allowed = allowed
+        self.allowed_list = allowed.tolist()
         self.names = [model.geom(g).name for g in range(model.ngeom)]
 
     def __call__(self, data: mujoco.MjData) -> str | None:
@@ -246,13 +247,13 @@ class _FallCheck:
             return "torso tilted over 60 degrees"
         n = data.ncon
         if n:
-            geoms = data.contact.geom[:n]
-            with_floor = (geoms[:, 0] == self.floor) | (geoms[:, 1] == self.floor)
-            bad = with_floor & ~(self.allowed[geoms[:, 0]] & self.allowed[geoms[:, 1]])
-            if bad.any():
-                g = geoms[np.flatnonzero(bad)[0]]
-                other = g[1] if g[0] == self.floor else g[0]
-                return f"{self.names[other]} touched the ground"
+            # A plain loop over a handful of contacts costs less than numpy's per-call overhead.
+            floor, allowed = self.floor, self.allowed_list
+            for a, b in data.contact.geom[:n].tolist():
+                if a == floor or b == floor:
+                    other = b if a == floor else a
+                    if not allowed[other]:
+                        return f"{self.names[other]} touched the ground"
         return None
 
 
