@@ -445,6 +445,7 @@ def test_cli_measures_and_writes_the_entry(tmp_path: Path, monkeypatch, capsys):
 
 def test_injection_comparison_on_a_synthetic_simulation(monkeypatch):
     import simulation.stability as stability
+    from simulation.bodies import TIMESTEP_S
     from simulation.injection_compare import compare_injections
 
     monkeypatch.setattr(stability, "_run", _synthetic_run)
@@ -452,7 +453,8 @@ def test_injection_comparison_on_a_synthetic_simulation(monkeypatch):
         "male", seeds=(0, 1), horizon_s=3.0, workers=1, sensor_amplitude_rad=0.05
     )
     assert c.sensor_amplitude_rad == 0.05
-    assert c.torque_resample_hz == pytest.approx(300.0)
+    # Torque noise is redrawn every physics step (the paper's), not held for a control period.
+    assert c.torque_resample_hz == pytest.approx(1.0 / TIMESTEP_S)
     assert c.fell == {"sensor": 0, "torque": 0}
     assert c.matched
     assert abs(c.rms_deviation_torque_rad / c.rms_deviation_sensor_rad - 1) <= 0.03
@@ -463,3 +465,23 @@ def test_injection_comparison_on_a_synthetic_simulation(monkeypatch):
     c = compare_injections("male", seeds=(0, 1), horizon_s=3.0, workers=1)
     assert c.sensor_amplitude_rad == pytest.approx(0.17 * c.reference_p2p_rad)
     assert not c.matched and c.note.startswith("not matched")
+
+
+@pytest.mark.parametrize(("resample_hz", "expected"), [(30.0, "control"), (900.0, "physics")])
+def test_a_redraw_faster_than_the_control_rate_is_evaluated_every_physics_step(
+    monkeypatch, resample_hz, expected
+):
+    import simulation.simulate as simulate_module
+    import simulation.stability as stability
+
+    seen = {}
+
+    def fake_simulate(runner, **kwargs):
+        seen["rate"] = kwargs["perturbation_rate"]
+        return None
+
+    monkeypatch.setattr(simulate_module, "simulate", fake_simulate)
+    config = stability.StabilityConfig(runner="male", noise="white", injection="torque",
+                                       seeds=(0,), resample_hz=resample_hz)  # fmt: skip
+    stability._run(config, 0, None)
+    assert seen["rate"] == expected
