@@ -72,11 +72,17 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "hip_range": 1.5,  # per 0.1 rad of per-cycle hip flexion range below HIP_P2P_MIN_RAD
     "opposition": 1.0,  # per 0.1 of same-side shoulder-y/hip-y correlation above -0.6
     "lateral": 1.0,  # per m of lateral drift per 10 s above 0.5 m
+    "heading": 1.0,  # per degree of heading drift per 10-s window above HEADING_MAX_DEG
+    "knee_range": 1.0,  # per 0.1 rad of per-cycle knee flexion range below KNEE_P2P_MIN_RAD
 }
 # 0.6 x the CMU clips' mean hip flexion range (1.36 rad), plus a margin: issue 6's lower bound.
 HIP_P2P_MIN_RAD = 0.9
 # Issue 6's lower bound on the median stance time (0.18 s) plus a margin.
 STANCE_MIN_S = 0.19
+# Issue 6's bound is 5 degrees per 10 s; the tuner aims under 3 for a margin.
+HEADING_MAX_DEG = 3.0
+# 0.6 x the CMU clips' mean knee flexion range (1.97 rad) is 1.18; 1.3 leaves a margin.
+KNEE_P2P_MIN_RAD = 1.3
 
 
 class TuneError(ValueError):
@@ -110,6 +116,11 @@ class TuneConfig:
         for name in ("generations", "population", "processes"):
             if int(getattr(self, name)) < 1:
                 raise TuneError(f"{name} must be >= 1; got {getattr(self, name)}")
+        for name in ("episodes_clean", "episodes_noisy", "episodes_slow"):
+            if int(getattr(self, name)) < 0:
+                raise TuneError(f"{name} must be >= 0; got {getattr(self, name)}")
+        if self.episodes_clean + self.episodes_noisy + self.episodes_slow < 1:
+            raise TuneError("at least one episode per generation is needed")
         if self.population < 2:
             raise TuneError(f"population must be >= 2; got {self.population}")
         if not self.episode_s > 0:
@@ -187,7 +198,7 @@ def episode_cost(
     weights: dict[str, float],
 ) -> tuple[float, dict[str, float]]:  # fmt: skip
     """One episode's cost (lower is better) and its terms."""
-    from simulation.gait import gait_summary
+    from simulation.gait import gait_summary, windowed_drift
     from simulation.simulate import simulate
 
     ss = np.random.SeedSequence(episode.seed)
@@ -202,6 +213,8 @@ def episode_cost(
     survived = float(tr.times_s[-1]) / duration_s
     g = gait_summary(tr, geometry(runner).mass_kg, skip_s=min(1.0, 0.3 * duration_s))
     speed_err = abs(g.mean_speed_m_s - command) / command
+    # One 10-s window when the episode is long enough (issue 6 measures heading per 10 s).
+    heading_rad = windowed_drift(tr, 10.0, 0.0)[0] if tr.times_s[-1] >= 10.0 else 0.0
     cadence = g.step_frequency_hz
     cad_pen = max(0.0, 2.7 - cadence) + max(0.0, cadence - 3.3)
     terms = {
@@ -214,19 +227,22 @@ def episode_cost(
         "tilt": g.mean_tilt_rad,
         "stance": max(0.0, STANCE_MIN_S - g.stance_time_s) / 0.01 if math.isfinite(g.stance_time_s)
         else 3.0,
-        "hip_range": max(0.0, HIP_P2P_MIN_RAD - _hip_p2p(tr)) / 0.1,
+        "hip_range": max(0.0, HIP_P2P_MIN_RAD - _joint_p2p(tr, "hip")) / 0.1,
+        "knee_range": max(0.0, KNEE_P2P_MIN_RAD - _joint_p2p(tr, "knee")) / 0.1,
         "opposition": max(0.0, _worst_opposition(tr) + 0.6) / 0.1,
         "lateral": max(0.0, g.lateral_drift_m_per_10s - 0.5),
+        "heading": max(0.0, math.degrees(heading_rad) - HEADING_MAX_DEG),
     }  # fmt: skip
     cost = sum(weights.get(k, 0.0) * v for k, v in terms.items())
     return cost, terms
 
 
-def _hip_p2p(tr) -> float:
+def _joint_p2p(tr, joint: str) -> float:
+    """Mean per-cycle peak-to-peak (rad) of `joint`'s flexion (y) over both sides; 0 if none."""
     from simulation.gait import per_cycle_p2p
 
     angles = tr.angles_rad()
-    values = [per_cycle_p2p(angles[:, DOF_NAMES.index(f"hip_{s}_y")], tr.cycle_u) for s in "lr"]
+    values = [per_cycle_p2p(angles[:, DOF_NAMES.index(f"{joint}_{s}_y")], tr.cycle_u) for s in "lr"]
     value = float(np.mean(values))
     return value if math.isfinite(value) else 0.0
 

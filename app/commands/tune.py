@@ -17,6 +17,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--processes", type=int, default=2, help="worker processes (at most 2 here)")
     p.add_argument("--max-wall-s", type=float, default=None, help="stop after this wall time")
     p.add_argument("--sigma0", type=float, default=0.15, help="initial step in the unit box")
+    p.add_argument("--episodes-clean", type=int, default=1,
+                   help="noise-free episodes at the params speed each generation")  # fmt: skip
+    p.add_argument("--episodes-noisy", type=int, default=2,
+                   help="episodes with arm noise per generation (default 2)")  # fmt: skip
+    p.add_argument("--episodes-slow", type=int, default=1,
+                   help="noise-free episodes at 3.0 m/s per generation (default 1)")  # fmt: skip
     p.add_argument(
         "--start",
         type=Path,
@@ -68,7 +74,9 @@ def handle(args: argparse.Namespace) -> int:
         cfg = TuneConfig(runner=args.runner, seed=args.seed, generations=args.generations,
                          population=args.population, episode_s=args.episode_s,
                          processes=args.processes, max_wall_s=args.max_wall_s,
-                         sigma0=args.sigma0, weights=weights)  # fmt: skip
+                         sigma0=args.sigma0, weights=weights,
+                         episodes_clean=args.episodes_clean, episodes_noisy=args.episodes_noisy,
+                         episodes_slow=args.episodes_slow)  # fmt: skip
         base = load_params(args.runner, args.start).controller
     except (TuneError, SimulationError) as exc:
         raise CliError(str(exc)) from None
@@ -84,9 +92,13 @@ def handle(args: argparse.Namespace) -> int:
         mean_path = log_path.with_suffix(".mean.toml")
 
         def save_mean(gen: int, mean: object) -> None:
+            import mujoco
             import tomli_w
 
-            doc = {"meta": {"generation": gen, "note": "CMA mean while tuning (not validated)"},
+            # mujoco_version makes the file loadable, so `--start` can resume from it.
+            doc = {"meta": {"runner": args.runner, "generation": gen,
+                            "mujoco_version": mujoco.__version__,
+                            "note": "CMA mean while tuning (not validated)"},
                    "controller": mean.to_dict()}  # type: ignore[attr-defined]  # fmt: skip
             mean_path.write_bytes(tomli_w.dumps(doc).encode("utf-8"))
 

@@ -81,3 +81,58 @@ def test_cli_rejects_bad_settings(capsys):
 
     assert main(["tune", "--runner", "male", "--population", "1"]) == 2
     assert "population" in capsys.readouterr().err
+
+
+def test_episode_counts_are_checked():
+    with pytest.raises(TuneError, match="episodes_noisy"):
+        TuneConfig(runner="male", episodes_noisy=-1)
+    with pytest.raises(TuneError, match="at least one episode"):
+        TuneConfig(runner="male", episodes_clean=0, episodes_noisy=0, episodes_slow=0)
+    eps = _episodes(TuneConfig(runner="male", episodes_clean=3, episodes_noisy=0,
+                               episodes_slow=2), 0)  # fmt: skip
+    assert sum(e.speed_m_s is None and e.noise_p2p_rad == 0 for e in eps) == 3
+    assert sum(e.speed_m_s == 3.0 for e in eps) == 2
+
+
+def test_heading_and_knee_terms_measure_the_run():
+    from simulation.gait import windowed_drift
+    from simulation.simulate import simulate
+    from simulation.tune import (
+        DEFAULT_WEIGHTS,
+        HEADING_MAX_DEG,
+        KNEE_P2P_MIN_RAD,
+        Episode,
+        _joint_p2p,
+        episode_cost,
+    )
+
+    base = load_params("male").controller
+    _, short = episode_cost("male", base, Episode(4, 0.0), 4.0, DEFAULT_WEIGHTS)
+    assert short["heading"] == 0.0  # no full 10-s window to measure
+    cost, terms = episode_cost("male", base, Episode(4, 0.0), 11.0, DEFAULT_WEIGHTS)
+    assert cost == pytest.approx(sum(DEFAULT_WEIGHTS[k] * v for k, v in terms.items()))
+    ss = np.random.SeedSequence(4)
+    tr = simulate("male", duration_s=11.0, warmup_s=0.0,
+                  rng=np.random.default_rng(ss.spawn(2)[0]), params=base)  # fmt: skip
+    heading_deg = np.degrees(windowed_drift(tr, 10.0, 0.0)[0])
+    assert terms["heading"] == pytest.approx(max(0.0, heading_deg - HEADING_MAX_DEG))
+    knee = _joint_p2p(tr, "knee")
+    # The committed male's knee swings well over a radian per stride.
+    assert 1.0 < knee < 3.0
+    assert terms["knee_range"] == pytest.approx(max(0.0, KNEE_P2P_MIN_RAD - knee) / 0.1)
+
+
+def test_cli_saves_a_resumable_mean_and_the_params(tmp_path):
+    from app.cli import main
+
+    out, log = tmp_path / "male.toml", tmp_path / "t.log"
+    rc = main(["tune", "--runner", "male", "--seed", "3", "--generations", "1",
+               "--population", "2", "--episode-s", "1", "--processes", "1",
+               "--episodes-clean", "1", "--episodes-noisy", "0", "--episodes-slow", "0",
+               "--out", str(out), "--log", str(log)])  # fmt: skip
+    assert rc == 0
+    doc = tomllib.loads(out.read_text())
+    assert doc["meta"]["episodes_noisy"] == 0 and doc["meta"]["episodes_slow"] == 0
+    mean = load_params("male", log.with_suffix(".mean.toml"))
+    assert mean.controller == load_params("male", out).controller
+    assert main(["tune", "--runner", "male", "--episodes-clean", "-1"]) == 2
