@@ -63,7 +63,7 @@ SEARCH_SPACE: dict[str, tuple[float, float]] = {
 
 DEFAULT_WEIGHTS: dict[str, float] = {
     "survival": 10.0,  # per unit fraction of the episode not survived
-    "speed": 4.0,  # per unit relative speed error
+    "speed": 4.0,  # per unit relative speed error beyond SPEED_TOLERANCE
     "flight": 3.0,  # per unit missing flight fraction below 0.2
     "cadence": 2.0,  # per step/s outside 2.7 to 3.3 steps/s
     "force": 1.0,  # per body weight of median stance-peak force above 3.0
@@ -79,6 +79,9 @@ DEFAULT_WEIGHTS: dict[str, float] = {
 HIP_P2P_MIN_RAD = 0.9
 # Issue 6's lower bound on the median stance time (0.18 s) plus a margin.
 STANCE_MIN_S = 0.19
+# Issue 6 allows 10% of the command; speed within half of that costs nothing, so that the tuner
+# can spend the rest on stance time (at a given contact length, faster means a shorter stance).
+SPEED_TOLERANCE = 0.05
 # Issue 6's bound is 5 degrees per 10 s; the tuner aims under 3 for a margin.
 HEADING_MAX_DEG = 3.0
 # 0.6 x the CMU clips' mean knee flexion range (1.97 rad) is 1.18; 1.3 leaves a margin.
@@ -212,14 +215,13 @@ def episode_cost(
                   params=params, command_speed_m_s=episode.speed_m_s)  # fmt: skip
     survived = float(tr.times_s[-1]) / duration_s
     g = gait_summary(tr, geometry(runner).mass_kg, skip_s=min(1.0, 0.3 * duration_s))
-    speed_err = abs(g.mean_speed_m_s - command) / command
     # One 10-s window when the episode is long enough (issue 6 measures heading per 10 s).
     heading_rad = windowed_drift(tr, 10.0, 0.0)[0] if tr.times_s[-1] >= 10.0 else 0.0
     cadence = g.step_frequency_hz
     cad_pen = max(0.0, 2.7 - cadence) + max(0.0, cadence - 3.3)
     terms = {
         "survival": 1.0 - survived,
-        "speed": speed_err * survived,
+        "speed": speed_term(g.mean_speed_m_s, command, survived),
         "flight": max(0.0, 0.2 - g.flight_fraction) / 0.2,
         "cadence": min(cad_pen, 3.0),
         "force": max(0.0, g.median_peak_force_bw - 3.0) if math.isfinite(g.median_peak_force_bw)
@@ -235,6 +237,12 @@ def episode_cost(
     }  # fmt: skip
     cost = sum(weights.get(k, 0.0) * v for k, v in terms.items())
     return cost, terms
+
+
+def speed_term(speed_m_s: float, command_m_s: float, survived: float) -> float:
+    """Relative speed error beyond SPEED_TOLERANCE, times the fraction of the episode survived
+    (a run that falls early is priced by the survival term, not twice)."""
+    return max(0.0, abs(speed_m_s - command_m_s) / command_m_s - SPEED_TOLERANCE) * survived
 
 
 def _joint_p2p(tr, joint: str) -> float:

@@ -136,3 +136,12 @@ def test_cli_saves_a_resumable_mean_and_the_params(tmp_path):
     mean = load_params("male", log.with_suffix(".mean.toml"))
     assert mean.controller == load_params("male", out).controller
     assert main(["tune", "--runner", "male", "--episodes-clean", "-1"]) == 2
+
+
+def test_speed_within_the_tolerance_is_free_and_beyond_it_linear():
+    from simulation.tune import SPEED_TOLERANCE, speed_term
+
+    assert speed_term(3.5 * (1 + 0.9 * SPEED_TOLERANCE), 3.5, 1.0) == 0.0
+    assert speed_term(3.5 * (1 - 0.9 * SPEED_TOLERANCE), 3.5, 1.0) == 0.0
+    assert speed_term(3.5 * 0.8, 3.5, 1.0) == pytest.approx(0.2 - SPEED_TOLERANCE)
+    assert speed_term(3.5 * 0.8, 3.5, 0.5) == pytest.approx(0.5 * (0.2 - SPEED_TOLERANCE))
