@@ -239,13 +239,37 @@ def validate(runner: str, n_seeds: int, processes: int, long_s: float) -> tuple[
     return lines, ok
 
 
-def write_doc(sections: list[str]) -> None:
+def runner_sections(body: str) -> dict[str, str]:
+    """The measured block's per-runner sections (each from its `### <runner> runner` heading,
+    with its own `Measured by` stamp line), keyed by runner."""
+    out: dict[str, list[str]] = {}
+    current: str | None = None
+    shared_stamp: str | None = None  # an older layout: one stamp above every section
+    for line in body.splitlines():
+        head = line.removeprefix("### ").removesuffix(" runner")
+        if line.startswith("### ") and head in RUNNERS:
+            current = head
+            out[current] = []
+        elif current is None and line.startswith("Measured by"):
+            shared_stamp = line
+        if current:
+            out[current].append(line)
+    for lines in out.values():
+        if shared_stamp and not any(x.startswith("Measured by") for x in lines):
+            lines[1:1] = ["", shared_stamp]
+    return {r: "\n".join(lines).rstrip() + "\n" for r, lines in out.items()}
+
+
+def write_doc(sections: dict[str, str]) -> None:
+    """Replace the measured sections of the runners in `sections`; keep the others as they are
+    (validating one runner leaves the other's figures, each section carries its own stamp)."""
     text = DOC.read_text() if DOC.exists() else f"# Simulated runners\n\n{BEGIN}\n{END}\n"
     if BEGIN not in text or END not in text:
         text = text.rstrip() + f"\n\n## Measured\n\n{BEGIN}\n{END}\n"
     head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    body = "\n".join(sections)
+    old, tail = rest.split(END, 1)
+    merged = {**runner_sections(old), **sections}
+    body = "\n".join(merged[r] for r in RUNNERS if r in merged)
     DOC.write_text(f"{head}{BEGIN}\n{body}\n{END}{tail}")
 
 
@@ -260,18 +284,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.seeds < 1:
         print("--seeds must be >= 1", file=sys.stderr)
         return 2
-    start = time.perf_counter()
-    sections = []
     all_ok = True
+    sections: dict[str, str] = {}
     for runner in args.runner or list(RUNNERS):
+        start = time.perf_counter()
         lines, ok = validate(runner, args.seeds, args.processes, args.long_s)
         all_ok = all_ok and ok
-        sections += lines
         print("\n".join(lines), flush=True)
-    stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    sections.insert(0, f"Measured by `python -m simulation.validate_runners` on {stamp} "
-                       f"({time.perf_counter() - start:.0f} s wall, {args.seeds} held-out seeds "
-                       f"per noise check, {args.long_s:.0f}-s long runs).\n")  # fmt: skip
+        stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+        # The stamp goes under the runner's heading, so that the section carries it when kept.
+        lines[1:1] = ["", f"Measured by `python -m simulation.validate_runners` on {stamp} "
+                          f"({time.perf_counter() - start:.0f} s wall, {args.seeds} held-out "
+                          f"seeds per noise check, {args.long_s:.0f}-s long runs)."]  # fmt: skip
+        sections[runner] = "\n".join(lines).rstrip() + "\n"
     if not args.no_doc:
         write_doc(sections)
     return 0 if all_ok else 1

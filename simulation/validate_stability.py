@@ -506,9 +506,21 @@ def _combos(only: Sequence[str] | None) -> list[tuple[str, str, str]]:
     return out
 
 
+def selected_combos(
+    only: Sequence[str] | None, runners: Sequence[str] | None
+) -> list[tuple[str, str, str]]:
+    """The cells to measure: `--only`'s list plus every cell of each `--runner`; all if neither."""
+    items = list(only or [])
+    for runner in runners or []:
+        items += [f"{runner}:{n}:{i}" for n in NOISES for i in INJECTIONS]
+    return _combos(items or None)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="validate_stability")
-    parser.add_argument("--only", nargs="*", default=None)
+    parser.add_argument("--only", nargs="*", default=None, help="runner:noise:injection cells")
+    parser.add_argument("--runner", action="append", choices=RUNNERS, default=None,
+                        help="every cell of this runner (repeatable)")  # fmt: skip
     parser.add_argument("--reuse", action="store_true")
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--seeds", type=int, default=10)
@@ -518,13 +530,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     failures: dict[tuple[str, str, str], str] = {}
     if not args.docs_only:
-        combos = _combos(args.only)
+        combos = selected_combos(args.only, args.runner)
         failures = measure_all(
             combos, seeds=args.seeds, workers=args.workers, reuse=args.reuse, path=LIMITS_TOML
         )
-        if not args.only:
-            # Torque noise as the paper drew it: white, redrawn at every physics step.
-            rates = {(r, "white", "torque"): physics_rate_hz() for r in RUNNERS}
+        # Torque noise as the paper drew it: white, redrawn at every physics step (for every
+        # runner whose white torque cell is measured).
+        rates = {c: physics_rate_hz() for c in combos if c[1:] == ("white", "torque")}
+        if rates:
             more = measure_all(
                 list(rates),
                 seeds=args.seeds,
@@ -536,7 +549,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             for combo, why in more.items():
                 failures.setdefault(combo, f"(at the physics rate) {why}")
         if not args.skip_checks:
-            for runner in RUNNERS:
+            for runner in [r for r in RUNNERS if any(c[0] == r for c in combos)]:
                 for name, fn in (
                     ("scale", lambda r: scaling_check(r)),
                     (

@@ -181,3 +181,22 @@ def test_in_phase_arm_noise_headroom(runner):
         if tr.fell:
             fell.append((k, tr.fell_at_s))
     assert not fell, f"fell (seed index, time): {fell}"
+
+
+def test_validating_one_runner_keeps_the_other_runners_figures(tmp_path, monkeypatch):
+    import simulation.validate_runners as vr
+
+    doc = tmp_path / "runners.md"
+    doc.write_text(
+        f"# Runners\n\nprose\n\n{vr.BEGIN}\nMeasured by old stamp.\n\n### male runner\n\n"
+        f"| a | old male |\n\n### female runner\n\n| a | old female |\n{vr.END}\nafter\n"
+    )
+    monkeypatch.setattr(vr, "DOC", doc)
+    vr.write_doc({"male": "### male runner\n\nMeasured by new stamp.\n\n| a | new male |\n"})
+    text = doc.read_text()
+    assert "new male" in text and "old male" not in text
+    female = vr.runner_sections(text.split(vr.BEGIN)[1].split(vr.END)[0])["female"]
+    # The kept section keeps the stamp it was measured under.
+    assert "old female" in female and "Measured by old stamp." in female
+    assert text.startswith("# Runners\n\nprose\n\n") and text.endswith(f"{vr.END}\nafter\n")
+    assert text.index("### male runner") < text.index("### female runner")

@@ -485,3 +485,17 @@ def test_a_redraw_faster_than_the_control_rate_is_evaluated_every_physics_step(
                                        seeds=(0,), resample_hz=resample_hz)  # fmt: skip
     stability._run(config, 0, None)
     assert seen["rate"] == expected
+
+
+def test_validate_selection_by_runner_and_cell():
+    from simulation.validate_stability import INJECTIONS, NOISES, selected_combos
+
+    every = selected_combos(None, None)
+    assert len(every) == 2 * len(NOISES) * len(INJECTIONS)
+    assert every[0] == ("male", "in_phase_sine", "sensor")  # the paper's cell first
+    male = selected_combos(None, ["male"])
+    assert {c[0] for c in male} == {"male"} and len(male) == len(NOISES) * len(INJECTIONS)
+    both = selected_combos(["female:white:torque"], ["male"])
+    assert ("female", "white", "torque") in both and len(both) == len(male) + 1
+    with pytest.raises(SystemExit, match="runner:noise:injection"):
+        selected_combos(["male:white"], None)
