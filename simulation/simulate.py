@@ -64,8 +64,11 @@ def load_params(runner: str, path: Path | None = None) -> RunnerParams:
         raise SimulationError(
             f"no parameters for runner {runner!r}: {path} is missing (run `stridelab tune`)"
         )
-    raw = path.read_bytes()
-    data = tomllib.loads(raw.decode("utf-8"))
+    try:
+        raw = path.read_bytes()
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise SimulationError(f"{path}: not a readable params TOML: {exc}") from None
     meta = dict(data.get("meta", {}))
     version = meta.get("mujoco_version")
     if version != mujoco.__version__:

@@ -62,6 +62,13 @@ class Job:
     speed_m_s: float
     scale: dict[str, float] | None = None
     knots: dict[str, tuple[float, float]] | None = None
+    params_path: Path | None = None  # a candidate params file; None: the runner's own
+
+
+def _params(runner: str, path: Path | None):
+    from simulation.simulate import load_params
+
+    return None if path is None else load_params(runner, path)
 
 
 def _run(job: Job) -> dict:
@@ -80,7 +87,8 @@ def _run(job: Job) -> dict:
         pert = NoisePerturbation(sig, spec.dofs, WHITE_P2P_RAD, dict.fromkeys(WHITE_DOFS, 1.0))
     t0 = time.perf_counter()
     tr = simulate(job.runner, duration_s=job.duration_s, rng=np.random.default_rng(job.seed),
-                  perturbation=pert, command_speed_m_s=job.speed_m_s)  # fmt: skip
+                  perturbation=pert, command_speed_m_s=job.speed_m_s,
+                  params=_params(job.runner, job.params_path))  # fmt: skip
     out = {"job": job, "fell": tr.fell, "fell_at_s": tr.fell_at_s, "reason": tr.fall_reason,
            "wall_s": time.perf_counter() - t0}  # fmt: skip
     if job.kind == "clean" and not tr.fell:
@@ -106,7 +114,9 @@ def _pool_map(jobs: list[Job], processes: int) -> list[dict]:
         return pool.map(_run, jobs)
 
 
-def validate(runner: str, n_seeds: int, processes: int, long_s: float) -> tuple[list[str], bool]:
+def validate(
+    runner: str, n_seeds: int, processes: int, long_s: float, params_path: Path | None = None
+) -> tuple[list[str], bool]:
     """Run the checks for one runner; returns report lines and whether every target passed."""
     from simulation.noise import knot_phases_from_nominal
     from simulation.runner_figures import clip_ranges, draw_fig4, draw_ranges, motion_ranges
@@ -122,8 +132,10 @@ def validate(runner: str, n_seeds: int, processes: int, long_s: float) -> tuple[
         lines.append(f"| {name} | {measured} | {target} | {'pass' if passed else '**FAIL**'} |")
 
     lines += ["| check | measured | target | |", "|---|---|---|---|"]
-    long_jobs = [Job(runner, "clean", held_out_seed(k), long_s, 3.5) for k in range(5)]
-    long_jobs.append(Job(runner, "clean", held_out_seed(5), long_s, 3.0))
+    pp = params_path
+    long_jobs = [Job(runner, "clean", held_out_seed(k), long_s, 3.5, params_path=pp)
+                 for k in range(5)]  # fmt: skip
+    long_jobs.append(Job(runner, "clean", held_out_seed(5), long_s, 3.0, params_path=pp))
     results = _pool_map(long_jobs, processes)
     r35 = [r for r in results if r["job"].speed_m_s == 3.5]
     survived = sum(not r["fell"] for r in r35)
@@ -193,7 +205,8 @@ def validate(runner: str, n_seeds: int, processes: int, long_s: float) -> tuple[
         ok = False
 
     # Noise headroom on held-out seeds: in-phase sine scaled by the runner's own table, and white.
-    nominal = simulate(runner, duration_s=10.0, rng=np.random.default_rng(held_out_seed(100)))
+    nominal = simulate(runner, duration_s=10.0, rng=np.random.default_rng(held_out_seed(100)),
+                       params=_params(runner, pp))  # fmt: skip
     noisy_jobs: list[Job] = []
     if not nominal.fell:
         motion = nominal.video_motion(30.0)
@@ -204,9 +217,10 @@ def validate(runner: str, n_seeds: int, processes: int, long_s: float) -> tuple[
         lines.append("| scale table (shoulder y = 1) | "
                      + ", ".join(f"{d} {v:.2f}" for d, v in scale.items() if "_r_" in d)
                      + " | | |")  # fmt: skip
-        noisy_jobs = [Job(runner, "in_phase_sine", held_out_seed(1000 + k), 10.0, 3.5, scale, knots)
-                      for k in range(n_seeds)]  # fmt: skip
-    noisy_jobs += [Job(runner, "white", held_out_seed(2000 + k), 10.0, 3.5) for k in range(n_seeds)]
+        noisy_jobs = [Job(runner, "in_phase_sine", held_out_seed(1000 + k), 10.0, 3.5, scale, knots,
+                          params_path=pp) for k in range(n_seeds)]  # fmt: skip
+    noisy_jobs += [Job(runner, "white", held_out_seed(2000 + k), 10.0, 3.5, params_path=pp)
+                   for k in range(n_seeds)]  # fmt: skip
     noisy = _pool_map(noisy_jobs, processes)
     need = math.ceil(0.95 * n_seeds)
     for kind, label in (("in_phase_sine", f"in_phase_sine {HEADROOM_SHOULDER_Y_P2P_RAD} rad p2p "
@@ -280,15 +294,30 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--long-s", type=float, default=100.0, help="duration of the long runs")
     ap.add_argument("--processes", type=int, default=2)
     ap.add_argument("--no-doc", action="store_true", help="print only; leave docs/runners.md")
+    ap.add_argument("--params", type=Path, default=None,
+                    help="a candidate params file (one --runner; implies --no-doc)")  # fmt: skip
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     if args.seeds < 1:
         print("--seeds must be >= 1", file=sys.stderr)
         return 2
+    if args.params is not None:
+        from simulation.simulate import SimulationError
+
+        if len(args.runner or []) != 1:
+            print("--params needs exactly one --runner", file=sys.stderr)
+            return 2
+        try:
+            _params(args.runner[0], args.params)
+        except SimulationError as exc:
+            print(f"--params: {exc}", file=sys.stderr)
+            return 2
+        # The docs describe the runners' own params; a candidate is only printed.
+        args.no_doc = True
     all_ok = True
     sections: dict[str, str] = {}
     for runner in args.runner or list(RUNNERS):
         start = time.perf_counter()
-        lines, ok = validate(runner, args.seeds, args.processes, args.long_s)
+        lines, ok = validate(runner, args.seeds, args.processes, args.long_s, args.params)
         all_ok = all_ok and ok
         print("\n".join(lines), flush=True)
         stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())

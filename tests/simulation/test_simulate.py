@@ -200,3 +200,19 @@ def test_validating_one_runner_keeps_the_other_runners_figures(tmp_path, monkeyp
     assert "old female" in female and "Measured by old stamp." in female
     assert text.startswith("# Runners\n\nprose\n\n") and text.endswith(f"{vr.END}\nafter\n")
     assert text.index("### male runner") < text.index("### female runner")
+
+
+def test_validate_runners_refuses_a_bad_candidate_params_file(tmp_path, capsys):
+    from simulation.simulate import SimulationError, load_params
+    from simulation.validate_runners import main
+
+    broken = tmp_path / "broken.toml"
+    broken.write_text("[meta\nmujoco_version = ")
+    with pytest.raises(SimulationError, match="not a readable params TOML"):
+        load_params("male", broken)
+    assert main(["--runner", "male", "--params", str(broken)]) == 2
+    assert "not a readable params TOML" in capsys.readouterr().err
+    assert main(["--runner", "male", "--params", str(tmp_path / "missing.toml")]) == 2
+    assert "missing" in capsys.readouterr().err
+    assert main(["--params", str(broken)]) == 2
+    assert "exactly one --runner" in capsys.readouterr().err
