@@ -115,9 +115,11 @@ def _pool_map(jobs: list[Job], processes: int) -> list[dict]:
 
 
 def validate(
-    runner: str, n_seeds: int, processes: int, long_s: float, params_path: Path | None = None
+    runner: str, n_seeds: int, processes: int, long_s: float, params_path: Path | None = None,
+    figures: bool = True,
 ) -> tuple[list[str], bool]:
-    """Run the checks for one runner; returns report lines and whether every target passed."""
+    """Run the checks for one runner; returns report lines and whether every target passed.
+    `figures=False` leaves docs/figures alone (a print-only run must not replace them)."""
     from simulation.noise import knot_phases_from_nominal
     from simulation.runner_figures import clip_ranges, draw_fig4, draw_ranges, motion_ranges
     from simulation.scaling import scale_table
@@ -234,8 +236,8 @@ def validate(
         alive = sum(not r["fell"] for r in rs)
         check(label, alive >= need, f"{alive}/{len(rs)} survive", f">= {need}/{n_seeds}")
 
-    FIG_DIR.mkdir(parents=True, exist_ok=True)
-    if not nominal.fell:
+    if figures and not nominal.fell:
+        FIG_DIR.mkdir(parents=True, exist_ok=True)
         motion = nominal.video_motion(30.0)
         f4 = draw_fig4(FIG_DIR / f"runner-{runner}-fig4.png", motion,
                        f"{runner} runner: right shoulder zxy angles at 3.5 m/s")  # fmt: skip
@@ -317,7 +319,8 @@ def main(argv: list[str] | None = None) -> int:
     sections: dict[str, str] = {}
     for runner in args.runner or list(RUNNERS):
         start = time.perf_counter()
-        lines, ok = validate(runner, args.seeds, args.processes, args.long_s, args.params)
+        lines, ok = validate(runner, args.seeds, args.processes, args.long_s, args.params,
+                             figures=not args.no_doc)  # fmt: skip
         all_ok = all_ok and ok
         print("\n".join(lines), flush=True)
         stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
