@@ -68,7 +68,7 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "cadence": 2.0,  # per step/s outside 2.7 to 3.3 steps/s
     "force": 1.0,  # per body weight of median stance-peak force above 3.0
     "tilt": 2.0,  # per rad of mean torso tilt
-    "stance": 1.0,  # per 10 ms of median stance time below STANCE_MIN_S
+    "stance": 1.0,  # per 10 ms of median stance time below the config's stance_min_s
     "hip_range": 1.5,  # per 0.1 rad of per-cycle hip flexion range below HIP_P2P_MIN_RAD
     "opposition": 1.0,  # per 0.1 of same-side shoulder-y/hip-y correlation above -0.6
     "lateral": 1.0,  # per m of lateral drift per 10 s above 0.5 m
@@ -77,7 +77,9 @@ DEFAULT_WEIGHTS: dict[str, float] = {
 }
 # 0.6 x the CMU clips' mean hip flexion range (1.36 rad), plus a margin: issue 6's lower bound.
 HIP_P2P_MIN_RAD = 0.9
-# Issue 6's lower bound on the median stance time (0.18 s) plus a margin.
+# Issue 6's lower bound on the median stance time (0.18 s) plus a margin: the default of
+# TuneConfig.stance_min_s. A runner whose contact length is fixed trades stance against speed,
+# and a threshold far above 0.18 s buys stance with speed (docs/runners.md).
 STANCE_MIN_S = 0.19
 # Issue 6 allows 10% of the command; speed within half of that costs nothing, so that the tuner
 # can spend the rest on stance time (at a given contact length, faster means a shorter stance).
@@ -109,6 +111,7 @@ class TuneConfig:
     slow_speed_m_s: float = 3.0
     noise_p2p_rad: tuple[float, ...] = (0.65,)
     white_p2p_rad: float = 0.2
+    stance_min_s: float = STANCE_MIN_S
     processes: int = 2
     max_wall_s: float | None = None
     weights: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_WEIGHTS))
@@ -128,6 +131,8 @@ class TuneConfig:
             raise TuneError(f"population must be >= 2; got {self.population}")
         if not self.episode_s > 0:
             raise TuneError(f"episode_s must be > 0; got {self.episode_s}")
+        if not 0.05 <= self.stance_min_s <= 0.5:
+            raise TuneError(f"stance_min_s must be in [0.05, 0.5] s; got {self.stance_min_s}")
         if self.sigma0 <= 0 or self.sigma0 > 1:
             raise TuneError(f"sigma0 must be in (0, 1]; got {self.sigma0}")
 
@@ -198,7 +203,7 @@ class Episode:
 
 def episode_cost(
     runner: str, params: ControllerParams, episode: Episode, duration_s: float,
-    weights: dict[str, float],
+    weights: dict[str, float], stance_min_s: float = STANCE_MIN_S,
 ) -> tuple[float, dict[str, float]]:  # fmt: skip
     """One episode's cost (lower is better) and its terms."""
     from simulation.gait import gait_summary, windowed_drift
@@ -227,7 +232,7 @@ def episode_cost(
         "force": max(0.0, g.median_peak_force_bw - 3.0) if math.isfinite(g.median_peak_force_bw)
         else 1.0,
         "tilt": g.mean_tilt_rad,
-        "stance": max(0.0, STANCE_MIN_S - g.stance_time_s) / 0.01 if math.isfinite(g.stance_time_s)
+        "stance": max(0.0, stance_min_s - g.stance_time_s) / 0.01 if math.isfinite(g.stance_time_s)
         else 3.0,
         "hip_range": max(0.0, HIP_P2P_MIN_RAD - _joint_p2p(tr, "hip")) / 0.1,
         "knee_range": max(0.0, KNEE_P2P_MIN_RAD - _joint_p2p(tr, "knee")) / 0.1,
@@ -267,10 +272,10 @@ def _worst_opposition(tr) -> float:
 
 
 def _evaluate(args: tuple) -> float:
-    runner, params, episodes, duration_s, weights = args
+    runner, params, episodes, duration_s, weights, stance_min_s = args
     total = 0.0
     for ep in episodes:
-        cost, _ = episode_cost(runner, params, ep, duration_s, weights)
+        cost, _ = episode_cost(runner, params, ep, duration_s, weights, stance_min_s)
         total += cost
     return total / len(episodes)
 
@@ -326,8 +331,8 @@ def tune(
         for gen in range(cfg.generations):
             xs = es.ask()
             eps = _episodes(cfg, gen)
-            jobs = [(cfg.runner, decode(np.asarray(x), base), eps, cfg.episode_s, cfg.weights)
-                    for x in xs]  # fmt: skip
+            jobs = [(cfg.runner, decode(np.asarray(x), base), eps, cfg.episode_s, cfg.weights,
+                     cfg.stance_min_s) for x in xs]  # fmt: skip
             costs = pool.map(_evaluate, jobs) if pool else [_evaluate(j) for j in jobs]
             evaluations += len(xs)
             es.tell(xs, costs)
@@ -385,6 +390,7 @@ def params_document(cfg: TuneConfig, result: TuneResult) -> dict:
             "slow_speed_m_s": cfg.slow_speed_m_s,
             "noise_p2p_rad": list(cfg.noise_p2p_rad),
             "white_p2p_rad": cfg.white_p2p_rad,
+            "stance_min_s": cfg.stance_min_s,
             "result": "CMA-ES mean (not the best-ever candidate)",
             "final_median_cost": result.history[-1]["median"] if result.history else math.nan,
         },

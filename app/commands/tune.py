@@ -17,6 +17,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--processes", type=int, default=2, help="worker processes (at most 2 here)")
     p.add_argument("--max-wall-s", type=float, default=None, help="stop after this wall time")
     p.add_argument("--sigma0", type=float, default=0.15, help="initial step in the unit box")
+    p.add_argument("--stance-min-s", type=float, default=0.19,
+                   help="stance time (s) below which the objective pays")  # fmt: skip
     p.add_argument("--episodes-clean", type=int, default=1,
                    help="noise-free episodes at the params speed each generation")  # fmt: skip
     p.add_argument("--episodes-noisy", type=int, default=2,
@@ -76,7 +78,8 @@ def handle(args: argparse.Namespace) -> int:
                          processes=args.processes, max_wall_s=args.max_wall_s,
                          sigma0=args.sigma0, weights=weights,
                          episodes_clean=args.episodes_clean, episodes_noisy=args.episodes_noisy,
-                         episodes_slow=args.episodes_slow)  # fmt: skip
+                         episodes_slow=args.episodes_slow,
+                         stance_min_s=args.stance_min_s)  # fmt: skip
         base = load_params(args.runner, args.start).controller
     except (TuneError, SimulationError) as exc:
         raise CliError(str(exc)) from None

@@ -145,3 +145,15 @@ def test_speed_within_the_tolerance_is_free_and_beyond_it_linear():
     assert speed_term(3.5 * (1 - 0.9 * SPEED_TOLERANCE), 3.5, 1.0) == 0.0
     assert speed_term(3.5 * 0.8, 3.5, 1.0) == pytest.approx(0.2 - SPEED_TOLERANCE)
     assert speed_term(3.5 * 0.8, 3.5, 0.5) == pytest.approx(0.5 * (0.2 - SPEED_TOLERANCE))
+
+
+def test_stance_threshold_is_a_setting_the_cost_uses():
+    from simulation.tune import DEFAULT_WEIGHTS, Episode, episode_cost
+
+    with pytest.raises(TuneError, match="stance_min_s"):
+        TuneConfig(runner="male", stance_min_s=0.0)
+    base = load_params("male").controller
+    _, low = episode_cost("male", base, Episode(8, 0.0), 3.0, DEFAULT_WEIGHTS, stance_min_s=0.05)
+    _, high = episode_cost("male", base, Episode(8, 0.0), 3.0, DEFAULT_WEIGHTS, stance_min_s=0.4)
+    assert low["stance"] == 0.0  # every stance is longer than 50 ms
+    assert high["stance"] > 10.0  # and shorter than 0.3 s, 100 ms under 0.4 s
