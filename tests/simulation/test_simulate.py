@@ -154,16 +154,7 @@ def test_runs_100_s_with_flight(runner):
     assert g.duty_factor < 0.45
 
 
-_MALE_HEADROOM_MISS = pytest.mark.xfail(
-    strict=True,
-    reason="measured: the tuned male runner falls at 4.97 s on held-out seed index 2 (38/40 over "
-    "make validate's 40 seeds); a known miss of issue 6's short target, reported, not hidden",
-)
-
-
-@pytest.mark.parametrize(
-    "runner", [pytest.param(r, marks=_MALE_HEADROOM_MISS) if r == "male" else r for r in RUNNERS]
-)
+@pytest.mark.parametrize("runner", RUNNERS)
 def test_in_phase_arm_noise_headroom(runner):
     nominal = simulate(runner, duration_s=10.0, rng=np.random.default_rng(held_out_seed(100)))
     assert not nominal.fell, f"nominal run fell at {nominal.fell_at_s} s"
