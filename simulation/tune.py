@@ -78,8 +78,8 @@ DEFAULT_WEIGHTS: dict[str, float] = {
 # 0.6 x the CMU clips' mean hip flexion range (1.36 rad), plus a margin: issue 6's lower bound.
 HIP_P2P_MIN_RAD = 0.9
 # Issue 6's lower bound on the median stance time (0.18 s) plus a margin: the default of
-# TuneConfig.stance_min_s. A runner whose contact length is fixed trades stance against speed,
-# and a threshold far above 0.18 s buys stance with speed (docs/runners.md).
+# TuneConfig.stance_min_s. The runner's contact length (speed x stance) barely moves under
+# tuning, so a threshold far above 0.18 s buys stance with speed (docs/runners.md).
 STANCE_MIN_S = 0.19
 # Issue 6 allows 10% of the command; speed within half of that costs nothing, so that the tuner
 # can spend the rest on stance time (at a given contact length, faster means a shorter stance).

@@ -16,10 +16,14 @@ import time
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from simulation.bodies import RUNNERS, geometry
+
+if TYPE_CHECKING:
+    from simulation.simulate import RunnerParams
 
 REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / "docs" / "runners.md"
@@ -62,10 +66,10 @@ class Job:
     speed_m_s: float
     scale: dict[str, float] | None = None
     knots: dict[str, tuple[float, float]] | None = None
-    params_path: Path | None = None  # a candidate params file; None: the runner's own
+    params: RunnerParams | None = None  # a candidate's params; None: the runner's own file
 
 
-def _params(runner: str, path: Path | None):
+def _params(runner: str, path: Path | None) -> RunnerParams | None:
     from simulation.simulate import load_params
 
     return None if path is None else load_params(runner, path)
@@ -88,7 +92,7 @@ def _run(job: Job) -> dict:
     t0 = time.perf_counter()
     tr = simulate(job.runner, duration_s=job.duration_s, rng=np.random.default_rng(job.seed),
                   perturbation=pert, command_speed_m_s=job.speed_m_s,
-                  params=_params(job.runner, job.params_path))  # fmt: skip
+                  params=job.params)  # fmt: skip
     out = {"job": job, "fell": tr.fell, "fell_at_s": tr.fell_at_s, "reason": tr.fall_reason,
            "wall_s": time.perf_counter() - t0}  # fmt: skip
     if job.kind == "clean" and not tr.fell:
@@ -134,10 +138,10 @@ def validate(
         lines.append(f"| {name} | {measured} | {target} | {'pass' if passed else '**FAIL**'} |")
 
     lines += ["| check | measured | target | |", "|---|---|---|---|"]
-    pp = params_path
-    long_jobs = [Job(runner, "clean", held_out_seed(k), long_s, 3.5, params_path=pp)
+    pp = _params(runner, params_path)  # read once; every job carries it
+    long_jobs = [Job(runner, "clean", held_out_seed(k), long_s, 3.5, params=pp)
                  for k in range(5)]  # fmt: skip
-    long_jobs.append(Job(runner, "clean", held_out_seed(5), long_s, 3.0, params_path=pp))
+    long_jobs.append(Job(runner, "clean", held_out_seed(5), long_s, 3.0, params=pp))
     results = _pool_map(long_jobs, processes)
     r35 = [r for r in results if r["job"].speed_m_s == 3.5]
     survived = sum(not r["fell"] for r in r35)
@@ -208,7 +212,7 @@ def validate(
 
     # Noise headroom on held-out seeds: in-phase sine scaled by the runner's own table, and white.
     nominal = simulate(runner, duration_s=10.0, rng=np.random.default_rng(held_out_seed(100)),
-                       params=_params(runner, pp))  # fmt: skip
+                       params=pp)  # fmt: skip
     noisy_jobs: list[Job] = []
     if not nominal.fell:
         motion = nominal.video_motion(30.0)
@@ -220,8 +224,8 @@ def validate(
                      + ", ".join(f"{d} {v:.2f}" for d, v in scale.items() if "_r_" in d)
                      + " | | |")  # fmt: skip
         noisy_jobs = [Job(runner, "in_phase_sine", held_out_seed(1000 + k), 10.0, 3.5, scale, knots,
-                          params_path=pp) for k in range(n_seeds)]  # fmt: skip
-    noisy_jobs += [Job(runner, "white", held_out_seed(2000 + k), 10.0, 3.5, params_path=pp)
+                          params=pp) for k in range(n_seeds)]  # fmt: skip
+    noisy_jobs += [Job(runner, "white", held_out_seed(2000 + k), 10.0, 3.5, params=pp)
                    for k in range(n_seeds)]  # fmt: skip
     noisy = _pool_map(noisy_jobs, processes)
     need = math.ceil(0.95 * n_seeds)

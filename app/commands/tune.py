@@ -17,13 +17,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--processes", type=int, default=2, help="worker processes (at most 2 here)")
     p.add_argument("--max-wall-s", type=float, default=None, help="stop after this wall time")
     p.add_argument("--sigma0", type=float, default=0.15, help="initial step in the unit box")
-    p.add_argument("--stance-min-s", type=float, default=0.19,
-                   help="stance time (s) below which the objective pays")  # fmt: skip
-    p.add_argument("--episodes-clean", type=int, default=1,
-                   help="noise-free episodes at the params speed each generation")  # fmt: skip
-    p.add_argument("--episodes-noisy", type=int, default=2,
+    # Left unset, these take TuneConfig's defaults (one place for them).
+    p.add_argument("--stance-min-s", type=float, default=None,
+                   help="stance (s) below which the objective pays (default 0.19)")  # fmt: skip
+    p.add_argument("--episodes-clean", type=int, default=None,
+                   help="noise-free episodes at the params speed (default 1)")  # fmt: skip
+    p.add_argument("--episodes-noisy", type=int, default=None,
                    help="episodes with arm noise per generation (default 2)")  # fmt: skip
-    p.add_argument("--episodes-slow", type=int, default=1,
+    p.add_argument("--episodes-slow", type=int, default=None,
                    help="noise-free episodes at 3.0 m/s per generation (default 1)")  # fmt: skip
     p.add_argument(
         "--start",
@@ -72,14 +73,14 @@ def handle(args: argparse.Namespace) -> int:
             weights[name] = float(value)
         except ValueError:
             raise CliError(f"--weight {name}: not a number: {value!r}") from None
+    optional = {name: getattr(args, name) for name in
+                ("stance_min_s", "episodes_clean", "episodes_noisy", "episodes_slow")
+                if getattr(args, name) is not None}  # fmt: skip
     try:
         cfg = TuneConfig(runner=args.runner, seed=args.seed, generations=args.generations,
                          population=args.population, episode_s=args.episode_s,
                          processes=args.processes, max_wall_s=args.max_wall_s,
-                         sigma0=args.sigma0, weights=weights,
-                         episodes_clean=args.episodes_clean, episodes_noisy=args.episodes_noisy,
-                         episodes_slow=args.episodes_slow,
-                         stance_min_s=args.stance_min_s)  # fmt: skip
+                         sigma0=args.sigma0, weights=weights, **optional)  # fmt: skip
         base = load_params(args.runner, args.start).controller
     except (TuneError, SimulationError) as exc:
         raise CliError(str(exc)) from None

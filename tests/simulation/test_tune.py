@@ -136,6 +136,15 @@ def test_cli_saves_a_resumable_mean_and_the_params(tmp_path):
     mean = load_params("male", log.with_suffix(".mean.toml"))
     assert mean.controller == load_params("male", out).controller
     assert main(["tune", "--runner", "male", "--episodes-clean", "-1"]) == 2
+    # Options left out take TuneConfig's defaults.
+    assert main(["tune", "--runner", "male", "--generations", "1", "--population", "2",
+                 "--episode-s", "0.5", "--processes", "1", "--out", str(out),
+                 "--log", str(log)]) == 0  # fmt: skip
+    meta = tomllib.loads(out.read_text())["meta"]
+    defaults = TuneConfig(runner="male")
+    assert (meta["episodes_clean"], meta["episodes_noisy"], meta["episodes_slow"]) == (
+        defaults.episodes_clean, defaults.episodes_noisy, defaults.episodes_slow)
+    assert meta["stance_min_s"] == defaults.stance_min_s
 
 
 def test_speed_within_the_tolerance_is_free_and_beyond_it_linear():
