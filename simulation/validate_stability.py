@@ -513,7 +513,8 @@ def selected_combos(
     items = list(only or [])
     for runner in runners or []:
         items += [f"{runner}:{n}:{i}" for n in NOISES for i in INJECTIONS]
-    return _combos(items or None)
+    # A cell named by both --only and --runner is measured once.
+    return _combos(list(dict.fromkeys(items)) or None)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -499,3 +499,5 @@ def test_validate_selection_by_runner_and_cell():
     assert ("female", "white", "torque") in both and len(both) == len(male) + 1
     with pytest.raises(SystemExit, match="runner:noise:injection"):
         selected_combos(["male:white"], None)
+    again = selected_combos(["male:white:torque"], ["male"])
+    assert len(again) == len(male) and set(again) == set(male)  # measured once
