@@ -65,8 +65,8 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "survival": 10.0,  # per unit fraction of the episode not survived
     "speed": 4.0,  # per unit relative speed error beyond SPEED_TOLERANCE
     "flight": 3.0,  # per unit missing flight fraction below 0.2
-    "cadence": 2.0,  # per step/s outside 2.7 to 3.3 steps/s
-    "force": 1.0,  # per body weight of median stance-peak force above 3.0
+    "cadence": 2.0,  # per step/s outside the config's cadence band (default 2.7 to 3.3 steps/s)
+    "force": 1.0,  # per body weight of median stance-peak force above the config's force_max_bw
     "tilt": 2.0,  # per rad of mean torso tilt
     "stance": 1.0,  # per 10 ms of median stance time below the config's stance_min_s
     "hip_range": 1.5,  # per 0.1 rad of per-cycle hip flexion range below HIP_P2P_MIN_RAD
@@ -84,6 +84,12 @@ STANCE_MIN_S = 0.19
 # Issue 6 allows 10% of the command; speed within half of that costs nothing, so that the tuner
 # can spend the rest on stance time (at a given contact length, faster means a shorter stance).
 SPEED_TOLERANCE = 0.05
+# Issue 6 allows 2.4 to 3.4 steps/s; the default band keeps a margin inside it.
+CADENCE_HZ = (2.7, 3.3)
+# Issue 6 allows 3.5 body weights (people: about 2.5 to 3). A runner whose stance force sits at
+# its ankle's torque limit can only lengthen its stance by pushing less hard for longer, so a
+# lower threshold is a lever on stance time (docs/runners.md).
+FORCE_MAX_BW = 3.0
 # Issue 6's bound is 5 degrees per 10 s; the tuner aims under 3 for a margin.
 HEADING_MAX_DEG = 3.0
 # 0.6 x the CMU clips' mean knee flexion range (1.97 rad) is 1.18; 1.3 leaves a margin.
@@ -112,6 +118,8 @@ class TuneConfig:
     noise_p2p_rad: tuple[float, ...] = (0.65,)
     white_p2p_rad: float = 0.2
     stance_min_s: float = STANCE_MIN_S
+    force_max_bw: float = FORCE_MAX_BW
+    cadence_hz: tuple[float, float] = CADENCE_HZ
     processes: int = 2
     max_wall_s: float | None = None
     weights: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_WEIGHTS))
@@ -133,6 +141,14 @@ class TuneConfig:
             raise TuneError(f"episode_s must be > 0; got {self.episode_s}")
         if not 0.05 <= self.stance_min_s <= 0.5:
             raise TuneError(f"stance_min_s must be in [0.05, 0.5] s; got {self.stance_min_s}")
+        if not 1.0 <= self.force_max_bw <= 5.0:
+            raise TuneError(f"force_max_bw must be in [1, 5] body weights; got {self.force_max_bw}")
+        lo, hi = self.cadence_hz
+        if not 1.0 <= lo < hi <= 5.0:
+            raise TuneError(
+                "cadence_hz must be (low, high) steps/s with 1 <= low < high <= 5; "
+                f"got {self.cadence_hz}"
+            )
         if self.sigma0 <= 0 or self.sigma0 > 1:
             raise TuneError(f"sigma0 must be in (0, 1]; got {self.sigma0}")
 
@@ -204,6 +220,7 @@ class Episode:
 def episode_cost(
     runner: str, params: ControllerParams, episode: Episode, duration_s: float,
     weights: dict[str, float], stance_min_s: float = STANCE_MIN_S,
+    force_max_bw: float = FORCE_MAX_BW, cadence_hz: tuple[float, float] = CADENCE_HZ,
 ) -> tuple[float, dict[str, float]]:  # fmt: skip
     """One episode's cost (lower is better) and its terms."""
     from simulation.gait import gait_summary, windowed_drift
@@ -223,13 +240,14 @@ def episode_cost(
     # One 10-s window when the episode is long enough (issue 6 measures heading per 10 s).
     heading_rad = windowed_drift(tr, 10.0, 0.0)[0] if tr.times_s[-1] >= 10.0 else 0.0
     cadence = g.step_frequency_hz
-    cad_pen = max(0.0, 2.7 - cadence) + max(0.0, cadence - 3.3)
+    cad_pen = max(0.0, cadence_hz[0] - cadence) + max(0.0, cadence - cadence_hz[1])
     terms = {
         "survival": 1.0 - survived,
         "speed": speed_term(g.mean_speed_m_s, command, survived),
         "flight": max(0.0, 0.2 - g.flight_fraction) / 0.2,
         "cadence": min(cad_pen, 3.0),
-        "force": max(0.0, g.median_peak_force_bw - 3.0) if math.isfinite(g.median_peak_force_bw)
+        "force": max(0.0, g.median_peak_force_bw - force_max_bw)
+        if math.isfinite(g.median_peak_force_bw)
         else 1.0,
         "tilt": g.mean_tilt_rad,
         "stance": max(0.0, stance_min_s - g.stance_time_s) / 0.01 if math.isfinite(g.stance_time_s)
@@ -272,10 +290,10 @@ def _worst_opposition(tr) -> float:
 
 
 def _evaluate(args: tuple) -> float:
-    runner, params, episodes, duration_s, weights, stance_min_s = args
+    runner, params, episodes, duration_s, weights, limits = args
     total = 0.0
     for ep in episodes:
-        cost, _ = episode_cost(runner, params, ep, duration_s, weights, stance_min_s)
+        cost, _ = episode_cost(runner, params, ep, duration_s, weights, *limits)
         total += cost
     return total / len(episodes)
 
@@ -331,8 +349,9 @@ def tune(
         for gen in range(cfg.generations):
             xs = es.ask()
             eps = _episodes(cfg, gen)
+            limits = (cfg.stance_min_s, cfg.force_max_bw, cfg.cadence_hz)
             jobs = [(cfg.runner, decode(np.asarray(x), base), eps, cfg.episode_s, cfg.weights,
-                     cfg.stance_min_s) for x in xs]  # fmt: skip
+                     limits) for x in xs]  # fmt: skip
             costs = pool.map(_evaluate, jobs) if pool else [_evaluate(j) for j in jobs]
             evaluations += len(xs)
             es.tell(xs, costs)
@@ -391,6 +410,8 @@ def params_document(cfg: TuneConfig, result: TuneResult) -> dict:
             "noise_p2p_rad": list(cfg.noise_p2p_rad),
             "white_p2p_rad": cfg.white_p2p_rad,
             "stance_min_s": cfg.stance_min_s,
+            "force_max_bw": cfg.force_max_bw,
+            "cadence_hz": list(cfg.cadence_hz),
             "result": "CMA-ES mean (not the best-ever candidate)",
             "final_median_cost": result.history[-1]["median"] if result.history else math.nan,
         },

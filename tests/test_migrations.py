@@ -12,7 +12,7 @@ import app.models  # noqa: F401
 from app.config import Settings
 from app.db import Base, make_engine, make_sessionmaker
 from app.migrate import current_revision, downgrade, head_revision, upgrade
-from app.models import Choice, Experiment, Participant, Trial, TrialStimulus
+from app.models import Arrival, Choice, Experiment, Participant, Trial, TrialStimulus
 
 
 def test_models_match_migrations(settings: Settings) -> None:
@@ -114,9 +114,9 @@ def test_upgrade_from_first_revision_keeps_data(settings: Settings, make_stimulu
         conn.execute(
             text(
                 "INSERT INTO participants (id, token, experiment_id, experiment_version, status,"
-                " is_preview, user_agent, client_info, arrived_at)"
+                " is_preview, user_agent, client_info, arrived_at, browser_key)"
                 " VALUES (1, 'tok-kept-000000000000000', 1, 1, 'completed', false, 'ua', '{}',"
-                " CURRENT_TIMESTAMP)"
+                " CURRENT_TIMESTAMP, 'browser-kept')"
             )
         )
         conn.execute(
@@ -148,6 +148,10 @@ def test_upgrade_from_first_revision_keeps_data(settings: Settings, make_stimulu
         assert (choice.level, choice.comment) == (2, "kept comment")
         participant = session.scalars(select(Participant)).one()
         assert participant.token == "tok-kept-000000000000000"
+        # The participant's arrival is backfilled, so the funnel counts them as arrived.
+        arrival = session.scalars(select(Arrival)).one()
+        assert (arrival.experiment_id, arrival.browser_key) == (1, "browser-kept")
+        assert arrival.arrived_at == participant.arrived_at
         assert len(session.scalars(select(TrialStimulus)).all()) == len(stimuli)
     with engine.begin() as conn:
         assert (

@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session
 
 from app.analysis.exclusions import ExclusionRules, ParticipantFacts, evaluate
 from app.models import (
+    Arrival,
     Choice,
     Condition,
     Experiment,
@@ -72,7 +73,7 @@ class Tally:
     choose (seconds rounded to MEDIAN_RESOLUTION_S), from one GROUP BY."""
 
     counts: dict[int, np.ndarray]
-    arrived: int
+    participants: int
     consented: int
     chose: int
     time_hist: dict[float, int]
@@ -94,10 +95,10 @@ def tally(
     excluded_per_level: dict[tuple[int, int], int] | None = None,
 ) -> Tally:
     """counts[condition_id][level] over non-preview participants with a choice, minus the
-    excluded ones (`excluded_per_level`, from exclusion_details); how many arrived, consented
-    and chose (before exclusions); and the times from assignment to choice, binned. One scan
-    of the experiment's participants (LEFT JOIN choices) serves all of it: at 100,000 choices
-    each extra scan costs as much as the whole analysis is allowed."""
+    excluded ones (`excluded_per_level`, from exclusion_details); how many participants
+    there are, how many consented and chose (before exclusions); and the times from assignment
+    to choice, binned. One scan of the experiment's participants (LEFT JOIN choices) serves all
+    of it: at 100,000 choices each extra scan costs as much as the whole analysis is allowed."""
     out = {cid: np.zeros(n, dtype=np.int64) for cid, n in n_levels_by_condition.items()}
     bucket = func.round(
         _seconds_between(session, Participant.assigned_at, Choice.chosen_at) / MEDIAN_RESOLUTION_S
@@ -115,10 +116,10 @@ def tally(
         .where(_real(experiment_id))
         .group_by(Participant.condition_id, Choice.level, bucket)
     ).all()
-    arrived = consented = chose = 0
+    participants = consented = chose = 0
     hist: dict[float, int] = {}
     for cid, level, b, n, n_consented in rows:
-        arrived += int(n)
+        participants += int(n)
         consented += int(n_consented)
         if level is None:
             continue
@@ -131,7 +132,7 @@ def tally(
     for (cid, level), n in (excluded_per_level or {}).items():
         if cid in out and 0 <= level < out[cid].size:
             out[cid][level] -= n
-    return Tally(out, arrived, consented, chose, hist)
+    return Tally(out, participants, consented, chose, hist)
 
 
 def participant_facts(session: Session, experiment_id: int) -> dict[int, ParticipantFacts]:
@@ -232,7 +233,7 @@ def exclusions(session: Session, experiment: Experiment) -> dict[int, list[str]]
 
 @dataclass(frozen=True)
 class Funnel:
-    arrived: int
+    arrived: int  # distinct browsers that saw the consent page (Arrival rows)
     consented: int
     watched: int  # played at least one video
     chose: int
@@ -258,7 +259,10 @@ def funnel(session: Session, experiment_id: int, t: Tally | None = None) -> Funn
             *_experiment_events(experiment_id, "play")
         )
     )
-    return Funnel(t.arrived, t.consented, int(watched or 0), t.chose)
+    arrived = session.scalar(
+        select(func.count()).select_from(Arrival).where(Arrival.experiment_id == experiment_id)
+    )
+    return Funnel(int(arrived or 0), t.consented, int(watched or 0), t.chose)
 
 
 def median_time_to_choose_s(

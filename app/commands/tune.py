@@ -20,6 +20,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     # Left unset, these take TuneConfig's defaults (one place for them).
     p.add_argument("--stance-min-s", type=float, default=None,
                    help="stance (s) below which the objective pays (default 0.19)")  # fmt: skip
+    p.add_argument("--force-max-bw", type=float, default=None,
+                   help="median stance-peak force (body weights) above which the objective pays "
+                        "(default 3.0)")  # fmt: skip
+    p.add_argument("--cadence-hz", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
+                   help="steps/s outside which the objective pays (default 2.7 3.3)")  # fmt: skip
     p.add_argument("--episodes-clean", type=int, default=None,
                    help="noise-free episodes at the params speed (default 1)")  # fmt: skip
     p.add_argument("--episodes-noisy", type=int, default=None,
@@ -74,8 +79,10 @@ def handle(args: argparse.Namespace) -> int:
         except ValueError:
             raise CliError(f"--weight {name}: not a number: {value!r}") from None
     optional = {name: getattr(args, name) for name in
-                ("stance_min_s", "episodes_clean", "episodes_noisy", "episodes_slow")
-                if getattr(args, name) is not None}  # fmt: skip
+                ("stance_min_s", "force_max_bw", "episodes_clean", "episodes_noisy",
+                 "episodes_slow") if getattr(args, name) is not None}  # fmt: skip
+    if args.cadence_hz is not None:
+        optional["cadence_hz"] = tuple(args.cadence_hz)
     try:
         cfg = TuneConfig(runner=args.runner, seed=args.seed, generations=args.generations,
                          population=args.population, episode_s=args.episode_s,

@@ -3,11 +3,12 @@
 from app.models.admin import AdminUser, ApiToken, AuditLog
 from app.models.experiment import Condition, Experiment, ExperimentVersion
 from app.models.jobs import PrecomputeJob
-from app.models.participant import Choice, Participant, Trial, TrialStimulus, ViewEvent
+from app.models.participant import Arrival, Choice, Participant, Trial, TrialStimulus, ViewEvent
 from app.models.stimulus import Stimulus, StimulusSet
 
 __all__ = [
     "AdminUser",
+    "Arrival",
     "ApiToken",
     "AuditLog",
     "Choice",

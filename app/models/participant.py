@@ -21,7 +21,25 @@ from sqlalchemy.orm import Mapped, mapped_column, relationship
 from app.db import Base, utcnow
 from app.models.types import JSONType, UTCDateTime
 
-PARTICIPANT_STATUSES = ("arrived", "consented", "assigned", "completed")
+# A participant row is written at consent, when the condition is assigned in the same
+# transaction; a visit that stops at the consent page is an Arrival only.
+PARTICIPANT_STATUSES = ("assigned", "completed")
+
+
+class Arrival(Base):
+    """One real (non-preview) visitor's first view of an experiment's consent page: the top of the
+    funnel. One row per browser per experiment, so reloads do not count twice."""
+
+    __tablename__ = "arrivals"
+    __table_args__ = (UniqueConstraint("experiment_id", "browser_key"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    experiment_id: Mapped[int] = mapped_column(
+        ForeignKey("experiments.id", ondelete="CASCADE"), index=True
+    )
+    browser_key: Mapped[str] = mapped_column(String(64))
+    prolific_pid: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    arrived_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
 
 
 class Participant(Base):
@@ -47,7 +65,7 @@ class Participant(Base):
     condition_id: Mapped[int | None] = mapped_column(
         ForeignKey("conditions.id", ondelete="SET NULL"), nullable=True, index=True
     )
-    status: Mapped[str] = mapped_column(String(20), default="arrived")
+    status: Mapped[str] = mapped_column(String(20), default="assigned")
     is_preview: Mapped[bool] = mapped_column(Boolean, default=False)
     prolific_pid: Mapped[str | None] = mapped_column(String(64), nullable=True, index=True)
     study_id: Mapped[str | None] = mapped_column(String(64), nullable=True)
@@ -57,6 +75,7 @@ class Participant(Base):
     consent_version: Mapped[int | None] = mapped_column(Integer, nullable=True)
     user_agent: Mapped[str] = mapped_column(String(500), default="")
     client_info: Mapped[dict[str, Any]] = mapped_column(JSONType, default=dict)
+    # The browser's first view of the consent page (its Arrival), else the time of consent.
     arrived_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     consented_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
     assigned_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)

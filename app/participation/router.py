@@ -191,6 +191,7 @@ def consent(
             service.check_exclusions(session, experiment, identity)
             if not is_preview:
                 service.check_room(session, experiment)
+            service.record_arrival(session, experiment, identity)
             response = _consent_page(request, session, experiment, identity)
     except ParticipationError as exc:
         response = _refusal(request, exc)

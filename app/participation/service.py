@@ -24,6 +24,7 @@ from sqlalchemy.orm import Session
 
 from app.db import utcnow
 from app.models import (
+    Arrival,
     Choice,
     Condition,
     Experiment,
@@ -267,6 +268,27 @@ def _identity_clauses(identity: Identity) -> list[Any]:
     return clauses
 
 
+def record_arrival(
+    session: Session, experiment: Experiment, identity: Identity, now: datetime | None = None
+) -> datetime | None:
+    """Record this browser's first view of the experiment's consent page (once per browser, even
+    for two requests racing) and return the time of that first view; previews and requests
+    without a browser key are not arrivals (None)."""
+    if identity.is_preview or not identity.browser_key:
+        return None
+    session.execute(
+        _dialect_insert(session)(Arrival)
+        .values(experiment_id=experiment.id, browser_key=identity.browser_key,
+                prolific_pid=identity.prolific_pid, arrived_at=now or utcnow())
+        .on_conflict_do_nothing(index_elements=["experiment_id", "browser_key"])
+    )  # fmt: skip
+    return session.scalar(
+        select(Arrival.arrived_at).where(
+            Arrival.experiment_id == experiment.id, Arrival.browser_key == identity.browser_key
+        )
+    )
+
+
 def existing_participant(
     session: Session, experiment: Experiment, identity: Identity
 ) -> Participant | None:
@@ -394,6 +416,8 @@ def enroll(
         raise StudyFullError(NOT_READY)
 
     token = new_token()
+    # A POST without the GET before it (a resubmitted form, a cleared cookie) arrives here.
+    arrived_at = record_arrival(session, experiment, identity, now) or now
     participant = Participant(
         token=token,
         experiment_id=experiment.id,
@@ -410,7 +434,7 @@ def enroll(
         consent_version=texts.version,
         user_agent=identity.user_agent[:500],
         client_info={},
-        arrived_at=now,
+        arrived_at=arrived_at,
         consented_at=now,
         assigned_at=now,
     )
@@ -535,6 +559,17 @@ class EventsResult:
 def _insert_ignoring_duplicates(session: Session, rows: list[dict[str, Any]]) -> int:
     """Insert the rows, skipping any whose (participant, client id) is already stored, even by a
     concurrent request; returns how many were inserted."""
+    statement = (
+        _dialect_insert(session)(ViewEvent)
+        .values(rows)
+        .on_conflict_do_nothing(index_elements=["participant_id", "client_event_id"])
+        .returning(ViewEvent.client_event_id)
+    )
+    return len(session.execute(statement).all())
+
+
+def _dialect_insert(session: Session):  # noqa: ANN202 - the dialect's insert() construct
+    """The backend's INSERT construct, which has ON CONFLICT DO NOTHING."""
     dialect = session.get_bind().dialect.name
     if dialect == "postgresql":
         from sqlalchemy.dialects.postgresql import insert
@@ -542,13 +577,7 @@ def _insert_ignoring_duplicates(session: Session, rows: list[dict[str, Any]]) ->
         from sqlalchemy.dialects.sqlite import insert
     else:  # pragma: no cover - stridelab supports these two
         raise RuntimeError(f"unsupported database dialect {dialect}")
-    statement = (
-        insert(ViewEvent)
-        .values(rows)
-        .on_conflict_do_nothing(index_elements=["participant_id", "client_event_id"])
-        .returning(ViewEvent.client_event_id)
-    )
-    return len(session.execute(statement).all())
+    return insert
 
 
 def record_events(

@@ -18,6 +18,7 @@ from app.admin import experiments as svc
 from app.db import utcnow
 from app.models import (
     AdminUser,
+    Arrival,
     Choice,
     Condition,
     Experiment,
@@ -145,6 +146,7 @@ def add_choices(
                 status="completed",
                 is_preview=preview,
                 prolific_pid=f"{pid_prefix}{secrets.token_hex(6)}",
+                browser_key=None if preview else secrets.token_urlsafe(16),
                 user_agent="test",
                 arrived_at=now,
                 consented_at=now,
@@ -152,6 +154,9 @@ def add_choices(
                 completed_at=now + timedelta(seconds=choose_after_s),
             )
             session.add(p)
+            if not preview:  # enrolment records the consent page's view first
+                session.add(Arrival(experiment_id=experiment.id, browser_key=p.browser_key,
+                                    prolific_pid=p.prolific_pid, arrived_at=now))  # fmt: skip
             session.flush()
             trial = Trial(participant_id=p.id, index=0, design="pick_one")
             session.add(trial)

@@ -610,3 +610,68 @@ def test_a_study_without_conditions_is_not_ready(client, session_factory) -> Non
         client.post(f"/e/{made.slug}", data=consent_form()),
     ):
         assert response.status_code == 409 and "no videos to show yet" in response.text
+
+
+def test_arrivals_are_recorded_once_per_browser_and_feed_the_funnel(
+    client, make_stimulus_set, session_factory
+) -> None:  # noqa: ANN001
+    from fastapi.testclient import TestClient
+
+    from app.analysis import queries
+    from app.models import Arrival
+
+    made = make_experiment(session_factory, [make_stimulus_set()])
+    for _ in range(3):  # reloads of the consent page are one arrival
+        assert client.get(f"/e/{made.slug}", params={"PROLIFIC_PID": PID}).status_code == 200
+    with session_factory() as session:
+        arrival = session.scalars(select(Arrival)).one()
+        assert arrival.browser_key == client.cookies.get(BROWSER_COOKIE)
+        assert arrival.prolific_pid == PID
+        first_seen = arrival.arrived_at
+    token = _enroll(client, made.slug, PROLIFIC_PID=PID)
+    # A second browser that reads the consent page and leaves arrives but does not consent.
+    other = TestClient(client.app, base_url=str(client.base_url))
+    assert other.get(f"/e/{made.slug}").status_code == 200
+    with session_factory() as session:
+        participant = session.scalar(select(Participant).where(Participant.token == token))
+        assert participant.arrived_at == first_seen  # the first view, not the consent
+        assert participant.consented_at >= first_seen
+        assert session.scalar(select(func.count()).select_from(Arrival)) == 2
+        funnel = queries.funnel(session, made.experiment_id)
+        assert (funnel.arrived, funnel.consented, funnel.chose) == (2, 1, 0)
+
+
+def test_a_consent_posted_without_the_page_is_still_an_arrival(
+    client, make_stimulus_set, session_factory
+) -> None:  # noqa: ANN001
+    from app.models import Arrival
+
+    made = make_experiment(session_factory, [make_stimulus_set()])
+    token = _enroll(client, made.slug)  # no GET first: the cookie is new with this POST
+    with session_factory() as session:
+        participant = session.scalar(select(Participant).where(Participant.token == token))
+        arrival = session.scalars(select(Arrival)).one()
+        assert arrival.browser_key == participant.browser_key
+        assert participant.arrived_at == arrival.arrived_at
+
+
+def test_refused_and_preview_visits_are_not_arrivals(
+    client, make_stimulus_set, session_factory, settings: Settings
+) -> None:  # noqa: ANN001
+    from app.admin.auth import SESSION_COOKIE, create_admin, make_session_cookie
+    from app.models import Arrival
+
+    full = make_experiment(session_factory, [make_stimulus_set()], slug="full", targets=[1])
+    with session_factory() as session:
+        session.get_one(Experiment, full.experiment_id).status = "closed"
+        session.commit()
+    assert client.get("/e/full").status_code >= 400
+    draft = make_experiment(session_factory, [make_stimulus_set()], slug="draft", status="draft")
+    with session_factory() as session:
+        admin = create_admin(session, "researcher", "a-long-test-password-1")
+        session.commit()
+        cookie = make_session_cookie(settings, admin)
+    client.cookies.set(SESSION_COOKIE, cookie, domain="testserver.local")
+    assert client.get(f"/e/{draft.slug}", params={"preview": "1"}).status_code == 200
+    with session_factory() as session:
+        assert session.scalar(select(func.count()).select_from(Arrival)) == 0
