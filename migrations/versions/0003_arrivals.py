@@ -39,7 +39,9 @@ def upgrade() -> None:
         " WHERE is_preview = false AND browser_key IS NOT NULL"
     )
     # 'arrived' and 'consented' were never written: a participant row starts at 'assigned'.
-    op.execute("UPDATE participants SET status = 'assigned' WHERE status IN ('arrived', 'consented')")
+    op.execute(
+        "UPDATE participants SET status = 'assigned' WHERE status IN ('arrived', 'consented')"
+    )
 
 
 def downgrade() -> None:

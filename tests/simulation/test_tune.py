@@ -166,3 +166,29 @@ def test_stance_threshold_is_a_setting_the_cost_uses():
     _, high = episode_cost("male", base, Episode(8, 0.0), 3.0, DEFAULT_WEIGHTS, stance_min_s=0.4)
     assert low["stance"] == 0.0  # every stance is longer than 50 ms
     assert high["stance"] > 10.0  # and shorter than 0.3 s, 100 ms under 0.4 s
+
+
+def test_force_threshold_and_cadence_band_are_settings_the_cost_uses(tmp_path):
+    from app.cli import main
+    from simulation.tune import DEFAULT_WEIGHTS, Episode, episode_cost
+
+    with pytest.raises(TuneError, match="force_max_bw"):
+        TuneConfig(runner="male", force_max_bw=0.5)
+    with pytest.raises(TuneError, match="cadence_hz"):
+        TuneConfig(runner="male", cadence_hz=(3.3, 2.7))
+    base = load_params("male").controller
+    ep = Episode(8, 0.0)
+    _, default = episode_cost("male", base, ep, 3.0, DEFAULT_WEIGHTS)
+    _, low = episode_cost("male", base, ep, 3.0, DEFAULT_WEIGHTS, force_max_bw=1.5)
+    assert default["force"] == 0.0  # the male's stance peaks are under 3 body weights
+    assert low["force"] > 0.5  # and over 2
+    _, narrow = episode_cost("male", base, ep, 3.0, DEFAULT_WEIGHTS, cadence_hz=(3.9, 4.0))
+    assert narrow["cadence"] > 0.5 and default["cadence"] < narrow["cadence"]
+    out, log = tmp_path / "p.toml", tmp_path / "t.log"
+    rc = main(["tune", "--runner", "male", "--generations", "1", "--population", "2",
+               "--episode-s", "0.5", "--processes", "1", "--force-max-bw", "2.5",
+               "--cadence-hz", "2.45", "3.35", "--out", str(out), "--log", str(log)])  # fmt: skip
+    assert rc == 0
+    meta = tomllib.loads(out.read_text())["meta"]
+    assert meta["force_max_bw"] == 2.5 and meta["cadence_hz"] == [2.45, 3.35]
+    assert main(["tune", "--runner", "male", "--cadence-hz", "3", "2"]) == 2
