@@ -86,6 +86,11 @@ class ControllerParams:
     thrust_ankle_rad: float = -0.45
     thrust_ankle_kp: float = 350.0
     thrust_hip_extension_rad_s: float = 0.0
+    # The thrust's ankle push, as a fraction of the ankle's torque limit: the target is held
+    # within this much torque of the joint's angle. On the ball of the foot a saturated ankle
+    # caps the ground force at limit / lever, and the stance time is then fixed by the take-off
+    # speed (docs/runners.md); people push below their limit. 1: no cap beyond the limit itself.
+    thrust_ankle_torque_frac: float = 1.0
     takeoff_vz_m_s: float = 0.7
     thrust_adapt_rad_per_m_s: float = 0.2
     thrust_offset_limit_rad: float = 0.5
@@ -205,6 +210,9 @@ class Controller:
             for s in SIDES
         }  # fmt: skip
         self.hip_jids = {s: [self.jid[f"hip_{s}_{a}"] for a in "zxy"] for s in SIDES}
+        self.ankle_limit_nm = {
+            s: float(model.actuator_forcerange[self.act[f"ankle_{s}_y"], 1]) for s in SIDES
+        }
         self.reset()
 
     def reset(self) -> None:
@@ -389,6 +397,7 @@ class Controller:
                 else:
                     targets[n_kn] = p.thrust_knee_rad - 0.5 * self.thrust_offset_rad
                     targets[n_ay] = p.thrust_ankle_rad - self.thrust_offset_rad
+
                     if need_gains:
                         kp[kn] = p.thrust_knee_kp
                         kp[ay] = p.thrust_ankle_kp
@@ -399,6 +408,12 @@ class Controller:
         # Servo gains for this period; the stance hip becomes a pure torque source.
         if need_gains:
             self._gains_key = key
+            if p.thrust_ankle_torque_frac < 1.0:
+                for side in SIDES:
+                    lim = self.ankle_limit_nm[side]
+                    if self.state[side] == THRUST:
+                        lim *= p.thrust_ankle_torque_frac
+                    model.actuator_forcerange[self.leg_acts[side][4]] = (-lim, lim)
             model.actuator_gainprm[:, 0] = kp
             model.actuator_biasprm[:, 1] = -kp
             model.actuator_biasprm[:, 2] = -kd

@@ -16,7 +16,7 @@ import math
 import subprocess
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -123,7 +123,13 @@ class TuneConfig:
     processes: int = 2
     max_wall_s: float | None = None
     weights: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_WEIGHTS))
+    # Boxes added to (or replacing those of) SEARCH_SPACE: name -> (low, high).
+    search: dict[str, tuple[float, float]] = field(default_factory=dict)
     log_path: Path | None = None
+
+    @property
+    def search_space(self) -> dict[str, tuple[float, float]]:
+        return {**SEARCH_SPACE, **self.search}
 
     def __post_init__(self) -> None:
         check_runner(self.runner)
@@ -149,6 +155,12 @@ class TuneConfig:
                 "cadence_hz must be (low, high) steps/s with 1 <= low < high <= 5; "
                 f"got {self.cadence_hz}"
             )
+        tunable = {f.name for f in fields(ControllerParams)} - {"control_every_steps", "speed_m_s"}
+        for name, (lo, hi) in self.search.items():
+            if name not in tunable:
+                raise TuneError(f"search: {name!r} is not a tunable controller parameter")
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise TuneError(f"search: {name} needs low < high; got {lo}:{hi}")
         if self.sigma0 <= 0 or self.sigma0 > 1:
             raise TuneError(f"sigma0 must be in (0, 1]; got {self.sigma0}")
 
@@ -195,18 +207,21 @@ class WhiteArmNoise:
         return self.p2p_rad * self.draws[k]
 
 
-def decode(x: np.ndarray, base: ControllerParams) -> ControllerParams:
+def decode(
+    x: np.ndarray, base: ControllerParams,
+    space: dict[str, tuple[float, float]] = SEARCH_SPACE,
+) -> ControllerParams:  # fmt: skip
     values = base.to_dict()
-    for xi, (name, (lo, hi)) in zip(np.clip(x, 0.0, 1.0), SEARCH_SPACE.items(), strict=True):
+    for xi, (name, (lo, hi)) in zip(np.clip(x, 0.0, 1.0), space.items(), strict=True):
         values[name] = float(lo + xi * (hi - lo))
     return ControllerParams.from_dict(values)
 
 
-def encode(params: ControllerParams) -> np.ndarray:
+def encode(
+    params: ControllerParams, space: dict[str, tuple[float, float]] = SEARCH_SPACE
+) -> np.ndarray:
     values = params.to_dict()
-    return np.array([(values[n] - lo) / (hi - lo) for n, (lo, hi) in SEARCH_SPACE.items()]).clip(
-        0.0, 1.0
-    )
+    return np.array([(values[n] - lo) / (hi - lo) for n, (lo, hi) in space.items()]).clip(0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -335,7 +350,8 @@ def tune(
     import cma
 
     start = time.monotonic()
-    x0 = encode(base)
+    space = cfg.search_space
+    x0 = encode(base, space)
     es = cma.CMAEvolutionStrategy(
         x0.tolist(), cfg.sigma0,
         {"seed": int(np.random.SeedSequence(cfg.seed).generate_state(1)[0]) % (2**31 - 1) + 1,
@@ -350,8 +366,8 @@ def tune(
             xs = es.ask()
             eps = _episodes(cfg, gen)
             limits = (cfg.stance_min_s, cfg.force_max_bw, cfg.cadence_hz)
-            jobs = [(cfg.runner, decode(np.asarray(x), base), eps, cfg.episode_s, cfg.weights,
-                     limits) for x in xs]  # fmt: skip
+            jobs = [(cfg.runner, decode(np.asarray(x), base, space), eps, cfg.episode_s,
+                     cfg.weights, limits) for x in xs]  # fmt: skip
             costs = pool.map(_evaluate, jobs) if pool else [_evaluate(j) for j in jobs]
             evaluations += len(xs)
             es.tell(xs, costs)
@@ -361,7 +377,7 @@ def tune(
             if log:
                 log(" ".join(f"{k}={v:.4g}" for k, v in row.items()))
             if on_generation:
-                on_generation(gen, decode(_phenotype_mean(es), base))
+                on_generation(gen, decode(_phenotype_mean(es), base, space))
             if cfg.max_wall_s is not None and time.monotonic() - start > cfg.max_wall_s:
                 break
     finally:
@@ -369,7 +385,8 @@ def tune(
             pool.close()
             pool.join()
     mean = _phenotype_mean(es)
-    return TuneResult(decode(mean, base), mean, history, time.monotonic() - start, evaluations)
+    params = decode(mean, base, space)
+    return TuneResult(params, mean, history, time.monotonic() - start, evaluations)
 
 
 def _phenotype_mean(es) -> np.ndarray:
@@ -412,6 +429,7 @@ def params_document(cfg: TuneConfig, result: TuneResult) -> dict:
             "stance_min_s": cfg.stance_min_s,
             "force_max_bw": cfg.force_max_bw,
             "cadence_hz": list(cfg.cadence_hz),
+            "search_added": {k: list(v) for k, v in cfg.search.items()},
             "result": "CMA-ES mean (not the best-ever candidate)",
             "final_median_cost": result.history[-1]["median"] if result.history else math.nan,
         },

@@ -45,6 +45,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--log", type=Path, default=None, help="progress log file (default var/tune/)")
     p.add_argument(
+        "--search",
+        action="append",
+        default=[],
+        metavar="NAME=LOW:HIGH",
+        help="tune one more controller parameter in [LOW, HIGH] (repeatable), or re-box one, "
+        "e.g. --search thrust_ankle_torque_frac=0.7:1.0",
+    )
+    p.add_argument(
         "--weight",
         action="append",
         default=[],
@@ -78,6 +86,16 @@ def handle(args: argparse.Namespace) -> int:
             weights[name] = float(value)
         except ValueError:
             raise CliError(f"--weight {name}: not a number: {value!r}") from None
+    search: dict[str, tuple[float, float]] = {}
+    for item in args.search:
+        name, sep, box = item.partition("=")
+        lo, sep2, hi = box.partition(":")
+        try:
+            if not (sep and sep2):
+                raise ValueError
+            search[name] = (float(lo), float(hi))
+        except ValueError:
+            raise CliError(f"--search: expected NAME=LOW:HIGH; got {item!r}") from None
     optional = {name: getattr(args, name) for name in
                 ("stance_min_s", "force_max_bw", "episodes_clean", "episodes_noisy",
                  "episodes_slow") if getattr(args, name) is not None}  # fmt: skip
@@ -87,7 +105,8 @@ def handle(args: argparse.Namespace) -> int:
         cfg = TuneConfig(runner=args.runner, seed=args.seed, generations=args.generations,
                          population=args.population, episode_s=args.episode_s,
                          processes=args.processes, max_wall_s=args.max_wall_s,
-                         sigma0=args.sigma0, weights=weights, **optional)  # fmt: skip
+                         sigma0=args.sigma0, weights=weights, search=search,
+                         **optional)  # fmt: skip
         base = load_params(args.runner, args.start).controller
     except (TuneError, SimulationError) as exc:
         raise CliError(str(exc)) from None

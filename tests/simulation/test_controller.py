@@ -74,3 +74,39 @@ def test_cycle_u_is_zero_at_right_touchdown():
         assert tr.cycle_u[i] % 1.0 < 0.02
     assert np.all(np.diff(tr.cycle_u) >= 0)
     assert np.all(tr.cycle_u % 1.0 < 1.0)
+
+
+def test_thrust_ankle_torque_cap_holds_the_push_below_the_limit():
+    import mujoco
+
+    from simulation.bodies import torque_limit_nm
+    from simulation.simulate import load_params
+
+    limit = torque_limit_nm("female", "ankle_l_y")
+    base = load_params("female").controller
+
+    def peak_push(frac: float) -> tuple[float, float]:
+        from dataclasses import replace
+
+        seen: list[float] = []
+        ranges: list[float] = []
+
+        def hook(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+            a = model.actuator("ankle_l_y").id
+            ranges.append(float(model.actuator_forcerange[a, 1]))
+            seen.append(-float(data.actuator_force[a]))  # plantarflexion is negative
+
+        params = replace(base, thrust_ankle_torque_frac=frac)
+        simulate("female", duration_s=1.5, warmup_s=0.5, rng=np.random.default_rng(3),
+                 params=params, step_hook=hook)  # fmt: skip
+        # The hook sees the force of the step before, made under the range of that step.
+        pushes = [f for r, f in zip(ranges[:-1], seen[1:], strict=True)
+                  if r < limit or frac == 1.0]  # fmt: skip
+        return max(pushes), min(ranges)
+
+    free_push, free_range = peak_push(1.0)
+    capped_push, capped_range = peak_push(0.8)
+    assert free_range == pytest.approx(limit) and free_push == pytest.approx(limit)
+    assert capped_range == pytest.approx(0.8 * limit)
+    # The force is computed before the step, under the range written at the last control step.
+    assert capped_push == pytest.approx(0.8 * limit) and capped_push < free_push

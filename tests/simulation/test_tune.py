@@ -192,3 +192,31 @@ def test_force_threshold_and_cadence_band_are_settings_the_cost_uses(tmp_path):
     meta = tomllib.loads(out.read_text())["meta"]
     assert meta["force_max_bw"] == 2.5 and meta["cadence_hz"] == [2.45, 3.35]
     assert main(["tune", "--runner", "male", "--cadence-hz", "3", "2"]) == 2
+
+
+def test_search_adds_a_dimension_and_is_recorded(tmp_path):
+    from app.cli import main
+    from simulation.tune import SEARCH_SPACE, decode, encode
+
+    cfg = TuneConfig(runner="male", search={"thrust_ankle_torque_frac": (0.75, 1.0)})
+    space = cfg.search_space
+    assert len(space) == len(SEARCH_SPACE) + 1 and "thrust_ankle_torque_frac" in space
+    base = load_params("male").controller
+    x = encode(base, space)
+    x[-1] = 0.0
+    assert decode(x, base, space).thrust_ankle_torque_frac == 0.75
+    with pytest.raises(TuneError, match="not a tunable"):
+        TuneConfig(runner="male", search={"speed_m_s": (3.0, 4.0)})
+    with pytest.raises(TuneError, match="low < high"):
+        TuneConfig(runner="male", search={"lean_rad": (0.2, 0.1)})
+    out, log = tmp_path / "p.toml", tmp_path / "t.log"
+    rc = main(["tune", "--runner", "male", "--generations", "1", "--population", "2",
+               "--episode-s", "0.5", "--processes", "1",
+               "--search", "thrust_ankle_torque_frac=0.75:1.0",
+               "--out", str(out), "--log", str(log)])  # fmt: skip
+    assert rc == 0
+    doc = tomllib.loads(out.read_text())
+    assert doc["meta"]["search_added"] == {"thrust_ankle_torque_frac": [0.75, 1.0]}
+    assert 0.75 <= doc["controller"]["thrust_ankle_torque_frac"] <= 1.0
+    assert main(["tune", "--runner", "male", "--search", "lean_rad=0.1"]) == 2
+    assert main(["tune", "--runner", "male", "--search", "no_such=0:1"]) == 2
