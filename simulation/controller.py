@@ -86,10 +86,10 @@ class ControllerParams:
     thrust_ankle_rad: float = -0.45
     thrust_ankle_kp: float = 350.0
     thrust_hip_extension_rad_s: float = 0.0
-    # The thrust's ankle push, as a fraction of the ankle's torque limit: the target is held
-    # within this much torque of the joint's angle. On the ball of the foot a saturated ankle
+    # The ankle's torque limit in thrust, as a fraction of the joint's own (its actuator's force
+    # range is narrowed while the leg is in thrust). On the ball of the foot a saturated ankle
     # caps the ground force at limit / lever, and the stance time is then fixed by the take-off
-    # speed (docs/runners.md); people push below their limit. 1: no cap beyond the limit itself.
+    # speed (docs/runners.md); people push below their limit. 1: the joint's limit, unchanged.
     thrust_ankle_torque_frac: float = 1.0
     takeoff_vz_m_s: float = 0.7
     thrust_adapt_rad_per_m_s: float = 0.2
@@ -397,7 +397,6 @@ class Controller:
                 else:
                     targets[n_kn] = p.thrust_knee_rad - 0.5 * self.thrust_offset_rad
                     targets[n_ay] = p.thrust_ankle_rad - self.thrust_offset_rad
-
                     if need_gains:
                         kp[kn] = p.thrust_knee_kp
                         kp[ay] = p.thrust_ankle_kp
