@@ -308,7 +308,8 @@ def _simulation_source(request: SetRequest) -> Source:
         raise PrecomputeError(
             f"runner: the unperturbed {runner} run with seed {request.seed} falls at "
             f"t = {trajectory.fell_at_s:.2f} s ({trajectory.fall_reason}; negative times are the "
-            f"warm-up), so it cannot be level 0; check simulation/params/{runner}.toml")
+            f"warm-up), so it cannot be level 0; another --seed draws another initial state, "
+            f"or check simulation/params/{runner}.toml")
     motion = video_frames(trajectory, request)
     manifest = {
         "kind": "simulation",
