@@ -270,21 +270,25 @@ def _identity_clauses(identity: Identity) -> list[Any]:
 
 def record_arrival(
     session: Session, experiment: Experiment, identity: Identity, now: datetime | None = None
-) -> datetime | None:
-    """Record this browser's first view of the experiment's consent page (once per browser, even
-    for two requests racing) and return the time of that first view; previews and requests
-    without a browser key are not arrivals (None)."""
+) -> bool:
+    """Record this browser's first view of the experiment's consent page, once per browser even
+    for two requests racing; False for previews and requests without a browser key, which are
+    not arrivals."""
     if identity.is_preview or not identity.browser_key:
-        return None
+        return False
     session.execute(
         _dialect_insert(session)(Arrival)
         .values(experiment_id=experiment.id, browser_key=identity.browser_key,
                 prolific_pid=identity.prolific_pid, arrived_at=now or utcnow())
         .on_conflict_do_nothing(index_elements=["experiment_id", "browser_key"])
     )  # fmt: skip
+    return True
+
+
+def _arrived_at(session: Session, experiment: Experiment, browser_key: str) -> datetime | None:
     return session.scalar(
         select(Arrival.arrived_at).where(
-            Arrival.experiment_id == experiment.id, Arrival.browser_key == identity.browser_key
+            Arrival.experiment_id == experiment.id, Arrival.browser_key == browser_key
         )
     )
 
@@ -417,7 +421,9 @@ def enroll(
 
     token = new_token()
     # A POST without the GET before it (a resubmitted form, a cleared cookie) arrives here.
-    arrived_at = record_arrival(session, experiment, identity, now) or now
+    arrived_at = now
+    if record_arrival(session, experiment, identity, now):
+        arrived_at = _arrived_at(session, experiment, str(identity.browser_key)) or now
     participant = Participant(
         token=token,
         experiment_id=experiment.id,
