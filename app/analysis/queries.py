@@ -73,7 +73,6 @@ class Tally:
     choose (seconds rounded to MEDIAN_RESOLUTION_S), from one GROUP BY."""
 
     counts: dict[int, np.ndarray]
-    participants: int
     consented: int
     chose: int
     time_hist: dict[float, int]
@@ -95,8 +94,8 @@ def tally(
     excluded_per_level: dict[tuple[int, int], int] | None = None,
 ) -> Tally:
     """counts[condition_id][level] over non-preview participants with a choice, minus the
-    excluded ones (`excluded_per_level`, from exclusion_details); how many participants
-    there are, how many consented and chose (before exclusions); and the times from assignment
+    excluded ones (`excluded_per_level`, from exclusion_details); how many consented and
+    chose (before exclusions); and the times from assignment
     to choice, binned. One scan of the experiment's participants (LEFT JOIN choices) serves all
     of it: at 100,000 choices each extra scan costs as much as the whole analysis is allowed."""
     out = {cid: np.zeros(n, dtype=np.int64) for cid, n in n_levels_by_condition.items()}
@@ -116,10 +115,9 @@ def tally(
         .where(_real(experiment_id))
         .group_by(Participant.condition_id, Choice.level, bucket)
     ).all()
-    participants = consented = chose = 0
+    consented = chose = 0
     hist: dict[float, int] = {}
     for cid, level, b, n, n_consented in rows:
-        participants += int(n)
         consented += int(n_consented)
         if level is None:
             continue
@@ -132,7 +130,7 @@ def tally(
     for (cid, level), n in (excluded_per_level or {}).items():
         if cid in out and 0 <= level < out[cid].size:
             out[cid][level] -= n
-    return Tally(out, participants, consented, chose, hist)
+    return Tally(out, consented, chose, hist)
 
 
 def participant_facts(session: Session, experiment_id: int) -> dict[int, ParticipantFacts]:
