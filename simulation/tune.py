@@ -115,6 +115,9 @@ class TuneConfig:
     # Noise-free episodes at a slower command (issue 6 asks for 3.0 as well as 3.5 m/s).
     episodes_slow: int = 1
     slow_speed_m_s: float = 3.0
+    # Seconds per slow episode (None: episode_s). A gait that decays slowly at 3.0 m/s can fall
+    # at 10 to 60 s, which episodes as short as the others cannot see (docs/runners.md).
+    slow_episode_s: float | None = None
     noise_p2p_rad: tuple[float, ...] = (0.65,)
     white_p2p_rad: float = 0.2
     stance_min_s: float = STANCE_MIN_S
@@ -145,6 +148,8 @@ class TuneConfig:
             raise TuneError(f"population must be >= 2; got {self.population}")
         if not self.episode_s > 0:
             raise TuneError(f"episode_s must be > 0; got {self.episode_s}")
+        if self.slow_episode_s is not None and not self.slow_episode_s > 0:
+            raise TuneError(f"slow_episode_s must be > 0; got {self.slow_episode_s}")
         if not 0.05 <= self.stance_min_s <= 0.5:
             raise TuneError(f"stance_min_s must be in [0.05, 0.5] s; got {self.stance_min_s}")
         if not 1.0 <= self.force_max_bw <= 5.0:
@@ -230,6 +235,7 @@ class Episode:
     noise_p2p_rad: float
     noise_kind: str = "smooth"  # "smooth" (SmoothArmNoise) or "white" (WhiteArmNoise)
     speed_m_s: float | None = None  # the command; None: the params' own speed
+    duration_s: float | None = None  # simulated seconds; None: the configuration's episode_s
 
 
 def episode_cost(
@@ -308,7 +314,8 @@ def _evaluate(args: tuple) -> float:
     runner, params, episodes, duration_s, weights, limits = args
     total = 0.0
     for ep in episodes:
-        cost, _ = episode_cost(runner, params, ep, duration_s, weights, *limits)
+        seconds = duration_s if ep.duration_s is None else ep.duration_s
+        cost, _ = episode_cost(runner, params, ep, seconds, weights, *limits)
         total += cost
     return total / len(episodes)
 
@@ -320,7 +327,8 @@ def _episodes(cfg: TuneConfig, generation: int) -> list[Episode]:
     # Tuning seeds are even; held-out validation seeds are odd: they can never coincide.
     seeds = [int(s) * 2 for s in draws]
     eps = [Episode(s, 0.0) for s in seeds[:n_clean]]
-    eps += [Episode(s, 0.0, speed_m_s=cfg.slow_speed_m_s) for s in seeds[n_clean + n_noisy :]]
+    eps += [Episode(s, 0.0, speed_m_s=cfg.slow_speed_m_s, duration_s=cfg.slow_episode_s)
+            for s in seeds[n_clean + n_noisy :]]
     for j, s in enumerate(seeds[n_clean : n_clean + n_noisy]):
         # Alternate smooth noise (the amplitudes in turn) and white noise held at 30 Hz.
         if j % 2 == 1 and cfg.white_p2p_rad > 0:
@@ -424,6 +432,7 @@ def params_document(cfg: TuneConfig, result: TuneResult) -> dict:
             "episodes_noisy": cfg.episodes_noisy,
             "episodes_slow": cfg.episodes_slow,
             "slow_speed_m_s": cfg.slow_speed_m_s,
+            "slow_episode_s": cfg.episode_s if cfg.slow_episode_s is None else cfg.slow_episode_s,
             "noise_p2p_rad": list(cfg.noise_p2p_rad),
             "white_p2p_rad": cfg.white_p2p_rad,
             "stance_min_s": cfg.stance_min_s,

@@ -31,6 +31,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="episodes with arm noise per generation (default 2)")  # fmt: skip
     p.add_argument("--episodes-slow", type=int, default=None,
                    help="noise-free episodes at 3.0 m/s per generation (default 1)")  # fmt: skip
+    p.add_argument("--slow-episode-s", type=float, default=None,
+                   help="simulated seconds per slow episode (default: --episode-s)")  # fmt: skip
     p.add_argument(
         "--start",
         type=Path,
@@ -98,7 +100,7 @@ def handle(args: argparse.Namespace) -> int:
             raise CliError(f"--search: expected NAME=LOW:HIGH; got {item!r}") from None
     optional = {name: getattr(args, name) for name in
                 ("stance_min_s", "force_max_bw", "episodes_clean", "episodes_noisy",
-                 "episodes_slow") if getattr(args, name) is not None}  # fmt: skip
+                 "episodes_slow", "slow_episode_s") if getattr(args, name) is not None}  # fmt: skip
     if args.cadence_hz is not None:
         optional["cadence_hz"] = tuple(args.cadence_hz)
     try:

@@ -12,6 +12,7 @@ from simulation.controller import ControllerParams
 from simulation.simulate import load_params
 from simulation.tune import (
     SEARCH_SPACE,
+    Episode,
     SmoothArmNoise,
     TuneConfig,
     TuneError,
@@ -92,6 +93,37 @@ def test_episode_counts_are_checked():
                                episodes_slow=2), 0)  # fmt: skip
     assert sum(e.speed_m_s is None and e.noise_p2p_rad == 0 for e in eps) == 3
     assert sum(e.speed_m_s == 3.0 for e in eps) == 2
+    assert all(e.duration_s is None for e in eps)  # every episode lasts episode_s
+    with pytest.raises(TuneError, match="slow_episode_s"):
+        TuneConfig(runner="male", slow_episode_s=0.0)
+
+
+def test_slow_episodes_can_run_longer_than_the_others(tmp_path):
+    from app.cli import main
+    from simulation.tune import _evaluate
+
+    cfg = TuneConfig(runner="male", episodes_clean=1, episodes_noisy=1, episodes_slow=2,
+                     slow_episode_s=40.0)  # fmt: skip
+    eps = _episodes(cfg, 0)
+    assert [e.duration_s for e in eps if e.speed_m_s == 3.0] == [40.0, 40.0]
+    assert [e.duration_s for e in eps if e.speed_m_s is None] == [None, None]
+    # The episode's own duration is the one simulated: a fall after 1.5 s costs survival only
+    # in an episode long enough to reach it.
+    base = load_params("male").controller
+    fall = ControllerParams.from_dict({**base.to_dict(), "torso_kp_pitch": 0.0})
+    weights = {"survival": 1.0}
+    limits = (0.19, 3.0, (2.7, 3.3))
+    short = _evaluate(("male", fall, [Episode(4, 0.0, duration_s=0.5)], 9.0, weights, limits))
+    long = _evaluate(("male", fall, [Episode(4, 0.0)], 9.0, weights, limits))
+    assert short == 0.0 and long > 0.5
+    out, log = tmp_path / "p.toml", tmp_path / "t.log"
+    rc = main(["tune", "--runner", "male", "--generations", "1", "--population", "2",
+               "--episode-s", "0.5", "--processes", "1", "--episodes-clean", "0",
+               "--episodes-noisy", "0", "--slow-episode-s", "0.7",
+               "--out", str(out), "--log", str(log)])  # fmt: skip
+    assert rc == 0
+    assert tomllib.loads(out.read_text())["meta"]["slow_episode_s"] == 0.7
+    assert main(["tune", "--runner", "male", "--slow-episode-s", "-1"]) == 2
 
 
 def test_heading_and_knee_terms_measure_the_run():
