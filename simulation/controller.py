@@ -283,7 +283,9 @@ class Controller:
         """Update the state machine from the sensed state and write ctrl and servo gains."""
         p = self.p
         if not self.started:
-            # The initial state is a flight just after the left foot's take-off.
+            # The initial state is a flight just after the left foot's take-off; the right
+            # foot's is long past. Only differences of times are used: a run that starts with a
+            # warm-up starts at t < 0 and must be controlled the same way.
             self.started = True
             self.takeoff_at_s = {"l": t_s, "r": t_s - 1.0}
             self.last_right_td_s = t_s
@@ -311,7 +313,7 @@ class Controller:
             st = self.state[side]
             if st == SWING:
                 # Only the leg due to land, or any leg after its tuck, can touch down.
-                airborne_long = t_s - self.takeoff_at_s[side] > 0.08 or self.takeoff_at_s[side] < 0
+                airborne_long = t_s - self.takeoff_at_s[side] > 0.08
                 if contact[side] and airborne_long:
                     self._on_touchdown(side, t_s)
             elif st == LOADING:
@@ -356,7 +358,7 @@ class Controller:
             n_hz, n_hx, n_hy, n_kn, n_ay, n_ax = self.leg_names[side]
             hz, hx, hy, kn, ay = self.leg_acts[side]
             if st == SWING:
-                since = t_s - self.takeoff_at_s[side] if self.takeoff_at_s[side] >= 0 else 1.0
+                since = t_s - self.takeoff_at_s[side]
                 landing = side == self.next_leg
                 other = "r" if side == "l" else "l"
                 final_flight = self.state[other] == SWING

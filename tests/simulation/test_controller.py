@@ -110,3 +110,17 @@ def test_thrust_ankle_torque_cap_holds_the_push_below_the_limit():
     assert capped_range == pytest.approx(0.8 * limit)
     # The force is computed before the step, under the range written at the last control step.
     assert capped_push == pytest.approx(0.8 * limit) and capped_push < free_push
+
+
+@pytest.mark.parametrize("runner", ["male", "female"])
+def test_a_warm_up_does_not_change_the_control(runner):
+    # simulate() starts a run with a warm-up at t = -warmup_s: the controller must act on
+    # differences of times only. It once took a negative take-off time for "never took off",
+    # so during a warm-up the swing leg never tucked on time and the gait was another one.
+    warm = simulate(runner, duration_s=1.0, warmup_s=2.0, rng=np.random.default_rng(3))
+    cold = simulate(runner, duration_s=3.0, warmup_s=0.0, rng=np.random.default_rng(3))
+    assert not warm.fell and not cold.fell
+    n = min(warm.n_steps, cold.n_steps)
+    # Only the rounding of the shifted clock differs (measured: under 1e-12 m or rad).
+    np.testing.assert_allclose(warm.qpos[:n], cold.qpos[:n], rtol=0, atol=1e-9)
+    assert [s for _, s in warm.touchdowns] == [s for _, s in cold.touchdowns]
