@@ -91,6 +91,10 @@ class ControllerParams:
     # caps the ground force at limit / lever, and the stance time is then fixed by the take-off
     # speed (docs/runners.md); people push below their limit. 1: the joint's limit, unchanged.
     thrust_ankle_torque_frac: float = 1.0
+    # The cap applies from this long after the start of a run (a runner accelerating from the
+    # start pushes at full strength; a capped gait started from rest can sink in its first
+    # steps). 0: from the start.
+    thrust_ankle_cap_delay_s: float = 0.0
     takeoff_vz_m_s: float = 0.7
     thrust_adapt_rad_per_m_s: float = 0.2
     thrust_offset_limit_rad: float = 0.5
@@ -236,6 +240,7 @@ class Controller:
         self.arm_desired_rad: dict[str, float] = {}
         self.touchdowns: list[tuple[float, str]] = []
         self.started = False
+        self.start_s = 0.0
 
     # -- sensing ---------------------------------------------------------------------------
     def _contacts(self, data: mujoco.MjData) -> dict[str, bool]:
@@ -288,6 +293,7 @@ class Controller:
             # warm-up starts at t < 0 and must be controlled the same way.
             self.started = True
             self.takeoff_at_s = {"l": t_s, "r": t_s - 1.0}
+            self.start_s = t_s
             self.last_right_td_s = t_s
         self.time_s = t_s
         contact = self._contacts(data)
@@ -410,9 +416,10 @@ class Controller:
         if need_gains:
             self._gains_key = key
             if p.thrust_ankle_torque_frac < 1.0:
+                capped = t_s - self.start_s >= p.thrust_ankle_cap_delay_s
                 for side in SIDES:
                     lim = self.ankle_limit_nm[side]
-                    if self.state[side] == THRUST:
+                    if capped and self.state[side] == THRUST:
                         lim *= p.thrust_ankle_torque_frac
                     model.actuator_forcerange[self.leg_acts[side][4]] = (-lim, lim)
             model.actuator_gainprm[:, 0] = kp

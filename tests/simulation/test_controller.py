@@ -124,3 +124,30 @@ def test_a_warm_up_does_not_change_the_control(runner):
     # Only the rounding of the shifted clock differs (measured: under 1e-12 m or rad).
     np.testing.assert_allclose(warm.qpos[:n], cold.qpos[:n], rtol=0, atol=1e-9)
     assert [s for _, s in warm.touchdowns] == [s for _, s in cold.touchdowns]
+
+
+def test_thrust_ankle_cap_waits_for_its_delay():
+    import mujoco
+
+    from simulation.bodies import TIMESTEP_S, torque_limit_nm
+    from simulation.simulate import load_params
+
+    limit = torque_limit_nm("female", "ankle_l_y")
+    base = load_params("female").controller
+    from dataclasses import replace
+
+    params = replace(base, thrust_ankle_torque_frac=0.8, thrust_ankle_cap_delay_s=0.8)
+    ranges: list[float] = []
+
+    def hook(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        ranges.append(float(model.actuator_forcerange[model.actuator("ankle_l_y").id, 1]))
+
+    # With a warm-up, the delay counts from the start of the run, not from t = 0.
+    simulate("female", duration_s=1.0, warmup_s=0.5, rng=np.random.default_rng(3),
+             params=params, step_hook=hook)  # fmt: skip
+    since_start_s = np.arange(len(ranges)) * TIMESTEP_S
+    early = np.array(ranges)[since_start_s < 0.8]
+    late = np.array(ranges)[since_start_s >= 0.8]
+    assert early.min() == pytest.approx(limit)  # no cap before the delay, though legs thrust
+    assert late.min() == pytest.approx(0.8 * limit)  # capped in thrust after it
+    assert late.max() == pytest.approx(limit)  # and only in thrust
