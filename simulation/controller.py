@@ -93,7 +93,7 @@ class ControllerParams:
     thrust_ankle_torque_frac: float = 1.0
     # The cap applies from this long after the start of a run (a runner accelerating from the
     # start pushes at full strength; a capped gait started from rest can sink in its first
-    # steps). 0: from the start.
+    # steps). 0: from the start. It takes effect at the first change of leg state after it.
     thrust_ankle_cap_delay_s: float = 0.0
     takeoff_vz_m_s: float = 0.7
     thrust_adapt_rad_per_m_s: float = 0.2
