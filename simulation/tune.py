@@ -118,6 +118,9 @@ class TuneConfig:
     # Seconds per slow episode (None: episode_s). A gait that decays slowly at 3.0 m/s can fall
     # at 10 to 60 s, which episodes as short as the others cannot see (docs/runners.md).
     slow_episode_s: float | None = None
+    # Seconds per noisy episode (None: episode_s). The stability check runs 100 s under small
+    # noise; a slow wander that tips the runner over after 20 s needs episodes that long.
+    noisy_episode_s: float | None = None
     noise_p2p_rad: tuple[float, ...] = (0.65,)
     white_p2p_rad: float = 0.2
     stance_min_s: float = STANCE_MIN_S
@@ -148,8 +151,15 @@ class TuneConfig:
             raise TuneError(f"population must be >= 2; got {self.population}")
         if not self.episode_s > 0:
             raise TuneError(f"episode_s must be > 0; got {self.episode_s}")
-        if self.slow_episode_s is not None and not self.slow_episode_s > 0:
-            raise TuneError(f"slow_episode_s must be > 0; got {self.slow_episode_s}")
+        for name in ("slow_episode_s", "noisy_episode_s"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise TuneError(f"{name} must be > 0; got {value}")
+        if not self.noise_p2p_rad or not all(0 < a <= 3.0 for a in self.noise_p2p_rad):
+            raise TuneError(
+                "noise_p2p_rad must be one or more amplitudes in (0, 3] rad; "
+                f"got {self.noise_p2p_rad}"
+            )
         if not 0.05 <= self.stance_min_s <= 0.5:
             raise TuneError(f"stance_min_s must be in [0.05, 0.5] s; got {self.stance_min_s}")
         if not 1.0 <= self.force_max_bw <= 5.0:
@@ -332,9 +342,10 @@ def _episodes(cfg: TuneConfig, generation: int) -> list[Episode]:
     for j, s in enumerate(seeds[n_clean : n_clean + n_noisy]):
         # Alternate smooth noise (the amplitudes in turn) and white noise held at 30 Hz.
         if j % 2 == 1 and cfg.white_p2p_rad > 0:
-            eps.append(Episode(s, cfg.white_p2p_rad, "white"))
+            eps.append(Episode(s, cfg.white_p2p_rad, "white", duration_s=cfg.noisy_episode_s))
         else:
-            eps.append(Episode(s, cfg.noise_p2p_rad[(j // 2) % len(cfg.noise_p2p_rad)]))
+            amp = cfg.noise_p2p_rad[(j // 2) % len(cfg.noise_p2p_rad)]
+            eps.append(Episode(s, amp, duration_s=cfg.noisy_episode_s))
     return eps
 
 
@@ -432,7 +443,8 @@ def params_document(cfg: TuneConfig, result: TuneResult) -> dict:
             "episodes_noisy": cfg.episodes_noisy,
             "episodes_slow": cfg.episodes_slow,
             "slow_speed_m_s": cfg.slow_speed_m_s,
-            "slow_episode_s": cfg.episode_s if cfg.slow_episode_s is None else cfg.slow_episode_s,
+            "slow_episode_s": cfg.slow_episode_s or cfg.episode_s,
+            "noisy_episode_s": cfg.noisy_episode_s or cfg.episode_s,
             "noise_p2p_rad": list(cfg.noise_p2p_rad),
             "white_p2p_rad": cfg.white_p2p_rad,
             "stance_min_s": cfg.stance_min_s,

@@ -33,6 +33,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="noise-free episodes at 3.0 m/s per generation (default 1)")  # fmt: skip
     p.add_argument("--slow-episode-s", type=float, default=None,
                    help="simulated seconds per slow episode (default: --episode-s)")  # fmt: skip
+    p.add_argument("--noisy-episode-s", type=float, default=None,
+                   help="simulated seconds per noisy episode (default: --episode-s)")  # fmt: skip
+    p.add_argument("--noise-p2p-rad", type=float, nargs="+", default=None, metavar="RAD",
+                   help="smooth arm noise, rad peak-to-peak on shoulder y, taken in turn by the "
+                        "smooth-noise episodes (default 0.65)")  # fmt: skip
     p.add_argument(
         "--start",
         type=Path,
@@ -98,11 +103,13 @@ def handle(args: argparse.Namespace) -> int:
             search[name] = (float(lo), float(hi))
         except ValueError:
             raise CliError(f"--search: expected NAME=LOW:HIGH; got {item!r}") from None
-    optional = {name: getattr(args, name) for name in
-                ("stance_min_s", "force_max_bw", "episodes_clean", "episodes_noisy",
-                 "episodes_slow", "slow_episode_s") if getattr(args, name) is not None}  # fmt: skip
+    names = ("stance_min_s", "force_max_bw", "episodes_clean", "episodes_noisy", "episodes_slow",
+             "slow_episode_s", "noisy_episode_s")
+    optional = {name: getattr(args, name) for name in names if getattr(args, name) is not None}
     if args.cadence_hz is not None:
         optional["cadence_hz"] = tuple(args.cadence_hz)
+    if args.noise_p2p_rad is not None:
+        optional["noise_p2p_rad"] = tuple(args.noise_p2p_rad)
     try:
         cfg = TuneConfig(runner=args.runner, seed=args.seed, generations=args.generations,
                          population=args.population, episode_s=args.episode_s,

@@ -252,3 +252,29 @@ def test_search_adds_a_dimension_and_is_recorded(tmp_path):
     assert 0.75 <= doc["controller"]["thrust_ankle_torque_frac"] <= 1.0
     assert main(["tune", "--runner", "male", "--search", "lean_rad=0.1"]) == 2
     assert main(["tune", "--runner", "male", "--search", "no_such=0:1"]) == 2
+
+
+def test_noisy_episodes_take_their_own_length_and_amplitudes(tmp_path):
+    from app.cli import main
+
+    cfg = TuneConfig(runner="male", episodes_clean=1, episodes_noisy=4, episodes_slow=1,
+                     noisy_episode_s=60.0, noise_p2p_rad=(0.18, 0.65))  # fmt: skip
+    eps = _episodes(cfg, 0)
+    noisy = [e for e in eps if e.noise_p2p_rad > 0]
+    assert [e.duration_s for e in noisy] == [60.0] * 4
+    # Smooth and white noise alternate; the smooth ones take the amplitudes in turn.
+    assert [(e.noise_kind, e.noise_p2p_rad) for e in noisy] == [
+        ("smooth", 0.18), ("white", 0.2), ("smooth", 0.65), ("white", 0.2)]
+    assert [e.duration_s for e in eps if e.noise_p2p_rad == 0] == [None, None]
+    for bad in ({"noisy_episode_s": -1.0}, {"noise_p2p_rad": ()}, {"noise_p2p_rad": (0.0,)}):
+        with pytest.raises(TuneError, match="noisy_episode_s|noise_p2p_rad"):
+            TuneConfig(runner="male", **bad)
+    out, log = tmp_path / "p.toml", tmp_path / "t.log"
+    rc = main(["tune", "--runner", "male", "--generations", "1", "--population", "2",
+               "--episode-s", "0.5", "--processes", "1", "--episodes-clean", "0",
+               "--episodes-slow", "0", "--episodes-noisy", "1", "--noisy-episode-s", "0.6",
+               "--noise-p2p-rad", "0.18", "--out", str(out), "--log", str(log)])  # fmt: skip
+    assert rc == 0
+    meta = tomllib.loads(out.read_text())["meta"]
+    assert meta["noisy_episode_s"] == 0.6 and meta["noise_p2p_rad"] == [0.18]
+    assert main(["tune", "--runner", "male", "--noise-p2p-rad", "0"]) == 2
