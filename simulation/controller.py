@@ -69,6 +69,14 @@ class ControllerParams:
     # 1: the landing leg's knee stays tucked until the final flight before its landing.
     tuck_until_final_flight: float = 0.0
     trail_hip_rad: float = -0.25
+    # Back-swing: for `backswing_s` after take-off the trailing hip's target is
+    # `backswing_hip_rad` (same frame as trail_hip_rad), with gains `backswing_kp`, `backswing_kd`
+    # (0: the swing hip's), so the thigh keeps extending past its take-off angle as a person's
+    # does before it swings forward. 0 s: no back-swing.
+    backswing_s: float = 0.0
+    backswing_hip_rad: float = -0.3
+    backswing_kp: float = 0.0
+    backswing_kd: float = 0.0
     # Leg retraction: the landing leg's hip swings this much past its placement angle while the
     # other foot is still on the ground, and comes back to it in the final flight (people's thigh
     # peaks in late swing and retracts before touch-down; it widens the hip's range).
@@ -149,6 +157,9 @@ _ARM_NAMES = tuple(
     )
     for side, sign in (("r", -1.0), ("l", 1.0))
 )  # fmt: skip
+
+
+_NO_BACKSWING = {"l": False, "r": False}
 
 
 def _clip(x: float, lo: float, hi: float) -> float:
@@ -236,7 +247,7 @@ class Controller:
         self.time_s = 0.0
         self.torque_mode = {"l": False, "r": False}
         # The leg states whose servo gains the model holds (None: not written yet).
-        self._gains_key: tuple[int, int] | None = None
+        self._gains_key: tuple[int, int, bool, bool] | None = None
         self.arm_desired_rad: dict[str, float] = {}
         self.touchdowns: list[tuple[float, str]] = []
         self.started = False
@@ -337,8 +348,10 @@ class Controller:
 
         targets = arm_targets_rad(p, self.cycle_u % 1.0)
         self.arm_desired_rad = targets
-        # The gains depend on the two legs' states only: computed and written when they change.
-        key = (self.state["l"], self.state["r"])
+        # The gains depend on the two legs' states (and back-swings) only: computed and written
+        # when they change.
+        backswing = self._backswing(t_s) if p.backswing_s > 0.0 else _NO_BACKSWING
+        key = (self.state["l"], self.state["r"], backswing["l"], backswing["r"])
         need_gains = key != self._gains_key
         kp = self.kp0.copy() if need_gains else self.kp0
         kd = self.kd0.copy() if need_gains else self.kd0
@@ -373,6 +386,8 @@ class Controller:
                     phi = math.asin(_clip(x_f / length, -0.8, 0.8))
                     if not final_flight:
                         phi += p.swing_hip_overshoot_rad
+                elif backswing[side]:
+                    phi = p.backswing_hip_rad
                 else:
                     phi = p.trail_hip_rad
                 y_f = v_lat * self.stance_time_s / 2 + p.k_y_s * v_lat
@@ -390,6 +405,8 @@ class Controller:
                 if need_gains:
                     kp[hy] = kp[hx] = p.swing_hip_kp
                     kd[hy] = kd[hx] = p.swing_hip_kd
+                    if backswing[side] and p.backswing_kp > 0.0:
+                        kp[hy], kd[hy] = p.backswing_kp, p.backswing_kd
             else:
                 qz, qx, qy = self.hip_qadr[side]
                 targets[n_hy] = qpos[qy]
@@ -433,6 +450,14 @@ class Controller:
         self.torque_mode = {s: False for s in SIDES}
         if stance_sides:
             self._stance_hip_torque(model, data, stance_sides, r_pelvis, w_world)
+
+    def _backswing(self, t_s: float) -> dict[str, bool]:
+        """Per side: whether the leg is trailing within backswing_s of its take-off."""
+        return {
+            s: self.state[s] == SWING and s != self.next_leg
+            and t_s - self.takeoff_at_s[s] < self.p.backswing_s
+            for s in SIDES
+        }
 
     def _ankle_for_foot_pitch(self, data: mujoco.MjData, side: str, pitch_rad: float) -> float:
         """The ankle target for a foot pitch: blended toward the ankle angle that gives the foot

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -151,3 +153,58 @@ def test_thrust_ankle_cap_waits_for_its_delay():
     assert early.min() == pytest.approx(limit)  # no cap before the delay, though legs thrust
     assert late.min() == pytest.approx(0.8 * limit)  # capped in thrust after it
     assert late.max() == pytest.approx(limit)  # and only in thrust
+
+
+def test_backswing_holds_the_trailing_hip_back_after_take_off():
+    import mujoco
+
+    from simulation.bodies import TIMESTEP_S
+    from simulation.simulate import load_params
+
+    base = load_params("female").controller
+    # hip_frame_weight 0: the swing-hip target is phi + lean_rad exactly, phi the back-swing's.
+    params = replace(base, hip_frame_weight=0.0, backswing_s=0.06, backswing_hip_rad=-0.35,
+                     backswing_kp=777.0, backswing_kd=33.0)  # fmt: skip
+    rows: list[tuple[float, float, float, float]] = []
+
+    def hook(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        a = model.actuator("hip_l_y").id
+        touch = data.sensordata[model.sensor_adr[model.sensor("touch_l").id]]
+        rows.append((float(model.actuator_gainprm[a, 0]), float(-model.actuator_biasprm[a, 2]),
+                     float(data.ctrl[a]), float(touch)))  # fmt: skip
+
+    simulate("female", duration_s=1.5, warmup_s=0.0, rng=np.random.default_rng(3), params=params,
+             step_hook=hook)  # fmt: skip
+    kp, kd, ctrl, touch = (np.array(c) for c in zip(*rows, strict=True))
+    inside = kp == 777.0
+    assert inside.any(), "no back-swing after any left take-off"
+    assert np.all(kd[inside] == 33.0)
+    np.testing.assert_allclose(ctrl[inside], -0.35 + params.lean_rad, atol=1e-12)
+    # Each back-swing starts at a take-off (the foot just left the ground) and lasts backswing_s,
+    # to within one control period.
+    edges = np.diff(np.concatenate([[0], inside.astype(int), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    assert len(starts) >= 2
+    period = params.control_every_steps
+    # The run starts just after a left take-off: its first back-swing starts at once.
+    assert starts[0] <= params.control_every_steps
+    for s in starts[1:]:
+        assert touch[s] < params.touch_threshold_n
+        assert touch[max(0, s - 2 * period):s].max() > params.touch_threshold_n
+    for s, e in zip(starts[1:], ends[1:], strict=True):
+        if e == len(inside):
+            continue  # cut by the end of the run
+        assert abs((e - s) * TIMESTEP_S - 0.06) <= period * TIMESTEP_S + 1e-9
+
+
+def test_backswing_needs_a_duration():
+    from simulation.simulate import load_params
+
+    assert ControllerParams().backswing_s == 0.0
+    male = load_params("male").controller
+    plain = simulate("male", duration_s=0.5, warmup_s=0.0, rng=np.random.default_rng(5))
+    # Its gains and angle alone change nothing: without a duration there is no back-swing.
+    idle = replace(male, backswing_kp=777.0, backswing_kd=33.0, backswing_hip_rad=-0.6)
+    same = simulate("male", duration_s=0.5, warmup_s=0.0, rng=np.random.default_rng(5),
+                    params=idle)  # fmt: skip
+    np.testing.assert_array_equal(plain.qpos, same.qpos)
