@@ -70,9 +70,9 @@ class ControllerParams:
     tuck_until_final_flight: float = 0.0
     trail_hip_rad: float = -0.25
     # Back-swing: for `backswing_s` after take-off the trailing hip's target is
-    # `backswing_hip_rad` (same frame as trail_hip_rad), with gains `backswing_kp`, `backswing_kd`
-    # (0: the swing hip's), so the thigh keeps extending past its take-off angle as a person's
-    # does before it swings forward. 0 s: no back-swing.
+    # `backswing_hip_rad` (same frame as trail_hip_rad), with hip-flexion gains `backswing_kp`,
+    # `backswing_kd` (kp 0: the swing hip's), so the thigh keeps extending past its take-off
+    # angle as a person's does before it swings forward. 0 s: no back-swing.
     backswing_s: float = 0.0
     backswing_hip_rad: float = -0.3
     backswing_kp: float = 0.0
