@@ -52,6 +52,12 @@ class ControllerParams:
     waist_lean_rad: float = 0.05
     # Foot placement.
     k_v_s: float = 0.06
+    # Integral speed control through placement: a placement offset (m) that grows by k_v_int
+    # per metre of accumulated distance ahead of the commanded pace, limited to
+    # k_v_int_limit_m. It removes the steady speed error a small k_v_s leaves, without
+    # changing the push. 0: off.
+    k_v_int: float = 0.0
+    k_v_int_limit_m: float = 0.05
     k_y_s: float = 0.10
     stance_time_init_s: float = 0.18
     stance_time_ema: float = 0.5
@@ -185,6 +191,13 @@ def _solve3(cols: list[list[float]], b: list[float]) -> list[float]:
     return [_dot(b, c12) / det, _dot(b, c20) / det, _dot(b, c01) / det]
 
 
+def _rows(ids: list[int]) -> slice | np.ndarray:
+    """A slice over consecutive ids (a cheap numpy view), else an index array."""
+    if all(b == a + 1 for a, b in zip(ids, ids[1:], strict=False)):
+        return slice(ids[0], ids[-1] + 1)
+    return np.asarray(ids)
+
+
 class Controller:
     """The state machine; `step(model, data)` runs once per control period and writes ctrl."""
 
@@ -228,7 +241,33 @@ class Controller:
         self.ankle_limit_nm = {
             s: float(model.actuator_forcerange[self.act[f"ankle_{s}_y"], 1]) for s in SIDES
         }
+        self.ankle_qadr = {s: self.qadr[f"ankle_{s}_y"] for s in SIDES}
+        # The hip hinges' rows of xaxis and actuator_force, as slices where the three hinges are
+        # adjacent (a slice view costs a fraction of fancy indexing; the control step reads them
+        # every period of a stance).
+        self.hip_jid_rows = {s: _rows(self.hip_jids[s]) for s in SIDES}
+        self.hip_act_rows = {s: _rows(self.hip_acts[s]) for s in SIDES}
+        # The ctrl vector as a plain list in actuator order, written to data.ctrl once per
+        # period. Entries the state machine never changes are filled here once.
+        self._ctrl = [0.0] * model.nu
+        for name, value in self._constant_targets_rad().items():
+            self._ctrl[self.act[name]] = value
+        self._arm_acts = tuple(
+            (self.act[y], self.act[elbow], sign * params.shoulder_swing_amp_rad,
+             sign * params.elbow_swing_amp_rad)
+            for (_z, _x, y, elbow, _wx, _wy), sign in _ARM_NAMES
+        )  # fmt: skip
+        self._lean_cos_sin = (math.cos(params.lean_rad), math.sin(params.lean_rad))
         self.reset()
+
+    def _constant_targets_rad(self) -> dict[str, float]:
+        """The desired angles that do not change during a run (waist, neck, arm z/x, wrists,
+        ankle x): the same values as arm_targets_rad and the state machine give them."""
+        p = self.p
+        out = {k: v for k, v in arm_targets_rad(p, 0.0).items() if "_y" not in k or "wrist" in k}
+        out.update(waist_z=0.0, waist_x=0.0, waist_y=p.waist_lean_rad, neck_x=0.0,
+                   neck_y=-(p.lean_rad + p.waist_lean_rad), ankle_l_x=0.0, ankle_r_x=0.0)
+        return out
 
     def reset(self) -> None:
         self.state = {"l": SWING, "r": SWING}
@@ -244,19 +283,16 @@ class Controller:
         self.cycle_s = 2.0 / 2.9
         self.cycle_u = 0.0
         self.heading_rad = 0.0
+        self.placement_int_m = 0.0
         self.time_s = 0.0
         self.torque_mode = {"l": False, "r": False}
         # The leg states whose servo gains the model holds (None: not written yet).
         self._gains_key: tuple[int, int, bool, bool] | None = None
-        self.arm_desired_rad: dict[str, float] = {}
         self.touchdowns: list[tuple[float, str]] = []
         self.started = False
         self.start_s = 0.0
 
     # -- sensing ---------------------------------------------------------------------------
-    def _contacts(self, data: mujoco.MjData) -> dict[str, bool]:
-        return {s: data.sensordata[self.touch_adr[s]] > self.p.touch_threshold_n for s in SIDES}
-
     def _update_phase(self, t_s: float) -> None:
         if self.cycle_count < 0:
             # Before the first right touch-down the phase is not yet defined: hold it at 0 so
@@ -307,27 +343,41 @@ class Controller:
             self.start_s = t_s
             self.last_right_td_s = t_s
         self.time_s = t_s
-        contact = self._contacts(data)
+        sensordata = data.sensordata
+        threshold = p.touch_threshold_n
+        contact = {s: sensordata[self.touch_adr[s]] > threshold for s in SIDES}
         # Plain floats from here on: numpy's per-call overhead dominates 3-vector arithmetic.
         xm = data.xmat[self.pelvis].tolist()
         r_pelvis = (xm[0:3], xm[3:6], xm[6:9])
         qv = data.qvel[0:6].tolist()
         v_world = qv[0:3]
-        wl = qv[3:6]  # free joint angular velocity, local frame
+        wl0, wl1, wl2 = qv[3:6]  # free joint angular velocity, local frame
+        # The leading 0 keeps the rounding of the sum this was first written as, so that
+        # trajectories stay bit-identical.
         w_world = [
-            0 + r_pelvis[i][0] * wl[0] + r_pelvis[i][1] * wl[1] + r_pelvis[i][2] * wl[2]
-            for i in range(3)
-        ]  # the leading 0 keeps the sum's rounding, so trajectories stay bit-identical
-        yaw = math.atan2(r_pelvis[1][0], r_pelvis[0][0])
+            0 + xm[0] * wl0 + xm[1] * wl1 + xm[2] * wl2,
+            0 + xm[3] * wl0 + xm[4] * wl1 + xm[5] * wl2,
+            0 + xm[6] * wl0 + xm[7] * wl1 + xm[8] * wl2,
+        ]
+        yaw = math.atan2(xm[3], xm[0])
         ch, sh = math.cos(self.heading_rad), math.sin(self.heading_rad)
         v_fwd = ch * v_world[0] + sh * v_world[1]
         v_lat = -sh * v_world[0] + ch * v_world[1]
+        if p.k_v_int > 0.0:
+            lim_int = p.k_v_int_limit_m
+            self.placement_int_m = _clip(
+                self.placement_int_m + p.k_v_int * (v_fwd - p.speed_m_s) * self.dt_s,
+                -lim_int, lim_int,
+            )
+        qpos = data.qpos
         # Steer back toward the track y = 0 (lateral drift), bounded.
-        self.heading_rad = _clip(-p.steer_k_rad_per_m * data.qpos[1], -0.15, 0.15)
+        self.heading_rad = _clip(-p.steer_k_rad_per_m * qpos[1], -0.15, 0.15)
 
+        state = self.state
+        state_time = self.state_time_s
         for side in SIDES:
-            self.state_time_s[side] += self.dt_s
-            st = self.state[side]
+            state_time[side] += self.dt_s
+            st = state[side]
             if st == SWING:
                 # Only the leg due to land, or any leg after its tuck, can touch down.
                 airborne_long = t_s - self.takeoff_at_s[side] > 0.08
@@ -335,54 +385,52 @@ class Controller:
                     self._on_touchdown(side, t_s)
             elif st == LOADING:
                 self.min_vz_in_stance[side] = min(self.min_vz_in_stance[side], v_world[2])
-                if not contact[side] and self.state_time_s[side] > 0.03:
+                if not contact[side] and state_time[side] > 0.03:
                     self._on_takeoff(side, t_s, v_world[2])
                 elif (
                     v_world[2] >= 0.0 and self.min_vz_in_stance[side] < -0.05
-                ) or self.state_time_s[side] > p.loading_max_s:
-                    self.state[side] = THRUST
-                    self.state_time_s[side] = 0.0
+                ) or state_time[side] > p.loading_max_s:
+                    state[side] = THRUST
+                    state_time[side] = 0.0
             elif st == THRUST and not contact[side]:
                 self._on_takeoff(side, t_s, v_world[2])
         self._update_phase(t_s)
 
-        targets = arm_targets_rad(p, self.cycle_u % 1.0)
-        self.arm_desired_rad = targets
+        ctrl = self._ctrl
+        # The arms' phase-indexed swing: arm_targets_rad's shoulder y and elbow, inlined.
+        c_arm = math.cos(2.0 * math.pi * (self.cycle_u % 1.0) + p.arm_phase_rad)
+        for shoulder_y, elbow, shoulder_amp, elbow_amp in self._arm_acts:
+            ctrl[shoulder_y] = p.shoulder_offset_rad + shoulder_amp * c_arm
+            ctrl[elbow] = p.elbow_rad + elbow_amp * c_arm
         # The gains depend on the two legs' states (and back-swings) only: computed and written
         # when they change.
         backswing = self._backswing(t_s) if p.backswing_s > 0.0 else _NO_BACKSWING
-        key = (self.state["l"], self.state["r"], backswing["l"], backswing["r"])
+        key = (state["l"], state["r"], backswing["l"], backswing["r"])
         need_gains = key != self._gains_key
         kp = self.kp0.copy() if need_gains else self.kp0
         kd = self.kd0.copy() if need_gains else self.kd0
 
         # Pelvis attitude reference and measured pitch/roll in the heading frame.
-        pitch = math.atan2(r_pelvis[0][2] * ch + r_pelvis[1][2] * sh, r_pelvis[2][2])
-        roll = math.atan2(-(-sh * r_pelvis[0][2] + ch * r_pelvis[1][2]), r_pelvis[2][2])
+        pitch = math.atan2(xm[2] * ch + xm[5] * sh, xm[8])
+        roll = math.atan2(-(-sh * xm[2] + ch * xm[5]), xm[8])
         wgt = p.hip_frame_weight
         pitch_ref = wgt * pitch + (1 - wgt) * p.lean_rad
         roll_ref = wgt * roll
-        targets["waist_z"] = 0.0
-        targets["waist_x"] = 0.0
-        targets["waist_y"] = p.waist_lean_rad
-        targets["neck_x"] = 0.0
-        targets["neck_y"] = -(p.lean_rad + p.waist_lean_rad)
 
-        stance_sides = [s for s in SIDES if self.state[s] != SWING]
+        stance_sides = [s for s in SIDES if state[s] != SWING]
         length = self.leg_length_m
-        qpos = data.qpos
         for side in SIDES:
             sgn = 1.0 if side == "l" else -1.0
-            st = self.state[side]
-            n_hz, n_hx, n_hy, n_kn, n_ay, n_ax = self.leg_names[side]
+            st = state[side]
             hz, hx, hy, kn, ay = self.leg_acts[side]
             if st == SWING:
                 since = t_s - self.takeoff_at_s[side]
                 landing = side == self.next_leg
-                other = "r" if side == "l" else "l"
-                final_flight = self.state[other] == SWING
+                final_flight = state["r" if side == "l" else "l"] == SWING
                 if landing:
                     x_f = v_fwd * self.stance_time_s / 2 + p.k_v_s * (v_fwd - p.speed_m_s)
+                    if p.k_v_int > 0.0:
+                        x_f += self.placement_int_m
                     phi = math.asin(_clip(x_f / length, -0.8, 0.8))
                     if not final_flight:
                         phi += p.swing_hip_overshoot_rad
@@ -392,42 +440,41 @@ class Controller:
                     phi = p.trail_hip_rad
                 y_f = v_lat * self.stance_time_s / 2 + p.k_y_s * v_lat
                 phi_y = math.asin(_clip(y_f / length, -0.5, 0.5))
-                targets[n_hy] = phi + pitch_ref
-                targets[n_hx] = sgn * (phi_y - roll_ref) + p.step_width_rad
-                targets[n_hz] = sgn * (self.heading_rad - yaw)
+                ctrl[hy] = phi + pitch_ref
+                ctrl[hx] = sgn * (phi_y - roll_ref) + p.step_width_rad
+                ctrl[hz] = sgn * (self.heading_rad - yaw)
                 # The knee stays tucked until the final flight before this leg's landing (the
                 # other foot has taken off), and at least swing_tuck_time_s after take-off.
                 wait = p.tuck_until_final_flight > 0.5 and not final_flight
                 tuck = (not landing) or wait or since < p.swing_tuck_time_s
-                targets[n_kn] = p.swing_knee_tuck_rad if tuck else p.swing_knee_land_rad
-                targets[n_ay] = self._ankle_for_foot_pitch(data, side, p.swing_ankle_rad)
-                targets[n_ax] = 0.0
+                ctrl[kn] = p.swing_knee_tuck_rad if tuck else p.swing_knee_land_rad
+                ctrl[ay] = self._ankle_for_foot_pitch(data, side, p.swing_ankle_rad)
                 if need_gains:
                     kp[hy] = kp[hx] = p.swing_hip_kp
                     kd[hy] = kd[hx] = p.swing_hip_kd
                     if backswing[side] and p.backswing_kp > 0.0:
                         kp[hy], kd[hy] = p.backswing_kp, p.backswing_kd
             else:
-                qz, qx, qy = self.hip_qadr[side]
-                targets[n_hy] = qpos[qy]
-                targets[n_hx] = qpos[qx]
-                targets[n_hz] = qpos[qz]
-                targets[n_ax] = 0.0
+                # The stance hip's three entries are torques, written by _stance_hip_torque.
                 if st == LOADING:
-                    targets[n_kn] = p.load_knee_rad
-                    targets[n_ay] = self._ankle_for_foot_pitch(data, side, p.load_ankle_rad)
+                    ctrl[kn] = p.load_knee_rad
+                    ctrl[ay] = self._ankle_for_foot_pitch(data, side, p.load_ankle_rad)
                     if need_gains:
                         kp[kn], kd[kn] = p.load_knee_kp, p.load_knee_kd
                         kp[ay] = p.load_ankle_kp
                 else:
-                    targets[n_kn] = p.thrust_knee_rad - 0.5 * self.thrust_offset_rad
-                    targets[n_ay] = p.thrust_ankle_rad - self.thrust_offset_rad
+                    ctrl[kn] = p.thrust_knee_rad - 0.5 * self.thrust_offset_rad
+                    ctrl[ay] = p.thrust_ankle_rad - self.thrust_offset_rad
                     if need_gains:
                         kp[kn] = p.thrust_knee_kp
                         kp[ay] = p.thrust_ankle_kp
             del hz
 
-        data.ctrl[:] = [targets[name] for name in self.names_by_act]
+        torque_mode = self.torque_mode
+        torque_mode["l"] = torque_mode["r"] = False
+        if stance_sides:
+            self._stance_hip_torque(data, stance_sides, r_pelvis, w_world)
+        data.ctrl[:] = ctrl
 
         # Servo gains for this period; the stance hip becomes a pure torque source.
         if need_gains:
@@ -436,7 +483,7 @@ class Controller:
                 capped = t_s - self.start_s >= p.thrust_ankle_cap_delay_s
                 for side in SIDES:
                     lim = self.ankle_limit_nm[side]
-                    if capped and self.state[side] == THRUST:
+                    if capped and state[side] == THRUST:
                         lim *= p.thrust_ankle_torque_frac
                     model.actuator_forcerange[self.leg_acts[side][4]] = (-lim, lim)
             model.actuator_gainprm[:, 0] = kp
@@ -447,9 +494,11 @@ class Controller:
                 model.actuator_gainprm[acts, 0] = 1.0
                 model.actuator_biasprm[acts, 1] = 0.0
                 model.actuator_biasprm[acts, 2] = 0.0
-        self.torque_mode = {s: False for s in SIDES}
-        if stance_sides:
-            self._stance_hip_torque(model, data, stance_sides, r_pelvis, w_world)
+
+    @property
+    def arm_desired_rad(self) -> dict[str, float]:
+        """The arms' desired angles written at the last control step (before any noise)."""
+        return {name: self._ctrl[self.act[name]] for names, _ in _ARM_NAMES for name in names}
 
     def _backswing(self, t_s: float) -> dict[str, bool]:
         """Per side: whether the leg is trailing within backswing_s of its take-off."""
@@ -467,60 +516,66 @@ class Controller:
         if w <= 0.0:
             return pitch_rad
         toes_up = math.asin(_clip(data.xmat[self.foot[side], 6], -1.0, 1.0))
-        q = data.qpos[self.qadr[f"ankle_{side}_y"]]
+        q = data.qpos[self.ankle_qadr[side]]
         world = _clip(q + (pitch_rad - toes_up), -0.9, 0.55)
         return (1.0 - w) * pitch_rad + w * world
 
     def _stance_hip_torque(
         self,
-        model: mujoco.MjModel,
         data: mujoco.MjData,
         stance_sides: list[str],
         r_pelvis: tuple[list[float], list[float], list[float]],
         w_world: list[float],
     ) -> None:
+        """Write the stance hips' torques into the ctrl list (their servos are in torque mode)."""
         # Plain floats: these few 3-vector operations cost more in numpy call overhead than in
-        # arithmetic, and they run every control step of every stance.
+        # arithmetic, and they run every control step of every stance. The sums keep the
+        # leading 0 and the order of the loops they were first written as (bit-identical runs).
         p = self.p
         c, s = math.cos(self.heading_rad), math.sin(self.heading_rad)
-        cl, sl = math.cos(p.lean_rad), math.sin(p.lean_rad)
+        cl, sl = self._lean_cos_sin
         # Desired pelvis orientation Rz(heading) Ry(lean), rows.
-        rd = ((c * cl, -s, c * sl), (s * cl, c, s * sl), (-sl, 0.0, cl))
-        r = r_pelvis
+        d0, d1, d2 = (c * cl, -s, c * sl), (s * cl, c, s * sl), (-sl, 0.0, cl)
+        r0, r1, r2 = r_pelvis
         # E = Rd R^T; the rotation vector of E (world frame) is the attitude error.
-        e = [
-            [0 + rd[i][0] * r[j][0] + rd[i][1] * r[j][1] + rd[i][2] * r[j][2] for j in range(3)]
-            for i in range(3)
-        ]
-        v = [0.5 * (e[2][1] - e[1][2]), 0.5 * (e[0][2] - e[2][0]), 0.5 * (e[1][0] - e[0][1])]
-        sin_a = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        e00 = 0 + d0[0] * r0[0] + d0[1] * r0[1] + d0[2] * r0[2]
+        e01 = 0 + d0[0] * r1[0] + d0[1] * r1[1] + d0[2] * r1[2]
+        e02 = 0 + d0[0] * r2[0] + d0[1] * r2[1] + d0[2] * r2[2]
+        e10 = 0 + d1[0] * r0[0] + d1[1] * r0[1] + d1[2] * r0[2]
+        e11 = 0 + d1[0] * r1[0] + d1[1] * r1[1] + d1[2] * r1[2]
+        e12 = 0 + d1[0] * r2[0] + d1[1] * r2[1] + d1[2] * r2[2]
+        e20 = 0 + d2[0] * r0[0] + d2[1] * r0[1] + d2[2] * r0[2]
+        e21 = 0 + d2[0] * r1[0] + d2[1] * r1[1] + d2[2] * r1[2]
+        e22 = 0 + d2[0] * r2[0] + d2[1] * r2[1] + d2[2] * r2[2]
+        v0, v1, v2 = 0.5 * (e21 - e12), 0.5 * (e02 - e20), 0.5 * (e10 - e01)
+        sin_a = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
         if sin_a > 1e-9:
-            f = math.atan2(sin_a, 0.5 * (e[0][0] + e[1][1] + e[2][2] - 1.0)) / sin_a
-            v = [f * v[0], f * v[1], f * v[2]]
+            f = math.atan2(sin_a, 0.5 * (e00 + e11 + e22 - 1.0)) / sin_a
+            v0, v1, v2 = f * v0, f * v1, f * v2
         w = w_world
         # Gains in the heading frame (x roll, y pitch, z yaw): rotate by -heading about z.
-        ex, ey, ez = c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]
+        ex, ey, ez = c * v0 + s * v1, -s * v0 + c * v1, v2
         wx, wy, wz = c * w[0] + s * w[1], -s * w[0] + c * w[1], w[2]
         tx = p.torso_kp_roll * ex - p.torso_kd_roll * wx
         ty = p.torso_kp_pitch * ey - p.torso_kd_pitch * wy
-        tz = p.torso_kp_yaw * ez - p.torso_kd_yaw * wz
-        torque = [c * tx - s * ty, s * tx + c * ty, tz]
+        t0, t1, t2 = c * tx - s * ty, s * tx + c * ty, p.torso_kp_yaw * ez - p.torso_kd_yaw * wz
         # The swing hip's torque acts on the pelvis too: the stance hip supplies the remainder.
-        force = data.actuator_force
+        xaxis = data.xaxis
         for sw in SIDES:
             if sw in stance_sides:
                 continue
-            for aid, jid in zip(self.hip_acts[sw], self.hip_jids[sw], strict=True):
-                a = data.xaxis[jid].tolist()
-                f_sw = float(force[aid])
-                torque = [torque[0] + f_sw * a[0], torque[1] + f_sw * a[1], torque[2] + f_sw * a[2]]
+            forces = data.actuator_force[self.hip_act_rows[sw]].tolist()
+            for f_sw, a in zip(forces, xaxis[self.hip_jid_rows[sw]].tolist(), strict=True):
+                t0, t1, t2 = t0 + f_sw * a[0], t1 + f_sw * a[1], t2 + f_sw * a[2]
         share = -1.0 / len(stance_sides)
-        rhs = [share * torque[0], share * torque[1], share * torque[2]]
+        rhs = [share * t0, share * t1, share * t2]
+        ctrl = self._ctrl
         for side in stance_sides:
             # The hip torque tau on the thigh pushes the pelvis with -sum(tau_j a_j): solve
             # sum(tau_j a_j) = rhs for the three hinges (independent axes away from gimbal lock).
-            tau = _solve3([data.xaxis[j].tolist() for j in self.hip_jids[side]], rhs)
-            data.ctrl[self.hip_acts[side]] = tau
+            tau = _solve3(xaxis[self.hip_jid_rows[side]].tolist(), rhs)
+            for aid, value in zip(self.hip_acts[side], tau, strict=True):
+                ctrl[aid] = value
             self.torque_mode[side] = True
 
     def gain_of(self, model: mujoco.MjModel, dof: str) -> float:

@@ -352,53 +352,57 @@ def simulate(
 
     fell_reason: str | None = None
     last = total
+    # Views of the MjData buffers, fetched once (they stay valid for the data's life; fetching
+    # them each physics step costs as much as the recording itself). mj_step is looked up once
+    # per run, after any wrapper (the benchmark's timer) is in place.
+    d_qpos, d_qvel, d_sensor, d_ctrl = data.qpos, data.qvel, data.sensordata, data.ctrl
+    mj_step = mujoco.mj_step
+    cycle_u = controller.cycle_u
+    arm_des_now = None
     for i in range(total + 1):
-        t_s = (i - warm_steps) * TIMESTEP_S
         if i % every == 0:
+            t_s = (i - warm_steps) * TIMESTEP_S
             controller.step(model, data, t_s)
+            cycle_u = controller.cycle_u
             if arm_des is not None:
-                arm_des_now = data.ctrl[arm_acts].copy()
+                arm_des_now = d_ctrl[arm_acts].copy()
             if per_physics_step:
                 # The controller's own targets for the perturbed servos, before any perturbation.
-                pert_base = data.ctrl[pert_acts].copy()
+                pert_base = d_ctrl[pert_acts].copy()
             elif perturbation is not None:
-                value = np.asarray(perturbation(t_s, controller.cycle_u), dtype=float)
+                value = np.asarray(perturbation(t_s, cycle_u), dtype=float)
                 if t_s < 0:
                     value = np.zeros_like(value)
                 if perturbation.injection == "sensor":
                     # Eq. 5: the servo senses theta + theta_p in its proportional term only.
-                    data.ctrl[pert_acts] -= value
+                    d_ctrl[pert_acts] -= value
                 else:
                     # Eq. 4: a torque tau_p added to the servo's torque (before its limit); with
                     # torque = gain * ctrl + bias, shifting ctrl by tau_p / gain is exactly that.
-                    data.ctrl[pert_acts] += value / model.actuator_gainprm[pert_acts, 0]
+                    d_ctrl[pert_acts] += value / model.actuator_gainprm[pert_acts, 0]
             reason = fall_check(data)
             if reason is not None:
                 fell_reason = reason
                 last = i
-                qpos[i] = data.qpos
-                qvel[i] = data.qvel
-                force[i] = data.sensordata[touch]
-                cyc[i] = controller.cycle_u
-                if arm_des is not None:
-                    arm_des[i] = arm_des_now
-                break
-        qpos[i] = data.qpos
-        qvel[i] = data.qvel
-        force[i] = data.sensordata[touch]
-        cyc[i] = controller.cycle_u
+        qpos[i] = d_qpos
+        qvel[i] = d_qvel
+        force[i] = d_sensor[touch]
+        cyc[i] = cycle_u
         if arm_des is not None:
             arm_des[i] = arm_des_now
-        if i < total:
-            if per_physics_step and t_s >= 0:
-                value = np.asarray(perturbation(t_s, controller.cycle_u), dtype=float)
+        if fell_reason is not None or i == total:
+            break
+        if per_physics_step:
+            t_s = (i - warm_steps) * TIMESTEP_S
+            if t_s >= 0:
+                value = np.asarray(perturbation(t_s, cycle_u), dtype=float)
                 if perturbation.injection == "sensor":
-                    data.ctrl[pert_acts] = pert_base - value
+                    d_ctrl[pert_acts] = pert_base - value
                 else:
-                    data.ctrl[pert_acts] = pert_base + value / model.actuator_gainprm[pert_acts, 0]
-            if step_hook is not None:
-                step_hook(model, data)
-            mujoco.mj_step(model, data)
+                    d_ctrl[pert_acts] = pert_base + value / model.actuator_gainprm[pert_acts, 0]
+        if step_hook is not None:
+            step_hook(model, data)
+        mj_step(model, data)
     n = last + 1
     times = (np.arange(n) - warm_steps) * TIMESTEP_S
     return Trajectory(

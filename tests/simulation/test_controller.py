@@ -208,3 +208,77 @@ def test_backswing_needs_a_duration():
     same = simulate("male", duration_s=0.5, warmup_s=0.0, rng=np.random.default_rng(5),
                     params=idle)  # fmt: skip
     np.testing.assert_array_equal(plain.qpos, same.qpos)
+
+
+def _held_still(params: ControllerParams, v_fwd_m_s: float, steps: int) -> list[float]:
+    """A controller stepped `steps` times on a body held at one state moving at v_fwd_m_s:
+    the placement integral after each step."""
+    import mujoco
+
+    from simulation.bodies import build_spec
+    from simulation.controller import Controller
+    from simulation.simulate import initial_state
+
+    model = build_spec("female").compile()
+    data = mujoco.MjData(model)
+    initial_state(model, data, params, params.speed_m_s, np.random.default_rng(0))
+    data.qvel[0:3] = [v_fwd_m_s, 0.0, 0.0]
+    data.qpos[1] = 0.0  # on the track: heading 0, so v_fwd is qvel[0]
+    mujoco.mj_forward(model, data)
+    ctrl = Controller("female", model, params)
+    out = []
+    for k in range(steps):
+        ctrl.step(model, data, k * ctrl.dt_s)
+        out.append(ctrl.placement_int_m)
+    return out
+
+
+def test_speed_integral_accumulates_the_speed_error_within_its_limit():
+    p = replace(ControllerParams(), k_v_int=0.5, k_v_int_limit_m=0.03)
+    fast = _held_still(p, p.speed_m_s + 1.0, 200)
+    slow = _held_still(p, p.speed_m_s - 1.0, 200)
+    dt = p.control_every_steps / 900.0
+    # Each period adds k_v_int * (v - v_d) * dt metres, until the limit holds it.
+    assert fast[0] == pytest.approx(0.5 * 1.0 * dt)
+    assert fast[9] == pytest.approx(10 * 0.5 * 1.0 * dt)
+    assert slow[9] == pytest.approx(-10 * 0.5 * 1.0 * dt)
+    assert max(fast) == pytest.approx(0.03) and fast[-1] == pytest.approx(0.03)
+    assert min(slow) == pytest.approx(-0.03) and slow[-1] == pytest.approx(-0.03)
+    assert all(b >= a for a, b in zip(fast, fast[1:], strict=False))
+    # Off by default, and then it never moves.
+    assert ControllerParams().k_v_int == 0.0
+    assert set(_held_still(ControllerParams(), 5.0, 20)) == {0.0}
+
+
+def test_speed_integral_moves_the_landing_foot_forward_when_too_fast():
+    import math
+
+    import mujoco
+
+    from simulation.bodies import build_spec, geometry
+    from simulation.controller import Controller
+    from simulation.simulate import initial_state
+
+    geo = geometry("female")
+    leg_m = geo.thigh_m + geo.shank_m
+    targets = {}
+    for k in (0.0, 0.5):
+        p = replace(ControllerParams(), k_v_int=k, k_v_int_limit_m=0.04, hip_frame_weight=0.0)
+        model = build_spec("female").compile()
+        data = mujoco.MjData(model)
+        initial_state(model, data, p, p.speed_m_s, np.random.default_rng(0))
+        data.qvel[0:3] = [p.speed_m_s + 0.5, 0.0, 0.0]
+        data.qpos[1] = 0.0
+        mujoco.mj_forward(model, data)
+        c = Controller("female", model, p)
+        for n in range(300):
+            c.step(model, data, n * c.dt_s)
+        # In the initial flight the right leg lands next: its hip target is the placement angle
+        # (plus the retraction overshoot while the other foot is down; it is not here).
+        assert c.next_leg == "r" and c.state == {"l": 0, "r": 0}
+        targets[k] = (float(data.ctrl[model.actuator("hip_r_y").id]), c.placement_int_m)
+    (plain, i0), (integral, i1) = targets[0.0], targets[0.5]
+    assert i0 == 0.0 and i1 == pytest.approx(0.04)
+    x_plain = math.sin(plain - ControllerParams().lean_rad) * leg_m
+    x_int = math.sin(integral - ControllerParams().lean_rad) * leg_m
+    assert x_int - x_plain == pytest.approx(0.04, abs=1e-9)
