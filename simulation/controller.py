@@ -83,6 +83,15 @@ class ControllerParams:
     backswing_hip_rad: float = -0.3
     backswing_kp: float = 0.0
     backswing_kd: float = 0.0
+    # The knee's gains during the back-swing (kp 0: the swing knee's). The tuck's knee torque
+    # throws the thigh forward (its reaction on the thigh): at the full gain the thigh's take-off
+    # extension speed reverses within 20 ms, so no back-swing happens however the hip is set.
+    backswing_knee_kp: float = 0.0
+    backswing_knee_kd: float = 0.0
+    # The ankle's proportional gain during the back-swing (0: the swing ankle's): the swing
+    # ankle's dorsiflexion at take-off whips the foot, and its reaction, through the knee,
+    # reverses the thigh too.
+    backswing_ankle_kp: float = 0.0
     # Leg retraction: the landing leg's hip swings this much past its placement angle while the
     # other foot is still on the ground, and comes back to it in the final flight (people's thigh
     # peaks in late swing and retracts before touch-down; it widens the hip's range).
@@ -118,6 +127,10 @@ class ControllerParams:
     shoulder_swing_amp_rad: float = 0.55
     shoulder_offset_rad: float = 0.05
     shoulder_abduction_rad: float = 0.15
+    # Shoulder x swings in phase with shoulder y (people's arm abducts as it swings forward: the
+    # CMU clips' shoulder x correlates +0.3 to +0.99 with shoulder y and moves 0.29 of its range;
+    # the paper's runners 0.23 and 0.21, Table 1). 0: held at shoulder_abduction_rad.
+    shoulder_abduction_swing_amp_rad: float = 0.0
     shoulder_rotation_rad: float = 0.0
     elbow_rad: float = 1.45
     elbow_swing_amp_rad: float = 0.15
@@ -147,7 +160,7 @@ def arm_targets_rad(p: ControllerParams, cycle_u: float) -> dict[str, float]:
     out: dict[str, float] = {}
     for (z, x, y, elbow, wx, wy), sign in _ARM_NAMES:
         out[z] = p.shoulder_rotation_rad
-        out[x] = p.shoulder_abduction_rad
+        out[x] = p.shoulder_abduction_rad + sign * p.shoulder_abduction_swing_amp_rad * c
         out[y] = p.shoulder_offset_rad + sign * p.shoulder_swing_amp_rad * c
         out[elbow] = p.elbow_rad + sign * p.elbow_swing_amp_rad * c
         out[wx] = 0.0
@@ -253,18 +266,22 @@ class Controller:
         for name, value in self._constant_targets_rad().items():
             self._ctrl[self.act[name]] = value
         self._arm_acts = tuple(
-            (self.act[y], self.act[elbow], sign * params.shoulder_swing_amp_rad,
+            (self.act[x], self.act[y], self.act[elbow],
+             sign * params.shoulder_abduction_swing_amp_rad, sign * params.shoulder_swing_amp_rad,
              sign * params.elbow_swing_amp_rad)
-            for (_z, _x, y, elbow, _wx, _wy), sign in _ARM_NAMES
+            for (_z, x, y, elbow, _wx, _wy), sign in _ARM_NAMES
         )  # fmt: skip
         self._lean_cos_sin = (math.cos(params.lean_rad), math.sin(params.lean_rad))
         self.reset()
 
     def _constant_targets_rad(self) -> dict[str, float]:
-        """The desired angles that do not change during a run (waist, neck, arm z/x, wrists,
+        """The desired angles that do not change during a run (waist, neck, shoulder z, wrists,
         ankle x): the same values as arm_targets_rad and the state machine give them."""
         p = self.p
-        out = {k: v for k, v in arm_targets_rad(p, 0.0).items() if "_y" not in k or "wrist" in k}
+        out = {
+            k: v for k, v in arm_targets_rad(p, 0.0).items()
+            if k.startswith("wrist_") or (k.startswith("shoulder_") and k.endswith("_z"))
+        }  # fmt: skip
         out.update(waist_z=0.0, waist_x=0.0, waist_y=p.waist_lean_rad, neck_x=0.0,
                    neck_y=-(p.lean_rad + p.waist_lean_rad), ankle_l_x=0.0, ankle_r_x=0.0)
         return out
@@ -399,8 +416,9 @@ class Controller:
         ctrl = self._ctrl
         # The arms' phase-indexed swing: arm_targets_rad's shoulder y and elbow, inlined.
         c_arm = math.cos(2.0 * math.pi * (self.cycle_u % 1.0) + p.arm_phase_rad)
-        for shoulder_y, elbow, shoulder_amp, elbow_amp in self._arm_acts:
-            ctrl[shoulder_y] = p.shoulder_offset_rad + shoulder_amp * c_arm
+        for shoulder_x, shoulder_y, elbow, x_amp, y_amp, elbow_amp in self._arm_acts:
+            ctrl[shoulder_x] = p.shoulder_abduction_rad + x_amp * c_arm
+            ctrl[shoulder_y] = p.shoulder_offset_rad + y_amp * c_arm
             ctrl[elbow] = p.elbow_rad + elbow_amp * c_arm
         # The gains depend on the two legs' states (and back-swings) only: computed and written
         # when they change.
@@ -454,6 +472,10 @@ class Controller:
                     kd[hy] = kd[hx] = p.swing_hip_kd
                     if backswing[side] and p.backswing_kp > 0.0:
                         kp[hy], kd[hy] = p.backswing_kp, p.backswing_kd
+                    if backswing[side] and p.backswing_knee_kp > 0.0:
+                        kp[kn], kd[kn] = p.backswing_knee_kp, p.backswing_knee_kd
+                    if backswing[side] and p.backswing_ankle_kp > 0.0:
+                        kp[ay] = p.backswing_ankle_kp
             else:
                 # The stance hip's three entries are torques, written by _stance_hip_torque.
                 if st == LOADING:

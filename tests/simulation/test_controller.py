@@ -282,3 +282,61 @@ def test_speed_integral_moves_the_landing_foot_forward_when_too_fast():
     x_plain = math.sin(plain - ControllerParams().lean_rad) * leg_m
     x_int = math.sin(integral - ControllerParams().lean_rad) * leg_m
     assert x_int - x_plain == pytest.approx(0.04, abs=1e-9)
+
+
+def test_backswing_knee_and_ankle_gains_hold_only_during_the_back_swing():
+    import mujoco
+
+    from simulation.simulate import load_params
+
+    base = load_params("female").controller
+    params = replace(base, backswing_s=0.05, backswing_kp=1.5, backswing_kd=3.0,
+                     backswing_knee_kp=7.0, backswing_knee_kd=2.5,
+                     backswing_ankle_kp=21.0)  # fmt: skip
+    rows: list[tuple[float, float, float, float, float]] = []
+
+    def hook(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        hip, knee, ankle = (model.actuator(f"{j}_l_y").id for j in ("hip", "knee", "ankle"))
+        touch = data.sensordata[model.sensor_adr[model.sensor("touch_l").id]]
+        rows.append((float(model.actuator_gainprm[hip, 0]), float(model.actuator_gainprm[knee, 0]),
+                     float(-model.actuator_biasprm[knee, 2]),
+                     float(model.actuator_gainprm[ankle, 0]), float(touch)))  # fmt: skip
+
+    simulate("female", duration_s=1.5, warmup_s=0.0, rng=np.random.default_rng(3), params=params,
+             step_hook=hook)  # fmt: skip
+    hip_kp, knee_kp, knee_kd, ankle_kp, touch = (np.array(c) for c in zip(*rows, strict=True))
+    inside = hip_kp == 1.5
+    assert inside.sum() >= 2 * round(0.05 * 900) - 2 * params.control_every_steps
+    np.testing.assert_array_equal(knee_kp[inside], 7.0)
+    np.testing.assert_array_equal(knee_kd[inside], 2.5)
+    np.testing.assert_array_equal(ankle_kp[inside], 21.0)
+    # Outside it the knee and ankle have their usual gains (never the back-swing's).
+    assert not np.any(knee_kp[~inside] == 7.0) and not np.any(ankle_kp[~inside] == 21.0)
+    starts = np.flatnonzero(np.diff(inside.astype(int)) == 1) + 1
+    assert len(starts) >= 2 and np.all(touch[starts] < params.touch_threshold_n)
+
+
+def test_shoulder_x_swings_in_phase_with_shoulder_y_when_asked():
+    p = ControllerParams()
+    assert p.shoulder_abduction_swing_amp_rad == 0.0
+    u = np.linspace(0.0, 1.0, 50, endpoint=False)
+    flat = [arm_targets_rad(p, x) for x in u]
+    assert {t["shoulder_r_x"] for t in flat} == {p.shoulder_abduction_rad}
+    swing = replace(p, shoulder_abduction_swing_amp_rad=0.1)
+    for side in "lr":
+        x = np.array([arm_targets_rad(swing, v)[f"shoulder_{side}_x"] for v in u])
+        y = np.array([arm_targets_rad(swing, v)[f"shoulder_{side}_y"] for v in u])
+        assert np.ptp(x) == pytest.approx(0.2)
+        assert x.mean() == pytest.approx(p.shoulder_abduction_rad)
+        assert np.corrcoef(x, y)[0, 1] == pytest.approx(1.0)
+    # The controller writes the same targets (the recorded desired angles).
+    from simulation.simulate import load_params
+
+    male = replace(load_params("male").controller, shoulder_abduction_swing_amp_rad=0.1)
+    tr = simulate("male", duration_s=1.0, warmup_s=0.0, rng=np.random.default_rng(2), params=male,
+                  record_arm_desired=True)  # fmt: skip
+    xr = tr.arm_desired_rad[:, ARM_DESIRED_DOFS.index("shoulder_r_x")]
+    yr = tr.arm_desired_rad[:, ARM_DESIRED_DOFS.index("shoulder_r_y")]
+    expected = [arm_targets_rad(male, u % 1.0)["shoulder_r_x"] for u in tr.cycle_u]
+    np.testing.assert_allclose(xr, expected, atol=1e-12)
+    assert np.ptp(xr) > 0.15 and np.corrcoef(xr, yr)[0, 1] > 0.99
