@@ -221,9 +221,7 @@ class Controller:
         self.leg_length_m = geo.thigh_m + geo.shank_m
         self.dt_s = model.opt.timestep * params.control_every_steps
         self.act = {name: model.actuator(name).id for name in DOF_NAMES}
-        self.names_by_act = [model.actuator(i).name for i in range(model.nu)]
         self.qadr = {name: int(model.jnt_qposadr[model.joint(name).id]) for name in DOF_NAMES}
-        self.vadr = {name: int(model.jnt_dofadr[model.joint(name).id]) for name in DOF_NAMES}
         self.jid = {name: model.joint(name).id for name in DOF_NAMES}
         self.pelvis = model.body("pelvis").id
         self.foot = {side: model.body(f"foot_{side}").id for side in SIDES}
@@ -237,17 +235,11 @@ class Controller:
             self.kp0[self.act[name]] = kp
             self.kd0[self.act[name]] = kd
         self.hip_acts = {s: [self.act[f"hip_{s}_{a}"] for a in "zxy"] for s in SIDES}
-        # Per side: the leg's actuator ids (hip z, x, y, knee, ankle y) and qpos addresses of the
-        # hip's z, x, y, looked up once (the control step runs 150 to 300 times a second).
+        # Per side: the leg's actuator ids (hip z, x, y, knee, ankle y), looked up once (the
+        # control step runs 150 to 300 times a second).
         self.leg_acts = {
             s: tuple(self.act[n] for n in (f"hip_{s}_z", f"hip_{s}_x", f"hip_{s}_y",
                                            f"knee_{s}_y", f"ankle_{s}_y"))
-            for s in SIDES
-        }  # fmt: skip
-        self.hip_qadr = {s: tuple(self.qadr[f"hip_{s}_{a}"] for a in "zxy") for s in SIDES}
-        self.leg_names = {
-            s: (f"hip_{s}_z", f"hip_{s}_x", f"hip_{s}_y", f"knee_{s}_y", f"ankle_{s}_y",
-                f"ankle_{s}_x")
             for s in SIDES
         }  # fmt: skip
         self.hip_jids = {s: [self.jid[f"hip_{s}_{a}"] for a in "zxy"] for s in SIDES}
@@ -490,7 +482,6 @@ class Controller:
                     if need_gains:
                         kp[kn] = p.thrust_knee_kp
                         kp[ay] = p.thrust_ankle_kp
-            del hz
 
         torque_mode = self.torque_mode
         torque_mode["l"] = torque_mode["r"] = False
