@@ -406,7 +406,7 @@ class Controller:
         self._update_phase(t_s)
 
         ctrl = self._ctrl
-        # The arms' phase-indexed swing: arm_targets_rad's shoulder y and elbow, inlined.
+        # The arms' phase-indexed swing: arm_targets_rad's shoulder x, y and elbow, inlined.
         c_arm = math.cos(2.0 * math.pi * (self.cycle_u % 1.0) + p.arm_phase_rad)
         for shoulder_x, shoulder_y, elbow, x_amp, y_amp, elbow_amp in self._arm_acts:
             ctrl[shoulder_x] = p.shoulder_abduction_rad + x_amp * c_arm
@@ -462,12 +462,14 @@ class Controller:
                 if need_gains:
                     kp[hy] = kp[hx] = p.swing_hip_kp
                     kd[hy] = kd[hx] = p.swing_hip_kd
-                    if backswing[side] and p.backswing_kp > 0.0:
-                        kp[hy], kd[hy] = p.backswing_kp, p.backswing_kd
-                    if backswing[side] and p.backswing_knee_kp > 0.0:
-                        kp[kn], kd[kn] = p.backswing_knee_kp, p.backswing_knee_kd
-                    if backswing[side] and p.backswing_ankle_kp > 0.0:
-                        kp[ay] = p.backswing_ankle_kp
+                    if backswing[side]:
+                        # Gains of 0 leave the swing leg's own.
+                        if p.backswing_kp > 0.0:
+                            kp[hy], kd[hy] = p.backswing_kp, p.backswing_kd
+                        if p.backswing_knee_kp > 0.0:
+                            kp[kn], kd[kn] = p.backswing_knee_kp, p.backswing_knee_kd
+                        if p.backswing_ankle_kp > 0.0:
+                            kp[ay] = p.backswing_ankle_kp
             else:
                 # The stance hip's three entries are torques, written by _stance_hip_torque.
                 if st == LOADING:
