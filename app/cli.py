@@ -15,6 +15,7 @@ import sys
 from collections.abc import Sequence
 
 from app import commands
+from research.errors import ResearchError
 
 
 class CliError(Exception):
@@ -39,7 +40,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         status = args.handler(args)
-    except CliError as exc:
+    except (CliError, ResearchError) as exc:
         print(f"stridelab {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

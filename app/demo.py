@@ -15,10 +15,11 @@ from app.config import REPO_ROOT, Settings
 from app.db import make_engine, make_sessionmaker, session_scope
 from app.migrate import upgrade
 from app.models import AdminUser, StimulusSet
+from simulation.core.paths import mocap_dir
 
 DEMO_SLUG = "demo"
 DEMO_ADMIN = "admin"
-DEFAULT_CLIP = REPO_ROOT.parent / "shared" / "mocap" / "cmu-09" / "09_01.bvh"
+DEFAULT_CLIP = mocap_dir() / "09_01.bvh"
 
 CONSENT_TEXT = (
     "This is a demonstration of stridelab. You will watch short animations of a running figure and "
@@ -70,7 +71,8 @@ def _male_runner_ready() -> bool:
     """The male runner is tuned and its in_phase_sine sensor limit was measured on these params."""
     if not (REPO_ROOT / "simulation" / "params" / "male.toml").is_file():
         return False
-    from simulation.stability import lookup, read_limits, runner_params
+    from simulation.core.limits import lookup, read_limits
+    from simulation.limits.trials import runner_params
 
     entry = lookup(read_limits(), "male", "in_phase_sine", "sensor")
     if entry is None:

@@ -53,7 +53,7 @@ class JobCancelled(Exception):  # noqa: N818 - a signal between threads, not an 
 
 def request_from_args(args: dict[str, Any]) -> Any:
     """The validated `SetRequest` of a job's args; JobError naming the bad field."""
-    from simulation.precompute import PrecomputeError, SetRequest
+    from simulation.pipeline.request import PrecomputeError, SetRequest
 
     unknown = sorted(set(args) - set(ARG_FIELDS))
     if unknown:
@@ -211,7 +211,7 @@ def run_job(factory: sessionmaker[Session], job: PrecomputeJob, settings: Settin
     """Run one claimed job to its end state (done, failed or cancelled), importing the set into
     the media folder when done; returns that state."""
     from app.stimuli.service import import_set
-    from simulation.precompute import build_set
+    from simulation.pipeline.build import build_set
 
     job_id = int(job.id)
     progress = _Progress()

@@ -24,11 +24,13 @@ import tempfile
 import time
 from pathlib import Path
 
+from simulation.core.paths import mocap_dir
+
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-DEFAULT_CLIP = REPO.parent / "shared" / "mocap" / "cmu-09" / "09_01.bvh"
+DEFAULT_CLIP = mocap_dir() / "09_01.bvh"
 _BARRIER = None
 
 
@@ -44,14 +46,14 @@ def bare_render(task: tuple[str, dict, object, int, int, int]) -> tuple[int, flo
     (frames, seconds). All processes start their timed frames together (a barrier)."""
     import mujoco
 
-    from simulation.render import RenderSettings, build_scene, follow_lookat_m
+    from simulation.pipeline.render import RenderSettings, build_scene, follow_lookat_m
 
     body_xml, render_raw, motion, width, height, frames = task
     settings = RenderSettings(raw=render_raw, view=render_raw["camera"]["view"])
     x = motion.root_pos_m[:, 0]
     model = build_scene(mujoco.MjSpec.from_string(body_xml), settings, width=width,
                         height=height, x_range_m=(float(x.min()), float(x.max())))
-    from simulation.render import QposMap
+    from simulation.pipeline.render import QposMap
 
     qpos = QposMap.build(model, motion.dof_names).qpos(model, motion)
     lookat = follow_lookat_m(motion.root_pos_m, 30.0, 1.0)
@@ -101,8 +103,10 @@ def bare_rate(source, render_raw: dict, width: int, height: int, processes: int,
 
 
 def main(argv: list[str] | None = None) -> int:
-    from simulation.precompute import SetRequest, build_set, resolve_source
-    from simulation.render import load_render_settings
+    from simulation.pipeline.build import build_set
+    from simulation.pipeline.render import load_render_settings
+    from simulation.pipeline.request import SetRequest
+    from simulation.pipeline.sources import resolve_source
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--mocap", type=Path, default=DEFAULT_CLIP)
@@ -140,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         start = time.perf_counter()
         folder = build_set(request, out, workers=args.workers)
         total = time.perf_counter() - start
-        from simulation.manifest import read_manifest
+        from simulation.core.manifest import read_manifest
 
         timings = read_manifest(folder).timings_s
         bare_after = bare_rate(source, render_raw, width, height, processes, args.bare_frames)

@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from simulation.simulate import simulate  # noqa: E402
+from simulation.runner.simulate import simulate  # noqa: E402
 
 
 def measure(runner: str, duration_s: float, seed: int) -> dict[str, float]:

@@ -27,12 +27,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args(argv)
 
-    from simulation.precompute import _simulation_rng
-    from simulation.simulate import simulate
-    from simulation.stability import StabilityConfig, StabilityError, measure_limit
+    from simulation.limits.search import StabilityError
+    from simulation.limits.trials import StabilityConfig, measure_limit
+    from simulation.noise.injection import simulation_rng
+    from simulation.runner.simulate import simulate
 
     start = time.perf_counter()
-    trajectory = simulate(args.runner, duration_s=10.0, rng=_simulation_rng(0))
+    trajectory = simulate(args.runner, duration_s=10.0, rng=simulation_rng(0))
     base_wall = time.perf_counter() - start
     base_sim = float(trajectory.times_s[-1] + trajectory.warmup_s)
     base_rate = base_sim / base_wall

@@ -24,10 +24,11 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.config import Settings, load_settings
 from app.db import Base, make_engine, make_sessionmaker
 from app.migrate import upgrade
+from simulation.core.paths import mocap_dir
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SHARED_DIR = REPO_ROOT.parent / "shared"
-MOCAP_DIR = SHARED_DIR / "mocap" / "cmu-09"
+MOCAP_DIR = mocap_dir()
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 PG_URL_ENV = "STRIDELAB_TEST_DATABASE_URL"
 

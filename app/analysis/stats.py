@@ -474,7 +474,7 @@ def level_to_amplitude(
     """amplitude(level) = level / (N - 1) * maximum, through simulation.amplitude (the one place
     for this arithmetic). Linear in the level, so a mean level maps to the amplitude of the mean,
     as the paper's "the mean corresponds to 17%". A level outside 0..N-1 is a StatsError."""
-    from simulation.amplitude import AmplitudeError, choice_to_amplitude
+    from simulation.core.amplitude import AmplitudeError, choice_to_amplitude
 
     try:
         a = choice_to_amplitude(level, n_levels, maximum_rad_p2p, nominal_rad_p2p)

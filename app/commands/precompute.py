@@ -91,8 +91,9 @@ class ProgressBars:
 
 def _requests(args: argparse.Namespace) -> list[Any]:
     from app.cli import CliError
-    from simulation.precompute import CLIP_LIMIT_RULES, PrecomputeError, SetRequest
-    from simulation.sweep import load_sweep, parse_size
+    from simulation.core.vocabulary import CLIP_LIMIT_RULES
+    from simulation.pipeline.request import PrecomputeError, SetRequest
+    from simulation.pipeline.sweep import load_sweep, parse_size
 
     try:
         if args.sweep is not None:
@@ -126,7 +127,7 @@ def handle(args: argparse.Namespace) -> int:
         raise CliError("--workers and --dask exclude each other: Dask's workers do the work")
     requests = _requests(args)
 
-    from simulation.precompute import build_set
+    from simulation.pipeline.build import build_set
 
     for i, request in enumerate(requests):
         progress = None if args.quiet else ProgressBars()

@@ -9,9 +9,7 @@ import sys
 from pathlib import Path
 
 from app.cli import CliError
-
-RUNNERS = ("male", "female")
-NOISE_TYPES = ("white", "sinusoidal", "in_phase_sine", "in_phase_triangle")
+from simulation.core.vocabulary import NOISE_TYPES, RUNNERS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -92,13 +90,11 @@ def _check(args: argparse.Namespace) -> None:
 
 def handle(args: argparse.Namespace) -> int:
     _check(args)
-    from simulation.simulate import SimulationError
-    from simulation.stability import (
-        LIMITS_TOML,
-        StabilityConfig,
-        StabilityError,
-        measure_and_record,
-    )
+    from simulation.core.paths import LIMITS_TOML
+    from simulation.limits.record import measure_and_record
+    from simulation.limits.search import StabilityError
+    from simulation.limits.trials import StabilityConfig
+    from simulation.runner.simulate import SimulationError
 
     path = None if args.no_write else (args.limits or LIMITS_TOML)
     try:

@@ -7,9 +7,10 @@ import importlib
 from pathlib import Path
 
 from app.cli import CliError
+from simulation.core.paths import mocap_dir
 
 REPO = Path(__file__).resolve().parents[2]
-DEFAULT_CLIPS_DIR = REPO.parent / "shared" / "mocap" / "cmu-09"
+DEFAULT_CLIPS_DIR = mocap_dir()
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

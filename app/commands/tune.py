@@ -71,8 +71,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def handle(args: argparse.Namespace) -> int:
     from app.cli import CliError
-    from simulation.simulate import SimulationError, load_params, params_path
-    from simulation.tune import (
+    from research.tune import (
         DEFAULT_WEIGHTS,
         TuneConfig,
         TuneError,
@@ -80,6 +79,8 @@ def handle(args: argparse.Namespace) -> int:
         tune,
         write_params,
     )
+    from simulation.runner.simulate import SimulationError, load_params
+    from simulation.core.paths import params_path
 
     weights = dict(DEFAULT_WEIGHTS)
     for item in args.weight:

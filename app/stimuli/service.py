@@ -15,7 +15,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.models import Stimulus, StimulusSet
-from simulation.manifest import MANIFEST_NAME, Manifest, ManifestError, verify_set
+from simulation.core.manifest import MANIFEST_NAME, Manifest, ManifestError, verify_set
 
 
 class SetImportError(ValueError):

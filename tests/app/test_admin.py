@@ -372,7 +372,7 @@ def test_set_page_draws_the_survival_curve(
     """A set whose manifest carries the limit search's curve gets it as inline SVG (no script, no
     style attribute under the CSP); a set whose maximum was given says why it has none."""
     from app.models import StimulusSet
-    from simulation.manifest import StabilityInfo
+    from simulation.core.manifest import StabilityInfo
 
     given = make_stimulus_set(tag="given")
     searched = make_stimulus_set(tag="searched", maximum_rad=0.5)

@@ -16,8 +16,9 @@ from sqlalchemy import select
 from app import jobs
 from app.db import utcnow
 from app.models.jobs import PrecomputeJob
+from simulation.core.paths import mocap_dir
 
-CLIP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap" / "cmu-09" / "09_01.bvh"
+CLIP = mocap_dir() / "09_01.bvh"
 # Two levels of 1 s at 160x120: the loop of 09_01 starts at phase 0.78, so 1 s holds one full
 # gait cycle, enough for its scale table.
 SMALL = {"mocap": str(CLIP), "noise": "in_phase_sine", "seed": 1, "levels": 2,
@@ -111,7 +112,7 @@ def test_only_one_worker_holds_the_lock(settings):
 @needs_clip
 def test_worker_runs_a_job_to_an_imported_set(settings, session_factory, tmp_path):
     from app.models import StimulusSet
-    from simulation.manifest import verify_set
+    from simulation.core.manifest import verify_set
 
     job_id = _in_session(session_factory, lambda s: jobs.enqueue(s, SMALL).id)
     garbage = tmp_path / "garbage.bvh"

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from simulation.motion import Motion
+from simulation.core.motion import Motion
 
 ARM = ("shoulder_{s}_z", "shoulder_{s}_x", "shoulder_{s}_y", "elbow_{s}_y")
 LEG = ("hip_{s}_y", "knee_{s}_y", "ankle_{s}_y")

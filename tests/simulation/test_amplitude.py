@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from simulation.amplitude import (
+from simulation.core.amplitude import (
     AmplitudeError,
     check_amplitude_rad,
     choice_to_amplitude,

@@ -6,17 +6,17 @@ import mujoco
 import numpy as np
 import pytest
 
-from simulation.bodies import (
+from simulation.bodies.humanoid import (
     BODY_MASS_KG,
     DE_LEVA_1996,
-    RUNNERS,
     TIMESTEP_S,
     UnknownRunnerError,
     build_spec,
     foot_geom_names,
     torque_limit_nm,
 )
-from simulation.dofs import ARM_NOISE_DOFS, DOF_NAMES, JOINT_RANGES_RAD, mirror
+from simulation.core.dofs import ARM_NOISE_DOFS, DOF_NAMES, JOINT_RANGES_RAD, mirror
+from simulation.core.vocabulary import RUNNERS
 
 
 @pytest.fixture(scope="module", params=RUNNERS)

@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simulation.bvh import (
+from simulation.core.paths import mocap_dir
+from simulation.mocap.bvh import (
     BvhError,
     euler_from_matrix,
     format_bvh,
@@ -20,7 +21,7 @@ from simulation.bvh import (
     with_rotation_order,
 )
 
-CLIPS = Path(__file__).resolve().parents[2] / ".." / "shared" / "mocap" / "cmu-09"
+CLIPS = mocap_dir()
 CLIP_PATHS = sorted(CLIPS.glob("*.bvh"))
 ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 

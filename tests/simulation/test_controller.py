@@ -7,9 +7,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from simulation.controller import ControllerParams, arm_targets_rad
-from simulation.dofs import ARM_NOISE_DOFS
-from simulation.simulate import ARM_DESIRED_DOFS, simulate
+from simulation.core.dofs import ARM_NOISE_DOFS
+from simulation.runner.controller import ControllerParams, arm_targets_rad
+from simulation.runner.simulate import ARM_DESIRED_DOFS, simulate
 
 
 def test_arm_targets_oppose_legs_and_each_other():
@@ -81,8 +81,8 @@ def test_cycle_u_is_zero_at_right_touchdown():
 def test_thrust_ankle_torque_cap_holds_the_push_below_the_limit():
     import mujoco
 
-    from simulation.bodies import torque_limit_nm
-    from simulation.simulate import load_params
+    from simulation.bodies.humanoid import torque_limit_nm
+    from simulation.runner.simulate import load_params
 
     limit = torque_limit_nm("female", "ankle_l_y")
     base = load_params("female").controller
@@ -131,8 +131,8 @@ def test_a_warm_up_does_not_change_the_control(runner):
 def test_thrust_ankle_cap_waits_for_its_delay():
     import mujoco
 
-    from simulation.bodies import TIMESTEP_S, torque_limit_nm
-    from simulation.simulate import load_params
+    from simulation.bodies.humanoid import TIMESTEP_S, torque_limit_nm
+    from simulation.runner.simulate import load_params
 
     limit = torque_limit_nm("female", "ankle_l_y")
     base = load_params("female").controller
@@ -158,8 +158,8 @@ def test_thrust_ankle_cap_waits_for_its_delay():
 def test_backswing_holds_the_trailing_hip_back_after_take_off():
     import mujoco
 
-    from simulation.bodies import TIMESTEP_S
-    from simulation.simulate import load_params
+    from simulation.bodies.humanoid import TIMESTEP_S
+    from simulation.runner.simulate import load_params
 
     base = load_params("female").controller
     # hip_frame_weight 0: the swing-hip target is phi + lean_rad exactly, phi the back-swing's.
@@ -198,7 +198,7 @@ def test_backswing_holds_the_trailing_hip_back_after_take_off():
 
 
 def test_backswing_needs_a_duration():
-    from simulation.simulate import load_params
+    from simulation.runner.simulate import load_params
 
     assert ControllerParams().backswing_s == 0.0
     male = load_params("male").controller
@@ -215,9 +215,9 @@ def _held_still(params: ControllerParams, v_fwd_m_s: float, steps: int) -> list[
     the placement integral after each step."""
     import mujoco
 
-    from simulation.bodies import build_spec
-    from simulation.controller import Controller
-    from simulation.simulate import initial_state
+    from simulation.bodies.humanoid import build_spec
+    from simulation.runner.controller import Controller
+    from simulation.runner.simulate import initial_state
 
     model = build_spec("female").compile()
     data = mujoco.MjData(model)
@@ -255,9 +255,9 @@ def test_speed_integral_moves_the_landing_foot_forward_when_too_fast():
 
     import mujoco
 
-    from simulation.bodies import build_spec, geometry
-    from simulation.controller import Controller
-    from simulation.simulate import initial_state
+    from simulation.bodies.humanoid import build_spec, geometry
+    from simulation.runner.controller import Controller
+    from simulation.runner.simulate import initial_state
 
     geo = geometry("female")
     leg_m = geo.thigh_m + geo.shank_m
@@ -287,7 +287,7 @@ def test_speed_integral_moves_the_landing_foot_forward_when_too_fast():
 def test_backswing_knee_and_ankle_gains_hold_only_during_the_back_swing():
     import mujoco
 
-    from simulation.simulate import load_params
+    from simulation.runner.simulate import load_params
 
     base = load_params("female").controller
     params = replace(base, backswing_s=0.05, backswing_kp=1.5, backswing_kd=3.0,
@@ -330,7 +330,7 @@ def test_shoulder_x_swings_in_phase_with_shoulder_y_when_asked():
         assert x.mean() == pytest.approx(p.shoulder_abduction_rad)
         assert np.corrcoef(x, y)[0, 1] == pytest.approx(1.0)
     # The controller writes the same targets (the recorded desired angles).
-    from simulation.simulate import load_params
+    from simulation.runner.simulate import load_params
 
     male = replace(load_params("male").controller, shoulder_abduction_swing_amp_rad=0.1)
     tr = simulate("male", duration_s=1.0, warmup_s=0.0, rng=np.random.default_rng(2), params=male,

@@ -8,13 +8,14 @@ import math
 import numpy as np
 import pytest
 
-from simulation.injection_compare import (
+from research.injection_compare import (
     match_amplitude,
     mean_squared_jerk,
     phase_aligned_rms,
     phase_profile,
 )
-from simulation.stability import StabilityError, reference_gain_nm_per_rad
+from simulation.limits.search import StabilityError
+from simulation.limits.trials import reference_gain_nm_per_rad
 
 ARM = ("shoulder_l_x", "shoulder_l_y", "shoulder_l_z", "elbow_l_y",
        "shoulder_r_x", "shoulder_r_y", "shoulder_r_z", "elbow_r_y")  # fmt: skip
@@ -41,7 +42,7 @@ class _Wave:
 
 
 def _run(perturbation, gains: list | None = None, rate: str = "control"):
-    from simulation.simulate import simulate
+    from simulation.runner.simulate import simulate
 
     hook = None
     if gains is not None:
@@ -130,8 +131,8 @@ class _Counting(_Wave):
 
 
 def test_physics_rate_evaluates_the_perturbation_before_every_physics_step():
-    from simulation.bodies import TIMESTEP_S
-    from simulation.simulate import load_params
+    from simulation.bodies.humanoid import TIMESTEP_S
+    from simulation.runner.simulate import load_params
 
     every = load_params("male").controller.control_every_steps
     per_step = _Counting("torque", as_torque=True)
@@ -155,7 +156,7 @@ def test_physics_rate_torque_minus_k_theta_still_reproduces_sensor_injection():
 
 
 def test_unknown_perturbation_rate_is_refused():
-    from simulation.simulate import SimulationError
+    from simulation.runner.simulate import SimulationError
 
     with pytest.raises(SimulationError, match="perturbation_rate must be 'control' or 'physics'"):
         _run(_Wave("sensor"), rate="video")

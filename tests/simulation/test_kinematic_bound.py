@@ -6,16 +6,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simulation.controller import ControllerParams, arm_targets_rad
-from simulation.kinematic_bound import PoseChecker, desired_offsets, measure_bound, seed_violation
-from simulation.noise import NoiseSpec
-from simulation.precompute import NoiseSetup
-from simulation.scaling import DEFAULT_NOISE_DOFS
-from simulation.simulate import ARM_DESIRED_DOFS
-from simulation.stability import SeedSetup, StabilityConfig, reference_gain_nm_per_rad
+from simulation.core.dofs import ARM_NOISE_DOFS
+from simulation.limits.kinematic_bound import (
+    PoseChecker,
+    desired_offsets,
+    measure_bound,
+    seed_violation,
+)
+from simulation.limits.trials import SeedSetup, StabilityConfig, reference_gain_nm_per_rad
+from simulation.noise.injection import NoiseSetup
+from simulation.noise.signals import NoiseSpec
+from simulation.runner.controller import ControllerParams, arm_targets_rad
+from simulation.runner.simulate import ARM_DESIRED_DOFS
 
 SCALE = {d: (1.0 if d.endswith("_y") and d.startswith("shoulder") else 0.2)
-         for d in DEFAULT_NOISE_DOFS}
+         for d in ARM_NOISE_DOFS}
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +40,7 @@ def _desired(n_frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _setup(checker: PoseChecker, seed: int, n_frames: int = 90) -> SeedSetup:
     t, u, desired = _desired(n_frames)
     qpos = np.tile(checker.model.qpos0, (n_frames, 1))
-    spec = NoiseSpec(type="white", dofs=DEFAULT_NOISE_DOFS, seed=seed)
+    spec = NoiseSpec(type="white", dofs=ARM_NOISE_DOFS, seed=seed)
     noise = NoiseSetup(spec=spec, knot_phases=None, scale=SCALE, duration_s=3.0)
     return SeedSetup(seed, False, noise, "shoulder_l_y", 1.1, dict(SCALE), 0.0,
                      frames_qpos=qpos, frames_t_s=t, frames_cycle_u=u,
@@ -67,7 +72,7 @@ def test_offsets_are_minus_theta_for_sensor_and_tau_over_k_for_torque(checker):
     setup = _setup(checker, 0, 30)
     sensor = desired_offsets(setup, "sensor", 0.5)
     torque = desired_offsets(setup, "torque", 0.5)
-    for dof in DEFAULT_NOISE_DOFS:
+    for dof in ARM_NOISE_DOFS:
         assert np.max(np.abs(sensor[dof])) <= 0.25 * SCALE[dof] + 1e-12
         k = reference_gain_nm_per_rad(dof)
         np.testing.assert_allclose(torque[dof], -sensor[dof] / k, rtol=1e-12)

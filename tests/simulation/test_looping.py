@@ -8,19 +8,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simulation.looping import (
-    LoopedClip,
+from simulation.core.paths import mocap_dir
+from simulation.mocap.clips import Clip, load_clip
+from simulation.mocap.contacts import (
     LoopError,
     foot_contacts,
-    loop_clip,
     merge_gaps,
     runs,
     skate_cm,
     touchdowns,
 )
-from simulation.mocap import Clip, load_clip
+from simulation.mocap.looping import LoopedClip, loop_clip
 
-CLIPS = Path(__file__).resolve().parents[2] / ".." / "shared" / "mocap" / "cmu-09"
+CLIPS = mocap_dir()
 CLIP_PATHS = sorted(CLIPS.glob("*.bvh"))
 
 
@@ -104,7 +104,7 @@ def test_phase_zero_is_right_foot_touchdown() -> None:
 
 
 def _points(c: Clip, looped: LoopedClip) -> dict[str, np.ndarray]:
-    from simulation.clip_body import points_fk
+    from simulation.bodies.clip import points_fk
 
     return points_fk(c.skeleton, looped.motion)
 
@@ -113,7 +113,7 @@ def test_feet_touch_the_floor_and_skate_is_measured() -> None:
     c = clip("09_02")
     looped = looped_at_clip_rate("09_02")
     points = _points(c, looped)
-    from simulation.clip_body import radius_m
+    from simulation.bodies.clip import radius_m
 
     sole = [points[f"{p}_{s}"][:, 2] for p in ("toe_tip", "toe", "ankle") for s in "lr"]
     lowest = np.min(sole, axis=0) - radius_m(c.skeleton, "foot_l")
@@ -162,7 +162,7 @@ def test_loops_pass_the_render_checks(path: Path) -> None:
     import mujoco
 
     from simulation import render
-    from simulation.clip_body import clip_body_spec
+    from simulation.bodies.clip import clip_body_spec
 
     c = clip(path.stem)
     motion = loop_clip(c, 2.0, 30.0).motion

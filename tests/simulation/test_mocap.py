@@ -11,22 +11,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simulation.bvh import format_bvh, read_bvh, scaled, subsampled, with_rotation_order
-from simulation.dofs import DOF_NAMES
-from simulation.mocap import (
-    CMU_JOINTS,
-    CMU_UNIT_M,
-    Clip,
-    ClipError,
-    apply_kinematic_noise,
-    clip_body_spec,
-    hand_torso_clearance_m,
-    kinematic_limit,
-    load_clip,
-    retarget_error_cm,
-)
+from simulation.bodies.clip import clip_body_spec
+from simulation.core.dofs import DOF_NAMES
+from simulation.core.paths import mocap_dir
+from simulation.mocap.bvh import format_bvh, read_bvh, scaled, subsampled, with_rotation_order
+from simulation.mocap.clips import Clip, load_clip
+from simulation.mocap.convert import CMU_JOINTS, CMU_UNIT_M, ClipError
+from simulation.mocap.kinematic_limit import hand_torso_clearance_m, kinematic_limit
+from simulation.mocap.retarget import retarget_error_cm
+from simulation.noise.injection import apply_kinematic_noise
 
-CLIPS = Path(__file__).resolve().parents[2] / ".." / "shared" / "mocap" / "cmu-09"
+CLIPS = mocap_dir()
 CLIP_PATHS = sorted(CLIPS.glob("*.bvh"))
 FK_POINTS = [f"{p}_{s}" for p in ("knee", "ankle", "elbow", "wrist") for s in ("l", "r")]
 
@@ -201,9 +196,9 @@ def test_kinematic_noise_adds_amplitude_times_scale_times_signal() -> None:
 
 @pytest.mark.parametrize("noise_type", ["sinusoidal", "in_phase_sine"])
 def test_noise_generators_on_a_looped_clip(noise_type: str) -> None:
-    from simulation.looping import loop_clip
-    from simulation.noise import NoiseSpec, knot_phases_from_nominal, unit_signals
-    from simulation.scaling import scale_table
+    from simulation.mocap.looping import loop_clip
+    from simulation.noise.scaling import scale_table
+    from simulation.noise.signals import NoiseSpec, knot_phases_from_nominal, unit_signals
 
     c = clip("09_05")
     loop = loop_clip(c, 10.0, 30.0).motion
@@ -224,7 +219,7 @@ def test_noise_generators_on_a_looped_clip(noise_type: str) -> None:
     assert 0 < limit["rad_p2p"] < 3.0 and limit["criterion"] in ("joint range", "hand in torso")
 
     def violated(amplitude: float) -> bool:
-        from simulation.dofs import JOINT_RANGES_RAD
+        from simulation.core.dofs import JOINT_RANGES_RAD
 
         noisy = apply_kinematic_noise(loop, signals, amplitude, table.scale)
         for dof in spec.dofs:
@@ -262,7 +257,7 @@ def test_clip_is_a_frozen_value() -> None:
 def test_reference_table(capsys: pytest.CaptureFixture[str]) -> None:
     from types import SimpleNamespace
 
-    from simulation.mocap_report import main
+    from research.mocap_report import main
 
     assert main(SimpleNamespace(clips=CLIPS, json=True)) == 0
     import json
@@ -286,7 +281,7 @@ def test_table_mocap_cli_errors() -> None:
 
 def _z_up(bvh):  # noqa: ANN001, ANN202
     """The same recording in a Z-up file: every vector v -> M v, every rotation R -> M R M^T."""
-    from simulation.bvh import POSITION_CHANNELS, euler_from_matrix, local_transforms
+    from simulation.mocap.bvh import POSITION_CHANNELS, euler_from_matrix, local_transforms
 
     m = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # y up -> z up
     local_rot, _ = local_transforms(bvh)
@@ -325,7 +320,8 @@ def test_a_z_up_file_gives_the_same_joint_angles(tmp_path: Path) -> None:
 def test_a_clip_without_touchdowns_still_loads(monkeypatch: pytest.MonkeyPatch) -> None:
     """Where no foot touches down (not a gait), the cycle comes from the joint angles' period."""
     import simulation.looping as looping
-    from simulation.looping import LoopError
+
+    from simulation.mocap.contacts import LoopError
 
     def no_touchdown(*_args: object) -> np.ndarray:
         raise LoopError("no foot touchdown found")

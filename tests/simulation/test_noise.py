@@ -9,18 +9,17 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from simulation.manifest import NoiseInfo
-from simulation.noise import (
-    DEFAULT_NOISE_DOFS,
-    IN_PHASE_TYPES,
-    NOISE_TYPES,
+from simulation.core.dofs import ARM_NOISE_DOFS
+from simulation.core.manifest import NoiseInfo
+from simulation.core.vocabulary import IN_PHASE_TYPES, NOISE_TYPES
+from simulation.noise.scaling import full_cycles
+from simulation.noise.signals import (
     NoiseError,
     NoiseSpec,
     knot_phases_from_nominal,
     noise_rad,
     unit_signals,
 )
-from simulation.scaling import full_cycles
 
 FAST = settings(
     max_examples=12,
@@ -113,7 +112,7 @@ def test_values_do_not_depend_on_duration_hint_or_query_order(noise_type):
 @pytest.mark.parametrize("noise_type", NOISE_TYPES)
 def test_dofs_are_keyed_by_name_and_independent(noise_type):
     x = np.linspace(0.0, 300.0, 30001)
-    phases = {d: (0.2, 0.7) for d in DEFAULT_NOISE_DOFS}
+    phases = {d: (0.2, 0.7) for d in ARM_NOISE_DOFS}
     full = unit_signals(NoiseSpec(noise_type, seed=9), duration_s=10, knot_phases=phases)
     subset = ("elbow_r_y", "shoulder_l_x")
     fewer = unit_signals(

@@ -16,27 +16,53 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from app.cli import main as cli_main  # noqa: E402
-from simulation import precompute as pc  # noqa: E402
-from simulation.encode import probe_video  # noqa: E402
-from simulation.manifest import ManifestError, verify_set  # noqa: E402
-from simulation.motion import Motion  # noqa: E402
-from simulation.noise import NOISE_TYPES  # noqa: E402
-from simulation.sweep import SweepError, load_sweep  # noqa: E402
+from simulation.core.manifest import (  # noqa: E402
+    ManifestError,
+    set_id_of,  # noqa: E402
+    verify_set,
+)
+from simulation.core.motion import Motion  # noqa: E402
+from simulation.core.paths import mocap_dir  # noqa: E402
+from simulation.core.vocabulary import NOISE_TYPES  # noqa: E402
+from simulation.noise.injection import NoisePerturbation, kinematic_motion, simulation_rng  # noqa: E402
+from simulation.pipeline import build as build_module  # noqa: E402
+from simulation.pipeline import levels as levels_module  # noqa: E402
+from simulation.pipeline import maximum as maximum_module  # noqa: E402
+from simulation.pipeline.build import (  # noqa: E402
+    SetLock,
+    build_set,
+    noise_setup,
+    noise_spec,
+    set_inputs,
+    validated_prepared,
+)
+from simulation.pipeline.encode import probe_video  # noqa: E402
+from simulation.pipeline.levels import run_level  # noqa: E402
+from simulation.pipeline.maximum import find_maximum, kinematic_maximum, maximum_inputs, read_limit  # noqa: E402
+from simulation.pipeline.request import PrecomputeError, SetRequest  # noqa: E402
+from simulation.pipeline.sources import (  # noqa: E402
+    Source,
+    prepared_source,
+    resolve_source,
+    take_frames,
+    video_frames,
+)
+from simulation.pipeline.sweep import SweepError, load_sweep  # noqa: E402
 from tests.simulation import _synthetic as syn  # noqa: E402
 
-CLIP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap" / "cmu-09" / "09_01.bvh"
+CLIP = mocap_dir() / "09_01.bvh"
 # 0.6 s holds one full gait cycle of the synthetic runner (0.45 s): enough for the scale table.
 SMALL = {"levels": 3, "duration_s": 0.6, "fps": 30, "width": 160, "height": 120, "limit": 0.4}
 N_FRAMES = 18
 
 
-def _source(duration_s: float = SMALL["duration_s"]) -> pc.Source:
-    return pc.prepared_source(syn.motion(duration_s=duration_s), syn.body_spec().to_xml(),
+def _source(duration_s: float = SMALL["duration_s"]) -> Source:
+    return prepared_source(syn.motion(duration_s=duration_s), syn.body_spec().to_xml(),
                               name="synthetic")
 
 
-def _request(**changes) -> pc.SetRequest:
-    return replace(pc.SetRequest(noise="in_phase_sine", seed=1, **SMALL), **changes)
+def _request(**changes) -> SetRequest:
+    return replace(SetRequest(noise="in_phase_sine", seed=1, **SMALL), **changes)
 
 
 def _trajectories(folder: Path) -> list[Motion]:
@@ -49,14 +75,14 @@ def _fixed_code_hash():
     """The other modules of simulation/ change while this suite runs in a shared checkout; a fixed
     code hash keeps the set id stable within the run (test_code_hash covers the real one)."""
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(pc, "code_sha256", lambda: "c0de" * 16)
+        patch.setattr(build_module, "code_sha256", lambda: "c0de" * 16)
         yield
 
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("sets")
-    return pc.build_set(_request(), out, workers=1, source=_source())
+    return build_set(_request(), out, workers=1, source=_source())
 
 
 def test_set_is_complete_and_verifies(built):
@@ -110,51 +136,51 @@ def test_levels_share_the_draws_and_hold_every_frame(built):
 def test_a_complete_set_is_reused_and_a_damaged_one_rebuilt(built, tmp_path):
     video = built / "level-01.mp4"
     stamp = video.stat().st_mtime_ns
-    again = pc.build_set(_request(), built.parent, workers=1, source=_source())
+    again = build_set(_request(), built.parent, workers=1, source=_source())
     assert again == built and video.stat().st_mtime_ns == stamp
 
     out = tmp_path / "damaged"
     short = {"levels": 2}
-    first = pc.build_set(_request(**short), out, workers=1, source=_source())
+    first = build_set(_request(**short), out, workers=1, source=_source())
     (first / "level-01.npz").write_bytes(b"truncated")
     with pytest.raises(ManifestError, match="level-01.npz"):
         verify_set(first)
-    rebuilt = pc.build_set(_request(**short), out, workers=1, source=_source())
+    rebuilt = build_set(_request(**short), out, workers=1, source=_source())
     assert rebuilt == first
     verify_set(rebuilt)
 
 
 def test_an_interrupted_run_leaves_no_set(tmp_path, monkeypatch):
-    real = pc.run_level
+    real = run_level
 
     def fail_on_last(task):
         if task.level == 1:
             raise KeyboardInterrupt
         return real(task)
 
-    monkeypatch.setattr(pc, "run_level", fail_on_last)
+    monkeypatch.setattr(levels_module, "run_level", fail_on_last)
     with pytest.raises(KeyboardInterrupt):
-        pc.build_set(_request(levels=2), tmp_path, workers=1, source=_source())
+        build_set(_request(levels=2), tmp_path, workers=1, source=_source())
     assert list(tmp_path.iterdir()) == []
 
 
 def test_set_id_follows_the_inputs_not_the_workers(built, tmp_path):
-    two = pc.build_set(_request(), tmp_path, workers=2, source=_source())
+    two = build_set(_request(), tmp_path, workers=2, source=_source())
     assert two.name == built.name
     for a, b in zip(_trajectories(built), _trajectories(two), strict=True):
         np.testing.assert_array_equal(a.angles_rad, b.angles_rad)
         np.testing.assert_array_equal(a.root_pos_m, b.root_pos_m)
-    from simulation.render import load_render_settings
+    from simulation.pipeline.render import load_render_settings
 
     src = _source()
     ids = set()
     for changes in ({}, {"seed": 2}, {"noise": "white"}, {"limit": 0.3}, {"width": 192},
                     {"view": "three_quarter"}):
-        request = pc._validated_prepared(_request(**changes))
+        request = validated_prepared(_request(**changes))
         render = load_render_settings(view=request.view).to_manifest()
-        inputs = pc.set_inputs(request, src.id_inputs, pc.noise_spec(request),
-                               pc.maximum_inputs(request), render)
-        ids.add(pc.set_id_of(inputs))
+        inputs = set_inputs(request, src.id_inputs, noise_spec(request),
+                               maximum_inputs(request), render)
+        ids.add(set_id_of(inputs))
     assert len(ids) == 6
 
 
@@ -164,7 +190,7 @@ def test_dask_local_cluster_gives_the_same_set(built, tmp_path):
                                   dashboard_address=None) as cluster:
         # An address, as `--dask ADDRESS` gives it: the precompute connects its own client.
         seen: list[tuple[str, float]] = []
-        folder = pc.build_set(_request(), tmp_path, dask=cluster.scheduler_address,
+        folder = build_set(_request(), tmp_path, dask=cluster.scheduler_address,
                               source=_source(), progress=lambda s, d, t: seen.append((s, d / t)))
     assert folder.name == built.name
     rendering = [f for s, f in seen if s == "rendering"]
@@ -176,7 +202,7 @@ def test_dask_local_cluster_gives_the_same_set(built, tmp_path):
 
 
 def test_code_hash_covers_sources_params_and_settings(tmp_path):
-    from simulation.code_hash import code_files, code_sha256
+    from simulation.pipeline.code_hash import code_files, code_sha256
 
     (tmp_path / "params").mkdir()
     (tmp_path / "a.py").write_text("x = 1\n")
@@ -190,17 +216,17 @@ def test_code_hash_covers_sources_params_and_settings(tmp_path):
     second = code_sha256(tmp_path)
     (tmp_path / "a.py").rename(tmp_path / "b.py")
     assert len({first, second, code_sha256(tmp_path)}) == 3
-    assert pc.set_inputs.__module__ == "simulation.precompute"
+    assert set_inputs.__module__ == "simulation.precompute"
 
 
 @pytest.mark.parametrize("noise", NOISE_TYPES)
 def test_every_noise_type_perturbs_by_common_random_numbers(noise):
-    request = pc._validated_prepared(_request(noise=noise))
+    request = validated_prepared(_request(noise=noise))
     nominal = syn.motion(duration_s=2.0)
-    setup, table = pc.noise_setup(request, nominal)
+    setup, table = noise_setup(request, nominal)
     assert table.scale[table.reference_dof] == 1.0
-    low = pc.kinematic_motion(nominal, setup, 0.1)
-    high = pc.kinematic_motion(nominal, setup, 0.3)
+    low = kinematic_motion(nominal, setup, 0.1)
+    high = kinematic_motion(nominal, setup, 0.3)
     d_low = low.angles_rad - nominal.angles_rad
     d_high = high.angles_rad - nominal.angles_rad
     assert np.abs(d_high).max() > 0
@@ -231,18 +257,18 @@ def test_bad_requests_name_the_parameter(changes, match):
     request = replace(_request(), **{"mocap": CLIP, **changes})
     if "runner" in changes:
         request = replace(request, mocap=None)
-    with pytest.raises(pc.PrecomputeError, match=match):
+    with pytest.raises(PrecomputeError, match=match):
         request.validated()
 
 
 def test_limits_file_is_read_or_named(tmp_path):
     missing = tmp_path / "limits.toml"
-    with pytest.raises(pc.PrecomputeError, match="does not exist"):
-        pc.read_limit("male", "in_phase_sine", "sensor", missing)
+    with pytest.raises(PrecomputeError, match="does not exist"):
+        read_limit("male", "in_phase_sine", "sensor", missing)
     missing.write_text('[male.white.sensor]\nlimit_rad_p2p = 0.5\nstatus = "bracketed"\n')
-    with pytest.raises(pc.PrecomputeError, match=r"\[male.in_phase_sine.sensor\]"):
-        pc.read_limit("male", "in_phase_sine", "sensor", missing)
-    assert pc.read_limit("male", "white", "sensor", missing)["limit_rad_p2p"] == 0.5
+    with pytest.raises(PrecomputeError, match=r"\[male.in_phase_sine.sensor\]"):
+        read_limit("male", "in_phase_sine", "sensor", missing)
+    assert read_limit("male", "white", "sensor", missing)["limit_rad_p2p"] == 0.5
 
 
 def test_sweep_is_the_product_of_its_lists(tmp_path):
@@ -327,8 +353,10 @@ def test_cli_builds_the_browser_suites_test_set(tmp_path, capsys):
     manifest = verify_set(folder)
     assert manifest.source.kind == "mocap" and manifest.source.clip == "09_01"
     assert manifest.source.loop.cycle_s > 0 and manifest.levels[2].amplitude_rad_p2p == 0.5
-    # build_test_set asks for exactly this set, so it finds it complete and reuses it.
-    assert pc.build_test_set(out) == folder
+    # The same set asked for through the API is found complete and reused.
+    again = SetRequest(mocap=CLIP, noise="in_phase_sine", seed=1, levels=3, duration_s=1.0,
+                       fps=30, width=160, height=120, limit=0.5)
+    assert build_set(again, out, workers=1) == folder
     assert _status([*argv, "--quiet"]) == 0
     assert capsys.readouterr() == ("", "")
 
@@ -347,27 +375,27 @@ def test_video_frames_keep_duration_x_fps_and_hold_a_fall():
     request = _request(duration_s=0.5)  # 15 frames
     full = syn.motion(duration_s=0.5 + 1 / 30)  # simulate() also records t = duration
     assert full.n_frames == 16
-    frames = pc.video_frames(_Run(full), request)
+    frames = video_frames(_Run(full), request)
     assert frames.n_frames == 15
     np.testing.assert_array_equal(frames.angles_rad, full.angles_rad[:15])
     fell = replace(_take_first(full, 9), fell=True, fell_at_s=0.3)
-    held = pc.video_frames(_Run(fell), request)
+    held = video_frames(_Run(fell), request)
     assert held.n_frames == 15 and held.fell
     np.testing.assert_array_equal(held.angles_rad[9:], np.repeat(fell.angles_rad[-1:], 6, 0))
     assert np.all(np.diff(held.times_s) > 0)
-    with pytest.raises(pc.PrecomputeError, match="video frames"):
-        pc.video_frames(_Run(_take_first(full, 9)), request)
+    with pytest.raises(PrecomputeError, match="video frames"):
+        video_frames(_Run(_take_first(full, 9)), request)
 
 
 def _take_first(motion: Motion, n: int) -> Motion:
-    return pc._take(motion, slice(0, n))
+    return take_frames(motion, slice(0, n))
 
 
 def test_perturbation_is_zero_in_the_warmup_and_scales_with_amplitude():
-    request = pc._validated_prepared(_request(noise="in_phase_sine"))
-    setup, _ = pc.noise_setup(request, syn.motion(duration_s=2.0))
-    small = pc.NoisePerturbation(setup, "sensor", 0.1)
-    large = pc.NoisePerturbation(setup, "sensor", 0.4)
+    request = validated_prepared(_request(noise="in_phase_sine"))
+    setup, _ = noise_setup(request, syn.motion(duration_s=2.0))
+    small = NoisePerturbation(setup, "sensor", 0.1)
+    large = NoisePerturbation(setup, "sensor", 0.4)
     assert small.injection == "sensor" and small.dofs == tuple(setup.spec.dofs)
     np.testing.assert_array_equal(large(-0.5, 0.0), np.zeros(len(large.dofs)))
     for t_s, u in ((0.1, 0.3), (0.77, 1.6), (1.5, 3.2)):
@@ -379,20 +407,20 @@ def test_limit_paper_ratio_gets_the_papers_share_of_the_clips_own_range():
     # A prepared source has no clip skeleton for the kinematic rule: without a limit it takes the
     # paper's ratio, the same rule as --limit paper-ratio.
     for limit in ("paper-ratio", None):
-        request = pc._validated_prepared(_request(limit=limit))
+        request = validated_prepared(_request(limit=limit))
         assert request.limit == "paper-ratio"
-        _, table = pc.noise_setup(request, syn.motion(duration_s=1.0))
-        maximum, stability, search_s, units = pc._maximum(request, table, None)
+        _, table = noise_setup(request, syn.motion(duration_s=1.0))
+        maximum, stability, search_s, units = find_maximum(request, table, None)
         assert maximum["pct_p2p"] == pytest.approx(100 * 0.65 / 1.5)
         assert maximum["rad_p2p"] == pytest.approx(0.65 / 1.5 * table.reference_p2p_rad)
         assert maximum["how"].startswith("rule paper-ratio")
         assert stability is None and search_s == 0 and units == 1
-    assert pc.maximum_inputs(request) != pc.maximum_inputs(_request(limit=0.4))
+    assert maximum_inputs(request) != maximum_inputs(_request(limit=0.4))
     # a prepared source cannot take the kinematic rule: it says what to give instead
-    request = pc._validated_prepared(_request(limit="kinematic"))
-    noise, _ = pc.noise_setup(request, syn.motion(duration_s=1.0))
-    with pytest.raises(pc.PrecomputeError, match="skeleton"):
-        pc.kinematic_maximum(_source(1.0), noise)
+    request = validated_prepared(_request(limit="kinematic"))
+    noise, _ = noise_setup(request, syn.motion(duration_s=1.0))
+    with pytest.raises(PrecomputeError, match="skeleton"):
+        kinematic_maximum(_source(1.0), noise)
 
 
 @pytest.mark.skipif(not CLIP.is_file(), reason="the shared clips are not beside the repository")
@@ -406,24 +434,24 @@ def test_limit_rules_for_clips_are_validated_and_in_the_set_id():
                        (replace(clip, limit="steep"), "kinematic or paper-ratio"),
                        (replace(runner, limit="kinematic"), "for clips"),
                        (replace(runner, limit="paper-ratio"), "for clips")):
-        with pytest.raises(pc.PrecomputeError, match=match):
+        with pytest.raises(PrecomputeError, match=match):
             bad.validated()
-    ids = {json.dumps(pc.maximum_inputs(replace(clip, limit=rule).validated()), sort_keys=True)
+    ids = {json.dumps(maximum_inputs(replace(clip, limit=rule).validated()), sort_keys=True)
            for rule in ("kinematic", "paper-ratio", 0.4)}
     assert len(ids) == 3
 
 
 @pytest.mark.skipif(not CLIP.is_file(), reason="the shared clips are not beside the repository")
 def test_limit_kinematic_is_the_clips_own_criterion_on_the_sets_draws():
-    from simulation.mocap import kinematic_limit
+    from simulation.mocap.kinematic_limit import kinematic_limit
 
     request = replace(_request(), mocap=CLIP, duration_s=1.0, limit="kinematic").validated()
-    src = pc.resolve_source(request)
-    noise, table = pc.noise_setup(request, src.nominal)
+    src = resolve_source(request)
+    noise, table = noise_setup(request, src.nominal)
     seen = []
-    maximum, stability, search_s, units = pc._maximum(
+    maximum, stability, search_s, units = find_maximum(
         request, table, lambda *a: seen.append(a),
-        kinematic=lambda: pc.kinematic_maximum(src, noise))
+        kinematic=lambda: kinematic_maximum(src, noise))
     direct = kinematic_limit(src.skeleton, src.nominal, noise.signals(), noise.scale)
     assert 0 < maximum["rad_p2p"] == pytest.approx(direct["rad_p2p"])
     assert maximum["how"].startswith("rule kinematic")
@@ -433,8 +461,8 @@ def test_limit_kinematic_is_the_clips_own_criterion_on_the_sets_draws():
     assert ("limit search", 1, 1) in seen
     # another seed draws other noise, so the criterion binds elsewhere
     other = replace(request, seed=7)
-    noise7, _ = pc.noise_setup(other, src.nominal)
-    assert pc.kinematic_maximum(src, noise7)["rad_p2p"] != pytest.approx(direct["rad_p2p"])
+    noise7, _ = noise_setup(other, src.nominal)
+    assert kinematic_maximum(src, noise7)["rad_p2p"] != pytest.approx(direct["rad_p2p"])
 
 
 @pytest.mark.skipif(not CLIP.is_file(), reason="the shared clips are not beside the repository")
@@ -442,9 +470,9 @@ def test_cli_clip_on_the_male_body_is_retargeted_with_the_kinematic_maximum(tmp_
     """A 1-s, 2-level set of a clip drawn on the male body, no --limit: the root path is the
     looped clip's scaled by the leg ratio, the joint angles are the clip's, the retargeting is in
     the manifest, and the maximum is the kinematic rule's."""
-    from simulation.bodies import geometry
-    from simulation.looping import loop_clip
-    from simulation.mocap import load_clip
+    from simulation.bodies.humanoid import geometry
+    from simulation.mocap.clips import load_clip
+    from simulation.mocap.looping import loop_clip
 
     out = tmp_path / "sets"
     argv = ["precompute", "--mocap", str(CLIP), "--body", "male", "--levels", "2",
@@ -480,12 +508,12 @@ def test_cli_clip_on_the_male_body_is_retargeted_with_the_kinematic_maximum(tmp_
 def test_a_killed_runs_leftovers_are_cleared_and_the_lock_is_exclusive(tmp_path):
     import threading
 
-    request = pc._validated_prepared(_request())
-    from simulation.render import load_render_settings
+    request = validated_prepared(_request())
+    from simulation.pipeline.render import load_render_settings
 
-    inputs = pc.set_inputs(request, _source().id_inputs, pc.noise_spec(request),
-                           pc.maximum_inputs(request), load_render_settings().to_manifest())
-    set_id = pc.set_id_of(inputs)
+    inputs = set_inputs(request, _source().id_inputs, noise_spec(request),
+                           maximum_inputs(request), load_render_settings().to_manifest())
+    set_id = set_id_of(inputs)
     leftover = tmp_path / f".{set_id}-killed"
     leftover.mkdir()
     (leftover / "level-00.mp4").write_bytes(b"half")
@@ -493,10 +521,10 @@ def test_a_killed_runs_leftovers_are_cleared_and_the_lock_is_exclusive(tmp_path)
     lock = tmp_path / f".{set_id}.lock"
 
     def second() -> None:
-        with pc._SetLock(lock):
+        with SetLock(lock):
             order.append("second")
 
-    with pc._SetLock(lock):
+    with SetLock(lock):
         waiter = threading.Thread(target=second)
         waiter.start()
         time.sleep(0.3)
@@ -505,8 +533,9 @@ def test_a_killed_runs_leftovers_are_cleared_and_the_lock_is_exclusive(tmp_path)
     assert order == ["first", "second"]
     assert not lock.exists(), "the holder removes the lock file"
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(pc, "_build_new", lambda *a, **k: sorted(p.name for p in tmp_path.iterdir()))
-        seen = pc.build_set(_request(), tmp_path, workers=1, source=_source())
+        patch.setattr(build_module, "_build_new",
+                      lambda *a, **k: sorted(p.name for p in tmp_path.iterdir()))
+        seen = build_set(_request(), tmp_path, workers=1, source=_source())
     assert seen == [f".{set_id}.lock"], "the killed run's folder is gone before the build starts"
 
 
@@ -514,10 +543,11 @@ def test_simulated_runner_set_with_limit_auto(tmp_path, monkeypatch):
     """The simulated path end to end (sensor noise, the runner's own body) with `--limit auto`:
     the entry's limit, stepped down by set_maximum if the set's own seed falls. It runs once the
     runner's tuned parameters keep it up through the warm-up and 1.5 s of running."""
-    from simulation.manifest import sha256_file
-    from simulation.simulate import params_path, simulate
+    from simulation.core.manifest import sha256_file
+    from simulation.core.paths import params_path
+    from simulation.runner.simulate import simulate
 
-    trial = simulate("male", duration_s=1.5, rng=pc._simulation_rng(1))
+    trial = simulate("male", duration_s=1.5, rng=simulation_rng(1))
     if trial.fell:
         pytest.skip(f"the male runner falls unperturbed at t = {trial.fell_at_s:.2f} s "
                     f"({trial.fall_reason}): not tuned yet")
@@ -529,11 +559,11 @@ def test_simulated_runner_set_with_limit_auto(tmp_path, monkeypatch):
         'criterion_fraction = 0.5\ncurve_amplitude = [0.0, 0.25, 0.3]\n'
         'curve_survivors = [2, 1, 0]\n'
         f'params_sha256 = "{sha256_file(params_path("male"))}"\n')
-    monkeypatch.setattr(pc, "LIMITS_TOML", limits)
-    request = pc.SetRequest(runner="male", noise="in_phase_sine", seed=1, levels=2,
+    monkeypatch.setattr(maximum_module, "LIMITS_TOML", limits)
+    request = SetRequest(runner="male", noise="in_phase_sine", seed=1, levels=2,
                             duration_s=1.5, fps=30, width=160, height=120)
     seen: list[str] = []
-    folder = pc.build_set(request, tmp_path / "sets", workers=1,
+    folder = build_set(request, tmp_path / "sets", workers=1,
                           progress=lambda s, d, t: seen.append(s))
     manifest = verify_set(folder)
     assert manifest.stability.limit_rad_p2p == 0.25 and manifest.stability.seeds == [1, 2]
@@ -556,7 +586,7 @@ def test_simulated_runner_set_with_limit_auto(tmp_path, monkeypatch):
 def test_stability_curve_validates_and_a_mismatch_is_named():
     from pydantic import ValidationError
 
-    from simulation.manifest import StabilityInfo
+    from simulation.core.manifest import StabilityInfo
 
     ok = StabilityInfo(seeds=[0, 1, 2], curve_amplitudes_rad=[0.0, 0.2, 0.4],
                        curve_survivors=[3, 2, 0], criterion_fraction=0.9)
@@ -577,8 +607,7 @@ def test_stability_curve_validates_and_a_mismatch_is_named():
 def test_limit_auto_copies_the_curve_in_rad(injection, gain, tmp_path, monkeypatch):
     """`--limit auto` puts the limits entry's survival curve in the stability section, in rad
     (torque entries count N m: divided by the reference gain k)."""
-    from simulation import set_maximum
-    from simulation.set_maximum import SetMaximum
+    from simulation.limits.set_maximum import SetMaximum
 
     units = "rad" if injection == "sensor" else "N m"
     limits = tmp_path / "limits.toml"
@@ -586,18 +615,18 @@ def test_limit_auto_copies_the_curve_in_rad(injection, gain, tmp_path, monkeypat
         f'[male.in_phase_sine.{injection}]\nunits = "{units}"\nlimit_rad_p2p = 0.5\n'
         'status = "bracketed"\nseeds = [0, 1]\ncriterion_fraction = 0.5\n'
         f'curve_amplitude = [0.0, {0.5 * gain}, {0.6 * gain}]\ncurve_survivors = [2, 1, 0]\n')
-    monkeypatch.setattr(pc, "LIMITS_TOML", limits)
+    monkeypatch.setattr(maximum_module, "LIMITS_TOML", limits)
     found = SetMaximum(value=0.5 * gain, units=units, limit=0.5 * gain, bound=None,
                        won="limit", steps_down=0, seed=0, fell_levels=(), gain_nm_per_rad=gain)
-    monkeypatch.setattr(set_maximum, "set_maximum_for", lambda *a, **k: found)
+    monkeypatch.setattr(maximum_module, "set_maximum_for", lambda *a, **k: found)
 
     class Table:
         reference_p2p_rad = 1.0
         reference_dof = "shoulder_l_y"
 
-    request = pc.SetRequest(runner="male", noise="in_phase_sine", injection=injection,
+    request = SetRequest(runner="male", noise="in_phase_sine", injection=injection,
                             limit="auto", seed=0, levels=2)
-    maximum, stability, _, _ = pc._maximum(request, Table(), None)
+    maximum, stability, _, _ = find_maximum(request, Table(), None)
     assert maximum["rad_p2p"] == pytest.approx(0.5)
     assert stability["curve_amplitudes_rad"] == pytest.approx([0.0, 0.5, 0.6])
     assert stability["curve_survivors"] == [2, 1, 0]

@@ -10,7 +10,8 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from simulation.encode import (  # noqa: E402
+from simulation.core.motion import Motion  # noqa: E402
+from simulation.pipeline.encode import (
     EncodeError,
     VideoWriter,
     encode_frames,
@@ -18,8 +19,7 @@ from simulation.encode import (  # noqa: E402
     probe_video,
     write_poster,
 )
-from simulation.motion import Motion  # noqa: E402
-from simulation.render import (  # noqa: E402
+from simulation.pipeline.render import (
     FLOOR_NAME,
     MotionRenderer,
     QposMap,
@@ -200,7 +200,7 @@ def test_encoder_rejects_bad_input(tmp_path):
 
 
 def test_lowest_sole_point_is_found_over_the_frames():
-    from simulation.render import lowest_sole_m
+    from simulation.pipeline.render import lowest_sole_m
 
     settings = load_render_settings()
     model = build_scene(syn.body_spec(), settings, width=W, height=H)

@@ -7,16 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from simulation.manifest import ScalingInfo
-from simulation.motion import Motion
-from simulation.scaling import (
-    DEFAULT_NOISE_DOFS,
-    DOF_NAMES,
-    ScalingError,
-    dof_type,
-    full_cycles,
-    scale_table,
-)
+from simulation.core.dofs import ARM_NOISE_DOFS, DOF_NAMES
+from simulation.core.manifest import ScalingInfo
+from simulation.core.motion import Motion
+from simulation.noise.scaling import ScalingError, dof_type, full_cycles, scale_table
 
 FAST = settings(max_examples=15, derandomize=True, deadline=None)
 PER_CYCLE = 120
@@ -54,20 +48,20 @@ ranges = st.floats(min_value=0.01, max_value=2.0)
     left=st.lists(ranges, min_size=4, max_size=4), right=st.lists(ranges, min_size=4, max_size=4)
 )
 def test_scale_is_side_mean_range_over_largest(left, right):
-    p2p = dict(zip(DEFAULT_NOISE_DOFS, left + right, strict=True))
+    p2p = dict(zip(ARM_NOISE_DOFS, left + right, strict=True))
     table = scale_table(synthetic_motion(p2p))
-    for dof in DEFAULT_NOISE_DOFS:
+    for dof in ARM_NOISE_DOFS:
         assert table.side_p2p_rad[dof] == pytest.approx(p2p[dof], rel=1e-9)
-    types = {dof_type(d) for d in DEFAULT_NOISE_DOFS}
-    type_p2p = {t: np.mean([p2p[d] for d in DEFAULT_NOISE_DOFS if dof_type(d) == t]) for t in types}
+    types = {dof_type(d) for d in ARM_NOISE_DOFS}
+    type_p2p = {t: np.mean([p2p[d] for d in ARM_NOISE_DOFS if dof_type(d) == t]) for t in types}
     largest = max(type_p2p.values())
-    for dof in DEFAULT_NOISE_DOFS:
+    for dof in ARM_NOISE_DOFS:
         assert table.scale[dof] == pytest.approx(type_p2p[dof_type(dof)] / largest, rel=1e-9)
         assert 0 < table.scale[dof] <= 1.0
     assert table.scale[table.reference_dof] == 1.0
     assert table.reference_p2p_rad == pytest.approx(largest, rel=1e-9)
     section = ScalingInfo(**table.to_manifest())
-    for dof in DEFAULT_NOISE_DOFS:
+    for dof in ARM_NOISE_DOFS:
         ratio = section.nominal_p2p_rad[dof] / section.nominal_p2p_rad[section.reference_dof]
         assert section.scale[dof] == pytest.approx(ratio, rel=1e-12)
 
@@ -77,7 +71,7 @@ def test_reproduces_a_table_1_like_motion():
     # the right a little larger, so the side mean is what is compared.
     paper = {"shoulder_x": 0.23, "shoulder_y": 1.00, "shoulder_z": 0.07, "elbow_y": 0.11}
     p2p = {}
-    for dof in DEFAULT_NOISE_DOFS:
+    for dof in ARM_NOISE_DOFS:
         p2p[dof] = paper[dof_type(dof)] * 1.5 * (0.9 if "_l_" in dof else 1.1)
     table = scale_table(synthetic_motion(p2p))
     assert table.reference_dof == "shoulder_l_y"
@@ -88,7 +82,7 @@ def test_reproduces_a_table_1_like_motion():
 
 
 def test_range_is_the_mean_over_full_cycles_only():
-    p2p = dict.fromkeys(DEFAULT_NOISE_DOFS, 0.4)
+    p2p = dict.fromkeys(ARM_NOISE_DOFS, 0.4)
     p2p["shoulder_r_y"] = 1.0
     # Cycle c swings (c + 1) times as far: full cycles 1..5 average to factor 4.
     motion = synthetic_motion(p2p, per_cycle_factor=lambda c: c + 1.0)
@@ -110,7 +104,7 @@ def test_configurable_dofs_and_reference_side():
 
 
 def test_bad_input_names_its_parameter():
-    p2p = dict.fromkeys(DEFAULT_NOISE_DOFS, 0.5)
+    p2p = dict.fromkeys(ARM_NOISE_DOFS, 0.5)
     with pytest.raises(ScalingError, match="cycle_u: no full gait cycle"):
         scale_table(synthetic_motion(p2p, n_cycles=0.9))
     with pytest.raises(ScalingError, match="dofs: unknown DOF 'shoulder_x'"):

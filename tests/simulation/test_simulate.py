@@ -8,19 +8,16 @@ import mujoco
 import numpy as np
 import pytest
 
-from simulation.bodies import RUNNERS, TIMESTEP_S, geometry
-from simulation.dofs import DOF_NAMES
-from simulation.gait import gait_summary, stances, travel_heading_rad
-from simulation.noise import NoiseSpec, knot_phases_from_nominal, unit_signals
-from simulation.scaling import scale_table
-from simulation.simulate import (
-    MujocoVersionError,
-    SimulationError,
-    load_params,
-    params_path,
-    simulate,
-)
-from simulation.validate_runners import NoisePerturbation, held_out_seed
+from research.validate_runners import held_out_seed
+from simulation.bodies.humanoid import TIMESTEP_S, geometry
+from simulation.core.dofs import DOF_NAMES
+from simulation.core.vocabulary import RUNNERS
+from simulation.noise.injection import NoisePerturbation
+from simulation.noise.scaling import scale_table
+from simulation.noise.signals import NoiseSpec, knot_phases_from_nominal, unit_signals
+from simulation.runner.gait import gait_summary, stances, travel_heading_rad
+from simulation.runner.simulate import MujocoVersionError, SimulationError, load_params, simulate
+from simulation.core.paths import params_path
 
 
 @pytest.mark.parametrize("runner", RUNNERS)
@@ -87,7 +84,7 @@ def test_initial_state_is_jittered_within_bounds():
 
 
 def test_falls_are_detected_and_stop_the_run():
-    from simulation.controller import ControllerParams
+    from simulation.runner.controller import ControllerParams
 
     # No torso control, no placement: the body collapses.
     limp = ControllerParams(torso_kp_pitch=0, torso_kd_pitch=0, torso_kp_roll=0, torso_kd_roll=0,
@@ -165,7 +162,7 @@ def test_in_phase_arm_noise_headroom(runner):
     fell = []
     for k in range(5):
         spec = NoiseSpec(type="in_phase_sine", seed=held_out_seed(1000 + k))
-        pert = NoisePerturbation(unit_signals(spec, duration_s=10.0, knot_phases=knots),
+        pert = NoisePerturbation.from_signals(unit_signals(spec, duration_s=10.0, knot_phases=knots),
                                  spec.dofs, 0.65, scale)  # fmt: skip
         tr = simulate(runner, duration_s=10.0, rng=np.random.default_rng(held_out_seed(1000 + k)),
                       perturbation=pert)  # fmt: skip
@@ -194,8 +191,8 @@ def test_validating_one_runner_keeps_the_other_runners_figures(tmp_path, monkeyp
 
 
 def test_validate_runners_refuses_a_bad_candidate_params_file(tmp_path, capsys):
-    from simulation.simulate import SimulationError, load_params
-    from simulation.validate_runners import main
+    from research.validate_runners import main
+    from simulation.runner.simulate import SimulationError, load_params
 
     broken = tmp_path / "broken.toml"
     broken.write_text("[meta\nmujoco_version = ")

@@ -13,19 +13,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simulation.set_maximum import step_down
-from simulation.stability import (
-    LIMITS_TOML,
-    StabilityConfig,
+from simulation.core.executor import map_tasks
+from simulation.core.limits import lookup, read_limits
+from simulation.core.paths import LIMITS_TOML
+from simulation.limits.search import (
     StabilityError,
     grid_amplitudes,
-    lookup,
-    map_tasks,
-    read_limits,
     required_survivors,
     search_limit,
-    write_entry,
 )
+from simulation.limits.set_maximum import step_down
+from simulation.limits.store import write_entry
+from simulation.limits.trials import StabilityConfig
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -192,7 +191,7 @@ def _entry(limit: float) -> dict:
 
 
 def test_limits_toml_round_trip_and_the_precompute_reads_it(tmp_path: Path):
-    from simulation.precompute import read_limit
+    from simulation.pipeline.maximum import read_limit
 
     path = tmp_path / "limits.toml"
     write_entry(_entry(0.6), runner="male", noise="white", injection="sensor", path=path)
@@ -253,8 +252,8 @@ def _measured_entry():
 
 
 def test_one_grid_point_with_two_seeds_matches_limits_toml():
-    from simulation.simulate import load_params
-    from simulation.stability import recheck_grid_point
+    from simulation.limits.trials import recheck_grid_point
+    from simulation.runner.simulate import load_params
 
     runner, entry = _measured_entry()
     # A committed runner whose limit is missing or was measured on other params would publish a
@@ -281,9 +280,10 @@ def _synthetic_run(config, seed, perturbation, *, record=False):
     """A stand-in for simulate(): a kinematic arm swing of 0.7 s cycles (shoulder y 1.1 rad p2p)
     that "falls" when the reference DOF's perturbation ever exceeds 0.1 + 0.02 * seed rad."""
     import simulation.stability as stability
-    from simulation.bodies import TIMESTEP_S, build_spec
-    from simulation.dofs import DOF_NAMES
-    from simulation.simulate import ARM_DESIRED_DOFS, Trajectory
+
+    from simulation.bodies.humanoid import TIMESTEP_S, build_spec
+    from simulation.core.dofs import DOF_NAMES
+    from simulation.runner.simulate import ARM_DESIRED_DOFS, Trajectory
 
     model = build_spec(config.runner).compile()
     warmup_s = 0.7 if config.warmup_s is None else config.warmup_s
@@ -350,9 +350,10 @@ def _synthetic_run(config, seed, perturbation, *, record=False):
 
 def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
     import simulation.stability as stability
-    from simulation.precompute import read_limit
-    from simulation.set_maximum import set_maximum_for
-    from simulation.validate_stability import write_docs
+
+    from research.validate_stability import write_docs
+    from simulation.limits.set_maximum import set_maximum_for
+    from simulation.pipeline.maximum import read_limit
 
     monkeypatch.setattr(stability, "_run", _synthetic_run)
     path = tmp_path / "limits.toml"
@@ -394,7 +395,7 @@ def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
     with pytest.raises(StabilityError, match="other params"):
         set_maximum_for("male", "in_phase_sine", "sensor", 3, path=tmp_path / "stale.toml")
     # The make-test recheck agrees with what was recorded, and sees a doctored record.
-    from simulation.stability import recheck_grid_point
+    from simulation.limits.trials import recheck_grid_point
 
     amp, outcomes = recheck_grid_point("male", "in_phase_sine", "sensor", entry)
     assert amp > 0 and all(rec == now for _s, rec, now in outcomes)
@@ -413,6 +414,7 @@ def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
 
 def test_cli_measures_and_writes_the_entry(tmp_path: Path, monkeypatch, capsys):
     import simulation.stability as stability
+
     from app.cli import main
 
     monkeypatch.setattr(stability, "_run", _synthetic_run)
@@ -445,8 +447,9 @@ def test_cli_measures_and_writes_the_entry(tmp_path: Path, monkeypatch, capsys):
 
 def test_injection_comparison_on_a_synthetic_simulation(monkeypatch):
     import simulation.stability as stability
-    from simulation.bodies import TIMESTEP_S
-    from simulation.injection_compare import compare_injections
+
+    from research.injection_compare import compare_injections
+    from simulation.bodies.humanoid import TIMESTEP_S
 
     monkeypatch.setattr(stability, "_run", _synthetic_run)
     c = compare_injections(
@@ -488,7 +491,8 @@ def test_a_redraw_faster_than_the_control_rate_is_evaluated_every_physics_step(
 
 
 def test_validate_selection_by_runner_and_cell():
-    from simulation.validate_stability import INJECTIONS, NOISES, selected_combos
+    from simulation.core.vocabulary import INJECTIONS
+    from research.validate_stability import NOISES, selected_combos
 
     every = selected_combos(None, None)
     assert len(every) == 2 * len(NOISES) * len(INJECTIONS)

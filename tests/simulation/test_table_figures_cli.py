@@ -5,16 +5,17 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from app.cli import main
 from simulation import scaling_report
-from simulation.scaling import DEFAULT_NOISE_DOFS, dof_type, scale_table
+from simulation.core.dofs import ARM_NOISE_DOFS
+from simulation.core.paths import mocap_dir
+from simulation.noise.scaling import dof_type, scale_table
 
-CLIPS = Path(__file__).resolve().parents[2].parent / "shared" / "mocap" / "cmu-09"
+CLIPS = mocap_dir()
 CLIP = CLIPS / "09_01.bvh"
 
 
@@ -67,7 +68,7 @@ def test_table_scaling_measures_a_real_clip(capsys, tmp_path):
     cycle = np.floor(motion.cycle_u)
     full = [c for c in np.unique(cycle) if c >= motion.cycle_u[0] and c + 1 <= motion.cycle_u[-1]]
     ranges = {}
-    for dof in DEFAULT_NOISE_DOFS:
+    for dof in ARM_NOISE_DOFS:
         values = motion.dof(dof)
         ranges.setdefault(dof_type(dof), []).append(
             np.mean([np.ptp(values[cycle == c]) for c in full])
@@ -153,10 +154,11 @@ class _Run:
 
 def test_runner_row_scales_the_unperturbed_run_or_reports_a_fall(monkeypatch, tmp_path):
     import simulation.simulate
+
     from tests.simulation.test_scaling import synthetic_motion
 
     (tmp_path / "male.toml").write_text("")
-    p2p = dict.fromkeys(DEFAULT_NOISE_DOFS, 0.3)
+    p2p = dict.fromkeys(ARM_NOISE_DOFS, 0.3)
     p2p["shoulder_l_y"] = p2p["shoulder_r_y"] = 1.2
     calls = []
 
@@ -180,11 +182,11 @@ def test_runner_row_scales_the_unperturbed_run_or_reports_a_fall(monkeypatch, tm
 
 def test_figures_noise_from_a_runner_or_its_fall(monkeypatch, capsys, tmp_path):
     import matplotlib.image
-
     import simulation.simulate
+
     from tests.simulation.test_scaling import synthetic_motion
 
-    p2p = dict.fromkeys(DEFAULT_NOISE_DOFS, 0.3)
+    p2p = dict.fromkeys(ARM_NOISE_DOFS, 0.3)
     p2p["shoulder_l_y"] = p2p["shoulder_r_y"] = 1.5
     monkeypatch.setattr(
         simulation.simulate, "simulate", lambda *a, **k: _Run(synthetic_motion(p2p))

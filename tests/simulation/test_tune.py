@@ -8,9 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from simulation.controller import ControllerParams
-from simulation.simulate import load_params
-from simulation.tune import (
+from research.tune import (
     SEARCH_SPACE,
     Episode,
     SmoothArmNoise,
@@ -23,6 +21,8 @@ from simulation.tune import (
     tune,
     write_params,
 )
+from simulation.runner.controller import ControllerParams
+from simulation.runner.simulate import load_params
 
 
 def _cfg(**kw):
@@ -100,7 +100,7 @@ def test_episode_counts_are_checked():
 
 def test_slow_episodes_can_run_longer_than_the_others(tmp_path):
     from app.cli import main
-    from simulation.tune import _evaluate
+    from research.tune import _evaluate
 
     cfg = TuneConfig(runner="male", episodes_clean=1, episodes_noisy=1, episodes_slow=2,
                      slow_episode_s=40.0)  # fmt: skip
@@ -127,9 +127,7 @@ def test_slow_episodes_can_run_longer_than_the_others(tmp_path):
 
 
 def test_heading_and_knee_terms_measure_the_run():
-    from simulation.gait import windowed_drift
-    from simulation.simulate import simulate
-    from simulation.tune import (
+    from research.tune import (
         DEFAULT_WEIGHTS,
         HEADING_MAX_DEG,
         KNEE_P2P_MIN_RAD,
@@ -137,6 +135,8 @@ def test_heading_and_knee_terms_measure_the_run():
         _joint_p2p,
         episode_cost,
     )
+    from simulation.runner.gait import windowed_drift
+    from simulation.runner.simulate import simulate
 
     base = load_params("male").controller
     _, short = episode_cost("male", base, Episode(4, 0.0), 4.0, DEFAULT_WEIGHTS)
@@ -180,7 +180,7 @@ def test_cli_saves_a_resumable_mean_and_the_params(tmp_path):
 
 
 def test_speed_within_the_tolerance_is_free_and_beyond_it_linear():
-    from simulation.tune import SPEED_TOLERANCE, speed_term
+    from research.tune import SPEED_TOLERANCE, speed_term
 
     assert speed_term(3.5 * (1 + 0.9 * SPEED_TOLERANCE), 3.5, 1.0) == 0.0
     assert speed_term(3.5 * (1 - 0.9 * SPEED_TOLERANCE), 3.5, 1.0) == 0.0
@@ -189,7 +189,7 @@ def test_speed_within_the_tolerance_is_free_and_beyond_it_linear():
 
 
 def test_stance_threshold_is_a_setting_the_cost_uses():
-    from simulation.tune import DEFAULT_WEIGHTS, Episode, episode_cost
+    from research.tune import DEFAULT_WEIGHTS, Episode, episode_cost
 
     with pytest.raises(TuneError, match="stance_min_s"):
         TuneConfig(runner="male", stance_min_s=0.0)
@@ -202,7 +202,7 @@ def test_stance_threshold_is_a_setting_the_cost_uses():
 
 def test_force_threshold_and_cadence_band_are_settings_the_cost_uses(tmp_path):
     from app.cli import main
-    from simulation.tune import DEFAULT_WEIGHTS, Episode, episode_cost
+    from research.tune import DEFAULT_WEIGHTS, Episode, episode_cost
 
     with pytest.raises(TuneError, match="force_max_bw"):
         TuneConfig(runner="male", force_max_bw=0.5)
@@ -228,7 +228,7 @@ def test_force_threshold_and_cadence_band_are_settings_the_cost_uses(tmp_path):
 
 def test_search_adds_a_dimension_and_is_recorded(tmp_path):
     from app.cli import main
-    from simulation.tune import SEARCH_SPACE, decode, encode
+    from research.tune import SEARCH_SPACE, decode, encode
 
     cfg = TuneConfig(runner="male", search={"thrust_ankle_torque_frac": (0.75, 1.0)})
     space = cfg.search_space

@@ -10,7 +10,7 @@ import av
 import numpy as np
 from PIL import Image
 
-from simulation.manifest import (
+from simulation.core.manifest import (
     Level,
     LevelChecks,
     LoopInfo,
