@@ -12,7 +12,7 @@ import argparse
 import importlib
 import pkgutil
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from app import commands
 from research.errors import ResearchError
@@ -20,6 +20,22 @@ from research.errors import ResearchError
 
 class CliError(Exception):
     """A user-facing error: printed without a traceback, exit status 2."""
+
+
+def lazy_handler(module_name: str) -> Callable[[argparse.Namespace], int]:
+    """A handler that imports `module_name` and runs its `main(args)` only when the command runs:
+    the research tools pull in MuJoCo and matplotlib, which `stridelab serve` never needs."""
+
+    def handle(args: argparse.Namespace) -> int:
+        module = importlib.import_module(module_name)
+        try:
+            return int(module.main(args) or 0)
+        except (CliError, ResearchError):
+            raise
+        except ValueError as exc:
+            raise CliError(str(exc)) from None
+
+    return handle
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -11,11 +11,13 @@ from pathlib import Path
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.config import REPO_ROOT, Settings
+from app.config import Settings
 from app.db import make_engine, make_sessionmaker, session_scope
 from app.migrate import upgrade
 from app.models import AdminUser, StimulusSet
-from simulation.core.paths import mocap_dir
+from simulation.core.limits import LimitsError, read_limits
+from simulation.core.manifest import sha256_file
+from simulation.core.paths import mocap_dir, params_path
 
 DEMO_SLUG = "demo"
 DEMO_ADMIN = "admin"
@@ -69,15 +71,14 @@ def default_precompute_args(out_dir: Path) -> list[str]:
 
 def _male_runner_ready() -> bool:
     """The male runner is tuned and its in_phase_sine sensor limit was measured on these params."""
-    if not (REPO_ROOT / "simulation" / "params" / "male.toml").is_file():
+    params = params_path("male")
+    if not params.is_file():
         return False
-    from simulation.core.limits import lookup, read_limits
-    from simulation.limits.trials import runner_params
-
-    entry = lookup(read_limits(), "male", "in_phase_sine", "sensor")
-    if entry is None:
+    try:
+        entry = read_limits().entry("male", "in_phase_sine", "sensor")
+    except LimitsError:
         return False
-    return entry.get("params_sha256") == runner_params("male").sha256
+    return entry is not None and entry.params_sha256 == sha256_file(params)
 
 
 def _has_sets(media_dir: Path) -> bool:

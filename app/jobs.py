@@ -53,7 +53,7 @@ class JobCancelled(Exception):  # noqa: N818 - a signal between threads, not an 
 
 def request_from_args(args: dict[str, Any]) -> Any:
     """The validated `SetRequest` of a job's args; JobError naming the bad field."""
-    from simulation.pipeline.request import PrecomputeError, SetRequest
+    from simulation.core.request import PrecomputeError, SetRequest
 
     unknown = sorted(set(args) - set(ARG_FIELDS))
     if unknown:

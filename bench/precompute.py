@@ -103,9 +103,9 @@ def bare_rate(source, render_raw: dict, width: int, height: int, processes: int,
 
 
 def main(argv: list[str] | None = None) -> int:
+    from simulation.core.request import SetRequest
     from simulation.pipeline.build import build_set
     from simulation.pipeline.render import load_render_settings
-    from simulation.pipeline.request import SetRequest
     from simulation.pipeline.sources import resolve_source
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

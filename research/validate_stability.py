@@ -27,7 +27,7 @@ import numpy as np
 import tomli_w
 
 from research.injection_compare import compare_injections, physics_rate_hz
-from simulation.core.limits import DEFAULT_RESAMPLE_HZ, SCHEMA, lookup, read_limits
+from simulation.core.limits import DEFAULT_RESAMPLE_HZ, SCHEMA, lookup, read_raw
 from simulation.core.paths import LIMITS_TOML
 from simulation.core.vocabulary import (
     PAPER_LIMIT_RAD,
@@ -123,7 +123,7 @@ def measure_all(
         runner, noise, injection = combo
         rate = (rates or {}).get(combo, DEFAULT_RESAMPLE_HZ)
         if reuse:
-            old = lookup(read_limits(path), runner, noise, injection, rate)
+            old = lookup(read_raw(path), runner, noise, injection, rate)
             if old and old.get("params_sha256") == _current_sha(runner):
                 _say(f"-- {runner} {noise} {injection} {rate:g} Hz: reused from {path.name}")
                 continue
@@ -217,7 +217,7 @@ def write_checks(runner: str, name: str, values: dict[str, Any], path: Path) -> 
     """Store one check's values under [checks.<runner>], replacing that check's old keys."""
 
 
-    table = read_limits(path)
+    table = read_raw(path)
     slot = table.setdefault(CHECKS_KEY, {}).setdefault(runner, {})
     for key in [k for k in slot if k.startswith(f"{name}_")]:
         del slot[key]
@@ -327,7 +327,7 @@ def write_docs(
     failures: dict[tuple[str, str, str], str] | None = None,
     figures: Path = FIGURES,
 ) -> None:
-    table = read_limits(path)
+    table = read_raw(path)
     failures = failures or {}
     lines = [
         "# Stability limits",

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from app.commands.table import DEFAULT_CLIPS_DIR, REPO, _delegate
+from app.cli import lazy_handler
+from app.commands.table import DEFAULT_CLIPS_DIR, REPO
 
 DEFAULT_OUT = REPO / "docs" / "figures"
 
@@ -43,11 +44,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=30.0,
         help="Fig. 2's amplitude, %% of the reference DOF's nominal range (default: 30)",
     )
-    noise.set_defaults(handler=_delegate("simulation.noise_figures"))
+    noise.set_defaults(handler=lazy_handler("research.noise_figures"))
 
     runner = figures.add_parser("runner", help="a simulated runner's figures")
     runner.add_argument("--runner", required=True, choices=("male", "female"))
     runner.add_argument(
         "--out", type=Path, default=DEFAULT_OUT, help="output folder (default: %(default)s)"
     )
-    runner.set_defaults(handler=_delegate("simulation.runner_figures"))
+    runner.set_defaults(handler=lazy_handler("research.runner_figures"))

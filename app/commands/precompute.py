@@ -91,8 +91,8 @@ class ProgressBars:
 
 def _requests(args: argparse.Namespace) -> list[Any]:
     from app.cli import CliError
+    from simulation.core.request import PrecomputeError, SetRequest
     from simulation.core.vocabulary import CLIP_LIMIT_RULES
-    from simulation.pipeline.request import PrecomputeError, SetRequest
     from simulation.pipeline.sweep import load_sweep, parse_size
 
     try:

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 from pathlib import Path
 
-from app.cli import CliError
+from app.cli import lazy_handler
 from simulation.core.paths import mocap_dir
 
 REPO = Path(__file__).resolve().parents[2]
@@ -47,7 +46,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--seed", type=int, default=0, help="the runners' simulation seed (default: 0)"
     )
     scaling.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    scaling.set_defaults(handler=_delegate("simulation.scaling_report"))
+    scaling.set_defaults(handler=lazy_handler("research.scaling_report"))
 
     mocap = tables.add_parser("mocap", help="the motion-capture clips' report")
     mocap.add_argument(
@@ -63,24 +62,4 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="the subject's leg length that sets the clips' scale (default: CMU subject 09's)",
     )
     mocap.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    mocap.set_defaults(handler=_delegate("simulation.mocap_report"))
-
-
-def _delegate(module_name: str):
-    """A handler that imports `module_name` only when run (it may pull in MuJoCo)."""
-
-    def handle(args: argparse.Namespace) -> int:
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name != module_name:
-                raise
-            raise CliError(f"{module_name} is not available in this checkout") from None
-        try:
-            return int(module.main(args) or 0)
-        except CliError:
-            raise
-        except ValueError as exc:
-            raise CliError(str(exc)) from None
-
-    return handle
+    mocap.set_defaults(handler=lazy_handler("research.mocap_report"))

@@ -79,8 +79,8 @@ def handle(args: argparse.Namespace) -> int:
         tune,
         write_params,
     )
-    from simulation.runner.simulate import SimulationError, load_params
     from simulation.core.paths import params_path
+    from simulation.runner.simulate import SimulationError, load_params
 
     weights = dict(DEFAULT_WEIGHTS)
     for item in args.weight:

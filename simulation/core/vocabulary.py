@@ -20,6 +20,9 @@ RUNNER_INJECTIONS: Final[tuple[str, ...]] = ("sensor", "torque")
 """How noise reaches a simulated runner: its servos' sensed angle (Eq. 5) or their torque (Eq. 4).
 A clip has no servos: its noise is `kinematic`, added to the joint angles."""
 
+VIEWS: Final[tuple[str, ...]] = ("side", "three_quarter")
+"""The tracking cameras a set can be rendered from (`--view`; the default is in render.toml)."""
+
 CLIP_LIMIT_RULES: Final[tuple[str, ...]] = ("kinematic", "paper-ratio")
 """How a clip's maximum is found when no value is given (`--limit`)."""
 

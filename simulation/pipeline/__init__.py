@@ -3,9 +3,9 @@ executor, rendered and encoded, with figures, manifest and code hash; and sweeps
 
 from __future__ import annotations
 
+from simulation.core.request import PrecomputeError, SetRequest
 from simulation.pipeline.build import build_set
 from simulation.pipeline.levels import LevelTask, run_level
-from simulation.pipeline.request import PrecomputeError, SetRequest
 from simulation.pipeline.sources import Source, prepared_source, resolve_source
 from simulation.pipeline.sweep import load_sweep
 

@@ -39,6 +39,7 @@ from simulation.core.manifest import (
     write_manifest,
 )
 from simulation.core.motion import Motion
+from simulation.core.request import PrecomputeError, Progress, SetRequest
 from simulation.noise.injection import NoiseSetup
 from simulation.noise.injection import noise_setup as injection_noise_setup
 from simulation.noise.scaling import ScaleTable
@@ -48,7 +49,6 @@ from simulation.pipeline.figures import arm_dofs_figure, checks_detail
 from simulation.pipeline.levels import LevelTask, level_checks, run_levels
 from simulation.pipeline.maximum import find_maximum, kinematic_maximum, maximum_inputs
 from simulation.pipeline.render import load_render_settings
-from simulation.pipeline.request import PrecomputeError, Progress, SetRequest
 from simulation.pipeline.sources import Source, resolve_source, source_id_inputs
 
 

@@ -20,10 +20,10 @@ import numpy as np
 
 from simulation.core.executor import SPAWN, Executor, default_workers
 from simulation.core.motion import Motion
+from simulation.core.request import PrecomputeError, Progress, SetRequest
 from simulation.noise.injection import NoisePerturbation, NoiseSetup, kinematic_motion
 from simulation.pipeline.encode import VideoWriter, write_poster
 from simulation.pipeline.render import MotionRenderer, RenderSettings, build_scene
-from simulation.pipeline.request import PrecomputeError, Progress, SetRequest
 from simulation.pipeline.sources import simulate_runner, video_frames
 
 

@@ -12,12 +12,12 @@ from typing import Any
 from simulation.core.amplitude import pct_of_nominal
 from simulation.core.limits import LimitEntry, LimitsError, read_limits
 from simulation.core.paths import LIMITS_TOML
+from simulation.core.request import PrecomputeError, Progress, SetRequest
 from simulation.core.vocabulary import PAPER_LIMIT_RAD, PAPER_NOMINAL_RAD
 from simulation.limits.set_maximum import set_maximum_for
 from simulation.limits.trials import reference_gain_nm_per_rad
 from simulation.mocap.kinematic_limit import HAND_RADIUS_M, TORSO_RADIUS_M, kinematic_limit
 from simulation.noise.injection import NoiseSetup
-from simulation.pipeline.request import PrecomputeError, Progress, SetRequest
 from simulation.pipeline.sources import Source
 
 DEFAULT_CLIP_MAXIMUM_PCT = 100.0 * PAPER_LIMIT_RAD / PAPER_NOMINAL_RAD

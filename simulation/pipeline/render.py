@@ -22,8 +22,8 @@ import numpy as np
 
 from simulation.core.motion import Motion
 from simulation.core.paths import RENDER_TOML
+from simulation.core.vocabulary import VIEWS
 
-VIEWS = ("side", "three_quarter")
 FLOOR_NAME = "stridelab_floor"
 # A geom more than this deep in the ground or in a body part it does not touch at rest counts as
 # a penetration; below it, capsule contacts at the feet and joints are modelling slack.

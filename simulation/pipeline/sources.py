@@ -16,12 +16,12 @@ from simulation.bodies.clip import clip_body_spec
 from simulation.bodies.humanoid import build_spec
 from simulation.core.manifest import jsonable, sha256_file
 from simulation.core.motion import Motion
+from simulation.core.request import PrecomputeError, SetRequest
 from simulation.mocap.clips import load_clip
 from simulation.mocap.looping import loop_clip
 from simulation.mocap.retarget import retarget, retarget_error_cm
 from simulation.noise.injection import simulation_rng
 from simulation.pipeline.render import QposMap, lowest_sole_m
-from simulation.pipeline.request import PrecomputeError, SetRequest
 from simulation.runner.simulate import params_path, simulate
 
 

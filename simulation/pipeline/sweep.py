@@ -24,7 +24,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from simulation.pipeline.request import PrecomputeError, SetRequest
+from simulation.core.request import PrecomputeError, SetRequest
 
 _LISTS = ("runners", "clips", "noise", "injections", "seeds")
 _SCALARS = ("levels", "duration_s", "fps", "size", "limit", "body", "view")

@@ -62,7 +62,6 @@ def _run(perturbation, gains: list | None = None, rate: str = "control"):
 
 
 def test_torque_minus_k_theta_reproduces_sensor_injection_to_1e_9():
-    pytest.importorskip("simulation.simulate")
     gains: list = []
     sensor = _run(_Wave("sensor"), gains)
     torque = _run(_Wave("torque", as_torque=True))

@@ -161,8 +161,8 @@ def test_loops_pass_the_render_checks(path: Path) -> None:
     part inside another or under the floor beyond their tolerance."""
     import mujoco
 
-    from simulation import render
     from simulation.bodies.clip import clip_body_spec
+    from simulation.pipeline import render
 
     c = clip(path.stem)
     motion = loop_clip(c, 2.0, 30.0).motion

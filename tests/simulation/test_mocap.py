@@ -237,7 +237,6 @@ def test_noise_generators_on_a_looped_clip(noise_type: str) -> None:
 @pytest.mark.parametrize("runner", ["male", "female"])
 @pytest.mark.parametrize("path", CLIP_PATHS, ids=lambda p: p.stem)
 def test_retargeting_onto_the_runners(path: Path, runner: str) -> None:
-    pytest.importorskip("simulation.bodies")
     errors = retarget_error_cm(clip(path.stem), runner)
     # legs are scaled by the leg ratio: their joints land close to the clip's
     for kind in ("hip", "knee", "ankle"):
@@ -319,8 +318,7 @@ def test_a_z_up_file_gives_the_same_joint_angles(tmp_path: Path) -> None:
 
 def test_a_clip_without_touchdowns_still_loads(monkeypatch: pytest.MonkeyPatch) -> None:
     """Where no foot touches down (not a gait), the cycle comes from the joint angles' period."""
-    import simulation.looping as looping
-
+    import simulation.mocap.clips as looping
     from simulation.mocap.contacts import LoopError
 
     def no_touchdown(*_args: object) -> np.ndarray:

@@ -23,6 +23,7 @@ from simulation.core.manifest import (  # noqa: E402
 )
 from simulation.core.motion import Motion  # noqa: E402
 from simulation.core.paths import mocap_dir  # noqa: E402
+from simulation.core.request import PrecomputeError, SetRequest  # noqa: E402
 from simulation.core.vocabulary import NOISE_TYPES  # noqa: E402
 from simulation.noise.injection import NoisePerturbation, kinematic_motion, simulation_rng  # noqa: E402
 from simulation.pipeline import build as build_module  # noqa: E402
@@ -39,7 +40,6 @@ from simulation.pipeline.build import (  # noqa: E402
 from simulation.pipeline.encode import probe_video  # noqa: E402
 from simulation.pipeline.levels import run_level  # noqa: E402
 from simulation.pipeline.maximum import find_maximum, kinematic_maximum, maximum_inputs, read_limit  # noqa: E402
-from simulation.pipeline.request import PrecomputeError, SetRequest  # noqa: E402
 from simulation.pipeline.sources import (  # noqa: E402
     Source,
     prepared_source,
@@ -49,6 +49,7 @@ from simulation.pipeline.sources import (  # noqa: E402
 )
 from simulation.pipeline.sweep import SweepError, load_sweep  # noqa: E402
 from tests.simulation import _synthetic as syn  # noqa: E402
+from tests.support.limits import limits_toml  # noqa: E402
 
 CLIP = mocap_dir() / "09_01.bvh"
 # 0.6 s holds one full gait cycle of the synthetic runner (0.45 s): enough for the scale table.
@@ -216,7 +217,7 @@ def test_code_hash_covers_sources_params_and_settings(tmp_path):
     second = code_sha256(tmp_path)
     (tmp_path / "a.py").rename(tmp_path / "b.py")
     assert len({first, second, code_sha256(tmp_path)}) == 3
-    assert set_inputs.__module__ == "simulation.precompute"
+    assert set_inputs.__module__ == "simulation.pipeline.build"
 
 
 @pytest.mark.parametrize("noise", NOISE_TYPES)
@@ -265,10 +266,13 @@ def test_limits_file_is_read_or_named(tmp_path):
     missing = tmp_path / "limits.toml"
     with pytest.raises(PrecomputeError, match="does not exist"):
         read_limit("male", "in_phase_sine", "sensor", missing)
-    missing.write_text('[male.white.sensor]\nlimit_rad_p2p = 0.5\nstatus = "bracketed"\n')
+    missing.write_text(limits_toml("male", "white", "sensor", limit_rad_p2p=0.5))
     with pytest.raises(PrecomputeError, match=r"\[male.in_phase_sine.sensor\]"):
         read_limit("male", "in_phase_sine", "sensor", missing)
-    assert read_limit("male", "white", "sensor", missing)["limit_rad_p2p"] == 0.5
+    assert read_limit("male", "white", "sensor", missing).limit_rad_p2p == 0.5
+    missing.write_text('[male.white.sensor]\nlimit_rad_p2p = 0.5\nstatus = "bracketed"\n')
+    with pytest.raises(PrecomputeError, match=r"\[male.white.sensor\] units: Field required"):
+        read_limit("male", "white", "sensor", missing)
 
 
 def test_sweep_is_the_product_of_its_lists(tmp_path):
@@ -552,13 +556,11 @@ def test_simulated_runner_set_with_limit_auto(tmp_path, monkeypatch):
         pytest.skip(f"the male runner falls unperturbed at t = {trial.fell_at_s:.2f} s "
                     f"({trial.fall_reason}): not tuned yet")
     limits = tmp_path / "limits.toml"
-    limits.write_text(
-        '[male.in_phase_sine.sensor]\nunits = "rad"\nlimit_rad_p2p = 0.25\nlimit_pct_p2p = 20.0\n'
-        'status = "bracketed"\nlimit_above_grid = false\nhorizon_s = 1.5\nwarmup_s = 5.0\n'
-        f'seeds = [1, 2]\ncriterion = "test"\nmethod = "test entry"\n'
-        'criterion_fraction = 0.5\ncurve_amplitude = [0.0, 0.25, 0.3]\n'
-        'curve_survivors = [2, 1, 0]\n'
-        f'params_sha256 = "{sha256_file(params_path("male"))}"\n')
+    limits.write_text(limits_toml(
+        "male", "in_phase_sine", "sensor", limit_rad_p2p=0.25, limit_pct_p2p=20.0, horizon_s=1.5,
+        seeds=[1, 2], criterion_fraction=0.5, curve_amplitude=[0.0, 0.25, 0.3],
+        curve_survivors=[2, 1, 0], curve_fell_seeds=[[], [1], [1, 2]],
+        params_sha256=sha256_file(params_path("male"))))
     monkeypatch.setattr(maximum_module, "LIMITS_TOML", limits)
     request = SetRequest(runner="male", noise="in_phase_sine", seed=1, levels=2,
                             duration_s=1.5, fps=30, width=160, height=120)
@@ -611,10 +613,12 @@ def test_limit_auto_copies_the_curve_in_rad(injection, gain, tmp_path, monkeypat
 
     units = "rad" if injection == "sensor" else "N m"
     limits = tmp_path / "limits.toml"
-    limits.write_text(
-        f'[male.in_phase_sine.{injection}]\nunits = "{units}"\nlimit_rad_p2p = 0.5\n'
-        'status = "bracketed"\nseeds = [0, 1]\ncriterion_fraction = 0.5\n'
-        f'curve_amplitude = [0.0, {0.5 * gain}, {0.6 * gain}]\ncurve_survivors = [2, 1, 0]\n')
+    limit = {"limit_rad_p2p": 0.5} if injection == "sensor" else {
+        "limit_nm_p2p": 0.5 * gain, "limit_rad_equivalent_p2p": 0.5}
+    limits.write_text(limits_toml(
+        "male", "in_phase_sine", injection, units=units, **limit, criterion_fraction=0.5,
+        curve_amplitude=[0.0, 0.5 * gain, 0.6 * gain], curve_survivors=[2, 1, 0],
+        curve_fell_seeds=[[], [1], [0, 1]], reference_gain_nm_per_rad=gain))
     monkeypatch.setattr(maximum_module, "LIMITS_TOML", limits)
     found = SetMaximum(value=0.5 * gain, units=units, limit=0.5 * gain, bound=None,
                        won="limit", steps_down=0, seed=0, fell_levels=(), gain_nm_per_rad=gain)

@@ -11,13 +11,13 @@ import pytest
 from research.validate_runners import held_out_seed
 from simulation.bodies.humanoid import TIMESTEP_S, geometry
 from simulation.core.dofs import DOF_NAMES
+from simulation.core.paths import params_path
 from simulation.core.vocabulary import RUNNERS
 from simulation.noise.injection import NoisePerturbation
 from simulation.noise.scaling import scale_table
 from simulation.noise.signals import NoiseSpec, knot_phases_from_nominal, unit_signals
 from simulation.runner.gait import gait_summary, stances, travel_heading_rad
 from simulation.runner.simulate import MujocoVersionError, SimulationError, load_params, simulate
-from simulation.core.paths import params_path
 
 
 @pytest.mark.parametrize("runner", RUNNERS)
@@ -172,7 +172,7 @@ def test_in_phase_arm_noise_headroom(runner):
 
 
 def test_validating_one_runner_keeps_the_other_runners_figures(tmp_path, monkeypatch):
-    import simulation.validate_runners as vr
+    import research.validate_runners as vr
 
     doc = tmp_path / "runners.md"
     doc.write_text(

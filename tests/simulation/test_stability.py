@@ -13,9 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simulation.core.executor import map_tasks
-from simulation.core.limits import lookup, read_limits
+from simulation.core.executor import Executor
+from simulation.core.limits import lookup, read_raw
 from simulation.core.paths import LIMITS_TOML
+from simulation.limits.record import measure_and_record
 from simulation.limits.search import (
     StabilityError,
     grid_amplitudes,
@@ -25,6 +26,7 @@ from simulation.limits.search import (
 from simulation.limits.set_maximum import step_down
 from simulation.limits.store import write_entry
 from simulation.limits.trials import StabilityConfig
+from tests.support.limits import full_entry
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -110,11 +112,14 @@ def _square(x: int) -> int:
     return x * x
 
 
-def test_map_tasks_keeps_order_in_process_and_on_a_spawn_pool():
-    assert map_tasks(_square, [3, 1, 2], workers=1) == [9, 1, 4]
-    assert map_tasks(_square, list(range(6)), workers=2) == [0, 1, 4, 9, 16, 25]
+def test_the_executor_keeps_order_in_process_and_on_a_spawn_pool():
+    with Executor(workers=1, error=StabilityError) as here:
+        assert here.map(_square, [3, 1, 2]) == [9, 1, 4]
+    with Executor(workers=2, error=StabilityError) as pool:
+        assert pool.map(_square, list(range(6))) == [0, 1, 4, 9, 16, 25]
+        assert sorted(pool.completed(_square, [1, 2, 3])) == [1, 4, 9]
     with pytest.raises(StabilityError, match="workers"):
-        map_tasks(_square, [1, 2], workers=0)
+        Executor(workers=0, error=StabilityError)
 
 
 def test_config_names_the_bad_parameter():
@@ -176,18 +181,7 @@ def test_set_maximum_refuses_a_seed_outside_the_stability_seeds():
 
 
 def _entry(limit: float) -> dict:
-    return {
-        "units": "rad",
-        "limit_rad_p2p": limit,
-        "limit_pct_p2p": 40.0,
-        "status": "bracketed",
-        "limit_above_grid": False,
-        "resample_hz": 30.0,
-        "horizon_s": 10.0,
-        "seeds": [0, 1],
-        "criterion": "at least 2 of 2 seeds survive 10 s",
-        "method": "test",
-    }
+    return full_entry(limit_rad_p2p=limit, criterion="at least 2 of 2 seeds survive 10 s")
 
 
 def test_limits_toml_round_trip_and_the_precompute_reads_it(tmp_path: Path):
@@ -201,13 +195,13 @@ def test_limits_toml_round_trip_and_the_precompute_reads_it(tmp_path: Path):
     write_entry(_entry(0.7), runner="female", noise="in_phase_sine", injection="sensor", path=path)
     # Rewriting the default rate keeps the other rate's sub-table.
     write_entry(_entry(0.61), runner="male", noise="white", injection="sensor", path=path)
-    table = read_limits(path)
+    table = read_raw(path)
     assert table["schema"] == "stridelab.limits/1"
     assert lookup(table, "male", "white", "sensor")["limit_rad_p2p"] == 0.61
     assert lookup(table, "male", "white", "sensor", 60.0)["limit_rad_p2p"] == 0.3
     assert lookup(table, "male", "white", "sensor", 90.0) is None
     assert lookup(table, "female", "in_phase_sine", "sensor")["limit_rad_p2p"] == 0.7
-    assert read_limit("male", "white", "sensor", path)["limit_rad_p2p"] == 0.61
+    assert read_limit("male", "white", "sensor", path).limit_rad_p2p == 0.61
 
 
 # ---- the CLI --------------------------------------------------------------------------------
@@ -243,7 +237,7 @@ def test_cli_rejects_bad_arguments_with_exit_2(args, needle):
 
 
 def _measured_entry():
-    table = read_limits(LIMITS_TOML) if LIMITS_TOML.is_file() else {}
+    table = read_raw(LIMITS_TOML) if LIMITS_TOML.is_file() else {}
     for runner in ("male", "female"):
         entry = lookup(table, runner, "in_phase_sine", "sensor")
         if entry and entry.get("curve_amplitude"):
@@ -279,8 +273,7 @@ def test_one_grid_point_with_two_seeds_matches_limits_toml():
 def _synthetic_run(config, seed, perturbation, *, record=False):
     """A stand-in for simulate(): a kinematic arm swing of 0.7 s cycles (shoulder y 1.1 rad p2p)
     that "falls" when the reference DOF's perturbation ever exceeds 0.1 + 0.02 * seed rad."""
-    import simulation.stability as stability
-
+    import simulation.limits.trials as stability
     from simulation.bodies.humanoid import TIMESTEP_S, build_spec
     from simulation.core.dofs import DOF_NAMES
     from simulation.runner.simulate import ARM_DESIRED_DOFS, Trajectory
@@ -349,13 +342,12 @@ def _synthetic_run(config, seed, perturbation, *, record=False):
 
 
 def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
-    import simulation.stability as stability
-
+    import simulation.limits.trials as stability
     from research.validate_stability import write_docs
     from simulation.limits.set_maximum import set_maximum_for
     from simulation.pipeline.maximum import read_limit
 
-    monkeypatch.setattr(stability, "_run", _synthetic_run)
+    monkeypatch.setattr(stability, "run_seed", _synthetic_run)
     path = tmp_path / "limits.toml"
     config = StabilityConfig(
         runner="male",
@@ -365,7 +357,7 @@ def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
         horizon_s=3.0,
         warmup_s=0.7,
     )
-    m = stability.measure_and_record(config, workers=1, path=path)
+    m = measure_and_record(config, workers=1, path=path)
     s = m.result.search
     assert m.result.reference_dof == "shoulder_l_y"
     assert m.result.reference_p2p_rad == pytest.approx(1.1, rel=0.02)  # 30 fps samples
@@ -375,17 +367,17 @@ def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
     above = [p for p in s.curve() if p.amplitude > s.limit]
     assert above and above[0].n_survived < 3
     entry = read_limit("male", "in_phase_sine", "sensor", path)
-    assert entry["limit_rad_p2p"] == s.limit
-    assert entry["kinematic_bound_rad_p2p"] == m.bound.search.limit
-    assert entry["seeds"] == [0, 1, 2, 3] and len(entry["grid_amplitude"]) == 12
-    assert set(entry["grid_amplitude"]) <= set(entry["curve_amplitude"])
-    assert entry["curve_survivors"] == [p.n_survived for p in s.curve()]
+    assert entry.limit_rad_p2p == s.limit
+    assert entry.kinematic_bound_rad_p2p == m.bound.search.limit
+    assert entry.seeds == [0, 1, 2, 3] and len(entry.grid_amplitude) == 12
+    assert set(entry.grid_amplitude) <= set(entry.curve_amplitude)
+    assert entry.curve_survivors == [p.n_survived for p in s.curve()]
     # The set's maximum for seed 3 (the most robust) is the limit; it never exceeds the bound.
     sm = set_maximum_for("male", "in_phase_sine", "sensor", 3, path=path)
     assert sm.value <= min(s.limit, m.bound.search.limit) + 1e-12
     # A limit measured with other params is refused, not used.
-    stale = dict(entry, params_sha256="0" * 64)
-    stability.write_entry(
+    stale = entry.model_copy(update={"params_sha256": "0" * 64}).to_toml()
+    write_entry(
         stale,
         runner="male",
         noise="in_phase_sine",
@@ -397,9 +389,9 @@ def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
     # The make-test recheck agrees with what was recorded, and sees a doctored record.
     from simulation.limits.trials import recheck_grid_point
 
-    amp, outcomes = recheck_grid_point("male", "in_phase_sine", "sensor", entry)
+    amp, outcomes = recheck_grid_point("male", "in_phase_sine", "sensor", entry.to_toml())
     assert amp > 0 and all(rec == now for _s, rec, now in outcomes)
-    i = entry["curve_amplitude"].index(amp)
+    i = entry.curve_amplitude.index(amp)
     doctored = dict(entry, curve_fell_seeds=[list(f) for f in entry["curve_fell_seeds"]])
     doctored["curve_fell_seeds"][i] = [] if entry["curve_fell_seeds"][i] else [0, 1, 2, 3]
     _amp, bad = recheck_grid_point("male", "in_phase_sine", "sensor", doctored)
@@ -413,11 +405,10 @@ def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
 
 
 def test_cli_measures_and_writes_the_entry(tmp_path: Path, monkeypatch, capsys):
-    import simulation.stability as stability
-
+    import simulation.limits.trials as stability
     from app.cli import main
 
-    monkeypatch.setattr(stability, "_run", _synthetic_run)
+    monkeypatch.setattr(stability, "run_seed", _synthetic_run)
     path = tmp_path / "limits.toml"
     status = main(
         [
@@ -440,18 +431,19 @@ def test_cli_measures_and_writes_the_entry(tmp_path: Path, monkeypatch, capsys):
     )
     out = capsys.readouterr().out
     assert status == 0
-    entry = lookup(read_limits(path), "female", "white", "sensor")
+    entry = lookup(read_raw(path), "female", "white", "sensor")
     assert f"stability limit: {entry['limit_rad_p2p']:.4f} rad p2p on shoulder_l_y" in out
     assert "kinematic bound:" in out and f"written to {path}" in out
 
 
 def test_injection_comparison_on_a_synthetic_simulation(monkeypatch):
-    import simulation.stability as stability
-
+    import simulation.limits.trials as stability
+    from research import injection_compare
     from research.injection_compare import compare_injections
     from simulation.bodies.humanoid import TIMESTEP_S
 
-    monkeypatch.setattr(stability, "_run", _synthetic_run)
+    monkeypatch.setattr(stability, "run_seed", _synthetic_run)
+    monkeypatch.setattr(injection_compare, "run_seed", _synthetic_run)
     c = compare_injections(
         "male", seeds=(0, 1), horizon_s=3.0, workers=1, sensor_amplitude_rad=0.05
     )
@@ -474,8 +466,7 @@ def test_injection_comparison_on_a_synthetic_simulation(monkeypatch):
 def test_a_redraw_faster_than_the_control_rate_is_evaluated_every_physics_step(
     monkeypatch, resample_hz, expected
 ):
-    import simulation.simulate as simulate_module
-    import simulation.stability as stability
+    import simulation.limits.trials as stability
 
     seen = {}
 
@@ -483,16 +474,16 @@ def test_a_redraw_faster_than_the_control_rate_is_evaluated_every_physics_step(
         seen["rate"] = kwargs["perturbation_rate"]
         return None
 
-    monkeypatch.setattr(simulate_module, "simulate", fake_simulate)
+    monkeypatch.setattr(stability, "simulate", fake_simulate)
     config = stability.StabilityConfig(runner="male", noise="white", injection="torque",
                                        seeds=(0,), resample_hz=resample_hz)  # fmt: skip
-    stability._run(config, 0, None)
+    stability.run_seed(config, 0, None)
     assert seen["rate"] == expected
 
 
 def test_validate_selection_by_runner_and_cell():
-    from simulation.core.vocabulary import INJECTIONS
     from research.validate_stability import NOISES, selected_combos
+    from simulation.core.vocabulary import RUNNER_INJECTIONS as INJECTIONS
 
     every = selected_combos(None, None)
     assert len(every) == 2 * len(NOISES) * len(INJECTIONS)

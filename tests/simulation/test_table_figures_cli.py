@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from simulation import scaling_report
+from research import scaling_report
 from simulation.core.dofs import ARM_NOISE_DOFS
 from simulation.core.paths import mocap_dir
 from simulation.noise.scaling import dof_type, scale_table
@@ -153,7 +153,6 @@ class _Run:
 
 
 def test_runner_row_scales_the_unperturbed_run_or_reports_a_fall(monkeypatch, tmp_path):
-    import simulation.simulate
 
     from tests.simulation.test_scaling import synthetic_motion
 
@@ -166,7 +165,7 @@ def test_runner_row_scales_the_unperturbed_run_or_reports_a_fall(monkeypatch, tm
         calls.append((runner, duration_s, kwargs))
         return _Run(synthetic_motion(p2p))
 
-    monkeypatch.setattr(simulation.simulate, "simulate", fake_simulate)
+    monkeypatch.setattr(scaling_report, "simulate", fake_simulate)
     row = scaling_report.runner_row("male", duration_s=10.0, fps=30.0, seed=3, params_dir=tmp_path)
     assert calls == [("male", 10.0, {})]  # unperturbed: no perturbation argument
     assert row.type_scale["shoulder_y"] == 1.0
@@ -174,7 +173,7 @@ def test_runner_row_scales_the_unperturbed_run_or_reports_a_fall(monkeypatch, tm
     assert row.reference_p2p_rad == pytest.approx(1.2)
 
     monkeypatch.setattr(
-        simulation.simulate, "simulate", lambda *a, **k: _Run(synthetic_motion(p2p), -4.2)
+        scaling_report, "simulate", lambda *a, **k: _Run(synthetic_motion(p2p), -4.2)
     )
     row = scaling_report.runner_row("male", duration_s=10.0, fps=30.0, seed=3, params_dir=tmp_path)
     assert row.type_scale == {} and "fell at t = -4.20 s (in the warm-up)" in row.note
@@ -182,19 +181,18 @@ def test_runner_row_scales_the_unperturbed_run_or_reports_a_fall(monkeypatch, tm
 
 def test_figures_noise_from_a_runner_or_its_fall(monkeypatch, capsys, tmp_path):
     import matplotlib.image
-    import simulation.simulate
 
     from tests.simulation.test_scaling import synthetic_motion
 
     p2p = dict.fromkeys(ARM_NOISE_DOFS, 0.3)
     p2p["shoulder_l_y"] = p2p["shoulder_r_y"] = 1.5
     monkeypatch.setattr(
-        simulation.simulate, "simulate", lambda *a, **k: _Run(synthetic_motion(p2p))
+        scaling_report, "simulate", lambda *a, **k: _Run(synthetic_motion(p2p))
     )
     assert main(["figures", "noise", "--runner", "male", "--out", str(tmp_path)]) == 0
     assert matplotlib.image.imread(tmp_path / "noise-fig2.png").shape[1] >= 900
     monkeypatch.setattr(
-        simulation.simulate, "simulate", lambda *a, **k: _Run(synthetic_motion(p2p), 1.5)
+        scaling_report, "simulate", lambda *a, **k: _Run(synthetic_motion(p2p), 1.5)
     )
     assert main(["figures", "noise", "--runner", "female", "--out", str(tmp_path)]) == 2
     assert "--runner: the unperturbed run of runner female fell" in capsys.readouterr().err

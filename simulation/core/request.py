@@ -1,5 +1,7 @@
 """A precompute request: everything that determines one stimulus set, validated with an error that
-names the parameter (the CLI, the dashboard's form, study files and sweeps all come through here)."""
+names the parameter. The CLI, the dashboard's form, study files and sweeps all come through here;
+it lives in the core, beside the manifest, because the web tier validates requests without MuJoCo
+before it queues them for `simulation.pipeline`."""
 
 from __future__ import annotations
 
@@ -15,8 +17,8 @@ from simulation.core.vocabulary import (
     NOISE_TYPES,
     RUNNERS,
     VIDEO_FPS,
+    VIEWS,
 )
-from simulation.pipeline.render import VIEWS
 
 STAGES = ("limit search", "motion", "rendering", "encoding")
 
