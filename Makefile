@@ -37,6 +37,7 @@ test: $(STAMP) system-deps browser
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/lint-imports
 
 bench: $(STAMP) system-deps
 	$(BIN)/python bench/run_all.py
