@@ -29,6 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     subparsers.required = True
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
+        if info.name in commands.NOT_COMMANDS:
+            continue
         module = importlib.import_module(f"app.commands.{info.name}")
         module.register(subparsers)
     return parser

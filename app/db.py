@@ -1,13 +1,17 @@
-"""Engine, declarative Base with a constraint naming convention, and the request session.
+"""Engine, declarative Base with a constraint naming convention, and the session scope.
 
-The request's session dependency commits or rolls back exactly once; services take a session and
+`session_scope` is the one unit of work (commit, or roll back, then close): the request's session
+dependency runs it (it commits or rolls back exactly once), and so do the CLI, the worker and the
+demo, through `unit_of_work` where a `with` block reads better. Services take a session and
 flush. SQLite runs with WAL, foreign keys and a busy timeout; PostgreSQL through psycopg 3.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator
+from contextlib import contextmanager
 from datetime import UTC, datetime
+from pathlib import Path
 
 from sqlalchemy import MetaData, create_engine, event, inspect
 from sqlalchemy.engine import Engine
@@ -15,6 +19,7 @@ from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
 from sqlalchemy.pool import StaticPool
 
 from app.config import Settings
+from app.migrate import current_revision, head_revision
 
 NAMING_CONVENTION = {
     "ix": "ix_%(column_0_label)s",
@@ -31,6 +36,13 @@ class Base(DeclarativeBase):
 
 def utcnow() -> datetime:
     return datetime.now(UTC)
+
+
+def as_utc(value: datetime | None) -> datetime | None:
+    """A naive time (SQLite hands them back) read as UTC; an aware one unchanged."""
+    if value is None:
+        return None
+    return value if value.tzinfo is not None else value.replace(tzinfo=UTC)
 
 
 def _sqlite_pragmas(busy_timeout_ms: int):  # noqa: ANN202 - SQLAlchemy event hook
@@ -55,8 +67,6 @@ def make_engine(settings: Settings) -> Engine:
         else:
             path = url.split("sqlite:///", 1)[-1]
             if path and not path.startswith(":"):
-                from pathlib import Path
-
                 Path(path).parent.mkdir(parents=True, exist_ok=True)
             engine = create_engine(
                 url,
@@ -94,10 +104,14 @@ def session_scope(factory: sessionmaker[Session]) -> Iterator[Session]:
         session.close()
 
 
+@contextmanager
+def unit_of_work(factory: sessionmaker[Session]) -> Iterator[Session]:
+    """`session_scope` as a `with` block."""
+    yield from session_scope(factory)
+
+
 def is_migrated(engine: Engine) -> bool:
     """True when the database is at the Alembic head of this code."""
-    from app.migrate import current_revision, head_revision
-
     if "alembic_version" not in inspect(engine).get_table_names():
         return False
     return current_revision(engine) == head_revision()

@@ -11,10 +11,20 @@ from pathlib import Path
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from app.admin.auth import create_admin
 from app.config import REPO_ROOT, Settings
 from app.db import make_engine, make_sessionmaker, session_scope
+from app.experiments import (
+    ConditionInput,
+    ExperimentInput,
+    add_condition,
+    create_experiment,
+    get_experiment,
+    open_experiment,
+)
 from app.migrate import upgrade
 from app.models import AdminUser, StimulusSet
+from app.stimuli.service import SetImportError, import_tree
 
 DEMO_SLUG = "demo"
 DEMO_ADMIN = "admin"
@@ -85,17 +95,6 @@ def _has_sets(media_dir: Path) -> bool:
 def prepare_demo(settings: Settings, build_set: Callable[[list[str]], int]) -> DemoState:
     """Migrate, build the default set if none exists (via `build_set(cli_args)`), import, and create
     the demo experiment and admin account."""
-    from app.admin.auth import create_admin
-    from app.admin.experiments import (
-        ConditionInput,
-        ExperimentInput,
-        add_condition,
-        create_experiment,
-        get_experiment,
-        open_experiment,
-    )
-    from app.stimuli.service import SetImportError, import_tree
-
     engine = make_engine(settings)
     try:
         upgrade(engine)

@@ -30,8 +30,9 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
-from app.db import utcnow
+from app.db import as_utc, make_engine, make_sessionmaker, unit_of_work, utcnow
 from app.models.jobs import PrecomputeJob
+from app.stimuli.service import import_set
 
 HEARTBEAT_S = 2.0
 # A running job whose heartbeat is older than this belongs to a worker that died.
@@ -101,6 +102,25 @@ def list_jobs(session: Session, limit: int = 50) -> list[PrecomputeJob]:
         select(PrecomputeJob).order_by(PrecomputeJob.id.desc()).limit(limit)))
 
 
+def get_job(session: Session, job_id: int) -> PrecomputeJob | None:
+    return session.get(PrecomputeJob, job_id)
+
+
+def job_summary(job: PrecomputeJob) -> dict[str, Any]:
+    """A job's state and progress as plain data (the sets page polls it)."""
+    return {
+        "id": job.id,
+        "state": job.state,
+        "stage": job.stage,
+        "fraction": job.fraction,
+        "error": job.error,
+        "set_id": job.set_id,
+        "cancel_requested": job.cancel_requested,
+        "created_at": job.created_at.isoformat() if job.created_at else None,
+        "heartbeat_at": job.heartbeat_at.isoformat() if job.heartbeat_at else None,
+    }
+
+
 def claim_next(session: Session, worker_pid: int) -> PrecomputeJob | None:
     """Take the oldest queued job for this worker, or None. The conditional UPDATE makes the claim
     safe even if two workers raced past the lock."""
@@ -161,7 +181,7 @@ def reap_stale(session: Session, *, older_than_s: float = STALE_AFTER_S) -> int:
     count = 0
     for job in jobs:
         beat = job.heartbeat_at or job.started_at
-        if beat is None or _aware(beat) < cutoff:
+        if beat is None or as_utc(beat) < cutoff:
             job.state = "failed"
             job.stage = "failed"
             job.error = (f"the worker (pid {job.worker_pid}) stopped responding: no heartbeat "
@@ -170,12 +190,6 @@ def reap_stale(session: Session, *, older_than_s: float = STALE_AFTER_S) -> int:
             count += 1
     session.flush()
     return count
-
-
-def _aware(value: Any) -> Any:
-    from datetime import UTC
-
-    return value if value.tzinfo is not None else value.replace(tzinfo=UTC)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -194,23 +208,14 @@ _STAGE_SPAN = {"limit search": (0.0, 0.1), "motion": (0.1, 0.15), "rendering": (
 
 
 def _unit_of_work(factory: sessionmaker[Session], action: Callable[[Session], Any]) -> Any:
-    session = factory()
-    try:
-        result = action(session)
-        session.commit()
-        return result
-    except BaseException:
-        session.rollback()
-        raise
-    finally:
-        session.close()
+    with unit_of_work(factory) as session:
+        return action(session)
 
 
 def run_job(factory: sessionmaker[Session], job: PrecomputeJob, settings: Settings, *,
             heartbeat_s: float = HEARTBEAT_S) -> str:
     """Run one claimed job to its end state (done, failed or cancelled), importing the set into
     the media folder when done; returns that state."""
-    from app.stimuli.service import import_set
     from simulation.precompute import build_set
 
     job_id = int(job.id)
@@ -309,8 +314,6 @@ def run_worker(settings: Settings, *, once: bool = False, poll_s: float = 2.0,
                stop: threading.Event | None = None, heartbeat_s: float = HEARTBEAT_S) -> int:
     """The worker loop: reap stale jobs, claim the next, run it; with `once`, stop when the queue
     is empty. Returns the number of jobs run; -1 when another worker holds the lock."""
-    from app.db import make_engine, make_sessionmaker
-
     lock = WorkerLock(Path(settings.var_dir) / LOCK_NAME)
     if not lock.acquire():
         return -1

@@ -299,6 +299,15 @@ def create_api_token(session: Session, admin: AdminUser, name: str) -> tuple[Api
     return row, plaintext
 
 
+def api_tokens_of(session: Session, admin: AdminUser) -> list[ApiToken]:
+    """The researcher's API tokens, newest first (revoked ones too)."""
+    return list(
+        session.scalars(
+            select(ApiToken).where(ApiToken.admin_id == admin.id).order_by(ApiToken.id.desc())
+        )
+    )
+
+
 def revoke_api_token(session: Session, admin: AdminUser, token_id: int) -> bool:
     row = session.get(ApiToken, token_id)
     if row is None or row.admin_id != admin.id:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from html import escape
+from typing import Any
 
 WIDTH = 420
 HEIGHT = 220
@@ -70,6 +71,23 @@ SURV_W = 480
 SURV_H = 260
 # Room above the plot for the second (% of nominal) axis.
 S_PAD_L, S_PAD_R, S_PAD_T, S_PAD_B = 44, 14, 40, 40
+
+
+def report_histograms(rep: dict[str, Any], label_base: int = 0) -> dict[str, str]:
+    """The results page's charts: row key -> histogram, for each condition of an experiment
+    report (report.experiment_report) and its pooled row, those with at least one choice."""
+    pooled = rep["pooled"]
+    rows = rep["conditions"] + ([pooled] if pooled and "counts" in pooled else [])
+    return {
+        row["key"]: histogram_svg(
+            row["counts"],
+            title=f"Choices: {row['label']}",
+            label_base=label_base,
+            highlight=row["modes"],
+        )
+        for row in rows
+        if sum(row["counts"])
+    }
 
 
 def _nice_ticks(top: float, n: int = 5) -> list[float]:

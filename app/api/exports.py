@@ -10,24 +10,29 @@ from __future__ import annotations
 import csv
 import io
 import json
+import platform
 import zipfile
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
+import numpy
+import scipy
 from fastapi import FastAPI
 from fastapi.responses import Response, StreamingResponse
 from sqlalchemy import case, distinct, func, select
 from sqlalchemy.orm import Session
 
+from app import __version__
 from app.analysis import queries, report
 from app.analysis.exclusions import ExclusionRules
+from app.db import as_utc
+from app.experiments import conditions_of, snapshot, versions_of
 from app.models import (
     Choice,
     Condition,
     Experiment,
-    ExperimentVersion,
     Participant,
     Stimulus,
     StimulusSet,
@@ -93,13 +98,8 @@ class Filters:
     until: datetime | None = None
 
 
-def _aware(value: datetime | None) -> datetime | None:
-    if value is None:
-        return None
-    return value if value.tzinfo else value.replace(tzinfo=UTC)
-
-
-def _iso(value: datetime | None) -> str | None:
+def iso(value: datetime | None) -> str | None:
+    """A time as ISO 8601 in UTC (None stays None)."""
     return value.astimezone(UTC).isoformat() if value else None
 
 
@@ -119,7 +119,7 @@ def _participant_query(experiment: Experiment, filters: Filters, excluded_ids: s
         q = q.where(Choice.id.is_not(None))
     elif filters.completed is False:
         q = q.where(Choice.id.is_(None))
-    since, until = _aware(filters.since), _aware(filters.until)
+    since, until = as_utc(filters.since), as_utc(filters.until)
     if since is not None:
         q = q.where(Participant.arrived_at >= since)
     if until is not None:
@@ -183,10 +183,10 @@ def choice_rows(
             "study_id": p.study_id,
             "session_id": p.session_id,
             "status": p.status,
-            "arrived_at": _iso(p.arrived_at),
-            "consented_at": _iso(p.consented_at),
-            "assigned_at": _iso(p.assigned_at),
-            "chosen_at": _iso(c.chosen_at) if c else None,
+            "arrived_at": iso(p.arrived_at),
+            "consented_at": iso(p.consented_at),
+            "assigned_at": iso(p.assigned_at),
+            "chosen_at": iso(c.chosen_at) if c else None,
             "time_to_choose_s": ttc,
             "level": c.level if c else None,
             "shown_label": c.shown_label if c else None,
@@ -213,7 +213,7 @@ def event_rows(session: Session, experiment: Experiment, filters: Filters) -> It
     )
     if filters.condition_id is not None:
         q = q.where(Participant.condition_id == filters.condition_id)
-    since, until = _aware(filters.since), _aware(filters.until)
+    since, until = as_utc(filters.since), as_utc(filters.until)
     if since is not None:
         q = q.where(ViewEvent.server_ts >= since)
     if until is not None:
@@ -227,7 +227,7 @@ def event_rows(session: Session, experiment: Experiment, filters: Filters) -> It
             "type": ev.type,
             "media_time_s": ev.media_time_s,
             "client_ts_ms": ev.client_ts_ms,
-            "server_ts": _iso(ev.server_ts),
+            "server_ts": iso(ev.server_ts),
             "details": json.dumps(ev.details or {}, sort_keys=True),
         }
 
@@ -344,21 +344,14 @@ def codebook_markdown() -> str:
 
 def experiment_document(session: Session, experiment: Experiment) -> dict[str, Any]:
     """The experiment with every version's frozen snapshot, for the bundle and the API."""
-    from app.admin.experiments import snapshot
-
-    versions = session.scalars(
-        select(ExperimentVersion)
-        .where(ExperimentVersion.experiment_id == experiment.id)
-        .order_by(ExperimentVersion.version)
-    )
     return {
         "slug": experiment.slug,
         "title": experiment.title,
         "status": experiment.status,
         "current_version": experiment.current_version,
-        "created_at": _iso(experiment.created_at),
-        "opened_at": _iso(experiment.opened_at),
-        "closed_at": _iso(experiment.closed_at),
+        "created_at": iso(experiment.created_at),
+        "opened_at": iso(experiment.opened_at),
+        "closed_at": iso(experiment.closed_at),
         "exclusion_rules": ExclusionRules.model_validate(
             experiment.exclusion_rules or {}
         ).model_dump(),
@@ -366,12 +359,12 @@ def experiment_document(session: Session, experiment: Experiment) -> dict[str, A
         "versions": [
             {
                 "version": v.version,
-                "created_at": _iso(v.created_at),
+                "created_at": iso(v.created_at),
                 "consent_text": v.consent_text,
                 "instructions_text": v.instructions_text,
                 "snapshot": v.snapshot,
             }
-            for v in versions
+            for v in versions_of(session, experiment)
         ],
     }
 
@@ -379,23 +372,9 @@ def experiment_document(session: Session, experiment: Experiment) -> dict[str, A
 def bundle_bytes(session: Session, experiment: Experiment, settings: Any = None) -> bytes:
     """The publication bundle: choices, events, the sets' manifests, the experiment with its
     versions, the analysis as shown in the dashboard, the codebook, and the versions."""
-    import platform
-
-    import numpy
-    import scipy
-
-    from app import __version__
-
     buf = io.BytesIO()
     filters = Filters()
-    set_ids = sorted(
-        {
-            c.stimulus_set_id
-            for c in session.scalars(
-                select(Condition).where(Condition.experiment_id == experiment.id)
-            )
-        }
-    )
+    set_ids = sorted({c.stimulus_set_id for c in conditions_of(session, experiment)})
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         zf.writestr(
             "choices.csv",

@@ -11,16 +11,16 @@ from typing import Any, Literal
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel, Field
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.admin import experiments as svc
+from app import experiments as svc
 from app.admin.auth import require_api_user
-from app.analysis import report
-from app.analysis.selection import selection_counts
+from app.analysis import report, selection
 from app.api import exports
+from app.db import as_utc
 from app.deps import SESSION
 from app.models import AdminUser, Experiment, StimulusSet
+from app.stimuli import service as stimuli
 
 router = APIRouter(prefix="/api/v1", tags=["researcher"], dependencies=[Depends(require_api_user)])
 
@@ -45,31 +45,17 @@ def _experiment_summary(e: Experiment) -> dict[str, Any]:
         "status": e.status,
         "design": e.design,
         "current_version": e.current_version,
-        "created_at": exports._iso(e.created_at),
-        "opened_at": exports._iso(e.opened_at),
-        "closed_at": exports._iso(e.closed_at),
+        "created_at": exports.iso(e.created_at),
+        "opened_at": exports.iso(e.opened_at),
+        "closed_at": exports.iso(e.closed_at),
     }
-
-
-def _conditions(session: Session, e: Experiment) -> list[dict[str, Any]]:
-    return [
-        {
-            "id": c.id,
-            "stimulus_set_id": c.stimulus_set_id,
-            "label": c.label,
-            "target_n": c.target_n,
-            "active": c.active,
-        }
-        for c in svc.conditions_of(session, e)
-    ]
 
 
 def _service_call(fn, *args):  # noqa: ANN001, ANN202
     try:
         return fn(*args)
     except svc.ExperimentServiceError as exc:
-        field, _, msg = str(exc).partition(": ")
-        raise HTTPException(status_code=422, detail={field: msg or str(exc)}) from None
+        raise HTTPException(status_code=422, detail=svc.service_error_fields(exc)) from None
 
 
 # --- experiments ---------------------------------------------------------------------------
@@ -77,9 +63,7 @@ def _service_call(fn, *args):  # noqa: ANN001, ANN202
 
 @router.get("/experiments", responses=ERRORS)
 def list_experiments(session: Session = SESSION) -> list[dict[str, Any]]:
-    return [
-        _experiment_summary(e) for e in session.scalars(select(Experiment).order_by(Experiment.id))
-    ]
+    return [_experiment_summary(e) for e in svc.list_experiments(session)]
 
 
 @router.post("/experiments", status_code=201, responses=ERRORS)
@@ -117,7 +101,7 @@ def list_versions(slug: str, session: Session = SESSION) -> list[dict[str, Any]]
 
 @router.get("/experiments/{slug}/conditions", responses=ERRORS)
 def list_conditions(slug: str, session: Session = SESSION) -> list[dict[str, Any]]:
-    return _conditions(session, _experiment(session, slug))
+    return svc.condition_dicts(session, _experiment(session, slug))
 
 
 @router.post("/experiments/{slug}/conditions", status_code=201, responses=ERRORS)
@@ -129,7 +113,7 @@ def add_condition(
 ) -> list[dict[str, Any]]:
     experiment = _experiment(session, slug)
     _service_call(svc.add_condition, session, admin, experiment, data)
-    return _conditions(session, experiment)
+    return svc.condition_dicts(session, experiment)
 
 
 class StatusChange(BaseModel):
@@ -166,18 +150,18 @@ def _set_summary(s: StimulusSet) -> dict[str, Any]:
         "reference_nominal_p2p_rad": s.reference_nominal_p2p_rad,
         "maximum_rad_p2p": s.maximum_rad_p2p,
         "maximum_pct_p2p": s.maximum_pct_p2p,
-        "imported_at": exports._iso(s.imported_at),
+        "imported_at": exports.iso(s.imported_at),
     }
 
 
 @router.get("/stimulus-sets", responses=ERRORS)
 def list_sets(session: Session = SESSION) -> list[dict[str, Any]]:
-    return [_set_summary(s) for s in session.scalars(select(StimulusSet).order_by(StimulusSet.id))]
+    return [_set_summary(s) for s in stimuli.list_sets(session, "id")]
 
 
 @router.get("/stimulus-sets/{set_id}", responses=ERRORS)
 def get_set(set_id: str, session: Session = SESSION) -> dict[str, Any]:
-    s = svc.get_stimulus_set(session, set_id)
+    s = stimuli.get_stimulus_set(session, set_id)
     if s is None:
         raise HTTPException(status_code=404, detail=f"no stimulus set {set_id!r}")
     return {**_set_summary(s), "manifest": s.manifest, "manifest_sha256": s.manifest_sha256}
@@ -193,7 +177,7 @@ def filters_dep(
     since: datetime | None = Query(None, description="arrived (events: stored) at or after, UTC"),
     until: datetime | None = Query(None, description="arrived (events: stored) before, UTC"),
 ) -> exports.Filters:
-    if since and until and exports._aware(since) >= exports._aware(until):
+    if since and until and as_utc(since) >= as_utc(until):
         raise HTTPException(status_code=422, detail="since: must be earlier than until")
     return exports.Filters(condition, completed, excluded, since, until)
 
@@ -304,30 +288,18 @@ def analysis(
         raise HTTPException(status_code=422, detail=str(exc)) from None
 
 
-def _selection(session: Session, selector: str):  # noqa: ANN202
-    try:
-        return selection_counts(session, selector)
-    except report.AnalysisError as exc:
-        raise HTTPException(status_code=422, detail=str(exc)) from None
-
-
 @router.get("/analysis/compare", responses=ERRORS)
 def compare(
     a: str = Query(..., description="slug (conditions pooled) or slug:condition_id"),
     b: str = Query(..., description="slug (conditions pooled) or slug:condition_id"),
     session: Session = SESSION,
 ) -> dict[str, Any]:
-    import numpy as np
-
-    ca, la = _selection(session, a)
-    cb, lb = _selection(session, b)
-    width = max(ca.size, cb.size)
-    ca, cb = np.pad(ca, (0, width - ca.size)), np.pad(cb, (0, width - cb.size))
-    return {
-        "a": report.summary_row("a", la, ca, None, report.DEFAULT_BOOTSTRAP_SEED),
-        "b": report.summary_row("b", lb, cb, None, report.DEFAULT_BOOTSTRAP_SEED),
-        "tests": report.comparison_dict(ca, cb),
-    }
+    try:
+        comparison = selection.compare(session, a, b)
+    except report.AnalysisError as exc:
+        raise HTTPException(status_code=422, detail=str(exc)) from None
+    rows = comparison.rows(report.DEFAULT_BOOTSTRAP_SEED)
+    return {"a": rows[0], "b": rows[1], "tests": comparison.tests()}
 
 
 @router.get("/analysis/pooled", responses=ERRORS)
@@ -338,18 +310,11 @@ def pooled(
     session: Session = SESSION,
 ) -> dict[str, Any]:
     """The paper's "All" row over chosen experiments or conditions (same number of levels)."""
-    import numpy as np
-
-    if len(select_) > 50:
-        raise HTTPException(status_code=422, detail="select: at most 50 selections")
-    parts = [_selection(session, s) for s in select_]
-    sizes = {c.size for c, _ in parts}
-    if len(sizes) != 1:
-        raise HTTPException(
-            status_code=422, detail="select: pooled selections must have the same number of levels"
-        )
-    total = np.sum([c for c, _ in parts], axis=0)
-    row = report.summary_row(
-        "pooled", " + ".join(lbl for _, lbl in parts), total, None, report.DEFAULT_BOOTSTRAP_SEED
-    )
-    return {"pooled": row, "distribution": report.distribution_checks(total)}
+    try:
+        pool = selection.pool(session, select_, max_selections=selection.MAX_POOLED)
+    except selection.PoolError as exc:
+        raise HTTPException(status_code=422, detail=f"select: {exc}") from None
+    except report.AnalysisError as exc:
+        raise HTTPException(status_code=422, detail=str(exc)) from None
+    row = pool.row("pooled", pool.joined_label, report.DEFAULT_BOOTSTRAP_SEED)
+    return {"pooled": row, "distribution": pool.distribution()}

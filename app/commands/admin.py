@@ -36,8 +36,9 @@ def _password() -> str:
 
 
 def handle_create(args: argparse.Namespace) -> int:
+    # Imported when the command runs, so that `stridelab --help` stays fast (app/cli.py).
     from app.admin.auth import AuthError, create_admin
-    from app.admin.cli_db import cli_session
+    from app.commands.session import cli_session
 
     password = _password()
     try:

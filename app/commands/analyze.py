@@ -37,12 +37,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from sqlalchemy import select
-
-    from app.admin.cli_db import cli_session
-    from app.analysis import report, text
-    from app.analysis.selection import padded, selection_counts
-    from app.models import Experiment
+    # Imported when the command runs, so that `stridelab --help` stays fast (app/cli.py).
+    from app.analysis import report, selection, text
+    from app.commands.session import cli_session
+    from app.experiments import get_experiment
 
     if args.half_width is not None and not args.half_width > 0:
         raise CliError("--half-width must be a positive number of levels")
@@ -50,7 +48,7 @@ def handle(args: argparse.Namespace) -> int:
         raise CliError("--bootstrap-seed must be >= 0")
     seed = report.DEFAULT_BOOTSTRAP_SEED if args.bootstrap_seed is None else args.bootstrap_seed
     with cli_session() as session:
-        experiment = session.scalar(select(Experiment).where(Experiment.slug == args.experiment))
+        experiment = get_experiment(session, args.experiment)
         if experiment is None:
             raise CliError(f"--experiment: no experiment {args.experiment!r}")
         rep = report.experiment_report(
@@ -59,36 +57,27 @@ def handle(args: argparse.Namespace) -> int:
         comparison = None
         if args.compare:
             try:
-                a, la = selection_counts(session, args.experiment)
-                b, lb = selection_counts(session, args.compare)
+                compared = selection.compare(session, args.experiment, args.compare)
             except report.AnalysisError as exc:
                 raise CliError(f"--compare: {exc}") from None
-            a, b = padded(a, b)
             comparison = {
-                "a": la,
-                "b": lb,
-                **report.comparison_dict(a, b),
-                "rows": [
-                    report.summary_row("a", la, a, None, seed),
-                    report.summary_row("b", lb, b, None, seed),
-                ],
+                "a": compared.label_a,
+                "b": compared.label_b,
+                **compared.tests(),
+                "rows": compared.rows(seed),
             }
         pooled = None
         if args.pool:
             try:
-                parts = [selection_counts(session, sel) for sel in args.pool]
+                pool = selection.pool(session, args.pool)
+            except selection.PoolError:
+                raise CliError(
+                    "--pool: the selections must have the same number of levels"
+                ) from None
             except report.AnalysisError as exc:
                 raise CliError(f"--pool: {exc}") from None
-            if len({c.size for c, _ in parts}) != 1:
-                raise CliError("--pool: the selections must have the same number of levels")
-            import numpy as np
-
-            total = np.sum([c for c, _ in parts], axis=0)
-            rows = [
-                report.summary_row(f"p{i}", lbl, c, None, seed) for i, (c, lbl) in enumerate(parts)
-            ]
-            rows.append(report.summary_row("pooled", "All", total, None, seed))
-            pooled = {"rows": rows, "distribution": report.distribution_checks(total)}
+            rows = pool.part_rows("p", seed) + [pool.row("pooled", "All", seed)]
+            pooled = {"rows": rows, "distribution": pool.distribution()}
     if args.json:
         print(json.dumps({"report": rep, "compare": comparison, "pool": pooled}, indent=2))
         return 0

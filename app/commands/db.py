@@ -22,14 +22,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _engine():  # noqa: ANN202
-    from app.config import SettingsError, load_settings
+    # Imported when the command runs, so that `stridelab --help` stays fast (app/cli.py).
+    from app.commands.session import cli_settings
     from app.db import make_engine
 
-    try:
-        settings = load_settings()
-    except SettingsError as exc:
-        raise CliError(str(exc)) from None
-    return make_engine(settings)
+    return make_engine(cli_settings())
 
 
 def _run(action, revision: str) -> int:  # noqa: ANN001

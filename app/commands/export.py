@@ -27,11 +27,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from sqlalchemy import select
-
-    from app.admin.cli_db import cli_session
+    # Imported when the command runs, so that `stridelab --help` stays fast (app/cli.py).
     from app.api import exports
-    from app.models import Experiment
+    from app.commands.session import cli_session
+    from app.experiments import get_experiment
 
     if args.format == "bundle" and args.out is None:
         raise CliError("--out: a bundle is a zip file; give a path")
@@ -40,7 +39,7 @@ def handle(args: argparse.Namespace) -> int:
     if args.out is not None and not args.out.parent.is_dir():
         raise CliError(f"--out: folder {args.out.parent} does not exist")
     with cli_session() as session:
-        experiment = session.scalar(select(Experiment).where(Experiment.slug == args.experiment))
+        experiment = get_experiment(session, args.experiment)
         if experiment is None:
             raise CliError(f"--experiment: no experiment {args.experiment!r}")
         if args.format == "bundle":

@@ -17,32 +17,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from app.config import SettingsError, load_settings
-    from app.db import is_migrated, make_engine, make_sessionmaker, session_scope
+    # Imported when the command runs, so that `stridelab --help` stays fast (app/cli.py).
+    from app.commands.session import cli_session, cli_settings
     from app.stimuli.service import SetImportError, import_set, import_tree
 
-    try:
-        settings = load_settings()
-    except SettingsError as exc:
-        raise CliError(str(exc)) from None
+    settings = cli_settings()
     path: Path = args.path
     if not path.is_dir():
         raise CliError(f"{path}: not a folder")
-    engine = make_engine(settings)
     try:
-        if not is_migrated(engine):
-            raise CliError("the database is not migrated: run `stridelab db upgrade` first")
-        factory = make_sessionmaker(engine)
-        try:
-            for session in session_scope(factory):
-                if (path / "manifest.json").is_file():
-                    results = [import_set(session, path, settings.media_dir)]
-                else:
-                    results = import_tree(session, path, settings.media_dir)
-        except SetImportError as exc:
-            raise CliError(f"refused: {exc}") from None
-    finally:
-        engine.dispose()
+        with cli_session(settings) as session:
+            if (path / "manifest.json").is_file():
+                results = [import_set(session, path, settings.media_dir)]
+            else:
+                results = import_tree(session, path, settings.media_dir)
+    except SetImportError as exc:
+        raise CliError(f"refused: {exc}") from None
     if not results:
         raise CliError(f"{path}: no stimulus set (no manifest.json) found")
     for result in results:

@@ -6,6 +6,8 @@ import argparse
 import sys
 from typing import Any
 
+from app.cli import CliError
+
 
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser(
@@ -24,21 +26,14 @@ def register(subparsers: Any) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from app.admin.cli_db import cli_settings
-    from app.cli import CliError
-    from app.db import is_migrated, make_engine
+    # Imported when the command runs, so that `stridelab --help` stays fast (app/cli.py).
+    from app.commands.session import cli_settings, require_migrated
+    from app.jobs import run_worker, start_detached_worker
 
     if args.poll <= 0:
         raise CliError(f"--poll: must be > 0 s, got {args.poll}")
     settings = cli_settings()
-    engine = make_engine(settings)
-    try:
-        if not is_migrated(engine):
-            raise CliError("the database is not migrated: run `stridelab db upgrade` first")
-    finally:
-        engine.dispose()
-
-    from app.jobs import run_worker, start_detached_worker
+    require_migrated(settings)
 
     if args.detach:
         pid = start_detached_worker(settings)

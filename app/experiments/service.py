@@ -1,6 +1,7 @@
-"""Experiment service: create, edit (with versions once opened), conditions, open and close, and
-deleting a participant's data by Prolific PID. Services take a session and flush; the request's
-session dependency commits.
+"""Experiment service: create, edit (with versions once opened), conditions, open and close,
+the dashboard's listings of experiments, participants and the sets still to add, and deleting a
+participant's data by Prolific PID. Services take a session and flush; the request's session
+dependency commits.
 
 Versioning rule: version 1 exists from creation. Until the experiment is first opened, edits
 change the current version in place (only preview participants can have seen it). Once it has
@@ -12,137 +13,40 @@ version they saw (Participant.experiment_version), and every version's snapshot 
 from __future__ import annotations
 
 import hashlib
-import re
-from typing import Any
+from typing import Any, Literal
 
-from pydantic import BaseModel, Field, ValidationError, field_validator
 from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
 from app.admin.auth import audit
-from app.analysis.exclusions import ExclusionRules
 from app.db import utcnow
+from app.experiments.schemas import (
+    SLUG_RE,
+    VERSIONED_FIELDS,
+    ConditionInput,
+    ExperimentInput,
+    ExperimentServiceError,
+)
 from app.models import (
     AdminUser,
+    AuditLog,
+    Choice,
     Condition,
     Experiment,
     ExperimentVersion,
     Participant,
     StimulusSet,
+    Trial,
+    TrialStimulus,
+    ViewEvent,
 )
-from app.models.experiment import DISPLAY_ORDERS
+from app.stimuli.service import list_sets
 
-SLUG_RE = re.compile(r"^[a-z0-9][a-z0-9-]{0,78}[a-z0-9]$|^[a-z0-9]$")
-# Path words under /admin/experiments/ that a slug would shadow.
-RESERVED_SLUGS = frozenset({"new"})
-# Designs the participant flow implements today; `ab` and `abc` exist in the model for later.
-SUPPORTED_DESIGNS = ("pick_one",)
-
-
-class ExperimentServiceError(ValueError):
-    """A bad experiment operation; the message names the field."""
-
-
-class ExperimentInput(BaseModel):
-    """The editable settings of an experiment (forms and API alike)."""
-
-    model_config = {"extra": "forbid"}
-
-    title: str = Field(min_length=1, max_length=200)
-    slug: str = Field(min_length=1, max_length=80)
-    consent_text: str = Field(default="", max_length=50_000)
-    instructions_text: str = Field(default="", max_length=50_000)
-    design: str = "pick_one"
-    display_order: str = "increasing"
-    label_base: int = Field(default=0, ge=0, le=1)
-    assignment_timeout_min: int = Field(default=30, ge=1, le=24 * 60)
-    completion_code: str = Field(default="", max_length=80)
-    redirect_url: str = Field(default="", max_length=500)
-    exclude_experiments: list[str] = Field(default_factory=list)
-    exclusion_rules: ExclusionRules = Field(default_factory=ExclusionRules)
-
-    @field_validator("*", mode="before")
-    @classmethod
-    def _text(cls, value: Any, info: Any) -> Any:
-        return _no_nul(value, info.field_name)
-
-    @field_validator("slug")
-    @classmethod
-    def _slug(cls, value: str) -> str:
-        if not SLUG_RE.match(value):
-            raise ValueError("use lower-case letters, digits and hyphens (e.g. male-seed-1)")
-        if value in RESERVED_SLUGS:
-            raise ValueError(f"{value!r} is reserved; choose another slug")
-        return value
-
-    @field_validator("design")
-    @classmethod
-    def _design(cls, value: str) -> str:
-        if value not in SUPPORTED_DESIGNS:
-            raise ValueError(f"must be one of {', '.join(SUPPORTED_DESIGNS)}")
-        return value
-
-    @field_validator("display_order")
-    @classmethod
-    def _order(cls, value: str) -> str:
-        if value not in DISPLAY_ORDERS:
-            raise ValueError(f"must be one of {', '.join(DISPLAY_ORDERS)}")
-        return value
-
-    @field_validator("redirect_url")
-    @classmethod
-    def _redirect(cls, value: str) -> str:
-        if value and not value.startswith("https://"):
-            raise ValueError("must be empty or start with https://")
-        return value
-
-    @field_validator("exclude_experiments")
-    @classmethod
-    def _excluded(cls, value: list[str]) -> list[str]:
-        for slug in value:
-            if not SLUG_RE.match(slug):
-                raise ValueError(f"{slug!r} is not an experiment slug")
-        return sorted(set(value))
-
-
-class ConditionInput(BaseModel):
-    model_config = {"extra": "forbid"}
-
-    stimulus_set_id: str = Field(pattern=r"^[0-9a-f]{16}$")
-    label: str = Field(default="", max_length=120)
-    target_n: int = Field(default=10, ge=1, le=100_000)
-
-    @field_validator("*", mode="before")
-    @classmethod
-    def _text(cls, value: Any, info: Any) -> Any:
-        return _no_nul(value, info.field_name)
-
-
-def explain(exc: ValidationError) -> dict[str, str]:
-    """Field name -> message, for forms and 422 bodies."""
-    out: dict[str, str] = {}
-    for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"]) or "input"
-        out[loc] = err["msg"].removeprefix("Value error, ")
-    return out
-
-
-VERSIONED_FIELDS = (
-    "title",
-    "consent_text",
-    "instructions_text",
-    "design",
-    "display_order",
-    "label_base",
-    "assignment_timeout_min",
-    "completion_code",
-    "redirect_url",
-    "exclude_experiments",
-    "exclusion_rules",
-)
-
-
-SET_ID_RE = re.compile(r"^[0-9a-f]{16}$")
+EXPERIMENT_ORDERS = {
+    "id": Experiment.id,
+    "newest": Experiment.created_at.desc(),
+    "slug": Experiment.slug,
+}
 
 
 def get_experiment(session: Session, slug: str) -> Experiment | None:
@@ -153,20 +57,11 @@ def get_experiment(session: Session, slug: str) -> Experiment | None:
     return session.scalar(select(Experiment).where(Experiment.slug == slug))
 
 
-def get_stimulus_set(session: Session, set_id: str) -> StimulusSet | None:
-    if not isinstance(set_id, str) or not SET_ID_RE.match(set_id):
-        return None
-    return session.get(StimulusSet, set_id)
-
-
-def _no_nul(value: Any, name: str) -> Any:
-    """Text fields may not hold NUL characters (PostgreSQL cannot store them)."""
-    if isinstance(value, str) and "\x00" in value:
-        raise ValueError(f"{name} must not contain NUL characters")
-    if isinstance(value, list):
-        for item in value:
-            _no_nul(item, name)
-    return value
+def list_experiments(
+    session: Session, order: Literal["id", "newest", "slug"] = "id"
+) -> list[Experiment]:
+    """Every experiment: by id, newest first, or by slug."""
+    return list(session.scalars(select(Experiment).order_by(EXPERIMENT_ORDERS[order])))
 
 
 def conditions_of(session: Session, experiment: Experiment) -> list[Condition]:
@@ -187,10 +82,9 @@ def versions_of(session: Session, experiment: Experiment) -> list[ExperimentVers
     )
 
 
-def snapshot(session: Session, experiment: Experiment) -> dict[str, Any]:
-    data: dict[str, Any] = {name: getattr(experiment, name) for name in VERSIONED_FIELDS}
-    data["slug"] = experiment.slug
-    data["conditions"] = [
+def condition_dicts(session: Session, experiment: Experiment) -> list[dict[str, Any]]:
+    """The experiment's conditions as plain data (snapshots and the API)."""
+    return [
         {
             "id": c.id,
             "stimulus_set_id": c.stimulus_set_id,
@@ -200,7 +94,25 @@ def snapshot(session: Session, experiment: Experiment) -> dict[str, Any]:
         }
         for c in conditions_of(session, experiment)
     ]
+
+
+def settings_of(experiment: Experiment) -> dict[str, Any]:
+    """The experiment's editable settings (the versioned fields and the slug)."""
+    data: dict[str, Any] = {name: getattr(experiment, name) for name in VERSIONED_FIELDS}
+    data["slug"] = experiment.slug
     return data
+
+
+def snapshot(session: Session, experiment: Experiment) -> dict[str, Any]:
+    data = settings_of(experiment)
+    data["conditions"] = condition_dicts(session, experiment)
+    return data
+
+
+def sets_to_add(session: Session, experiment: Experiment) -> list[StimulusSet]:
+    """The imported sets that are not an active condition of the experiment, oldest first."""
+    used = {c.stimulus_set_id for c in conditions_of(session, experiment) if c.active}
+    return [s for s in list_sets(session) if s.id not in used]
 
 
 def _write_version(session: Session, experiment: Experiment) -> None:
@@ -373,8 +285,6 @@ def delete_participant_data(session: Session, admin: AdminUser, prolific_pid: st
     if ids:
         # Children first, explicitly: SQLite enforces ON DELETE CASCADE only with foreign keys on,
         # and a bulk delete must not depend on the connection's pragmas.
-        from app.models import Choice, Trial, TrialStimulus, ViewEvent
-
         trial_ids = select(Trial.id).where(Trial.participant_id.in_(ids))
         session.execute(delete(Choice).where(Choice.participant_id.in_(ids)))
         session.execute(delete(ViewEvent).where(ViewEvent.participant_id.in_(ids)))
@@ -401,3 +311,56 @@ def participant_counts(session: Session, experiment: Experiment) -> dict[str, in
     for is_preview, n in rows:
         out["preview" if is_preview else "participants"] += int(n)
     return out
+
+
+def data_deletion_log(session: Session, limit: int = 50) -> list[AuditLog]:
+    """The latest deletions of participant data (newest first)."""
+    return list(
+        session.scalars(
+            select(AuditLog)
+            .where(AuditLog.action == "participant_data_deleted")
+            .order_by(AuditLog.id.desc())
+            .limit(limit)
+        )
+    )
+
+
+def chosen_counts(session: Session) -> dict[int, int]:
+    """Experiment id -> choices of its non-preview participants (experiments without any are
+    absent)."""
+    return dict(
+        session.execute(
+            select(Participant.experiment_id, func.count(Choice.id))
+            .join(Choice, Choice.participant_id == Participant.id)
+            .where(Participant.is_preview.is_(False))
+            .group_by(Participant.experiment_id)
+        ).all()
+    )
+
+
+def participant_rows(
+    session: Session,
+    experiment: Experiment,
+    excluded: dict[int, list[str]],
+    *,
+    only_excluded: bool = False,
+    limit: int = 500,
+) -> list[dict[str, Any]]:
+    """The experiment's participants (previews included), newest first, each with their choice
+    (or None) and their exclusion reasons from `excluded`; with `only_excluded`, those in
+    `excluded` only."""
+    query = (
+        select(Participant, Choice)
+        .outerjoin(Choice, Choice.participant_id == Participant.id)
+        .where(Participant.experiment_id == experiment.id)
+        .order_by(Participant.id.desc())
+        .limit(limit)
+    )
+    if only_excluded:
+        if not excluded:
+            return []
+        query = query.where(Participant.id.in_(list(excluded)[:limit]))
+    return [
+        {"p": p, "c": c, "reasons": excluded.get(p.id, [])}
+        for p, c in session.execute(query).all()
+    ]

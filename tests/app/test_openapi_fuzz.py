@@ -20,7 +20,7 @@ MAX_EXAMPLES = 12
 def fuzz_token(session_factory, make_stimulus_set) -> str:  # noqa: ANN001
     """An admin's API token, and data behind the ids the generated requests may hit."""
     from app.admin.auth import create_admin, create_api_token
-    from app.admin.experiments import (
+    from app.experiments import (
         ConditionInput,
         ExperimentInput,
         add_condition,

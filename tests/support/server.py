@@ -13,9 +13,19 @@ from pathlib import Path
 
 import httpx
 
+from app.admin.auth import create_admin
 from app.config import Settings
 from app.db import make_engine, make_sessionmaker, session_scope
+from app.experiments import (
+    ConditionInput,
+    ExperimentInput,
+    add_condition,
+    create_experiment,
+    open_experiment,
+)
 from app.migrate import upgrade
+from app.stimuli.service import import_set
+from tests.support.sets import build_set
 
 REPO_ROOT = Path(__file__).resolve().parent.parent.parent
 
@@ -35,17 +45,6 @@ def setup_open_study(
     target_n: int = 100_000,
 ) -> str:
     """Migrate, import a small real set, and open an experiment over it; returns the set id."""
-    from app.admin.auth import create_admin
-    from app.admin.experiments import (
-        ConditionInput,
-        ExperimentInput,
-        add_condition,
-        create_experiment,
-        open_experiment,
-    )
-    from app.stimuli.service import import_set
-    from tests.support.sets import build_set
-
     engine = make_engine(settings)
     upgrade(engine)
     folder = build_set(sets_root, n_levels=n_levels, n_frames=30, width=160, height=120)
