@@ -14,6 +14,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from sqlalchemy import MetaData, create_engine, event, inspect
+from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
 from sqlalchemy.pool import StaticPool
@@ -108,6 +109,16 @@ def session_scope(factory: sessionmaker[Session]) -> Iterator[Session]:
 def unit_of_work(factory: sessionmaker[Session]) -> Iterator[Session]:
     """`session_scope` as a `with` block."""
     yield from session_scope(factory)
+
+
+def dialect_insert(session: Session):  # noqa: ANN201 - the dialect's insert() construct
+    """The backend's INSERT construct, which has ON CONFLICT DO NOTHING."""
+    dialect = session.get_bind().dialect.name
+    if dialect == "postgresql":
+        return postgresql.insert
+    if dialect == "sqlite":
+        return sqlite.insert
+    raise RuntimeError(f"unsupported database dialect {dialect}")  # pragma: no cover
 
 
 def is_migrated(engine: Engine) -> bool:

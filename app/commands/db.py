@@ -6,6 +6,9 @@ import argparse
 
 from app.cli import CliError
 
+# The handlers import Alembic, SQLAlchemy and the app's database modules when they run, so that
+# `stridelab --help` stays fast (app/cli.py).
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("db", help="database migrations")
@@ -22,7 +25,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _engine():  # noqa: ANN202
-    # Imported when the command runs, so that `stridelab --help` stays fast (app/cli.py).
     from app.commands.session import cli_settings
     from app.db import make_engine
 

@@ -18,7 +18,8 @@ from sqlalchemy.orm import Session
 from app.config import Settings
 from app.deps import SESSION, get_settings_dep
 from app.models import Participant
-from app.participation import service
+from app.participation import trials
+from app.participation.errors import ParticipationError
 from app.participation.schemas import (
     ChoiceIn,
     ChoiceOut,
@@ -27,7 +28,6 @@ from app.participation.schemas import (
     ParticipantStateOut,
     StimulusOut,
 )
-from app.participation.service import ParticipationError
 from app.stimuli.router import resolve_media
 
 router = APIRouter(prefix="/api/v1/participants", tags=["participants"])
@@ -53,7 +53,7 @@ def _http(exc: ParticipationError) -> HTTPException:
 
 def _participant(session: Session, token: str) -> Participant:
     try:
-        return service.participant_by_token(session, token)
+        return trials.participant_by_token(session, token)
     except ParticipationError as exc:
         raise _http(exc) from None
 
@@ -63,8 +63,8 @@ def participant_state(
     token: str, session: Session = SESSION
 ) -> ParticipantStateOut:
     participant = _participant(session, token)
-    view = service.trial_view(session, participant)
-    choice = service.stored_choice(session, view.trial_id)
+    view = trials.trial_view(session, participant)
+    choice = trials.stored_choice(session, view.trial_id)
     base = f"/api/v1/participants/{token}"
     return ParticipantStateOut(
         status=participant.status,
@@ -104,7 +104,7 @@ def post_events(
         )
     participant = _participant(session, token)
     try:
-        result = service.record_events(session, participant, batch)
+        result = trials.record_events(session, participant, batch)
     except ParticipationError as exc:
         raise _http(exc) from None
     return EventBatchOut(
@@ -130,7 +130,7 @@ def post_choice(
 ) -> ChoiceOut:
     participant = _participant(session, token)
     try:
-        result = service.record_choice(session, participant, body)
+        result = trials.record_choice(session, participant, body)
     except ParticipationError as exc:
         raise _http(exc) from None
     if not result.newly_stored:
@@ -147,9 +147,9 @@ def _file(
     token: str, position: int, kind: str, session: Session, settings: Settings
 ) -> FileResponse:
     participant = _participant(session, token)
-    view = service.trial_view(session, participant)
+    view = trials.trial_view(session, participant)
     try:
-        offered = service.offered_at(view, position)
+        offered = trials.offered_at(view, position)
     except ParticipationError as exc:
         raise HTTPException(status_code=404, detail=str(exc)) from None
     relative = offered.video if kind == "video" else offered.poster

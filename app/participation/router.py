@@ -21,8 +21,9 @@ from sqlalchemy.orm import Session
 from app.config import Settings
 from app.deps import SESSION, get_settings_dep
 from app.models import Experiment, Participant
-from app.participation import service
-from app.participation.service import Identity, ParticipationError
+from app.participation import assignment, errors, trials
+from app.participation.assignment import Identity
+from app.participation.errors import ParticipationError
 
 TEMPLATES_DIR = Path(__file__).resolve().parent.parent / "templates"
 BROWSER_COOKIE = "stridelab_browser"
@@ -68,14 +69,14 @@ def _message(request: Request, title: str, message: str, status_code: int) -> Re
 
 def _refusal(request: Request, exc: ParticipationError) -> Response:
     titles = {
-        service.ExperimentNotFoundError: "Study not found",
-        service.ExperimentClosedError: "Study closed",
-        service.StudyFullError: "Study full",
-        service.AlreadyParticipatedError: "Already taken part",
-        service.NotEligibleError: "Not eligible",
-        service.ConsentChangedError: "Consent text changed",
-        service.UnsupportedDesignError: "Study unavailable",
-        service.ParticipantNotFoundError: "Session not found",
+        errors.ExperimentNotFoundError: "Study not found",
+        errors.ExperimentClosedError: "Study closed",
+        errors.StudyFullError: "Study full",
+        errors.AlreadyParticipatedError: "Already taken part",
+        errors.NotEligibleError: "Not eligible",
+        errors.ConsentChangedError: "Consent text changed",
+        errors.UnsupportedDesignError: "Study unavailable",
+        errors.ParticipantNotFoundError: "Session not found",
     }
     title = titles.get(type(exc), "Cannot continue")
     return _message(request, title, str(exc), exc.status_code)
@@ -84,7 +85,7 @@ def _refusal(request: Request, exc: ParticipationError) -> Response:
 def _browser_key(request: Request) -> tuple[str, bool]:
     """The browser's key and whether it is new (then the response must set the cookie)."""
     key = request.cookies.get(BROWSER_COOKIE, "")
-    if service.token_looks_valid(key):
+    if assignment.token_looks_valid(key):
         return key, False
     return secrets.token_urlsafe(24), True
 
@@ -106,7 +107,7 @@ def _preview_allowed(request: Request, session: Session, asked: str | None) -> b
     valid admin session; without the admin module there are no previews."""
     if asked != "1":
         return False
-    try:
+    try:  # imported here: the admin package is optional to the participant side
         from app.admin.auth import current_admin_optional
     except ImportError:
         return False
@@ -124,10 +125,10 @@ def _identity(
     is_preview: bool,
 ) -> Identity:
     return Identity(
-        prolific_pid=service.clean_external_id(prolific_pid, "PROLIFIC_PID"),
-        study_id=service.clean_external_id(study_id, "STUDY_ID"),
-        session_id=service.clean_external_id(session_id, "SESSION_ID"),
-        external_pid=service.clean_external_id(pid, "pid"),
+        prolific_pid=assignment.clean_external_id(prolific_pid, "PROLIFIC_PID"),
+        study_id=assignment.clean_external_id(study_id, "STUDY_ID"),
+        session_id=assignment.clean_external_id(session_id, "SESSION_ID"),
+        external_pid=assignment.clean_external_id(pid, "pid"),
         browser_key=browser_key,
         user_agent=request.headers.get("user-agent", ""),
         is_preview=is_preview,
@@ -143,7 +144,7 @@ def _consent_page(
     error: str = "",
     status_code: int = 200,
 ) -> Response:
-    texts = service.consent_texts(session, experiment)
+    texts = assignment.consent_texts(session, experiment)
     return _page(
         request,
         "participation/consent.html",
@@ -174,7 +175,7 @@ def consent(
     response: Response
     try:
         is_preview = _preview_allowed(request, session, preview)
-        experiment = service.experiment_by_slug(session, slug, preview=is_preview)
+        experiment = assignment.experiment_by_slug(session, slug, preview=is_preview)
         identity = _identity(
             request,
             prolific_pid=PROLIFIC_PID,
@@ -184,14 +185,14 @@ def consent(
             browser_key=key,
             is_preview=is_preview,
         )
-        existing = service.existing_participant(session, experiment, identity)
+        existing = assignment.existing_participant(session, experiment, identity)
         if existing is not None:
             response = RedirectResponse(f"/p/{existing.token}", status_code=303)
         else:
-            service.check_exclusions(session, experiment, identity)
+            assignment.check_exclusions(session, experiment, identity)
             if not is_preview:
-                service.check_room(session, experiment)
-            service.record_arrival(session, experiment, identity)
+                assignment.check_room(session, experiment)
+            assignment.record_arrival(session, experiment, identity)
             response = _consent_page(request, session, experiment, identity)
     except ParticipationError as exc:
         response = _refusal(request, exc)
@@ -218,7 +219,7 @@ def give_consent(
     response: Response
     try:
         is_preview = _preview_allowed(request, session, preview)
-        experiment = service.experiment_by_slug(session, slug, preview=is_preview)
+        experiment = assignment.experiment_by_slug(session, slug, preview=is_preview)
         identity = _identity(
             request,
             prolific_pid=PROLIFIC_PID,
@@ -238,7 +239,7 @@ def give_consent(
                 status_code=422,
             )
         else:
-            enrolment = service.enroll(
+            enrolment = assignment.enroll(
                 session, experiment, identity, consent_version=consent_version
             )
             response = RedirectResponse(f"/p/{enrolment.participant.token}", status_code=303)
@@ -260,9 +261,8 @@ def declined(request: Request, slug: str) -> Response:
 
 
 def _participant_and_experiment(session: Session, token: str) -> tuple[Participant, Experiment]:
-    participant = service.participant_by_token(session, token)
-    experiment = session.get_one(Experiment, participant.experiment_id)
-    return participant, experiment
+    participant = trials.participant_by_token(session, token)
+    return participant, trials.experiment_of(session, participant)
 
 
 @router.get("/p/{token}")
@@ -275,8 +275,8 @@ def choice_page(
         return _refusal(request, exc)
     if participant.status == "completed":
         return RedirectResponse(f"/p/{token}/done", status_code=303)
-    view = service.trial_view(session, participant)
-    instructions = service.consent_texts(session, experiment).instructions_text
+    view = trials.trial_view(session, participant)
+    instructions = assignment.consent_texts(session, experiment).instructions_text
     return _page(
         request,
         "participation/choice.html",
@@ -314,7 +314,7 @@ def done_page(
             "title": experiment.title,
             "experiment": experiment,
             "participant": participant,
-            "completion_code": service.completion_code(experiment, participant),
+            "completion_code": trials.completion_code(experiment, participant),
             "redirect_url": _safe_redirect(experiment.redirect_url),
         },
     )

@@ -13,21 +13,21 @@ from schemathesis.specs.openapi.checks import (
     response_schema_conformance,
 )
 
+from app.admin.auth import create_admin, create_api_token
+from app.experiments import (
+    ConditionInput,
+    ExperimentInput,
+    add_condition,
+    create_experiment,
+    open_experiment,
+)
+
 MAX_EXAMPLES = 12
 
 
 @pytest.fixture
 def fuzz_token(session_factory, make_stimulus_set) -> str:  # noqa: ANN001
     """An admin's API token, and data behind the ids the generated requests may hit."""
-    from app.admin.auth import create_admin, create_api_token
-    from app.experiments import (
-        ConditionInput,
-        ExperimentInput,
-        add_condition,
-        create_experiment,
-        open_experiment,
-    )
-
     set_id = make_stimulus_set(n_levels=3)
     with session_factory() as session:
         admin = create_admin(session, "fuzzer", "a-long-fuzz-password-1")

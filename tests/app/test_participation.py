@@ -20,7 +20,8 @@ from app.models import (
     TrialStimulus,
     ViewEvent,
 )
-from app.participation import service
+from app.participation import assignment
+from app.participation.errors import StudyFullError
 from app.participation.router import BROWSER_COOKIE
 from tests.app.test_participation_support import consent_form, make_experiment, token_of
 
@@ -113,7 +114,7 @@ def test_labels_from_one_and_shuffled_orders(client, make_stimulus_set, session_
                 .order_by(TrialStimulus.position)
             ).all()
         assert sorted(levels) == [0, 1, 2, 3, 4]
-        assert levels == service.shown_order(5, "shuffled", token)  # reproducible from the token
+        assert levels == assignment.shown_order(5, "shuffled", token)  # reproducible from the token
         # A reload shows the same order.
         assert client.get(f"/api/v1/participants/{token}").json() == state
         orders.append(tuple(levels))
@@ -424,27 +425,26 @@ def test_active_assignments_expire(make_stimulus_set, session_factory) -> None: 
     t0 = utcnow()
     with session_factory() as session:
         experiment = session.get_one(Experiment, made.experiment_id)
-        service.enroll(
-            session, experiment, service.Identity(prolific_pid="early"), consent_version=1, now=t0
-        )
+        early = assignment.Identity(prolific_pid="early")
+        assignment.enroll(session, experiment, early, consent_version=1, now=t0)
         session.commit()
     with session_factory() as session:
         experiment = session.get_one(Experiment, made.experiment_id)
-        assert service.is_full(session, experiment, t0 + timedelta(minutes=29))
-        assert not service.is_full(session, experiment, t0 + timedelta(minutes=31))
-        with pytest.raises(service.StudyFullError):
-            service.enroll(
+        assert assignment.is_full(session, experiment, t0 + timedelta(minutes=29))
+        assert not assignment.is_full(session, experiment, t0 + timedelta(minutes=31))
+        with pytest.raises(StudyFullError):
+            assignment.enroll(
                 session,
                 experiment,
-                service.Identity(prolific_pid="p2"),
+                assignment.Identity(prolific_pid="p2"),
                 consent_version=1,
                 now=t0 + timedelta(minutes=29),
             )
         session.rollback()
-        late = service.enroll(
+        late = assignment.enroll(
             session,
             experiment,
-            service.Identity(prolific_pid="p3"),
+            assignment.Identity(prolific_pid="p3"),
             consent_version=1,
             now=t0 + timedelta(minutes=31),
         )
@@ -460,7 +460,7 @@ def test_files_by_position(client, make_stimulus_set, session_factory, settings:
         by_level = {
             s.level: s for s in session.scalars(select(Stimulus).where(Stimulus.set_id == set_id))
         }
-    order = service.shown_order(3, "shuffled", token)
+    order = assignment.shown_order(3, "shuffled", token)
     for stimulus in state["stimuli"]:
         video = client.get(stimulus["video_url"])
         assert video.status_code == 200 and video.headers["content-type"] == "video/mp4"
@@ -512,7 +512,7 @@ def test_preview_needs_an_admin_session_and_is_flagged(
             p.is_preview and p.prolific_pid is None and p.browser_key is None for p in previews
         )
         experiment = session.get_one(Experiment, made.experiment_id)
-        assert not service.is_full(session, experiment)
+        assert not assignment.is_full(session, experiment)
     assert "Preview" in client.get(f"/p/{tokens.pop()}").text
 
 

@@ -1,5 +1,7 @@
-"""The participant side's rules: who may take part, which condition they get, what they saw, what
-they did. Functions take a session and flush; the request's session dependency commits once.
+"""Who may take part and which condition they get: the arrival's identity and tokens, the
+experiment's texts, balanced assignment, repeat participation and exclusions, and enrolment (the
+participant, their condition and their trial). Functions take a session and flush; the request's
+session dependency commits once.
 
 Assignment is atomic per experiment: `enroll` first takes a write lock on the experiment's row (a
 no-op UPDATE: a row lock on PostgreSQL, the database write lock on SQLite, where the UPDATE is the
@@ -22,21 +24,27 @@ import numpy as np
 from sqlalchemy import func, or_, select, update
 from sqlalchemy.orm import Session
 
-from app.db import utcnow
+from app.db import dialect_insert, utcnow
 from app.models import (
     Arrival,
-    Choice,
     Condition,
     Experiment,
     ExperimentVersion,
     Participant,
     Stimulus,
-    StimulusSet,
     Trial,
     TrialStimulus,
-    ViewEvent,
 )
-from app.participation.schemas import ChoiceIn, EventBatchIn
+from app.participation.errors import (
+    AlreadyParticipatedError,
+    ConsentChangedError,
+    ExperimentClosedError,
+    ExperimentNotFoundError,
+    InvalidInputError,
+    NotEligibleError,
+    StudyFullError,
+    UnsupportedDesignError,
+)
 
 TOKEN_BYTES = 32  # 256 bits; the brief asks for at least 128
 TOKEN_PATTERN = re.compile(r"^[A-Za-z0-9_-]{22,64}$")
@@ -46,52 +54,6 @@ EXTERNAL_ID_PATTERN = re.compile(r"^[A-Za-z0-9_.:@-]{1,64}$")
 SUPPORTED_DESIGNS = ("pick_one",)
 # Wider than the admin's slug rule on purpose: this only keeps junk away from the database.
 SLUG_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,80}$")
-
-
-class ParticipationError(ValueError):
-    """A participant-side refusal with a message fit to show the participant."""
-
-    status_code = 422
-
-
-class ExperimentNotFoundError(ParticipationError):
-    status_code = 404
-
-
-class ExperimentClosedError(ParticipationError):
-    status_code = 410
-
-
-class StudyFullError(ParticipationError):
-    status_code = 409
-
-
-class AlreadyParticipatedError(ParticipationError):
-    status_code = 409
-
-
-class NotEligibleError(ParticipationError):
-    status_code = 403
-
-
-class ConsentChangedError(ParticipationError):
-    status_code = 409
-
-
-class UnsupportedDesignError(ParticipationError):
-    status_code = 409
-
-
-class ParticipantNotFoundError(ParticipationError):
-    status_code = 404
-
-
-class ChoiceConflictError(ParticipationError):
-    status_code = 409
-
-
-class InvalidInputError(ParticipationError):
-    status_code = 422
 
 
 @dataclass(frozen=True)
@@ -244,15 +206,6 @@ def _lock_experiment(session: Session, experiment_id: int) -> None:
     )
 
 
-def _lock_participant(session: Session, participant_id: int) -> None:
-    session.execute(
-        update(Participant)
-        .where(Participant.id == participant_id)
-        .values(status=Participant.status)
-        .execution_options(synchronize_session=False)
-    )
-
-
 # ----------------------------------------------------------------------------------------------
 # Repeat participation
 
@@ -277,7 +230,7 @@ def record_arrival(
     if identity.is_preview or not identity.browser_key:
         return False
     session.execute(
-        _dialect_insert(session)(Arrival)
+        dialect_insert(session)(Arrival)
         .values(experiment_id=experiment.id, browser_key=identity.browser_key,
                 prolific_pid=identity.prolific_pid, arrived_at=now or utcnow())
         .on_conflict_do_nothing(index_elements=["experiment_id", "browser_key"])
@@ -461,220 +414,3 @@ def enroll(
         )
     session.flush()
     return Enrolment(participant, resumed=False)
-
-
-# ----------------------------------------------------------------------------------------------
-# The choice page's data
-
-
-@dataclass(frozen=True)
-class OfferedStimulus:
-    position: int
-    label: str
-    stimulus_id: int
-    level: int
-    set_id: str
-    video: str
-    poster: str
-    width: int
-    height: int
-    duration_s: float
-
-
-@dataclass(frozen=True)
-class TrialView:
-    trial_id: int
-    design: str
-    offered: list[OfferedStimulus]
-    folder: str
-
-
-def participant_by_token(session: Session, token: str) -> Participant:
-    if not token_looks_valid(token):
-        raise ParticipantNotFoundError("unknown participant token")
-    participant = session.scalar(select(Participant).where(Participant.token == token))
-    if participant is None:
-        raise ParticipantNotFoundError("unknown participant token")
-    return participant
-
-
-def trial_view(session: Session, participant: Participant) -> TrialView:
-    trial = session.scalar(
-        select(Trial).where(Trial.participant_id == participant.id).order_by(Trial.index).limit(1)
-    )
-    if trial is None:
-        raise ParticipantNotFoundError("this participant has no trial")
-    rows = session.execute(
-        select(TrialStimulus, Stimulus, StimulusSet.folder)
-        .join(Stimulus, Stimulus.id == TrialStimulus.stimulus_id)
-        .join(StimulusSet, StimulusSet.id == Stimulus.set_id)
-        .where(TrialStimulus.trial_id == trial.id)
-        .order_by(TrialStimulus.position)
-    ).all()
-    offered = [
-        OfferedStimulus(
-            position=ts.position,
-            label=ts.label,
-            stimulus_id=s.id,
-            level=s.level,
-            set_id=s.set_id,
-            video=s.video,
-            poster=s.poster,
-            width=s.width,
-            height=s.height,
-            duration_s=s.duration_s,
-        )
-        for ts, s, _folder in rows
-    ]
-    folder = rows[0][2] if rows else ""
-    return TrialView(trial.id, trial.design, offered, folder)
-
-
-def offered_at(view: TrialView, position: int) -> OfferedStimulus:
-    for offered in view.offered:
-        if offered.position == position:
-            return offered
-    raise InvalidInputError(
-        f"position {position} is not one of the {len(view.offered)} videos shown"
-    )
-
-
-def stored_choice(session: Session, trial_id: int) -> Choice | None:
-    return session.scalar(select(Choice).where(Choice.trial_id == trial_id))
-
-
-def completion_code(experiment: Experiment, participant: Participant) -> str:
-    """The experiment's code (Prolific's); without one, a per-participant reference derived from
-    the token, so the participant still has something to quote."""
-    if experiment.completion_code:
-        return experiment.completion_code
-    return hashlib.sha256(participant.token.encode()).hexdigest()[:10].upper()
-
-
-# ----------------------------------------------------------------------------------------------
-# Recording
-
-
-@dataclass(frozen=True)
-class EventsResult:
-    received: int
-    stored: int
-    duplicates: int
-
-
-def _insert_ignoring_duplicates(session: Session, rows: list[dict[str, Any]]) -> int:
-    """Insert the rows, skipping any whose (participant, client id) is already stored, even by a
-    concurrent request; returns how many were inserted."""
-    statement = (
-        _dialect_insert(session)(ViewEvent)
-        .values(rows)
-        .on_conflict_do_nothing(index_elements=["participant_id", "client_event_id"])
-        .returning(ViewEvent.client_event_id)
-    )
-    return len(session.execute(statement).all())
-
-
-def _dialect_insert(session: Session):  # noqa: ANN202 - the dialect's insert() construct
-    """The backend's INSERT construct, which has ON CONFLICT DO NOTHING."""
-    dialect = session.get_bind().dialect.name
-    if dialect == "postgresql":
-        from sqlalchemy.dialects.postgresql import insert
-    elif dialect == "sqlite":
-        from sqlalchemy.dialects.sqlite import insert
-    else:  # pragma: no cover - stridelab supports these two
-        raise RuntimeError(f"unsupported database dialect {dialect}")
-    return insert
-
-
-def record_events(
-    session: Session, participant: Participant, batch: EventBatchIn, now: datetime | None = None
-) -> EventsResult:
-    """Store a batch of view events once each: an id already stored (a retry, a beacon after a
-    failed fetch) is skipped, here and, for two copies racing, by the unique constraint."""
-    now = now or utcnow()
-    view = trial_view(session, participant)
-    by_position = {o.position: o for o in view.offered}
-    for event in batch.events:
-        if event.position is not None and event.position not in by_position:
-            raise InvalidInputError(
-                f"event {event.id}: position {event.position} is not one of the "
-                f"{len(by_position)} videos shown"
-            )
-    ids = [e.id for e in batch.events]
-    already = set(
-        session.scalars(
-            select(ViewEvent.client_event_id).where(
-                ViewEvent.participant_id == participant.id, ViewEvent.client_event_id.in_(ids)
-            )
-        )
-    )
-    rows: list[dict[str, Any]] = []
-    seen: set[str] = set(already)
-    for event in batch.events:
-        if event.id in seen:
-            continue
-        seen.add(event.id)
-        offered = by_position.get(event.position) if event.position is not None else None
-        rows.append(
-            {
-                "participant_id": participant.id,
-                "trial_id": view.trial_id,
-                "stimulus_id": offered.stimulus_id if offered else None,
-                "client_event_id": event.id,
-                "type": event.type,
-                "media_time_s": event.media_time_s,
-                "client_ts_ms": event.client_ts_ms,
-                "server_ts": now,
-                "details": {**event.details, "position": event.position},
-            }
-        )
-    stored = _insert_ignoring_duplicates(session, rows) if rows else 0
-    if batch.client:
-        participant.client_info = {**(participant.client_info or {}), **batch.client}
-    session.flush()
-    received = len(batch.events)
-    return EventsResult(received, stored, received - stored)
-
-
-@dataclass(frozen=True)
-class ChoiceResult:
-    choice: Choice
-    newly_stored: bool
-
-
-def record_choice(
-    session: Session, participant: Participant, body: ChoiceIn, now: datetime | None = None
-) -> ChoiceResult:
-    """Store the one choice of the participant's trial and complete the participant. A retry of the
-    same client id returns the stored choice; any other second choice is a ChoiceConflictError
-    and the first stands."""
-    now = now or utcnow()
-    _lock_participant(session, participant.id)
-    session.refresh(participant)
-    view = trial_view(session, participant)
-    existing = stored_choice(session, view.trial_id)
-    if existing is not None:
-        if existing.client_choice_id == body.id and existing.position == body.position:
-            return ChoiceResult(existing, newly_stored=False)
-        raise ChoiceConflictError(
-            f"a choice is already stored for this participant (label {existing.shown_label}); "
-            "the first choice stands"
-        )
-    offered = offered_at(view, body.position)
-    choice = Choice(
-        trial_id=view.trial_id,
-        participant_id=participant.id,
-        stimulus_id=offered.stimulus_id,
-        level=offered.level,
-        position=offered.position,
-        shown_label=offered.label,
-        comment=body.comment.strip(),
-        client_choice_id=body.id,
-        client_ts_ms=body.client_ts_ms,
-        chosen_at=now,
-    )
-    session.add(choice)
-    participant.status = "completed"
-    participant.completed_at = now
-    session.flush()
-    return ChoiceResult(choice, newly_stored=True)

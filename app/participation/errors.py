@@ -1,0 +1,50 @@
+"""The participant side's refusals: each carries the HTTP status it maps to and a message fit to
+show the participant."""
+
+from __future__ import annotations
+
+
+class ParticipationError(ValueError):
+    """A participant-side refusal with a message fit to show the participant."""
+
+    status_code = 422
+
+
+class ExperimentNotFoundError(ParticipationError):
+    status_code = 404
+
+
+class ExperimentClosedError(ParticipationError):
+    status_code = 410
+
+
+class StudyFullError(ParticipationError):
+    status_code = 409
+
+
+class AlreadyParticipatedError(ParticipationError):
+    status_code = 409
+
+
+class NotEligibleError(ParticipationError):
+    status_code = 403
+
+
+class ConsentChangedError(ParticipationError):
+    status_code = 409
+
+
+class UnsupportedDesignError(ParticipationError):
+    status_code = 409
+
+
+class ParticipantNotFoundError(ParticipationError):
+    status_code = 404
+
+
+class ChoiceConflictError(ParticipationError):
+    status_code = 409
+
+
+class InvalidInputError(ParticipationError):
+    status_code = 422

@@ -1,0 +1,251 @@
+"""A participant's trial: what the choice page shows (the offered videos in their shown order),
+the view events the browser sends (each stored once), and the one choice, which completes the
+participant. Functions take a session and flush; the request's session dependency commits once.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session
+
+from app.db import dialect_insert, utcnow
+from app.models import (
+    Choice,
+    Experiment,
+    Participant,
+    Stimulus,
+    StimulusSet,
+    Trial,
+    TrialStimulus,
+    ViewEvent,
+)
+from app.participation.assignment import token_looks_valid
+from app.participation.errors import (
+    ChoiceConflictError,
+    InvalidInputError,
+    ParticipantNotFoundError,
+)
+from app.participation.schemas import ChoiceIn, EventBatchIn
+
+
+def _lock_participant(session: Session, participant_id: int) -> None:
+    session.execute(
+        update(Participant)
+        .where(Participant.id == participant_id)
+        .values(status=Participant.status)
+        .execution_options(synchronize_session=False)
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# The choice page's data
+
+
+@dataclass(frozen=True)
+class OfferedStimulus:
+    position: int
+    label: str
+    stimulus_id: int
+    level: int
+    set_id: str
+    video: str
+    poster: str
+    width: int
+    height: int
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class TrialView:
+    trial_id: int
+    design: str
+    offered: list[OfferedStimulus]
+    folder: str
+
+
+def participant_by_token(session: Session, token: str) -> Participant:
+    if not token_looks_valid(token):
+        raise ParticipantNotFoundError("unknown participant token")
+    participant = session.scalar(select(Participant).where(Participant.token == token))
+    if participant is None:
+        raise ParticipantNotFoundError("unknown participant token")
+    return participant
+
+
+def experiment_of(session: Session, participant: Participant) -> Experiment:
+    return session.get_one(Experiment, participant.experiment_id)
+
+
+def trial_view(session: Session, participant: Participant) -> TrialView:
+    trial = session.scalar(
+        select(Trial).where(Trial.participant_id == participant.id).order_by(Trial.index).limit(1)
+    )
+    if trial is None:
+        raise ParticipantNotFoundError("this participant has no trial")
+    rows = session.execute(
+        select(TrialStimulus, Stimulus, StimulusSet.folder)
+        .join(Stimulus, Stimulus.id == TrialStimulus.stimulus_id)
+        .join(StimulusSet, StimulusSet.id == Stimulus.set_id)
+        .where(TrialStimulus.trial_id == trial.id)
+        .order_by(TrialStimulus.position)
+    ).all()
+    offered = [
+        OfferedStimulus(
+            position=ts.position,
+            label=ts.label,
+            stimulus_id=s.id,
+            level=s.level,
+            set_id=s.set_id,
+            video=s.video,
+            poster=s.poster,
+            width=s.width,
+            height=s.height,
+            duration_s=s.duration_s,
+        )
+        for ts, s, _folder in rows
+    ]
+    folder = rows[0][2] if rows else ""
+    return TrialView(trial.id, trial.design, offered, folder)
+
+
+def offered_at(view: TrialView, position: int) -> OfferedStimulus:
+    for offered in view.offered:
+        if offered.position == position:
+            return offered
+    raise InvalidInputError(
+        f"position {position} is not one of the {len(view.offered)} videos shown"
+    )
+
+
+def stored_choice(session: Session, trial_id: int) -> Choice | None:
+    return session.scalar(select(Choice).where(Choice.trial_id == trial_id))
+
+
+def completion_code(experiment: Experiment, participant: Participant) -> str:
+    """The experiment's code (Prolific's); without one, a per-participant reference derived from
+    the token, so the participant still has something to quote."""
+    if experiment.completion_code:
+        return experiment.completion_code
+    return hashlib.sha256(participant.token.encode()).hexdigest()[:10].upper()
+
+
+# ----------------------------------------------------------------------------------------------
+# Recording
+
+
+@dataclass(frozen=True)
+class EventsResult:
+    received: int
+    stored: int
+    duplicates: int
+
+
+def _insert_ignoring_duplicates(session: Session, rows: list[dict[str, Any]]) -> int:
+    """Insert the rows, skipping any whose (participant, client id) is already stored, even by a
+    concurrent request; returns how many were inserted."""
+    statement = (
+        dialect_insert(session)(ViewEvent)
+        .values(rows)
+        .on_conflict_do_nothing(index_elements=["participant_id", "client_event_id"])
+        .returning(ViewEvent.client_event_id)
+    )
+    return len(session.execute(statement).all())
+
+
+def record_events(
+    session: Session, participant: Participant, batch: EventBatchIn, now: datetime | None = None
+) -> EventsResult:
+    """Store a batch of view events once each: an id already stored (a retry, a beacon after a
+    failed fetch) is skipped, here and, for two copies racing, by the unique constraint."""
+    now = now or utcnow()
+    view = trial_view(session, participant)
+    by_position = {o.position: o for o in view.offered}
+    for event in batch.events:
+        if event.position is not None and event.position not in by_position:
+            raise InvalidInputError(
+                f"event {event.id}: position {event.position} is not one of the "
+                f"{len(by_position)} videos shown"
+            )
+    ids = [e.id for e in batch.events]
+    already = set(
+        session.scalars(
+            select(ViewEvent.client_event_id).where(
+                ViewEvent.participant_id == participant.id, ViewEvent.client_event_id.in_(ids)
+            )
+        )
+    )
+    rows: list[dict[str, Any]] = []
+    seen: set[str] = set(already)
+    for event in batch.events:
+        if event.id in seen:
+            continue
+        seen.add(event.id)
+        offered = by_position.get(event.position) if event.position is not None else None
+        rows.append(
+            {
+                "participant_id": participant.id,
+                "trial_id": view.trial_id,
+                "stimulus_id": offered.stimulus_id if offered else None,
+                "client_event_id": event.id,
+                "type": event.type,
+                "media_time_s": event.media_time_s,
+                "client_ts_ms": event.client_ts_ms,
+                "server_ts": now,
+                "details": {**event.details, "position": event.position},
+            }
+        )
+    stored = _insert_ignoring_duplicates(session, rows) if rows else 0
+    if batch.client:
+        participant.client_info = {**(participant.client_info or {}), **batch.client}
+    session.flush()
+    received = len(batch.events)
+    return EventsResult(received, stored, received - stored)
+
+
+@dataclass(frozen=True)
+class ChoiceResult:
+    choice: Choice
+    newly_stored: bool
+
+
+def record_choice(
+    session: Session, participant: Participant, body: ChoiceIn, now: datetime | None = None
+) -> ChoiceResult:
+    """Store the one choice of the participant's trial and complete the participant. A retry of the
+    same client id returns the stored choice; any other second choice is a ChoiceConflictError
+    and the first stands."""
+    now = now or utcnow()
+    _lock_participant(session, participant.id)
+    session.refresh(participant)
+    view = trial_view(session, participant)
+    existing = stored_choice(session, view.trial_id)
+    if existing is not None:
+        if existing.client_choice_id == body.id and existing.position == body.position:
+            return ChoiceResult(existing, newly_stored=False)
+        raise ChoiceConflictError(
+            f"a choice is already stored for this participant (label {existing.shown_label}); "
+            "the first choice stands"
+        )
+    offered = offered_at(view, body.position)
+    choice = Choice(
+        trial_id=view.trial_id,
+        participant_id=participant.id,
+        stimulus_id=offered.stimulus_id,
+        level=offered.level,
+        position=offered.position,
+        shown_label=offered.label,
+        comment=body.comment.strip(),
+        client_choice_id=body.id,
+        client_ts_ms=body.client_ts_ms,
+        chosen_at=now,
+    )
+    session.add(choice)
+    participant.status = "completed"
+    participant.completed_at = now
+    session.flush()
+    return ChoiceResult(choice, newly_stored=True)
