@@ -6,6 +6,9 @@ import argparse
 
 from app.cli import CliError
 
+# The handlers import Alembic, SQLAlchemy and the app's database modules when they run, so that
+# `stridelab --help` stays fast (app/cli.py).
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("db", help="database migrations")
@@ -22,14 +25,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _engine():  # noqa: ANN202
-    from app.config import SettingsError, load_settings
+    from app.commands.session import cli_settings
     from app.db import make_engine
 
-    try:
-        settings = load_settings()
-    except SettingsError as exc:
-        raise CliError(str(exc)) from None
-    return make_engine(settings)
+    return make_engine(cli_settings())
 
 
 def _run(action, revision: str) -> int:  # noqa: ANN001
