@@ -28,7 +28,8 @@ def register(subparsers: Any) -> None:
 def handle(args: argparse.Namespace) -> int:
     # Imported when the command runs, so that `stridelab --help` stays fast (app/cli.py).
     from app.commands.session import cli_settings, require_migrated
-    from app.jobs import run_worker, start_detached_worker
+    from app.jobs import start_detached_worker
+    from app.worker import run_worker
 
     if args.poll <= 0:
         raise CliError(f"--poll: must be > 0 s, got {args.poll}")

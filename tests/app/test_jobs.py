@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
-from app import jobs
+from app import jobs, worker
 from app.db import utcnow
 from app.models.jobs import PrecomputeJob
 from simulation.core.paths import mocap_dir
@@ -102,11 +102,11 @@ def test_only_one_worker_holds_the_lock(settings):
     assert lock.acquire()
     try:
         assert jobs.worker_running(settings)
-        assert jobs.run_worker(settings, once=True) == -1
+        assert worker.run_worker(settings, once=True) == -1
     finally:
         lock.release()
     assert not jobs.worker_running(settings)
-    assert jobs.run_worker(settings, once=True) == 0
+    assert worker.run_worker(settings, once=True) == 0
 
 
 @needs_clip
@@ -119,7 +119,7 @@ def test_worker_runs_a_job_to_an_imported_set(settings, session_factory, tmp_pat
     garbage.write_text("HIERARCHY\nnot a skeleton\n")
     bad_args = {**SMALL, "mocap": str(garbage)}
     bad = _in_session(session_factory, lambda s: jobs.enqueue(s, bad_args).id)
-    assert jobs.run_worker(settings, once=True, heartbeat_s=0.2) == 2
+    assert worker.run_worker(settings, once=True, heartbeat_s=0.2) == 2
     row = _state(session_factory, job_id)
     assert row.state == "done" and row.fraction == 1.0 and row.error == ""
     assert row.set_id and row.started_at and row.finished_at
@@ -134,9 +134,9 @@ def test_worker_runs_a_job_to_an_imported_set(settings, session_factory, tmp_pat
 def test_cancelling_a_running_job_stops_it_and_leaves_no_set(settings, session_factory):
     job_id = _in_session(session_factory, lambda s: jobs.enqueue(s, {**SMALL, "levels": 4}).id)
     stop = threading.Event()
-    worker = threading.Thread(target=jobs.run_worker, args=(settings,),
+    thread = threading.Thread(target=worker.run_worker, args=(settings,),
                               kwargs={"poll_s": 0.1, "stop": stop, "heartbeat_s": 0.1})
-    worker.start()
+    thread.start()
     try:
         deadline = time.monotonic() + 60
         while _state(session_factory, job_id).stage not in ("rendering", "encoding"):
@@ -148,7 +148,7 @@ def test_cancelling_a_running_job_stops_it_and_leaves_no_set(settings, session_f
             time.sleep(0.05)
     finally:
         stop.set()
-        worker.join(timeout=60)
+        thread.join(timeout=60)
     row = _state(session_factory, job_id)
     assert row.state == "cancelled" and row.set_id is None
     media = Path(settings.media_dir)
