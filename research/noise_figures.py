@@ -158,7 +158,8 @@ def main(args: argparse.Namespace) -> int:
         else:
             motion, source = runner_motion(runner, seed=args.seed)
     except ImportError as exc:
-        raise ResearchError(f"Fig. 2 needs the mocap module (load_clip, loop_clip): {exc}") from None
+        raise ResearchError(
+            f"Fig. 2 needs the mocap module (load_clip, loop_clip): {exc}") from None
     except ValueError as exc:
         raise ResearchError(f"{'--clip' if runner is None else '--runner'}: {exc}") from None
     print(draw_fig2(out / FIG2_NAME, motion, seed=args.seed, amplitude_pct=args.amplitude_pct,

@@ -127,7 +127,8 @@ def main(args: argparse.Namespace) -> int:
     try:
         clips = clip_ranges()
     except (ImportError, ValueError, OSError) as exc:
-        raise ResearchError(f"joint-range figure needs the CMU clips in {CLIPS_DIR}: {exc}") from None
+        raise ResearchError(
+            f"joint-range figure needs the CMU clips in {CLIPS_DIR}: {exc}") from None
     row = motion_ranges(f"{args.runner} runner", motion)
     print(draw_ranges(out / f"runner-{args.runner}-ranges.png", row, clips))
     return 0

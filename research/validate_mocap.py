@@ -321,7 +321,8 @@ def build_document(clip_folder: Path, figure_path: Path, doc_folder: Path) -> st
     scale_note = (
         f"On the real runner the upper-arm twist (shoulder z) moves "
         f"{clip_scale['shoulder_z'] / PAPER_TABLE_1['male']['shoulder_z']:.1f} times and the elbow "
-        f"{clip_scale['elbow_y'] / PAPER_TABLE_1['male']['elbow_y']:.1f} times as much, relative to the "
+        f"{clip_scale['elbow_y'] / PAPER_TABLE_1['male']['elbow_y']:.1f} times as much, "
+        "relative to the "
         "swing, as in the paper's male simulation: noise scaled by the paper's Table 1 would "
         "give them far less than the clips' own scaling law does."
     )

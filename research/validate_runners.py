@@ -68,11 +68,13 @@ def _run(job: Job) -> dict:
     if job.kind == "in_phase_sine":
         spec = NoiseSpec(type="in_phase_sine", seed=job.seed)
         sig = unit_signals(spec, duration_s=job.duration_s, knot_phases=job.knots)
-        pert = NoisePerturbation.from_signals(sig, spec.dofs, HEADROOM_SHOULDER_Y_P2P_RAD, job.scale)
+        pert = NoisePerturbation.from_signals(
+            sig, spec.dofs, HEADROOM_SHOULDER_Y_P2P_RAD, job.scale)
     elif job.kind == "white":
         spec = NoiseSpec(type="white", dofs=WHITE_DOFS, seed=job.seed, resample_hz=30.0)
         sig = unit_signals(spec, duration_s=job.duration_s)
-        pert = NoisePerturbation.from_signals(sig, spec.dofs, WHITE_P2P_RAD, dict.fromkeys(WHITE_DOFS, 1.0))
+        pert = NoisePerturbation.from_signals(
+            sig, spec.dofs, WHITE_P2P_RAD, dict.fromkeys(WHITE_DOFS, 1.0))
     t0 = time.perf_counter()
     tr = simulate(job.runner, duration_s=job.duration_s, rng=np.random.default_rng(job.seed),
                   perturbation=pert, command_speed_m_s=job.speed_m_s,

@@ -9,6 +9,9 @@ docs/stability.md with the survival curves under docs/figures/.
 `--reuse` keeps entries already in limits.toml that were measured with the current params file;
 `--docs-only` rewrites the docs from limits.toml without simulating. A runner that cannot run (it
 falls without noise in every seed) is reported as such in the docs, not silently left out.
+
+Over 500 lines: one validation run and the document it writes, whose tables, method text and
+figures belong together.
 """
 
 from __future__ import annotations

@@ -32,7 +32,8 @@ def test_the_web_app_never_loads_mujoco(tmp_path):
         "from app.db import make_engine\n"
         "from app.main import create_app\n"
         "from app.migrate import upgrade\n"
-        f"settings = Settings(database_url='sqlite:///{tmp_path}/db.sqlite', media_dir='{tmp_path}')\n"
+        f"settings = Settings(database_url='sqlite:///{tmp_path}/db.sqlite', "
+        f"media_dir='{tmp_path}')\n"
         "upgrade(make_engine(settings))\n"
         "create_app(settings)\n"
         "print(sorted(m for m in sys.modules if m == 'mujoco' or m.startswith('mujoco.')))\n"
@@ -74,7 +75,8 @@ def test_set_ids_hash_the_science_and_not_the_tooling(tmp_path, monkeypatch):
     set_id = _set_id(sim, monkeypatch)
     assert before == code_sha256(PACKAGE_DIR), "the copy hashes like the package"
     covered = {p.relative_to(sim).as_posix() for p in code_files(sim)}
-    assert {"noise/signals.py", "runner/controller.py", "params/male.toml", "render.toml"} <= covered
+    science = {"noise/signals.py", "runner/controller.py", "params/male.toml", "render.toml"}
+    assert science <= covered
     assert not any(p.startswith("results/") for p in covered), "limits enter through the maximum"
 
     # Tooling: research modules, docs, tests and the measured limits leave the hash alone.

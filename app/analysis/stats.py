@@ -14,6 +14,9 @@ and a Student's t-test of experiments 1 and 2 (p about 0.27). The CIs it prints 
 2 and 3 do not follow from the printed means and SDs with a t interval (e.g. experiment 3 prints
 [1.169, 4.715], which is not even centred on 3.20); we compute the standard interval and do not
 fit to those numbers. See tests/app/test_stats.py.
+
+Just over 500 lines: one family of pure functions (descriptives, intervals, tests, planning) whose
+conventions above hold for all of them.
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""A set's figures: the noise DOFs over time for three levels, and the per-level checks in detail."""
+"""A set's figures: the noise DOFs over time for three levels, and the per-level checks in
+detail."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """A set's source resolved to its unperturbed motion at video rate: a looped motion-capture clip
-(on its own body or retargeted onto a runner's), a simulated run, or a motion the caller prepared."""
+(on its own body or retargeted onto a runner's), a simulated run, or a motion the caller
+prepared."""
 
 from __future__ import annotations
 

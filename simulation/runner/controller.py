@@ -18,6 +18,10 @@ after every take-off). A foot that leaves the ground after thrust returns to SWI
   where the noise enters (sensor noise shifts the servo's reference, torque noise its torque).
 - Gait phase `cycle_u`: integer part counts right-foot touch-downs, fractional part the elapsed
   fraction of the last measured cycle (capped below 1), 0 at right-foot touch-down.
+
+Over 500 lines on purpose: `Controller.step` runs 300 times a simulated second and is written
+out in one function (no per-call helpers, lookups filled once), since the simulation loop's speed
+bounds every set, limit search and tuning run.
 """
 
 from __future__ import annotations

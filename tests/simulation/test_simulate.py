@@ -162,8 +162,8 @@ def test_in_phase_arm_noise_headroom(runner):
     fell = []
     for k in range(5):
         spec = NoiseSpec(type="in_phase_sine", seed=held_out_seed(1000 + k))
-        pert = NoisePerturbation.from_signals(unit_signals(spec, duration_s=10.0, knot_phases=knots),
-                                 spec.dofs, 0.65, scale)  # fmt: skip
+        signals = unit_signals(spec, duration_s=10.0, knot_phases=knots)
+        pert = NoisePerturbation.from_signals(signals, spec.dofs, 0.65, scale)
         tr = simulate(runner, duration_s=10.0, rng=np.random.default_rng(held_out_seed(1000 + k)),
                       perturbation=pert)  # fmt: skip
         if tr.fell:
