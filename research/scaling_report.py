@@ -96,7 +96,7 @@ def runner_row(
 
 def mocap_api():
     """`load_clip` and `loop_clip` (the interfaces place both in `simulation.mocap`; `loop_clip`
-    is defined in `simulation.looping`)."""
+    is defined in `simulation.mocap.looping`)."""
     try:
         from simulation.mocap.looping import loop_clip
     except ImportError:

@@ -4,7 +4,7 @@ Each candidate is scored on a few short episodes: noise-free ones and ones with 
 noise on the servos' sensed angles (paper Eq. 5); every generation draws new episode seeds from
 the tuning seed (so the optimiser cannot overfit one initial state). Because the objective is
 noisy, the result is the CMA MEAN, not the best-ever candidate (a lucky outlier), and it must be
-re-scored on held-out seeds (`simulation.validate_runners`).
+re-scored on held-out seeds (`research.validate_runners`).
 
 The search runs in a unit box: every tuned parameter is mapped linearly from [0, 1] to its range
 in `SEARCH_SPACE`. All randomness comes from `numpy.random.SeedSequence(seed)`.

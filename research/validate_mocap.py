@@ -1,6 +1,6 @@
 """Measure the motion-capture figures and write them into `docs/mocap.md` (run by `make validate`).
 
-    python -m simulation.validate_mocap [--clips FOLDER] [--out docs/mocap.md]
+    python -m research.validate_mocap [--clips FOLDER] [--out docs/mocap.md]
 
 Everything in the document is measured here from the clips; nothing is typed in by hand except
 the paper's own numbers, which are marked as such. Takes about a minute on one core.
@@ -332,14 +332,14 @@ def build_document(clip_folder: Path, figure_path: Path, doc_folder: Path) -> st
     paper_pct_rad = PAPER_PREFERRED_FRACTION * ref_range
     return f"""# Motion-capture runner: measured figures
 
-Written by `python -m simulation.validate_mocap` (part of `make validate`) from the {len(clips)}
+Written by `python -m research.validate_mocap` (part of `make validate`) from the {len(clips)}
 clips in `{clip_folder.name}/` (CMU subject 09, over-ground running) in {elapsed:.0f} s; do not edit
 by hand. The data used in this project was obtained from mocap.cs.cmu.edu. The database was
 created with funding from NSF EIA-0196217.
 
 ## Pipeline
 
-- `simulation/bvh.py` parses any BVH (any channel order and count per joint, hierarchical
+- `simulation/mocap/bvh.py` parses any BVH (any channel order and count per joint, hierarchical
   offsets, any frame time; errors name the file and line), writes BVH, and computes forward
   kinematics. It agrees with bvhio (an independent parser) to 1e-4 file units on every joint of
   every clip (`tests/simulation/test_bvh.py`). Libraries evaluated: bvhio 1.5 (the dev extra)
@@ -349,19 +349,21 @@ created with funding from NSF EIA-0196217.
   channels on non-root joints and snaps frame times to 1/N, so it cannot read "any channel order
   and unit the file declares"; not used. Our parser is numpy, keeps the file's numbers as written
   and names the file and line of any problem.
-- `simulation/mocap.py` converts a clip to our DOF layout (`simulation.dofs`): axes from the rest
+- `simulation/mocap/clips.py` converts a clip to our DOF layout (`simulation.core.dofs`): axes from
+the rest
   skeleton (up = hips to head, left = right hip to left hip, snapped to file axes); metres from the
   leg length (hip to ankle joint centre, default {DEFAULT_LEG_LENGTH_M} m: subject 09's 15.23
   database units at the database's declared 1/0.45 inch); knee and elbow hinge axes estimated from
   the clip (principal axis of the joint's rotation vectors); every joint's relative rotation
-  decomposed into its hinge chain with the signed axes of `simulation.dofs`. CMU's three spine
+  decomposed into its hinge chain with the signed axes of `simulation.core.dofs`. CMU's three spine
   joints become one waist joint by a rigid-torso least-squares fit (pivot, shoulder and neck
   positions, torso orientation per frame); the feet are levelled over the frames with heel and
   ball on the ground (CMU's rest pose rolls them by about 20 degrees). The calibration pose(s)
   opening each CMU file are detected by their jump and dropped.
-- `simulation/clip_body.py` builds the body with the clip's own bone lengths (MjSpec, capsules,
+- `simulation/bodies/clip.py` builds the body with the clip's own bone lengths (MjSpec, capsules,
   sites at every joint) and its numpy forward kinematics.
-- `simulation/looping.py` finds the cycle, blends the seam, loops to any duration and frame rate,
+- `simulation/mocap/looping.py` finds the cycle, blends the seam, loops to any duration and frame
+rate,
   and measures foot contacts and skate (definitions in its docstring).
 
 ## Fit of the clip-proportioned body (forward kinematics vs the BVH's own)
@@ -444,7 +446,8 @@ cycle), which the in-phase noise (knots locked to the nominal extrema) does not 
 ## Kinematic noise limit (no stability limit for a clip)
 
 The largest amplitude (rad p2p on shoulder y) at which the noisy loop keeps every perturbed DOF in
-its range of motion (`simulation.dofs.JOINT_RANGES_RAD`, widened to the recording's own excursion)
+its range of motion (`simulation.core.dofs.JOINT_RANGES_RAD`, widened to the recording's own
+excursion)
 and both hands (spheres of 3.5 cm at the wrists) out of the torso (a 10 cm capsule from the waist
 joint to the shoulders' midpoint), seed 0, 10 s loops, scanned in 0.005 rad steps; per noise type
 over the {len(clips)} clips. For comparison, the paper's male simulation fell beyond

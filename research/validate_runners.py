@@ -1,7 +1,7 @@
 """`make validate` for the simulated runners: the long checks of issue 6, measured and written to
 docs/runners.md (between its `measured` markers) with the figures in docs/figures/.
 
-    python -m simulation.validate_runners [--runner male] [--seeds 40] [--processes 2]
+    python -m research.validate_runners [--runner male] [--seeds 40] [--processes 2]
 
 Every figure is measured here; nothing is copied from elsewhere. Held-out seeds are odd (tuning
 uses even seeds only). Exit status 1 when a target is missed (the report says which).
@@ -308,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(lines), flush=True)
         stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
         # The stamp goes under the runner's heading, so that the section carries it when kept.
-        lines[1:1] = ["", f"Measured by `python -m simulation.validate_runners` on {stamp} "
+        lines[1:1] = ["", f"Measured by `python -m research.validate_runners` on {stamp} "
                           f"({time.perf_counter() - start:.0f} s wall, {args.seeds} held-out "
                           f"seeds per noise check, {args.long_s:.0f}-s long runs)."]  # fmt: skip
         sections[runner] = "\n".join(lines).rstrip() + "\n"

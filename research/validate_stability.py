@@ -3,7 +3,7 @@ noise type, both injections) into simulation/results/limits.toml; the 100-s run 
 preferred level; the sensor/torque comparison; the simulated runners' scale tables; and
 docs/stability.md with the survival curves under docs/figures/.
 
-    python -m simulation.validate_stability [--only male:in_phase_sine:sensor ...] [--reuse]
+    python -m research.validate_stability [--only male:in_phase_sine:sensor ...] [--reuse]
         [--workers N] [--seeds 10] [--skip-checks] [--docs-only]
 
 `--reuse` keeps entries already in limits.toml that were measured with the current params file;
@@ -83,7 +83,7 @@ METHOD = """\
   plus the noise's shift of them, at 30 fps over the same seeds' unperturbed runs) puts a
   hand inside the torso or a noise DOF outside its joint range, found the same way.
   A set's maximum is the smaller of the two, stepped down by 0.01 rad until every level of
-  its own seed survives (`simulation/set_maximum.py`).
+  its own seed survives (`simulation/limits/set_maximum.py`).
 
 """
 
@@ -229,7 +229,7 @@ def write_checks(runner: str, name: str, values: dict[str, Any], path: Path) -> 
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".toml.tmp")
     tmp.write_text(
-        "# Stability limits measured by simulation/stability.py (schema in its docstring).\n"
+        "# Stability limits measured by simulation/limits/trials.py (schema in its docstring).\n"
         "# Written by `stridelab stability` and `make validate`; do not edit by hand.\n"
         + tomli_w.dumps(ordered)
     )
@@ -335,8 +335,8 @@ def write_docs(
     lines = [
         "# Stability limits",
         "",
-        "Measured by `simulation/stability.py` and written by `make validate`",
-        "(`python -m simulation.validate_stability`); the numbers below are read from",
+        "Measured by `simulation/limits/trials.py` and written by `make validate`",
+        "(`python -m research.validate_stability`); the numbers below are read from",
         "`simulation/results/limits.toml`, which `stridelab precompute --limit auto` reads too.",
         "",
         *_runner_state(),

@@ -1,4 +1,4 @@
-"""`make validate`: the long scientific runs. Runs every `simulation/validate_*.py` module's
+"""`make validate`: the long scientific runs. Runs every `research/validate_*.py` module's
 `main()`; each writes its measured figures into docs/."""
 
 from __future__ import annotations
@@ -8,21 +8,21 @@ import pkgutil
 import sys
 import time
 
-import simulation
+import research
 
 
 def main() -> int:
     names = sorted(
-        m.name for m in pkgutil.iter_modules(simulation.__path__) if m.name.startswith("validate_")
+        m.name for m in pkgutil.iter_modules(research.__path__) if m.name.startswith("validate_")
     )
     if not names:
         print("no validate_* modules found", file=sys.stderr)
         return 1
     failures = []
     for name in names:
-        print(f"== simulation.{name}", flush=True)
+        print(f"== research.{name}", flush=True)
         start = time.perf_counter()
-        status = importlib.import_module(f"simulation.{name}").main()
+        status = importlib.import_module(f"research.{name}").main()
         print(f"   {name}: exit {status or 0} in {time.perf_counter() - start:.0f} s", flush=True)
         if status:
             failures.append(name)

@@ -474,7 +474,8 @@ class Amplitude:
 def level_to_amplitude(
     level: float, n_levels: int, maximum_rad_p2p: float, nominal_rad_p2p: float
 ) -> Amplitude:
-    """amplitude(level) = level / (N - 1) * maximum, through simulation.amplitude (the one place
+    """amplitude(level) = level / (N - 1) * maximum, through simulation.core.amplitude (the one
+    place
     for this arithmetic). Linear in the level, so a mean level maps to the amplitude of the mean,
     as the paper's "the mean corresponds to 17%". A level outside 0..N-1 is a StatsError."""
     from simulation.core.amplitude import AmplitudeError, choice_to_amplitude

@@ -1,4 +1,5 @@
-"""A body with a motion-capture clip's own bone lengths, in the DOF layout of `simulation.dofs`.
+"""A body with a motion-capture clip's own bone lengths, in the DOF layout of
+`simulation.core.dofs`.
 
 `ClipSkeleton` is the pure description (body tree, joint offsets in metres, hinge axes); `points_fk`
 is its forward kinematics in numpy (used for foot contacts, skate and the kinematic noise limit);
@@ -149,7 +150,7 @@ def radius_m(skeleton: ClipSkeleton, body: str) -> float:
 
 def clip_body_spec(clip_or_skeleton: Any) -> Any:
     """A `mujoco.MjSpec` for a `Clip` (or its `ClipSkeleton`): free root `root` at the pelvis,
-    one hinge per DOF named as in `simulation.dofs` (axes and ranges from there; limits off, so
+    one hinge per DOF named as in `simulation.core.dofs` (axes and ranges from there; limits off, so
     playback never clamps a recorded angle), capsules along the bones, sites at every joint and
     end point (`site_knee_l`, `site_toe_l`, ...) for the forward-kinematics checks."""
     skeleton: ClipSkeleton = getattr(clip_or_skeleton, "skeleton", clip_or_skeleton)

@@ -8,7 +8,8 @@ body above the waist joint is MPT + UPT. Breadths (hip and shoulder joint spacin
 are not in de Leva's table; they are the values stated in `_BREADTHS_M` (typical adult values, e.g.
 NASA-STD-3000 anthropometry rounded), used only for joint placement and collision shapes.
 
-Joint layout and signs are those of `simulation.dofs`. Every DOF has one actuator named after it:
+Joint layout and signs are those of `simulation.core.dofs`. Every DOF has one actuator named after
+it:
 a `general` actuator that is a PD servo at the physics rate, torque = kp (ctrl - q) - kd qdot,
 clamped to the joint's human torque limit (`forcerange`). The feet touch the ground only through
 four spheres each (heel and ball, medial and lateral; condim 4: torsional friction). Arms collide

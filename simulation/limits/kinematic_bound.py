@@ -2,13 +2,15 @@
 one (a hand inside the torso, or a joint outside its range), found like the stability limit.
 
 A robust runner may survive noise far beyond a natural swing, so a set's maximum is the smaller of
-the stability limit and this bound (`simulation.set_maximum`). The physics never lets a hand pass
+the stability limit and this bound (`simulation.limits.set_maximum`). The physics never lets a hand
+pass
 through the torso (they collide), so the check is on what the controller asks for: the unperturbed
 run's body pose at every 30 fps frame of the horizon, with the arm DOFs set to their servos'
 desired angles plus the noise's effective shift of that target (sensor, Eq. 5: the servo holds
 theta_d - theta_p; torque, Eq. 4: tau_p shifts the equilibrium by tau_p / k). A seed "survives" an
 amplitude when no frame has a hand geom penetrating the torso geom and no noise DOF's target leaves
-its range (`simulation.dofs.JOINT_RANGES_RAD`). The search is `stability.search_limit` over the same
+its range (`simulation.core.dofs.JOINT_RANGES_RAD`). The search is `stability.search_limit` over
+the same
 seeds, grid, criterion and tolerance, in the same units (rad, or N m for torque).
 """
 

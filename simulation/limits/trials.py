@@ -13,7 +13,7 @@ synthetic oracles; `measure_limit` is the oracle that simulates, one task per (a
 on a spawn process pool or a Dask cluster.
 
 A seed means what it means for a stimulus set with that seed: the same initial state
-(`simulation.precompute.simulation_rng`), the same unperturbed run, the same scale table and
+(`simulation.pipeline.simulation_rng`), the same unperturbed run, the same scale table and
 in-phase knots, the same noise draws (`NoisePerturbation`). So a set whose seed is one of the
 stability seeds has, at each amplitude, exactly the run the search simulated.
 
@@ -137,14 +137,14 @@ class SeedSetup:
     """One seed's unperturbed run and the noise a set with this seed would get."""
     seed: int
     nominal_fell: bool
-    noise: Any | None  # simulation.precompute.NoiseSetup; None when the unperturbed run fell
+    noise: Any | None  # simulation.pipeline.NoiseSetup; None when the unperturbed run fell
     reference_dof: str | None
     reference_p2p_rad: float | None
     scale: dict[str, float] = field(default_factory=dict)
     sim_s: float = 0.0
     # The unperturbed run at 30 fps over the horizon, for the kinematic bound: qpos (F, nq), time
     # (s), the controller's cycle coordinate and the arm servos' desired angles (rad, F x 8 in
-    # `simulation.simulate.ARM_DESIRED_DOFS` order).
+    # `simulation.runner.simulate.ARM_DESIRED_DOFS` order).
     frames_qpos: np.ndarray | None = None
     frames_t_s: np.ndarray | None = None
     frames_cycle_u: np.ndarray | None = None

@@ -1,4 +1,4 @@
-"""Motion-capture clips: a BVH file -> a `Motion` in the DOF layout of `simulation.dofs`.
+"""Motion-capture clips: a BVH file -> a `Motion` in the DOF layout of `simulation.core.dofs`.
 
 Conversion (`convert`):
 1. Axes. Up is the rest skeleton's direction from the hips to the head, left the direction from
@@ -15,7 +15,8 @@ Conversion (`convert`):
    arms, splayed legs) and the file's Euler order.
 4. Angles. Each joint's relative rotation is decomposed into its hinge chain (shoulder/hip z-x-y,
    waist z-x-y, knee/elbow y, ankle y-x, wrist x-y, neck x-y) with the signed axes of
-   `simulation.dofs`. What a chain cannot express (the twist of a 2-DOF joint, a knee's off-axis
+   `simulation.core.dofs`. What a chain cannot express (the twist of a 2-DOF joint, a knee's
+   off-axis
    residual) is dropped and reported in `Clip.residual_rad`.
 5. Root. The pelvis origin is the midpoint of the hip joint centres (as in `simulation.bodies`).
    Joints between our bodies that we do not model (the CMU spine's three joints, clavicles, two
@@ -146,7 +147,8 @@ def twist_angle(relative: np.ndarray, axis: int) -> np.ndarray:
 
 def _chain_angles(relative: np.ndarray, dofs: tuple[str, ...]) -> tuple[list[np.ndarray], float]:
     """Decompose relative rotations (T, 3, 3) into the DOFs' hinge chain (signed axes of
-    `simulation.dofs`); return the angles and the RMS (rad) of what the chain cannot express."""
+    `simulation.core.dofs`); return the angles and the RMS (rad) of what the chain cannot
+    express."""
     axes = [np.asarray(JOINT_AXES[d]) for d in dofs]
     letters = ["XYZ"[int(np.argmax(np.abs(a)))] for a in axes]
     signs = [float(np.sign(a[int(np.argmax(np.abs(a)))])) for a in axes]
@@ -326,7 +328,7 @@ def convert(
             a = hinge_axis(local, f"joint {bvh.joints[d_idx].name!r}")
             bone = bvh.joints[d_idx].offset
             z = -_unit(bone, f"bone of {bvh.joints[p_idx].name!r}")
-            # knee flexion is about +y, elbow flexion about -y (simulation.dofs)
+            # knee flexion is about +y, elbow flexion about -y (simulation.core.dofs)
             y = _unit(flex_sign * (a - np.dot(a, z) * z), f"hinge axis of {distal}_{s}")
             x = np.cross(y, z)
             constant[f"{proximal}_{s}"] = np.stack([x, y, z], axis=1)

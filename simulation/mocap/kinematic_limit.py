@@ -53,7 +53,8 @@ def kinematic_limit(
     max_rad: float = 3.0,
 ) -> dict[str, Any]:
     """The largest amplitude (rad p2p on the reference DOF) at which the noisy clip keeps every
-    perturbed DOF inside its range of motion (`simulation.dofs.JOINT_RANGES_RAD`, widened to the
+    perturbed DOF inside its range of motion (`simulation.core.dofs.JOINT_RANGES_RAD`, widened to
+    the
     clip's own excursion where the recording already exceeds it) and keeps both hands out of the
     torso (where the recording does), scanned in steps of `step_rad`. Returns rad_p2p, the
     criterion that bound it and where."""

@@ -4,7 +4,7 @@ the per-frame geometry checks (penetration, foot skate) computed on the same pos
 The motion's root and DOF angles are written into qpos by joint name, so any body whose hinge
 joints carry DOF names (a clip body, the simulated runners) renders the same way. Rendering needs
 `MUJOCO_GL=egl` set before MuJoCo is imported; EGL contexts break under fork, so worker processes
-are spawned (see `simulation.precompute`).
+are spawned (see `simulation.pipeline`).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """A small synthetic runner for the render and precompute tests: a capsule body with the DOF names
-of simulation.dofs (arms, legs, waist) and a periodic joint-space motion."""
+of simulation.core.dofs (arms, legs, waist) and a periodic joint-space motion."""
 
 from __future__ import annotations
 

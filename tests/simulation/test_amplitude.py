@@ -1,4 +1,4 @@
-"""Amplitude bookkeeping (simulation/amplitude.py): the paper's worked example, invariants."""
+"""Amplitude bookkeeping (simulation/core/amplitude.py): the paper's worked example, invariants."""
 
 from __future__ import annotations
 

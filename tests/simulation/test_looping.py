@@ -157,7 +157,8 @@ def test_bad_loop_settings(duration_s: float, fps: float) -> None:
 
 @pytest.mark.parametrize("path", CLIP_PATHS, ids=lambda p: p.stem)
 def test_loops_pass_the_render_checks(path: Path) -> None:
-    """The precompute's per-frame checks (simulation.render.FrameChecks) on the clip body: no body
+    """The precompute's per-frame checks (simulation.pipeline.render.FrameChecks) on the clip body:
+    no body
     part inside another or under the floor beyond their tolerance."""
     import mujoco
 

@@ -1,4 +1,4 @@
-"""Properties of the noise generators (simulation/noise.py)."""
+"""Properties of the noise generators (simulation/noise/signals.py)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The scaling law (simulation/scaling.py) on synthetic motions with known ranges."""
+"""The scaling law (simulation/noise/scaling.py) on synthetic motions with known ranges."""
 
 from __future__ import annotations
 

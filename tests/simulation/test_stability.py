@@ -392,8 +392,8 @@ def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
     amp, outcomes = recheck_grid_point("male", "in_phase_sine", "sensor", entry.to_toml())
     assert amp > 0 and all(rec == now for _s, rec, now in outcomes)
     i = entry.curve_amplitude.index(amp)
-    doctored = dict(entry, curve_fell_seeds=[list(f) for f in entry["curve_fell_seeds"]])
-    doctored["curve_fell_seeds"][i] = [] if entry["curve_fell_seeds"][i] else [0, 1, 2, 3]
+    doctored = entry.to_toml()
+    doctored["curve_fell_seeds"][i] = [] if entry.curve_fell_seeds[i] else [0, 1, 2, 3]
     _amp, bad = recheck_grid_point("male", "in_phase_sine", "sensor", doctored)
     assert any(rec != now for _s, rec, now in bad)
     docs = tmp_path / "stability.md"

@@ -26,7 +26,7 @@ def _has(module: str, name: str | None = None) -> bool:
 
 
 HAS_LOOPING = CLIP.is_file() and (
-    _has("simulation.mocap", "loop_clip") or _has("simulation.looping", "loop_clip")
+    _has("simulation.mocap", "loop_clip") or _has("simulation.mocap.looping", "loop_clip")
 )
 needs_clips = pytest.mark.skipif(not HAS_LOOPING, reason="needs load_clip/loop_clip and ../shared")
 
@@ -125,7 +125,7 @@ def test_figures_noise_writes_both_pngs(capsys, tmp_path):
 
 
 @pytest.mark.skipif(
-    not (CLIP.is_file() and _has("simulation.mocap_report", "main")), reason="needs the report"
+    not (CLIP.is_file() and _has("research.mocap_report", "main")), reason="needs the report"
 )
 def test_table_mocap_passes_its_options_to_the_mocap_report(capsys, tmp_path):
     for name in ("09_01.bvh", "09_02.bvh"):  # two: the report's spreads need more than one
@@ -182,17 +182,18 @@ def test_runner_row_scales_the_unperturbed_run_or_reports_a_fall(monkeypatch, tm
 def test_figures_noise_from_a_runner_or_its_fall(monkeypatch, capsys, tmp_path):
     import matplotlib.image
 
+    from research import noise_figures
     from tests.simulation.test_scaling import synthetic_motion
 
     p2p = dict.fromkeys(ARM_NOISE_DOFS, 0.3)
     p2p["shoulder_l_y"] = p2p["shoulder_r_y"] = 1.5
     monkeypatch.setattr(
-        scaling_report, "simulate", lambda *a, **k: _Run(synthetic_motion(p2p))
+        noise_figures, "simulate", lambda *a, **k: _Run(synthetic_motion(p2p))
     )
     assert main(["figures", "noise", "--runner", "male", "--out", str(tmp_path)]) == 0
     assert matplotlib.image.imread(tmp_path / "noise-fig2.png").shape[1] >= 900
     monkeypatch.setattr(
-        scaling_report, "simulate", lambda *a, **k: _Run(synthetic_motion(p2p), 1.5)
+        noise_figures, "simulate", lambda *a, **k: _Run(synthetic_motion(p2p), 1.5)
     )
     assert main(["figures", "noise", "--runner", "female", "--out", str(tmp_path)]) == 2
     assert "--runner: the unperturbed run of runner female fell" in capsys.readouterr().err
