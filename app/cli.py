@@ -12,30 +12,10 @@ import argparse
 import importlib
 import pkgutil
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 from app import commands
-from research.errors import ResearchError
-
-
-class CliError(Exception):
-    """A user-facing error: printed without a traceback, exit status 2."""
-
-
-def lazy_handler(module_name: str) -> Callable[[argparse.Namespace], int]:
-    """A handler that imports `module_name` and runs its `main(args)` only when the command runs:
-    the research tools pull in MuJoCo and matplotlib, which `stridelab serve` never needs."""
-
-    def handle(args: argparse.Namespace) -> int:
-        module = importlib.import_module(module_name)
-        try:
-            return int(module.main(args) or 0)
-        except (CliError, ResearchError):
-            raise
-        except ValueError as exc:
-            raise CliError(str(exc)) from None
-
-    return handle
+from app.commands import dispatch
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -54,22 +34,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        status = args.handler(args)
-    except (CliError, ResearchError) as exc:
-        print(f"stridelab {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    return int(status or 0)
+    return dispatch(build_parser(), argv)
 
 
 if __name__ == "__main__":
-    # Run the imported module's main, so that handlers' `app.cli.CliError` is the class caught
-    # (as `__main__`, this file would define a second CliError).
+    # Run the imported module's main, so that this file, run as `__main__`, does not build a
+    # second copy of the CLI.
     from app.cli import main as _main
 
     sys.exit(_main())

@@ -11,7 +11,7 @@ from pathlib import Path
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.admin.auth import create_admin
+from app.auth import create_admin
 from app.config import Settings
 from app.db import make_engine, make_sessionmaker, session_scope
 from app.experiments import (

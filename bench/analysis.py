@@ -46,8 +46,8 @@ PG_URL_DEFAULT = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
 
 def _seed_data(settings: Settings, n: int, rng: np.random.Generator, events: bool) -> str:
     """Bulk-insert an experiment with n choices; returns an API token."""
+    from app import auth
     from app import experiments as svc
-    from app.admin import auth
     from app.models import (
         AdminUser,
         Choice,

@@ -50,7 +50,7 @@ def test_doc_rows_are_numbered_and_complete() -> None:
 
 @pytest.fixture
 def world(client, settings, session_factory, make_stimulus_set, tmp_path):  # noqa: ANN001, ANN201
-    from app.admin.auth import create_admin, create_api_token
+    from app.auth import create_admin, create_api_token
 
     set_id = make_stimulus_set(n_levels=4)
     make_experiment(session_factory, [set_id], slug="study", targets=[100])

@@ -15,12 +15,12 @@ from pydantic import ValidationError
 from sqlalchemy.orm import Session
 
 from app import experiments as svc
-from app.admin.auth import require_admin, require_csrf
 from app.admin.rendering import MAX_ID, page_admin, render, see_other
 from app.analysis import plots, queries, report, selection
-from app.analysis.exclusions import ExclusionRules
 from app.api import exports
+from app.auth import require_admin, require_csrf
 from app.deps import SESSION
+from app.experiments.exclusions import ExclusionRules
 from app.models import AdminUser, Experiment
 
 guarded = APIRouter(prefix="/admin", dependencies=[Depends(require_admin)])

@@ -12,8 +12,8 @@ from fastapi import Depends, Request
 from fastapi.responses import HTMLResponse, RedirectResponse
 from fastapi.templating import Jinja2Templates
 
-from app.admin import auth
-from app.admin.auth import require_admin
+from app import auth
+from app.auth import require_admin
 from app.models import AdminUser
 
 # Integer ids in paths stay within the database's 32-bit integers (a larger one is a 422).

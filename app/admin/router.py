@@ -1,7 +1,7 @@
 """Researcher pages under /admin: login and logout, the dashboard, API tokens and deleting a
 participant's data; the experiment pages (experiment_pages.py) and the stimulus-set and
 precompute-job pages (set_pages.py) are included below. Thin: routes parse the request, call a
-service (app.experiments, app.admin.auth, app.analysis, app.stimuli.service, app.jobs), map its
+service (app.experiments, app.auth, app.analysis, app.stimuli.service, app.jobs), map its
 errors and render; the queries and computations are in the services."""
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ from fastapi import Path as FPath
 from fastapi.responses import HTMLResponse, Response
 from sqlalchemy.orm import Session
 
+from app import auth, experiment_pages, set_pages
 from app import experiments as svc
-from app.admin import auth, experiment_pages, set_pages
-from app.admin.auth import require_admin, require_csrf
 from app.admin.rendering import MAX_ID, TEMPLATES, page_admin, render, see_other
+from app.auth import require_admin, require_csrf
 from app.deps import SESSION
 from app.models import AdminUser
 from app.stimuli.service import list_sets

@@ -10,13 +10,13 @@ from fastapi import Path as FPath
 from fastapi.responses import HTMLResponse, Response
 from sqlalchemy.orm import Session
 
-from app import jobs
-from app.admin import auth
-from app.admin.auth import require_admin, require_csrf
+from app import auth, jobs
 from app.admin.rendering import MAX_ID, page_admin, render, see_other
+from app.analysis import plots
+from app.auth import require_admin, require_csrf
 from app.deps import SESSION
 from app.models import AdminUser
-from app.stimuli.service import get_stimulus_set, list_sets, survival_curve
+from app.stimuli.service import get_stimulus_set, list_sets
 
 guarded = APIRouter(prefix="/admin", dependencies=[Depends(require_admin)])
 
@@ -46,7 +46,7 @@ def set_page(
     if sset is None:
         raise HTTPException(status_code=404, detail=f"no stimulus set {set_id!r}")
     manifest = sset.manifest or {}
-    survival, no_survival = survival_curve(sset)
+    survival, no_survival = plots.set_survival_curve(sset)
     return render(
         request,
         "admin/set.html",

@@ -10,6 +10,11 @@ from collections.abc import Sequence
 from html import escape
 from typing import Any
 
+from pydantic import ValidationError
+
+from app.models import StimulusSet
+from simulation.core.manifest import ScalingInfo, StabilityInfo
+
 WIDTH = 420
 HEIGHT = 220
 PAD_L, PAD_R, PAD_T, PAD_B = 36, 10, 14, 34
@@ -225,3 +230,39 @@ def survival_svg(
         )
     parts.append("</svg>")
     return "".join(parts)
+
+
+def set_survival_curve(sset: StimulusSet) -> tuple[str | None, str | None]:
+    """A set's survival curve (survivors per amplitude of its stability search) as SVG, or None
+    and why there is none. Read through the manifest's typed stability section; a manifest made
+    before `criterion_fraction` existed is drawn without the criterion's line."""
+    manifest = sset.manifest or {}
+    try:
+        stability = StabilityInfo.model_validate(manifest.get("stability") or {})
+        raw_scaling = manifest.get("scaling")
+        scaling = ScalingInfo.model_validate(raw_scaling) if raw_scaling else None
+    except ValidationError:
+        return None, "no survival curve: the manifest's stability section does not validate"
+    nominal = scaling.nominal_p2p_rad.get(scaling.reference_dof) if scaling else None
+    nominal = nominal or sset.reference_nominal_p2p_rad
+    if stability.curve_amplitudes_rad and stability.seeds and nominal:
+        svg = survival_svg(
+            list(stability.curve_amplitudes_rad),
+            list(stability.curve_survivors),
+            n_seeds=len(stability.seeds),
+            nominal_p2p_rad=float(nominal),
+            criterion_fraction=stability.criterion_fraction,
+            limit_rad=stability.limit_rad_p2p,
+            limit_above_grid=stability.limit_above_grid,
+            maximum_rad=sset.maximum_rad_p2p,
+            title=f"survival over {len(stability.seeds)} seeds against amplitude, set {sset.id}",
+        )
+        return svg, None
+    how = str((manifest.get("maximum") or {}).get("how", ""))
+    if how.startswith("given"):
+        return None, "no survival curve: the maximum was given (--limit RAD)"
+    if how.startswith("rule"):
+        return None, f"no survival curve: the maximum was set by the {how}"
+    if stability.limit_rad_p2p is not None:
+        return None, "no survival curve: this set's manifest predates the curve fields"
+    return None, f"no survival curve: the maximum came from {how or 'an unstated rule'}"

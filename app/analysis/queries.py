@@ -12,7 +12,7 @@ import numpy as np
 from sqlalchemy import and_, case, distinct, func, literal, or_, select
 from sqlalchemy.orm import Session
 
-from app.analysis.exclusions import ExclusionRules, ParticipantFacts, evaluate
+from app.experiments.exclusions import ExclusionRules, ParticipantFacts, evaluate
 from app.models import (
     Arrival,
     Choice,

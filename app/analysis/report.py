@@ -11,7 +11,7 @@ import numpy as np
 from sqlalchemy.orm import Session
 
 from app.analysis import queries, stats
-from app.analysis.exclusions import ExclusionRules
+from app.experiments.exclusions import ExclusionRules
 from app.models import Experiment
 
 # Bootstrap configuration (recorded in every report): fixed so a page reload shows the same CI.

@@ -26,9 +26,9 @@ from sqlalchemy.orm import Session
 
 from app import __version__
 from app.analysis import queries, report
-from app.analysis.exclusions import ExclusionRules
 from app.db import as_utc
 from app.experiments import conditions_of, snapshot, versions_of
+from app.experiments.exclusions import ExclusionRules
 from app.models import (
     Choice,
     Condition,

@@ -14,9 +14,9 @@ from pydantic import BaseModel, Field
 from sqlalchemy.orm import Session
 
 from app import experiments as svc
-from app.admin.auth import require_api_user
 from app.analysis import report, selection
 from app.api import exports
+from app.auth import require_api_user
 from app.db import as_utc
 from app.deps import SESSION
 from app.models import AdminUser, Experiment, StimulusSet

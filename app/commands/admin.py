@@ -7,7 +7,7 @@ import argparse
 import os
 import sys
 
-from app.cli import CliError
+from app.commands import CliError
 
 PASSWORD_ENV = "STRIDELAB_ADMIN_PASSWORD"
 
@@ -37,7 +37,7 @@ def _password() -> str:
 
 def handle_create(args: argparse.Namespace) -> int:
     # Imported when the command runs, so that `stridelab --help` stays fast (app/cli.py).
-    from app.admin.auth import AuthError, create_admin
+    from app.auth import AuthError, create_admin
     from app.commands.session import cli_session
 
     password = _password()

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from app.cli import CliError
+from app.commands import CliError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

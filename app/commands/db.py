@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from app.cli import CliError
+from app.commands import CliError
 
 # The handlers import Alembic, SQLAlchemy and the app's database modules when they run, so that
 # `stridelab --help` stays fast (app/cli.py).

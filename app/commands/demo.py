@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from app.cli import CliError
+from app.commands import CliError, dispatch
+from app.commands import precompute as precompute_command
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -18,7 +19,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from app.cli import main as cli_main
     from app.config import SettingsError, load_settings
     from app.demo import DemoError, prepare_demo
 
@@ -31,7 +31,7 @@ def handle(args: argparse.Namespace) -> int:
     if settings.env == "production":
         raise CliError("the demo is for development; unset STRIDELAB_ENV=production")
     try:
-        state = prepare_demo(settings, build_set=cli_main)
+        state = prepare_demo(settings, build_set=_precompute)
     except DemoError as exc:
         raise CliError(str(exc)) from None
     print()
@@ -52,3 +52,11 @@ def handle(args: argparse.Namespace) -> int:
 
     uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="info")
     return 0
+
+
+def _precompute(argv: list[str]) -> int:
+    """`stridelab precompute ARGV...` run here, with the CLI's error handling."""
+    parser = argparse.ArgumentParser(prog="stridelab")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    precompute_command.register(subparsers)
+    return dispatch(parser, argv)

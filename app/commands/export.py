@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from app.cli import CliError
+from app.commands import CliError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from app.cli import lazy_handler
+from app.commands import lazy_handler
 from app.commands.table import DEFAULT_CLIPS_DIR, REPO
 
 DEFAULT_OUT = REPO / "docs" / "figures"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from app.cli import CliError
+from app.commands import CliError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

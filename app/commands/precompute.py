@@ -90,7 +90,7 @@ class ProgressBars:
 
 
 def _requests(args: argparse.Namespace) -> list[Any]:
-    from app.cli import CliError
+    from app.commands import CliError
     from simulation.core.request import PrecomputeError, SetRequest
     from simulation.core.vocabulary import CLIP_LIMIT_RULES
     from simulation.pipeline.sweep import load_sweep, parse_size
@@ -119,7 +119,7 @@ def _requests(args: argparse.Namespace) -> list[Any]:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from app.cli import CliError
+    from app.commands import CliError
 
     if args.workers is not None and args.workers < 1:
         raise CliError(f"--workers: must be at least 1, got {args.workers}")

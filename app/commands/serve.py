@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from app.cli import CliError
+from app.commands import CliError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

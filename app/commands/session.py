@@ -10,7 +10,7 @@ from contextlib import contextmanager
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Session
 
-from app.cli import CliError
+from app.commands import CliError
 from app.config import Settings, SettingsError, load_settings
 from app.db import is_migrated, make_engine, make_sessionmaker, unit_of_work
 

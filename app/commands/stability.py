@@ -8,7 +8,7 @@ import math
 import sys
 from pathlib import Path
 
-from app.cli import CliError
+from app.commands import CliError
 from simulation.core.vocabulary import NOISE_TYPES, RUNNERS
 
 

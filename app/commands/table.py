@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from app.cli import lazy_handler
+from app.commands import lazy_handler
 from simulation.core.paths import mocap_dir
 
 REPO = Path(__file__).resolve().parents[2]

@@ -70,7 +70,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from app.cli import CliError
+    from app.commands import CliError
     from research.tune import (
         DEFAULT_WEIGHTS,
         TuneConfig,

@@ -8,7 +8,7 @@ from typing import Any
 
 from pydantic import BaseModel, Field, ValidationError, field_validator
 
-from app.analysis.exclusions import ExclusionRules
+from app.experiments.exclusions import ExclusionRules
 from app.models.experiment import DISPLAY_ORDERS
 
 SLUG_RE = re.compile(r"^[a-z0-9][a-z0-9-]{0,78}[a-z0-9]$|^[a-z0-9]$")

@@ -18,7 +18,7 @@ from typing import Any, Literal
 from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
-from app.admin.auth import audit
+from app.auth import audit
 from app.db import utcnow
 from app.experiments.schemas import (
     SLUG_RE,

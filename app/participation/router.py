@@ -108,7 +108,7 @@ def _preview_allowed(request: Request, session: Session, asked: str | None) -> b
     if asked != "1":
         return False
     try:  # imported here: the admin package is optional to the participant side
-        from app.admin.auth import current_admin_optional
+        from app.auth import current_admin_optional
     except ImportError:
         return False
     return current_admin_optional(request, session) is not None

@@ -12,12 +12,11 @@ import re
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.analysis import plots
 from app.models import Stimulus, StimulusSet
 from simulation.core.manifest import MANIFEST_NAME, Manifest, ManifestError, verify_set
 
@@ -144,51 +143,3 @@ def get_stimulus_set(session: Session, set_id: str) -> StimulusSet | None:
     if not isinstance(set_id, str) or not SET_ID_RE.match(set_id):
         return None
     return session.get(StimulusSet, set_id)
-
-
-_CRITERION = re.compile(r"(\d+)\s+of\s+(\d+)")
-
-
-def _criterion_fraction(stability: dict[str, Any]) -> float | None:
-    """The criterion as a share of the seeds; manifests older than `criterion_fraction` carry only
-    the sentence ("at least 9 of 10 seeds survive 10 s")."""
-    if stability.get("criterion_fraction") is not None:
-        return float(stability["criterion_fraction"])
-    found = _CRITERION.search(str(stability.get("criterion", "")))
-    if found and int(found.group(2)) > 0:
-        return int(found.group(1)) / int(found.group(2))
-    return None
-
-
-def survival_curve(sset: StimulusSet) -> tuple[str | None, str | None]:
-    """The set's survival curve (survivors per amplitude of its stability search) as SVG, or
-    None and why there is none."""
-    manifest = sset.manifest or {}
-    stability = manifest.get("stability") or {}
-    amps = stability.get("curve_amplitudes_rad") or []
-    survivors = stability.get("curve_survivors") or []
-    seeds = stability.get("seeds") or []
-    scaling = manifest.get("scaling") or {}
-    nominal = (scaling.get("nominal_p2p_rad") or {}).get(scaling.get("reference_dof"))
-    nominal = nominal or sset.reference_nominal_p2p_rad
-    if amps and len(amps) == len(survivors) and seeds and nominal:
-        svg = plots.survival_svg(
-            [float(a) for a in amps],
-            [int(n) for n in survivors],
-            n_seeds=len(seeds),
-            nominal_p2p_rad=float(nominal),
-            criterion_fraction=_criterion_fraction(stability),
-            limit_rad=stability.get("limit_rad_p2p"),
-            limit_above_grid=bool(stability.get("limit_above_grid")),
-            maximum_rad=sset.maximum_rad_p2p,
-            title=f"survival over {len(seeds)} seeds against amplitude, set {sset.id}",
-        )
-        return svg, None
-    how = str((manifest.get("maximum") or {}).get("how", ""))
-    if how.startswith("given"):
-        return None, "no survival curve: the maximum was given (--limit RAD)"
-    if how.startswith("rule"):
-        return None, f"no survival curve: the maximum was set by the {how}"
-    if stability.get("limit_rad_p2p") is not None:
-        return None, "no survival curve: this set's manifest predates the curve fields"
-    return None, f"no survival curve: the maximum came from {how or 'an unstated rule'}"

@@ -13,8 +13,8 @@ import pytest
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
+from app import auth
 from app import experiments as svc
-from app.admin import auth
 from app.db import utcnow
 from app.models import (
     AdminUser,

@@ -13,7 +13,7 @@ import pytest
 from scipy import stats as sps
 from sqlalchemy import select
 
-from app.admin import auth
+from app import auth
 from app.analysis import stats
 from app.models import AdminUser
 from tests.app.test_admin_support import (

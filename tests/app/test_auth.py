@@ -6,7 +6,7 @@ from datetime import timedelta
 
 from sqlalchemy import select
 
-from app.admin import auth
+from app import auth
 from app.db import utcnow
 from app.models import AdminUser, ApiToken, AuditLog
 from tests.app.test_admin_support import (

@@ -13,7 +13,7 @@ from schemathesis.specs.openapi.checks import (
     response_schema_conformance,
 )
 
-from app.admin.auth import create_admin, create_api_token
+from app.auth import create_admin, create_api_token
 from app.experiments import (
     ConditionInput,
     ExperimentInput,

@@ -489,7 +489,7 @@ def test_preview_needs_an_admin_session_and_is_flagged(
     session_factory,
     settings: Settings,  # noqa: ANN001
 ) -> None:
-    from app.admin.auth import SESSION_COOKIE, create_admin, make_session_cookie
+    from app.auth import SESSION_COOKIE, create_admin, make_session_cookie
 
     made = make_experiment(session_factory, [make_stimulus_set()], status="draft", targets=[1])
     # Without a researcher's session, preview=1 means nothing: a draft is not there.
@@ -658,7 +658,7 @@ def test_a_consent_posted_without_the_page_is_still_an_arrival(
 def test_refused_and_preview_visits_are_not_arrivals(
     client, make_stimulus_set, session_factory, settings: Settings
 ) -> None:  # noqa: ANN001
-    from app.admin.auth import SESSION_COOKIE, create_admin, make_session_cookie
+    from app.auth import SESSION_COOKIE, create_admin, make_session_cookie
     from app.models import Arrival
 
     full = make_experiment(session_factory, [make_stimulus_set()], slug="full", targets=[1])

@@ -133,7 +133,7 @@ def test_no_secret_in_logs(
     session_factory,
     caplog: pytest.LogCaptureFixture,  # noqa: ANN001
 ) -> None:
-    from app.admin.auth import create_admin, create_api_token
+    from app.auth import create_admin, create_api_token
 
     password = "a-very-secret-password-42"
     with session_factory() as session:

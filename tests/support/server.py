@@ -13,7 +13,7 @@ from pathlib import Path
 
 import httpx
 
-from app.admin.auth import create_admin
+from app.auth import create_admin
 from app.config import Settings
 from app.db import make_engine, make_sessionmaker, session_scope
 from app.experiments import (
