@@ -15,8 +15,9 @@ from fastapi import Path as FPath
 from fastapi.responses import HTMLResponse, Response
 from sqlalchemy.orm import Session
 
-from app import auth, experiment_pages, set_pages
+from app import auth
 from app import experiments as svc
+from app.admin import experiment_pages, set_pages
 from app.admin.rendering import MAX_ID, TEMPLATES, page_admin, render, see_other
 from app.auth import require_admin, require_csrf
 from app.deps import SESSION
