@@ -1,5 +1,6 @@
-"""`stridelab study check FILE | keys`: validate a study file and print its plan, or print the
-study file's keys table (the one docs/studies.md carries)."""
+"""`stridelab study check FILE | open FILE | keys`: validate a study file and print its plan;
+open it (build and import its sets, create the experiment at a frozen version, print the
+participant link); or print the study file's keys table (the one docs/studies.md carries)."""
 
 from __future__ import annotations
 
@@ -19,6 +20,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     check.add_argument("--media", type=Path, default=None,
                        help="where built sets are (default: the media folder of the settings)")
     check.set_defaults(handler=handle_check)
+    opener = actions.add_parser(
+        "open", help="build the study's missing sets, import them, create and open the "
+        "experiment at a frozen version, and print the participant link")
+    opener.add_argument("file", type=Path, help="the study file (TOML)")
+    opener.add_argument("--admin", default=None,
+                        help="the researcher account it is opened as (default: the only one)")
+    opener.add_argument("--workers", type=int, default=None,
+                        help="local worker processes for building sets (default: every core)")
+    opener.set_defaults(handler=handle_open)
     keys = actions.add_parser("keys", help="print the study file's keys as a Markdown table")
     keys.set_defaults(handler=handle_keys)
 
@@ -26,21 +36,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def handle_check(args: argparse.Namespace) -> int:
     # Imported when the command runs, so that `stridelab --help` stays fast (app/cli.py).
     from app.commands.session import cli_settings
-    from app.experiments.study_file import StudyFileError, parse_study
     from app.experiments.study_plan import format_plan, plan_study
 
-    path: Path = args.file
-    if not path.is_file():
-        raise CliError(f"{path}: no such study file")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CliError(f"{path}: cannot read it ({exc})") from None
-    try:
-        study = parse_study(text, source=str(path))
-    except StudyFileError as exc:
-        raise CliError(f"{path}: {len(exc.problems)} problem(s):\n  "
-                       + "\n  ".join(exc.problems)) from None
+    study = _read_study(args.file)
     media = args.media if args.media is not None else cli_settings().media_dir
     print(format_plan(plan_study(study, Path(media))))
     return 0
@@ -50,4 +48,74 @@ def handle_keys(_args: argparse.Namespace) -> int:
     from app.experiments.study_file import study_keys_markdown
 
     print(study_keys_markdown(), end="")
+    return 0
+
+
+def _read_study(path: Path):  # noqa: ANN202 - returns app.experiments.study_file.Study
+    from app.experiments.study_file import StudyFileError, parse_study
+
+    if not path.is_file():
+        raise CliError(f"{path}: no such study file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CliError(f"{path}: cannot read it ({exc})") from None
+    try:
+        return parse_study(text, source=str(path))
+    except StudyFileError as exc:
+        raise CliError(f"{path}: {len(exc.problems)} problem(s):\n  "
+                       + "\n  ".join(exc.problems)) from None
+
+
+def handle_open(args: argparse.Namespace) -> int:
+    # Imported when the command runs: the precompute pulls in MuJoCo (app/cli.py).
+    from sqlalchemy import select
+
+    from app.commands.session import cli_session, cli_settings
+    from app.experiments import ExperimentServiceError, prolific_link
+    from app.experiments.studies import open_study
+    from app.models import AdminUser, StimulusSet
+    from app.stimuli.service import SetImportError, import_set
+    from simulation.core.request import PrecomputeError
+    from simulation.pipeline.build import build_set
+
+    study = _read_study(args.file)
+    settings = cli_settings()
+    media = Path(settings.media_dir)
+    set_ids: dict[str, str] = {}
+    with cli_session(settings) as session:
+        for s in study.sets:
+            if s.set_id is not None:
+                if session.get(StimulusSet, s.set_id) is None:
+                    folder = media / s.set_id
+                    if not (folder / "manifest.json").is_file():
+                        raise CliError(f"sets: {s.name}: no imported stimulus set {s.set_id} "
+                                       f"(and none in {media})")
+                    import_set(session, folder, media)
+                set_ids[s.name] = s.set_id
+                continue
+            print(f"set {s.name}: building (or reusing) it", flush=True)
+            try:
+                folder = build_set(s.request, media, workers=args.workers)
+                result = import_set(session, folder, media)
+            except (PrecomputeError, SetImportError) as exc:
+                raise CliError(f"sets: {s.name}: {exc}") from None
+            set_ids[s.name] = result.set_id
+            print(f"set {s.name}: {result.set_id}", flush=True)
+        admins = list(session.scalars(select(AdminUser).order_by(AdminUser.id)))
+        if args.admin is not None:
+            admins = [a for a in admins if a.username == args.admin]
+            if not admins:
+                raise CliError(f"--admin: no researcher account {args.admin!r}")
+        if len(admins) != 1:
+            raise CliError("--admin: name the researcher account the study is opened as"
+                           if admins else "no researcher account: `stridelab admin create` one")
+        try:
+            experiment = open_study(session, admins[0], study, set_ids)
+        except ExperimentServiceError as exc:
+            raise CliError(str(exc)) from None
+        slug = experiment.slug
+    print(f"study {slug} is open (version 1)")
+    print(f"participant link: {settings.base_url}/e/{slug}")
+    print(f"Prolific link:    {prolific_link(settings.base_url, slug)}")
     return 0

@@ -106,6 +106,10 @@ def settings_of(experiment: Experiment) -> dict[str, Any]:
 def snapshot(session: Session, experiment: Experiment) -> dict[str, Any]:
     data = settings_of(experiment)
     data["conditions"] = condition_dicts(session, experiment)
+    if experiment.study is not None:
+        # A study's version freezes its file as written and the plan participants get.
+        data["study_text"] = experiment.study_text
+        data["study"] = experiment.study
     return data
 
 

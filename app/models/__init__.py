@@ -3,7 +3,15 @@
 from app.models.admin import AdminUser, ApiToken, AuditLog
 from app.models.experiment import Condition, Experiment, ExperimentVersion
 from app.models.jobs import PrecomputeJob
-from app.models.participant import Arrival, Choice, Participant, Trial, TrialStimulus, ViewEvent
+from app.models.participant import (
+    Arrival,
+    Choice,
+    Participant,
+    ParticipantOrder,
+    Trial,
+    TrialStimulus,
+    ViewEvent,
+)
 from app.models.stimulus import Stimulus, StimulusSet
 
 __all__ = [
@@ -16,6 +24,7 @@ __all__ = [
     "Experiment",
     "ExperimentVersion",
     "Participant",
+    "ParticipantOrder",
     "PrecomputeJob",
     "Stimulus",
     "StimulusSet",

@@ -35,6 +35,10 @@ class Experiment(Base):
     consent_text: Mapped[str] = mapped_column(Text, default="")
     instructions_text: Mapped[str] = mapped_column(Text, default="")
     current_version: Mapped[int] = mapped_column(Integer, default=1)
+    # A study opened from a study file: the file as written, and its resolved plan (blocks with
+    # their sets' ids, order tables, catch trials, time limit). None for a single-trial experiment.
+    study_text: Mapped[str | None] = mapped_column(Text, nullable=True)
+    study: Mapped[dict[str, Any] | None] = mapped_column(JSONType, nullable=True)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     opened_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
     closed_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)

@@ -81,9 +81,32 @@ class Participant(Base):
     assigned_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
     completed_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
 
+    # A study's time limit: no answer is stored after it (None: no limit).
+    deadline_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    # The breaks a study participant has been through (block names), so a reload resumes after.
+    breaks_done: Mapped[list[str]] = mapped_column(JSONType, default=list)
+
     trials: Mapped[list[Trial]] = relationship(
         back_populates="participant", lazy="raise", order_by="Trial.index"
     )
+
+
+class ParticipantOrder(Base):
+    """The counterbalancing row a study participant got in one block (least-filled first)."""
+
+    __tablename__ = "participant_orders"
+    __table_args__ = (UniqueConstraint("participant_id", "block"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    participant_id: Mapped[int] = mapped_column(
+        ForeignKey("participants.id", ondelete="CASCADE"), index=True
+    )
+    experiment_id: Mapped[int] = mapped_column(
+        ForeignKey("experiments.id", ondelete="CASCADE"), index=True
+    )
+    block: Mapped[str] = mapped_column(String(63))
+    row: Mapped[int] = mapped_column(Integer)
+    sequence: Mapped[list[int]] = mapped_column(JSONType, default=list)  # the slots in order
 
 
 class Trial(Base):
@@ -100,6 +123,15 @@ class Trial(Base):
     index: Mapped[int] = mapped_column(Integer, default=0)
     design: Mapped[str] = mapped_column(String(20))
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    # A study's trial: its block, main or catch, the main trial's slot in its block, the study
+    # file's name of its set; an instructed catch trial's position to pick. A single-trial
+    # experiment's trial keeps the defaults.
+    block: Mapped[str] = mapped_column(String(63), default="")
+    kind: Mapped[str] = mapped_column(String(20), default="main")
+    slot: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    set_name: Mapped[str] = mapped_column(String(63), default="")
+    catch_kind: Mapped[str | None] = mapped_column(String(20), nullable=True)
+    catch_position: Mapped[int | None] = mapped_column(Integer, nullable=True)
 
     participant: Mapped[Participant] = relationship(back_populates="trials", lazy="raise")
     stimuli: Mapped[list[TrialStimulus]] = relationship(

@@ -11,7 +11,9 @@ is the credential, >= 128 bits):
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, HTTPException, Response
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, HTTPException, Query, Response
 from fastapi.responses import FileResponse
 from sqlalchemy.orm import Session
 
@@ -66,6 +68,7 @@ def participant_state(
     view = trials.trial_view(session, participant)
     choice = trials.stored_choice(session, view.trial_id)
     base = f"/api/v1/participants/{token}"
+    query = f"?trial={view.index}" if view.count > 1 else ""
     return ParticipantStateOut(
         status=participant.status,
         design=view.design,
@@ -76,13 +79,18 @@ def participant_state(
                 width=o.width,
                 height=o.height,
                 duration_s=o.duration_s,
-                video_url=f"{base}/videos/{o.position}",
-                poster_url=f"{base}/posters/{o.position}",
+                video_url=f"{base}/videos/{o.position}{query}",
+                poster_url=f"{base}/posters/{o.position}{query}",
             )
             for o in view.offered
         ],
         chosen_position=choice.position if choice else None,
         done_url=f"/p/{token}/done",
+        trial_index=view.index,
+        trial_count=view.count,
+        block=view.block,
+        kind=view.kind,
+        catch_label=view.catch_label if view.catch_kind == "instructed" else None,
     )
 
 
@@ -135,19 +143,27 @@ def post_choice(
         raise _http(exc) from None
     if not result.newly_stored:
         response.status_code = 200
+    done_url = f"/p/{token}/done"
+    finished = trials.current_index(session, participant) is None
     return ChoiceOut(
         stored=True,
         position=result.choice.position,
         label=result.choice.shown_label,
-        done_url=f"/p/{token}/done",
+        done_url=done_url,
+        trial_index=result.trial_index,
+        next_url=done_url if finished else f"/p/{token}",
     )
 
 
 def _file(
-    token: str, position: int, kind: str, session: Session, settings: Settings
+    token: str, position: int, kind: str, session: Session, settings: Settings,
+    trial: int | None = None,
 ) -> FileResponse:
     participant = _participant(session, token)
-    view = trials.trial_view(session, participant)
+    try:
+        view = trials.trial_view(session, participant, trial)
+    except ParticipationError as exc:
+        raise HTTPException(status_code=404, detail=str(exc)) from None
     try:
         offered = trials.offered_at(view, position)
     except ParticipationError as exc:
@@ -170,17 +186,21 @@ def _file(
 def video(
     token: str,
     position: int,
+    trial: Annotated[int | None, Query(ge=0, le=10_000, description="the trial (default: the "
+                                       "current one); a study's pages name it")] = None,
     session: Session = SESSION,
     settings: Settings = Depends(get_settings_dep),
 ) -> FileResponse:
-    return _file(token, position, "video", session, settings)
+    return _file(token, position, "video", session, settings, trial)
 
 
 @router.get("/{token}/posters/{position}", response_class=FileResponse, responses=ERRORS)
 def poster(
     token: str,
     position: int,
+    trial: Annotated[int | None, Query(ge=0, le=10_000, description="the trial (default: the "
+                                       "current one); a study's pages name it")] = None,
     session: Session = SESSION,
     settings: Settings = Depends(get_settings_dep),
 ) -> FileResponse:
-    return _file(token, position, "poster", session, settings)
+    return _file(token, position, "poster", session, settings, trial)

@@ -45,6 +45,7 @@ from app.participation.errors import (
     StudyFullError,
     UnsupportedDesignError,
 )
+from app.participation.sequence import enroll_sequence, study_taken
 
 TOKEN_BYTES = 32  # 256 bits; the brief asks for at least 128
 TOKEN_PATTERN = re.compile(r"^[A-Za-z0-9_-]{22,64}$")
@@ -184,8 +185,17 @@ NOT_READY = "This study has no videos to show yet. Please try again later."
 FULL = "This study is full. Thank you for your interest."
 
 
+def _study_full(session: Session, experiment: Experiment, now: datetime) -> bool:
+    target = int((experiment.study or {}).get("target_participants", 0))
+    return study_taken(session, experiment, now) >= target
+
+
 def check_room(session: Session, experiment: Experiment, now: datetime | None = None) -> None:
     """StudyFullError unless a new participant could be assigned now."""
+    if experiment.study is not None:
+        if _study_full(session, experiment, now or utcnow()):
+            raise StudyFullError(FULL)
+        return
     loads = condition_loads(session, experiment, now or utcnow())
     if not loads:
         raise StudyFullError(NOT_READY)
@@ -194,6 +204,8 @@ def check_room(session: Session, experiment: Experiment, now: datetime | None = 
 
 
 def is_full(session: Session, experiment: Experiment, now: datetime | None = None) -> bool:
+    if experiment.study is not None:
+        return _study_full(session, experiment, now or utcnow())
     return choose_condition(condition_loads(session, experiment, now or utcnow())) is None
 
 
@@ -357,20 +369,25 @@ def enroll(
         return Enrolment(found, resumed=True)
     check_exclusions(session, experiment, identity)
 
-    loads = condition_loads(session, experiment, now)
-    condition_id = choose_condition(loads, allow_full=identity.is_preview)
-    if condition_id is None:
-        raise StudyFullError(FULL if loads else NOT_READY)
-    condition = session.get_one(Condition, condition_id)
-    stimuli = list(
-        session.scalars(
-            select(Stimulus)
-            .where(Stimulus.set_id == condition.stimulus_set_id)
-            .order_by(Stimulus.level)
+    if experiment.study is not None:
+        if not identity.is_preview and _study_full(session, experiment, now):
+            raise StudyFullError(FULL)
+        condition, stimuli = None, []
+    else:
+        loads = condition_loads(session, experiment, now)
+        condition_id = choose_condition(loads, allow_full=identity.is_preview)
+        if condition_id is None:
+            raise StudyFullError(FULL if loads else NOT_READY)
+        condition = session.get_one(Condition, condition_id)
+        stimuli = list(
+            session.scalars(
+                select(Stimulus)
+                .where(Stimulus.set_id == condition.stimulus_set_id)
+                .order_by(Stimulus.level)
+            )
         )
-    )
-    if not stimuli:
-        raise StudyFullError(NOT_READY)
+        if not stimuli:
+            raise StudyFullError(NOT_READY)
 
     token = new_token()
     # A POST without the GET before it (a resubmitted form, a cleared cookie) arrives here.
@@ -381,7 +398,7 @@ def enroll(
         token=token,
         experiment_id=experiment.id,
         experiment_version=texts.version,
-        condition_id=condition.id,
+        condition_id=None if condition is None else condition.id,
         status="assigned",
         is_preview=identity.is_preview,
         # A preview must never block its researcher's browser from the real study.
@@ -399,6 +416,11 @@ def enroll(
     )
     session.add(participant)
     session.flush()
+    if experiment.study is not None:
+        limit_min = int(experiment.study.get("time_limit_min", experiment.assignment_timeout_min))
+        participant.deadline_at = now + timedelta(minutes=limit_min)
+        enroll_sequence(session, experiment, participant, now)
+        return Enrolment(participant, resumed=False)
     trial = Trial(participant_id=participant.id, index=0, design=experiment.design, created_at=now)
     session.add(trial)
     session.flush()

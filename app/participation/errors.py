@@ -48,3 +48,9 @@ class ChoiceConflictError(ParticipationError):
 
 class InvalidInputError(ParticipationError):
     status_code = 422
+
+
+class TimeLimitError(ParticipationError):
+    """A study's time limit has passed: nothing more is stored."""
+
+    status_code = 410

@@ -46,6 +46,7 @@ def paragraphs(text: str) -> Markup:
 
 templates.env.filters["paragraphs"] = paragraphs
 
+DEFAULT_BREAK = "Take a short break. Continue when you are ready."
 DEFAULT_INSTRUCTIONS = (
     "Below are several short videos of a running figure. Watch each of them, as often as you "
     "like and in any order.\n\n"
@@ -265,6 +266,22 @@ def _participant_and_experiment(session: Session, token: str) -> tuple[Participa
     return participant, trials.experiment_of(session, participant)
 
 
+def _break_pending(session: Session, participant: Participant, view: trials.TrialView,
+                   experiment: Experiment) -> str | None:
+    """The block whose break page comes before this trial, if the participant has not been
+    through it yet."""
+    if experiment.study is None or view.index == 0:
+        return None
+    previous = trials.trial_view(session, participant, view.index - 1)
+    if previous.block == view.block:
+        return None
+    blocks = {b["name"]: b for b in experiment.study.get("blocks", [])}
+    done = set(participant.breaks_done or [])
+    if blocks.get(previous.block, {}).get("break_after") and previous.block not in done:
+        return previous.block
+    return None
+
+
 @router.get("/p/{token}")
 def choice_page(
     request: Request, token: str, session: Session = SESSION
@@ -275,8 +292,24 @@ def choice_page(
         return _refusal(request, exc)
     if participant.status == "completed":
         return RedirectResponse(f"/p/{token}/done", status_code=303)
+    if trials.time_is_up(participant):
+        return _message(request, "The time for this study is up", trials.TIME_UP, 410)
     view = trials.trial_view(session, participant)
+    pending = _break_pending(session, participant, view, experiment)
+    if pending is not None:
+        text = str((experiment.study or {}).get("texts", {}).get("break") or "")
+        return _page(request, "participation/break.html", {
+            "title": experiment.title, "experiment": experiment, "participant": participant,
+            "text": text or DEFAULT_BREAK, "block": pending, "done": view.index,
+            "count": view.count,
+        })
     instructions = assignment.consent_texts(session, experiment).instructions_text
+    api_base = f"/api/v1/participants/{token}"
+    upcoming: list[str] = []
+    if view.index + 1 < view.count:
+        following = trials.trial_view(session, participant, view.index + 1)
+        upcoming = [f"{api_base}/videos/{o.position}?trial={following.index}"
+                    for o in following.offered]
     return _page(
         request,
         "participation/choice.html",
@@ -286,9 +319,29 @@ def choice_page(
             "participant": participant,
             "instructions": instructions or DEFAULT_INSTRUCTIONS,
             "offered": view.offered,
-            "api_base": f"/api/v1/participants/{token}",
+            "view": view,
+            "trial_query": f"?trial={view.index}" if view.count > 1 else "",
+            "upcoming": upcoming,
+            "api_base": api_base,
         },
     )
+
+
+@router.post("/p/{token}/continue")
+def continue_after_break(
+    request: Request, token: str, block: str = Form(..., max_length=63),
+    session: Session = SESSION,
+) -> Response:
+    """The participant has read the break page after `block`: the next trial follows."""
+    try:
+        participant, _experiment = _participant_and_experiment(session, token)
+    except ParticipationError as exc:
+        return _refusal(request, exc)
+    done = list(participant.breaks_done or [])
+    if block not in done:
+        participant.breaks_done = [*done, block]
+        session.flush()
+    return RedirectResponse(f"/p/{token}", status_code=303)
 
 
 def _safe_redirect(url: str) -> str:

@@ -112,6 +112,9 @@ class EventBatchIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     events: list[EventIn] = Field(min_length=1)
+    trial_index: int | None = Field(
+        default=None, ge=0, le=10_000,
+        description="the trial the events belong to (default: the current trial)")
     client: dict[str, Any] | None = Field(
         default=None, description="the browser's environment (user agent, screen, pixel ratio)"
     )
@@ -133,6 +136,9 @@ class ChoiceIn(BaseModel):
 
     id: str = Field(pattern=CLIENT_ID_PATTERN, description="client-made id; a retry reuses it")
     position: int = Field(ge=0, description="the shown position of the chosen video")
+    trial_index: int | None = Field(
+        default=None, ge=0, le=10_000,
+        description="the trial answered (default: the current trial); a retry names its trial")
     comment: str = Field(default="", max_length=MAX_COMMENT_CHARS)
     client_ts_ms: float | None = None
 
@@ -152,6 +158,8 @@ class ChoiceOut(BaseModel):
     position: int
     label: str
     done_url: str
+    trial_index: int = 0
+    next_url: str = Field(description="where the page goes next: the next trial or the end")
 
 
 class StimulusOut(BaseModel):
@@ -170,3 +178,9 @@ class ParticipantStateOut(BaseModel):
     stimuli: list[StimulusOut]
     chosen_position: int | None
     done_url: str
+    trial_index: int = 0
+    trial_count: int = 1
+    block: str = ""
+    kind: str = "main"
+    catch_label: str | None = Field(
+        default=None, description="an instructed catch trial: the label the page asks for")

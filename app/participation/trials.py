@@ -10,10 +10,10 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import select, update
+from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
-from app.db import dialect_insert, utcnow
+from app.db import as_utc, dialect_insert, utcnow
 from app.models import (
     Choice,
     Experiment,
@@ -29,6 +29,7 @@ from app.participation.errors import (
     ChoiceConflictError,
     InvalidInputError,
     ParticipantNotFoundError,
+    TimeLimitError,
 )
 from app.participation.schemas import ChoiceIn, EventBatchIn
 
@@ -66,6 +67,19 @@ class TrialView:
     design: str
     offered: list[OfferedStimulus]
     folder: str
+    index: int = 0
+    count: int = 1  # the participant's trials in all
+    block: str = ""
+    kind: str = "main"
+    catch_kind: str | None = None
+    catch_position: int | None = None
+
+    @property
+    def catch_label(self) -> str | None:
+        """The label an instructed catch trial asks the participant to pick."""
+        if self.catch_position is None:
+            return None
+        return next((o.label for o in self.offered if o.position == self.catch_position), None)
 
 
 def participant_by_token(session: Session, token: str) -> Participant:
@@ -81,12 +95,34 @@ def experiment_of(session: Session, participant: Participant) -> Experiment:
     return session.get_one(Experiment, participant.experiment_id)
 
 
-def trial_view(session: Session, participant: Participant) -> TrialView:
-    trial = session.scalar(
-        select(Trial).where(Trial.participant_id == participant.id).order_by(Trial.index).limit(1)
+def trial_count(session: Session, participant: Participant) -> int:
+    return int(session.scalar(
+        select(func.count(Trial.id)).where(Trial.participant_id == participant.id)) or 0)
+
+
+def current_index(session: Session, participant: Participant) -> int | None:
+    """The index of the participant's first trial without a choice; None when all are answered."""
+    return session.scalar(
+        select(func.min(Trial.index))
+        .outerjoin(Choice, Choice.trial_id == Trial.id)
+        .where(Trial.participant_id == participant.id, Choice.id.is_(None))
     )
+
+
+def trial_view(session: Session, participant: Participant, index: int | None = None
+               ) -> TrialView:
+    """A trial of the participant and what it offers: trial `index`, or by default the first
+    without a choice (the last trial once every one is answered)."""
+    if index is None:
+        index = current_index(session, participant)
+    query = select(Trial).where(Trial.participant_id == participant.id)
+    if index is None:
+        trial = session.scalar(query.order_by(Trial.index.desc()).limit(1))
+    else:
+        trial = session.scalar(query.where(Trial.index == index))
     if trial is None:
-        raise ParticipantNotFoundError("this participant has no trial")
+        raise ParticipantNotFoundError(
+            "this participant has no trial" if index is None else f"no trial {index}")
     rows = session.execute(
         select(TrialStimulus, Stimulus, StimulusSet.folder)
         .join(Stimulus, Stimulus.id == TrialStimulus.stimulus_id)
@@ -110,7 +146,10 @@ def trial_view(session: Session, participant: Participant) -> TrialView:
         for ts, s, _folder in rows
     ]
     folder = rows[0][2] if rows else ""
-    return TrialView(trial.id, trial.design, offered, folder)
+    return TrialView(trial.id, trial.design, offered, folder, index=trial.index,
+                     count=trial_count(session, participant), block=trial.block,
+                     kind=trial.kind, catch_kind=trial.catch_kind,
+                     catch_position=trial.catch_position)
 
 
 def offered_at(view: TrialView, position: int) -> OfferedStimulus:
@@ -163,7 +202,7 @@ def record_events(
     """Store a batch of view events once each: an id already stored (a retry, a beacon after a
     failed fetch) is skipped, here and, for two copies racing, by the unique constraint."""
     now = now or utcnow()
-    view = trial_view(session, participant)
+    view = trial_view(session, participant, batch.trial_index)
     by_position = {o.position: o for o in view.offered}
     for event in batch.events:
         if event.position is not None and event.position not in by_position:
@@ -211,26 +250,39 @@ def record_events(
 class ChoiceResult:
     choice: Choice
     newly_stored: bool
+    trial_index: int = 0
 
 
 def record_choice(
     session: Session, participant: Participant, body: ChoiceIn, now: datetime | None = None
 ) -> ChoiceResult:
-    """Store the one choice of the participant's trial and complete the participant. A retry of the
-    same client id returns the stored choice; any other second choice is a ChoiceConflictError
-    and the first stands."""
+    """Store the one choice of a trial (the participant's current trial, or `body.trial_index`)
+    and, after the last trial, complete the participant. A retry of the same client id returns
+    the stored choice; any other second choice of a trial is a ChoiceConflictError and the first
+    stands. A study's time limit refuses answers after it (TimeLimitError)."""
     now = now or utcnow()
     _lock_participant(session, participant.id)
     session.refresh(participant)
-    view = trial_view(session, participant)
+    current = current_index(session, participant)
+    index = body.trial_index
+    if index is None:
+        view = trial_view(session, participant)
+    else:
+        if current is not None and index > current:
+            raise InvalidInputError(
+                f"trial_index: trial {index} comes after the current trial {current}")
+        view = trial_view(session, participant, index)
     existing = stored_choice(session, view.trial_id)
     if existing is not None:
         if existing.client_choice_id == body.id and existing.position == body.position:
-            return ChoiceResult(existing, newly_stored=False)
+            return ChoiceResult(existing, newly_stored=False, trial_index=view.index)
         raise ChoiceConflictError(
             f"a choice is already stored for this participant (label {existing.shown_label}); "
             "the first choice stands"
         )
+    deadline = participant.deadline_at
+    if deadline is not None and now > as_utc(deadline):
+        raise TimeLimitError(TIME_UP)
     offered = offered_at(view, body.position)
     choice = Choice(
         trial_id=view.trial_id,
@@ -245,7 +297,19 @@ def record_choice(
         chosen_at=now,
     )
     session.add(choice)
-    participant.status = "completed"
-    participant.completed_at = now
     session.flush()
-    return ChoiceResult(choice, newly_stored=True)
+    if current_index(session, participant) is None:
+        participant.status = "completed"
+        participant.completed_at = now
+        session.flush()
+    return ChoiceResult(choice, newly_stored=True, trial_index=view.index)
+
+
+TIME_UP = ("The time for this study has run out, so no more answers can be stored. Thank you "
+           "for your time.")
+
+
+def time_is_up(participant: Participant, now: datetime | None = None) -> bool:
+    deadline = participant.deadline_at
+    return (deadline is not None and participant.status != "completed"
+            and (now or utcnow()) > as_utc(deadline))

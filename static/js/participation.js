@@ -64,9 +64,12 @@
   /* ---------------------------------------------------------------------------------------- */
   /* The event queue                                                                            */
 
-  function EventQueue(apiBase, token) {
+  // A study's trials after the first keep their own queue (and say their trial in each batch),
+  // so events still waiting from an earlier trial are sent for that trial.
+  function EventQueue(apiBase, token, trialIndex) {
     this.url = apiBase + "/events";
-    this.key = "stridelab:" + token + ":events";
+    this.trialIndex = trialIndex === undefined ? null : trialIndex;
+    this.key = "stridelab:" + token + ":events" + (this.trialIndex ? ":" + this.trialIndex : "");
     this.events = load(this.key, []);
     this.inFlight = false;
     this.timer = null;
@@ -129,7 +132,7 @@
     fetch(this.url, {
       method: "POST",
       headers: { "Content-Type": "application/json", "Accept": "application/json" },
-      body: JSON.stringify({ events: batch, client: clientInfo() }),
+      body: JSON.stringify(this.body(batch)),
       credentials: "same-origin",
       keepalive: true
     }).then(function (response) {
@@ -177,6 +180,12 @@
 
   // Hand what is queued to the browser, which sends it even as the page goes away. The events
   // stay queued: without an answer we cannot know they arrived, and a resend is harmless.
+  EventQueue.prototype.body = function (events) {
+    var body = { events: events, client: clientInfo() };
+    if (this.trialIndex !== null) body.trial_index = this.trialIndex;
+    return body;
+  };
+
   EventQueue.prototype.beacon = function () {
     if (!navigator.sendBeacon || this.events.length === 0) return;
     var chunk = [];
@@ -184,7 +193,7 @@
     var self = this;
     function send() {
       if (chunk.length === 0) return;
-      var body = JSON.stringify({ events: chunk, client: clientInfo() });
+      var body = JSON.stringify(self.body(chunk));
       navigator.sendBeacon(self.url, new Blob([body], { type: "application/json" }));
       chunk = [];
       bytes = 0;
@@ -414,10 +423,15 @@
     this.api = root.getAttribute("data-api");
     this.token = root.getAttribute("data-token");
     this.doneUrl = root.getAttribute("data-done-url");
-    this.stateKey = "stridelab:" + this.token + ":state";
+    this.trialIndex = parseInt(root.getAttribute("data-trial-index") || "0", 10);
+    this.trialCount = parseInt(root.getAttribute("data-trial-count") || "1", 10);
+    this.study = this.trialCount > 1;
+    this.upcoming = (root.getAttribute("data-upcoming") || "").split(" ").filter(Boolean);
+    this.stateKey = "stridelab:" + this.token +
+      (this.study ? ":trial:" + this.trialIndex : "") + ":state";
     this.state = load(this.stateKey, { position: null, comment: "", choice_id: null,
                                        choice_position: null });
-    this.queue = new EventQueue(this.api, this.token);
+    this.queue = new EventQueue(this.api, this.token, this.study ? this.trialIndex : null);
     this.form = document.getElementById("choice-form");
     this.comment = document.getElementById("comment");
     this.confirm = document.getElementById("confirm");
@@ -461,10 +475,21 @@
       self.submit();
     });
     this.queue.flush();
-    // One file at a time, in the order shown: the first videos become playable soonest.
+    for (var k = 0; this.study && k < this.trialIndex; k++) {
+      new EventQueue(this.api, this.token, k).flush();  // anything an earlier trial left
+    }
+    // One file at a time, in the order shown: the first videos become playable soonest; then
+    // the next trial's videos, so they are in the browser's cache when it starts.
     var chain = Promise.resolve();
     this.cards.forEach(function (card) {
       chain = chain.then(function () { return card.load(); });
+    });
+    this.upcoming.forEach(function (url) {
+      chain = chain.then(function () {
+        return fetch(url, { credentials: "same-origin" }).then(function (response) {
+          return response.ok ? response.blob() : null;
+        }, function () { return null; });
+      });
     });
   };
 
@@ -532,12 +557,14 @@
     this.confirm.disabled = true;
     this.showError("");
     this.note.textContent = "Saving your choice…";
-    this.send({
+    var body = {
       id: this.state.choice_id,
       position: position,
       comment: this.comment.value,
       client_ts_ms: Date.now()
-    }, 1000);
+    };
+    if (this.study) body.trial_index = this.trialIndex;
+    this.send(body, 1000);
   };
 
   ChoicePage.prototype.send = function (body, retryMs) {
@@ -550,12 +577,17 @@
     }).then(function (response) {
       if (response.ok || response.status === 409) {
         // Stored now, or a choice was stored before (the first stands): either way the server
-        // holds this participant's choice, and only now may the page move on.
+        // holds this trial's choice, and only now may the page move on.
         self.note.textContent = response.ok
           ? "Your choice is stored."
           : "A choice was already stored for you; the first one stands.";
-        self.finish();
-        return;
+        if (!response.ok) {
+          self.finish(self.study ? "/p/" + self.token : self.doneUrl);
+          return;
+        }
+        return response.json().catch(function () { return {}; }).then(function (data) {
+          self.finish(data && data.next_url ? data.next_url : self.doneUrl);
+        });
       }
       if (response.status >= 400 && response.status < 500 && response.status !== 429) {
         return response.json().catch(function () { return {}; }).then(function (data) {
@@ -580,14 +612,14 @@
     }, retryMs);
   };
 
-  ChoicePage.prototype.finish = function () {
+  ChoicePage.prototype.finish = function (nextUrl) {
     var self = this;
     this.cards.forEach(function (card) {
       if (!card.video.paused) card.video.pause();
     });
     this.queue.drain(3000).then(function (drained) {
       if (!drained) self.queue.beacon();
-      window.location.assign(self.doneUrl);
+      window.location.assign(nextUrl || self.doneUrl);
     });
   };
 
@@ -600,13 +632,33 @@
     var api = root.getAttribute("data-api");
     // Events the choice page could not hand over (a network cut just before leaving) are still
     // in localStorage: send them from here, then forget this participant's page state.
-    var queue = token && api ? new EventQueue(api, token) : null;
-    var drained = queue ? queue.drain(3000) : Promise.resolve(true);
+    var queues = [];
+    if (token && api) {
+      queues.push(new EventQueue(api, token));
+      var prefix = "stridelab:" + token + ":events:";
+      try {
+        for (var i = 0; i < window.localStorage.length; i++) {
+          var key = window.localStorage.key(i);
+          if (key && key.indexOf(prefix) === 0) {
+            queues.push(new EventQueue(api, token, parseInt(key.slice(prefix.length), 10)));
+          }
+        }
+      } catch (e) {
+        /* no storage */
+      }
+    }
+    var drained = Promise.all(queues.map(function (q) { return q.drain(3000); })).then(
+      function (all) { return all.every(Boolean); });
     var shown = new Promise(function (resolve) { window.setTimeout(resolve, 2500); });
     drained.then(function (allSent) {
       if (allSent && token) {
         try {
-          window.localStorage.removeItem("stridelab:" + token + ":state");
+          var stale = [];
+          for (var j = 0; j < window.localStorage.length; j++) {
+            var k = window.localStorage.key(j);
+            if (k && k.indexOf("stridelab:" + token + ":") === 0 && /:state$/.test(k)) stale.push(k);
+          }
+          stale.forEach(function (k) { window.localStorage.removeItem(k); });
         } catch (e) {
           /* nothing stored */
         }

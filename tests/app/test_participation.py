@@ -271,6 +271,8 @@ def test_choice_once_then_409_and_done_page(client, make_stimulus_set, session_f
         "position": 2,
         "label": "3",
         "done_url": f"/p/{token}/done",
+        "trial_index": 0,
+        "next_url": f"/p/{token}/done",
     }
     retry = client.post(url, json=body)
     assert retry.status_code == 200 and retry.json()["position"] == 2

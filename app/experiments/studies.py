@@ -1,0 +1,95 @@
+"""Opening a study from its study file: the experiment with its texts and recruitment settings,
+one condition row per distinct set (so the dashboard and the frozen version list them), and the
+resolved plan participants are enrolled from (`Experiment.study`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sqlalchemy.orm import Session
+
+from app.experiments.orders import design
+from app.experiments.schemas import ConditionInput, ExperimentInput, ExperimentServiceError
+from app.experiments.service import (
+    add_condition,
+    create_experiment,
+    get_experiment,
+    open_experiment,
+)
+from app.experiments.study_file import Study
+from app.models import AdminUser, Experiment
+
+PLAN_SCHEMA = "stridelab.study-plan/1"
+
+
+def study_plan(study: Study, set_ids: dict[str, str]) -> dict[str, Any]:
+    """The study as participants are enrolled from it: every block with its trials' set ids and
+    order table, the catch trials, the time limit and the texts of the break and end pages."""
+    missing = [s.name for s in study.sets if s.name not in set_ids]
+    if missing:
+        raise ExperimentServiceError(f"sets: no stimulus set for {', '.join(missing)}")
+    for c in study.catch:
+        if c.kind == "generated":
+            raise ExperimentServiceError(
+                "catch: generated catch trials need the set's catch clip, which the precompute "
+                "does not make yet; use instructed catch trials")
+    return {
+        "schema": PLAN_SCHEMA,
+        "language": study.language,
+        "blocks": [
+            {
+                "name": b.name,
+                "task": b.task,
+                "trials": list(b.trials),
+                "set_ids": [set_ids[name] for name in b.trials],
+                "order": b.order,
+                "rows": design(b.order, len(b.trials)),
+                "display_order": b.display_order,
+                "break_after": b.break_after,
+            }
+            for b in study.blocks
+        ],
+        "catch": [{"kind": c.kind, "every": c.every, "source": c.source} for c in study.catch],
+        "sets": dict(sorted(set_ids.items())),
+        "time_limit_min": int(study.recruitment["time_limit_min"]),
+        "target_participants": int(study.recruitment["target_participants"]),
+        "max_failed_catch": study.max_failed_catch,
+        "texts": {"break": study.texts["break"], "end": study.texts["end"]},
+        "analysis": dict(study.analysis),
+    }
+
+
+def open_study(session: Session, admin: AdminUser, study: Study, set_ids: dict[str, str]
+               ) -> Experiment:
+    """Create the study's experiment from its file, with its sets (already imported), and open
+    it at a frozen version. ExperimentServiceError names what is wrong."""
+    plan = study_plan(study, set_ids)
+    if get_experiment(session, study.slug) is not None:
+        raise ExperimentServiceError(f"slug: an experiment {study.slug!r} exists already")
+    first = study.blocks[0]
+    settings = ExperimentInput(
+        title=study.title or study.slug,
+        slug=study.slug,
+        consent_text=study.texts["consent"],
+        instructions_text=study.texts["instructions"],
+        design="pick_one",
+        display_order=first.display_order,
+        assignment_timeout_min=int(study.recruitment["time_limit_min"]),
+        completion_code=study.recruitment["completion_code"],
+        redirect_url=study.recruitment["redirect_url"],
+        exclusion_rules=study.exclusions,
+    )
+    experiment = create_experiment(session, admin, settings)
+    experiment.study_text = study.text
+    experiment.study = plan
+    target = int(study.recruitment["target_participants"])
+    names_of: dict[str, list[str]] = {}
+    for name, set_id in sorted(set_ids.items()):
+        names_of.setdefault(set_id, []).append(name)
+    for set_id, names in names_of.items():
+        label = ", ".join(names)[:120]
+        add_condition(session, admin, experiment,
+                      ConditionInput(stimulus_set_id=set_id, label=label, target_n=target))
+    open_experiment(session, admin, experiment)
+    session.flush()
+    return experiment

@@ -1,0 +1,137 @@
+"""A study participant's trial sequence: per block the least-filled counterbalancing row (or a
+seeded random order), main trials in that order, catch trials inserted after ordering, each trial
+with its videos in a shown order of its own. Built once at enrolment and stored (trials,
+trial_stimuli, participant_orders), so a reload, a resume and an export all see the same."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+from typing import Any
+
+import numpy as np
+from sqlalchemy import func, or_, select
+from sqlalchemy.orm import Session
+
+from app.experiments.orders import random_order
+from app.models import Experiment, Participant, ParticipantOrder, Stimulus, Trial, TrialStimulus
+
+
+def token_rng(token: str, *purpose: object) -> np.random.Generator:
+    """A Generator seeded from the participant's token and what it is drawn for, so every draw
+    of a participant can be recomputed (and is also stored)."""
+    digest = hashlib.sha256("\x1f".join([token, *map(str, purpose)]).encode()).digest()
+    return np.random.default_rng(np.random.SeedSequence(int.from_bytes(digest, "big")))
+
+
+def shown_positions(n: int, display_order: str, token: str, trial_index: int) -> list[int]:
+    """Indices into a set's level-sorted stimuli in the order a trial shows them."""
+    if display_order == "increasing":
+        return list(range(n))
+    return [int(i) for i in token_rng(token, "display", trial_index).permutation(n)]
+
+
+@dataclass(frozen=True)
+class PlannedTrial:
+    block: str
+    kind: str  # main | catch
+    slot: int | None
+    set_name: str
+    set_id: str
+    display_order: str
+    catch_kind: str | None = None
+
+
+def row_loads(session: Session, experiment: Experiment, block: str, n_rows: int, now: datetime
+              ) -> list[int]:
+    """Participants per counterbalancing row of a block: completed plus active (assigned within
+    the time limit), previews never counted, as for conditions."""
+    active_since = now - timedelta(minutes=experiment.assignment_timeout_min)
+    counts = dict(session.execute(
+        select(ParticipantOrder.row, func.count(ParticipantOrder.id))
+        .join(Participant, Participant.id == ParticipantOrder.participant_id)
+        .where(
+            ParticipantOrder.experiment_id == experiment.id,
+            ParticipantOrder.block == block,
+            Participant.is_preview.is_(False),
+            or_(Participant.status == "completed", Participant.assigned_at >= active_since),
+        )
+        .group_by(ParticipantOrder.row)
+    ).all())
+    return [int(counts.get(r, 0)) for r in range(n_rows)]
+
+
+def plan_trials(plan: dict[str, Any], orders: dict[str, list[int]]) -> list[PlannedTrial]:
+    """The whole sequence from the study plan and each block's slot order: after every
+    `every`-th main trial (counted over the study) the catch trials due there; an instructed
+    catch trial shows the set of the main trial just before it."""
+    out: list[PlannedTrial] = []
+    done = 0
+    for block in plan["blocks"]:
+        for slot in orders[block["name"]]:
+            main = PlannedTrial(block["name"], "main", slot, block["trials"][slot],
+                                block["set_ids"][slot], block["display_order"])
+            out.append(main)
+            done += 1
+            for c in plan["catch"]:
+                if done % int(c["every"]) == 0:
+                    out.append(PlannedTrial(block["name"], "catch", None, main.set_name,
+                                            main.set_id, block["display_order"], c["kind"]))
+    return out
+
+
+def enroll_sequence(session: Session, experiment: Experiment, participant: Participant,
+                    now: datetime) -> int:
+    """Store the participant's counterbalancing rows and every trial with its shown videos;
+    returns the number of trials. The caller holds the experiment's lock (least-filled rows)."""
+    plan = experiment.study or {}
+    token = participant.token
+    orders: dict[str, list[int]] = {}
+    for block in plan["blocks"]:
+        rows: list[list[int]] = block["rows"]
+        if rows:
+            loads = row_loads(session, experiment, block["name"], len(rows), now)
+            row = min(range(len(rows)), key=lambda r: (loads[r], r))
+            sequence = list(rows[row])
+        else:  # random: a permutation per participant
+            row = -1
+            sequence = random_order(len(block["trials"]), token_rng(token, "order", block["name"]))
+        orders[block["name"]] = sequence
+        session.add(ParticipantOrder(participant_id=participant.id, experiment_id=experiment.id,
+                                     block=block["name"], row=row, sequence=sequence))
+    stimuli_of: dict[str, list[Stimulus]] = {}
+    base = experiment.label_base
+    planned = plan_trials(plan, orders)
+    for index, p in enumerate(planned):
+        if p.set_id not in stimuli_of:
+            stimuli_of[p.set_id] = list(session.scalars(
+                select(Stimulus).where(Stimulus.set_id == p.set_id).order_by(Stimulus.level)))
+        stimuli = stimuli_of[p.set_id]
+        catch_position = None
+        if p.catch_kind == "instructed":
+            catch_position = int(token_rng(token, "catch", index).integers(len(stimuli)))
+        trial = Trial(participant_id=participant.id, index=index, design="pick_one",
+                      created_at=now, block=p.block, kind=p.kind, slot=p.slot,
+                      set_name=p.set_name, catch_kind=p.catch_kind,
+                      catch_position=catch_position)
+        session.add(trial)
+        session.flush()
+        for position, k in enumerate(shown_positions(len(stimuli), p.display_order, token,
+                                                     index)):
+            session.add(TrialStimulus(trial_id=trial.id, position=position,
+                                      stimulus_id=stimuli[k].id, label=str(position + base)))
+    session.flush()
+    return len(planned)
+
+
+def study_taken(session: Session, experiment: Experiment, now: datetime) -> int:
+    """Completed plus active participants of a study (previews never count)."""
+    active_since = now - timedelta(minutes=experiment.assignment_timeout_min)
+    return int(session.scalar(
+        select(func.count(Participant.id)).where(
+            Participant.experiment_id == experiment.id,
+            Participant.is_preview.is_(False),
+            or_(Participant.status == "completed", Participant.assigned_at >= active_since),
+        )
+    ) or 0)

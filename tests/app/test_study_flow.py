@@ -1,0 +1,161 @@
+"""A study of 2 blocks x 4 main trials (a repeat trial, a Williams order, instructed catch
+trials, a break) opened from its study file and run through the HTTP flow: progress, the break
+page, the catch prompt, a resume at every trial index, one choice per trial, completion only after
+the last; and 48 enrolments take the Williams rows least-filled, exactly balanced."""
+
+from __future__ import annotations
+
+import re
+from collections import Counter
+
+import tomli_w
+from sqlalchemy import select
+
+from app.auth import create_admin
+from app.experiments.orders import carryover_counts
+from app.experiments.studies import open_study
+from app.experiments.study_file import parse_study
+from app.models import Choice, Participant, ParticipantOrder, Trial
+from tests.app.test_participation_support import consent_form, token_of
+
+
+def _study(set_ids: list[str], **changes) -> dict:
+    doc = {
+        "slug": "two-blocks",
+        "title": "Which runner looks most natural?",
+        "texts": {"consent": "You will watch short videos.", "instructions": "Pick one.",
+                  "break": "Have a rest.", "end": "Thanks."},
+        "recruitment": {"target_participants": 48, "completion_code": "STUDY1",
+                        "time_limit_min": 30},
+        "sets": [{"name": n, "set": s} for n, s in zip(("a", "b", "c"), set_ids, strict=True)],
+        "blocks": [
+            {"name": "first", "trials": ["a", "b", "c", "a"], "order": "williams",
+             "display_order": "shuffled", "break_after": True},
+            {"name": "second", "trials": ["b", "c", "a", "b"], "order": "williams"},
+        ],
+        "catch": [{"kind": "instructed", "every": 4}],
+    }
+    doc.update(changes)
+    return doc
+
+
+def _open(session_factory, set_ids: list[str], **changes) -> str:
+    study = parse_study(tomli_w.dumps(_study(set_ids, **changes)))
+    with session_factory() as session:
+        admin = create_admin(session, "lead", "a-long-enough-password")
+        experiment = open_study(session, admin, study, {"a": set_ids[0], "b": set_ids[1],
+                                                        "c": set_ids[2]})
+        session.commit()
+        return experiment.slug
+
+
+def _enroll(client, slug: str, pid: str) -> str:
+    client.cookies.clear()
+    page = client.get(f"/e/{slug}", params={"PROLIFIC_PID": pid})
+    assert page.status_code == 200, page.text
+    response = client.post(f"/e/{slug}", data=consent_form(PROLIFIC_PID=pid),
+                           follow_redirects=False)
+    assert response.status_code == 303, response.text
+    return token_of(response.headers["location"])
+
+
+def test_a_two_block_study_runs_trial_by_trial(client, session_factory, make_stimulus_set):
+    set_ids = [make_stimulus_set(n_levels=4) for _ in range(3)]
+    slug = _open(session_factory, set_ids)
+    token = _enroll(client, slug, "p1")
+    api = f"/api/v1/participants/{token}"
+    state = client.get(api).json()
+    assert (state["trial_index"], state["trial_count"]) == (0, 10)  # 8 main + 2 catch
+    seen_break = False
+    for index in range(10):
+        # A reload at every trial index resumes at exactly that trial.
+        page = client.get(f"/p/{token}", follow_redirects=False)
+        if index == 5 and not seen_break:
+            assert page.status_code == 200 and "A short break" in page.text
+            assert "You have answered 5 of 10 trials." in page.text
+            assert client.get(f"/p/{token}").text.count("A short break") == 1  # still the break
+            cont = client.post(f"/p/{token}/continue", data={"block": "first"},
+                               follow_redirects=False)
+            assert cont.status_code == 303
+            seen_break = True
+            page = client.get(f"/p/{token}", follow_redirects=False)
+        assert page.status_code == 200, page.text
+        assert f"Trial {index + 1} of 10" in page.text
+        state = client.get(api).json()
+        assert state["trial_index"] == index and state["status"] == "assigned"
+        assert all(s["video_url"].endswith(f"?trial={index}") for s in state["stimuli"])
+        assert client.get(state["stimuli"][0]["video_url"]).status_code == 200
+        position = 0
+        if state["kind"] == "catch":
+            label = state["catch_label"]
+            assert f"please pick video {label}" in page.text
+            position = next(s["position"] for s in state["stimuli"] if s["label"] == label)
+        events = {"events": [{"id": f"event-{index:04d}", "type": "play", "position": position}],
+                  "trial_index": index}
+        assert client.post(f"{api}/events", json=events).json()["stored"] == 1
+        body = {"id": f"choice-{index:04d}", "position": position, "trial_index": index}
+        answer = client.post(f"{api}/choice", json=body)
+        assert answer.status_code == 201, answer.text
+        last = index == 9
+        assert answer.json()["next_url"] == (f"/p/{token}/done" if last else f"/p/{token}")
+        # A retry of the acknowledged choice is stored once; another answer to it is refused.
+        assert client.post(f"{api}/choice", json=body).status_code == 200
+        other = {"id": f"other-{index:04d}", "position": 1, "trial_index": index}
+        assert client.post(f"{api}/choice", json=other).status_code == 409
+        if not last:
+            ahead = {"id": "ahead-0001", "position": 0, "trial_index": index + 2}
+            assert client.post(f"{api}/choice", json=ahead).status_code == 422
+    assert seen_break
+    done = client.get(f"/p/{token}", follow_redirects=False)
+    assert done.status_code == 303 and done.headers["location"] == f"/p/{token}/done"
+    assert "STUDY1" in client.get(f"/p/{token}/done").text
+    with session_factory() as session:
+        participant = session.scalar(select(Participant).where(Participant.token == token))
+        assert participant.status == "completed"
+        trials = list(session.scalars(select(Trial).where(Trial.participant_id == participant.id)
+                                      .order_by(Trial.index)))
+        assert [t.kind for t in trials].count("catch") == 2
+        assert [t.index for t in trials if t.kind == "catch"] == [4, 9]
+        assert [t.block for t in trials] == ["first"] * 5 + ["second"] * 5
+        main_first = [t.set_name for t in trials[:5] if t.kind == "main"]
+        assert sorted(main_first) == ["a", "a", "b", "c"]  # the repeat is its own slot
+        choices = session.scalars(select(Choice).where(Choice.participant_id == participant.id))
+        assert len(list(choices)) == 10
+        catch = [t for t in trials if t.kind == "catch"]
+        assert all(t.catch_kind == "instructed" and t.catch_position is not None for t in catch)
+
+
+def test_48_participants_take_the_williams_rows_exactly_balanced(client, session_factory,
+                                                                  make_stimulus_set):
+    set_ids = [make_stimulus_set(n_levels=3) for _ in range(3)]
+    slug = _open(session_factory, set_ids)
+    for i in range(48):
+        _enroll(client, slug, f"p{i:02d}")
+    with session_factory() as session:
+        orders = list(session.scalars(select(ParticipantOrder).where(
+            ParticipantOrder.block == "first")))
+    assert Counter(o.row for o in orders) == {0: 12, 1: 12, 2: 12, 3: 12}
+    sequences = [o.sequence for o in orders]
+    for pos in range(4):
+        assert Counter(s[pos] for s in sequences) == {0: 12, 1: 12, 2: 12, 3: 12}
+    pairs = carryover_counts(sequences)
+    assert len(pairs) == 12 and set(pairs.values()) == {12}
+
+
+def test_a_study_refuses_answers_after_its_time_limit(client, session_factory, make_stimulus_set):
+    from datetime import timedelta
+
+    from app.db import utcnow
+
+    set_ids = [make_stimulus_set(n_levels=3) for _ in range(3)]
+    slug = _open(session_factory, set_ids)
+    token = _enroll(client, slug, "late")
+    with session_factory() as session:
+        participant = session.scalar(select(Participant).where(Participant.token == token))
+        participant.deadline_at = utcnow() - timedelta(minutes=1)
+        session.commit()
+    page = client.get(f"/p/{token}")
+    assert page.status_code == 410 and "time for this study is up" in page.text.lower()
+    answer = client.post(f"/api/v1/participants/{token}/choice",
+                         json={"id": "late-0001", "position": 0, "trial_index": 0})
+    assert answer.status_code == 410 and re.search("time .* run out", answer.json()["detail"])
