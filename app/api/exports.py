@@ -26,6 +26,7 @@ from sqlalchemy.orm import Session
 
 from app import __version__
 from app.analysis import queries, report
+from app.api import trial_export
 from app.db import as_utc
 from app.experiments import conditions_of, snapshot, versions_of
 from app.experiments.exclusions import ExclusionRules
@@ -323,8 +324,12 @@ def codebook() -> dict[str, Any]:
     return {
         "choices": CHOICE_CODEBOOK,
         "events": EVENT_CODEBOOK,
+        "trials": {name: meaning for name, _type, meaning in trial_export.TRIAL_FIELDS},
         "notes": [
             "One row per participant in choices; preview participants are never exported.",
+            "A study's bundle adds trials.csv (one row per trial, participants under "
+            "pseudonymous ids), study.toml (its file as it ran), orders.json (its order tables "
+            "and each participant's rows) and datapackage.json (Frictionless).",
             "Times are UTC, ISO 8601. Levels are 0-based; shown_label is what was on screen.",
             "Exclusions: the experiment's stated rules (experiment.json), applied exactly as in "
             "the dashboard and the analysis API.",
@@ -334,7 +339,9 @@ def codebook() -> dict[str, Any]:
 
 def codebook_markdown() -> str:
     lines = ["# stridelab export codebook", ""]
-    for table, book in (("choices.csv", CHOICE_CODEBOOK), ("events.csv", EVENT_CODEBOOK)):
+    trials = {name: meaning for name, _type, meaning in trial_export.TRIAL_FIELDS}
+    for table, book in (("choices.csv", CHOICE_CODEBOOK), ("events.csv", EVENT_CODEBOOK),
+                        ("trials.csv (studies)", trials)):
         lines += [f"## {table}", "", "| column | meaning |", "|---|---|"]
         lines += [f"| `{k}` | {v.replace('|', '/')} |" for k, v in book.items()]
         lines.append("")
@@ -369,6 +376,21 @@ def experiment_document(session: Session, experiment: Experiment) -> dict[str, A
     }
 
 
+def _write_study_files(zf: zipfile.ZipFile, session: Session, experiment: Experiment) -> None:
+    """A study's long-format trials, its file as it ran, its order tables and the data package
+    that describes the trials table."""
+    rows = (
+        {k: trial_export.csv_cell(v) for k, v in row.items()}
+        for row in trial_export.trial_rows(session, experiment)
+    )
+    zf.writestr("trials.csv", "".join(csv_stream(rows, trial_export.TRIAL_COLUMNS)))
+    zf.writestr("study.toml", experiment.study_text or "")
+    zf.writestr("orders.json", json.dumps(trial_export.order_tables(session, experiment),
+                                          indent=2))
+    zf.writestr("datapackage.json", json.dumps(trial_export.datapackage(
+        experiment.slug, {"trials.csv": trial_export.TRIAL_FIELDS}), indent=2))
+
+
 def bundle_bytes(session: Session, experiment: Experiment, settings: Any = None) -> bytes:
     """The publication bundle: choices, events, the sets' manifests, the experiment with its
     versions, the analysis as shown in the dashboard, the codebook, and the versions."""
@@ -395,6 +417,8 @@ def bundle_bytes(session: Session, experiment: Experiment, settings: Any = None)
         zf.writestr(
             "analysis.json", json.dumps(report.experiment_report(session, experiment), indent=2)
         )
+        if experiment.study is not None:
+            _write_study_files(zf, session, experiment)
         zf.writestr("codebook.md", codebook_markdown())
         zf.writestr("codebook.json", json.dumps(codebook(), indent=2))
         zf.writestr(

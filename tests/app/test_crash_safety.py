@@ -14,7 +14,7 @@ from app.config import Settings
 from app.db import make_engine, make_sessionmaker
 from app.models import Choice, ViewEvent
 from tests.support.participants import client_id, enroll, event_batch
-from tests.support.server import ServerProcess, setup_open_study
+from tests.support.server import ServerProcess, setup_open_study, setup_open_study_file
 
 N_PARTICIPANTS = 24
 N_LEVELS = 4
@@ -101,3 +101,61 @@ def test_kill_and_restart_loses_and_duplicates_nothing(settings: Settings, tmp_p
     assert all_sent <= stored_ids  # every acknowledged batch is stored
     assert n_events == len(stored_ids)  # and nothing twice
     assert sorted(p for _, p in choices) == sorted(acknowledged.values())
+
+
+def test_kill_mid_study_loses_no_acknowledged_choice(settings: Settings, tmp_path: Path) -> None:
+    """Participants answer a 4-trial study trial by trial while the server is killed and
+    restarted: every acknowledged answer is stored once, on its own trial."""
+    setup_open_study_file(settings, tmp_path / "sets", slug="crash-study")
+    FAILED_TRIES["n"] = 0
+    server = ServerProcess(settings)
+    server.start()
+    tokens = []
+    for i in range(12):
+        with httpx.Client() as http:
+            tokens.append(enroll(http, server.url, "crash-study", f"spid{i:04d}"))
+    acknowledged: dict[tuple[str, int], int] = {}
+    lock = threading.Lock()
+    deadline = time.monotonic() + 90
+
+    def participant(index: int, token: str) -> None:
+        base = f"{server.url}/api/v1/participants/{token}"
+        with httpx.Client() as http:
+            for trial in range(4):
+                position = (index + trial) % 4
+                choice = {"id": client_id(), "position": position, "trial_index": trial}
+                response = _post_until_done(http, f"{base}/choice", choice, deadline)
+                assert response.status_code in (200, 201), response.text
+                assert response.json()["trial_index"] == trial
+                with lock:
+                    acknowledged[(token, trial)] = position
+                time.sleep(0.01 * (index % 3))
+
+    threads = [threading.Thread(target=participant, args=(i, t)) for i, t in enumerate(tokens)]
+    for thread in threads:
+        thread.start()
+    while len(acknowledged) < 12 and time.monotonic() < deadline:
+        time.sleep(0.005)
+    server.kill()
+    time.sleep(0.5)
+    server.start()
+    for thread in threads:
+        thread.join(timeout=120)
+    server.stop()
+    assert len(acknowledged) == 12 * 4
+
+    engine = make_engine(settings)
+    with make_sessionmaker(engine)() as session:
+        from app.models import Participant, Trial
+
+        rows = session.execute(
+            select(Participant.token, Trial.index, Choice.position)
+            .join(Trial, Trial.id == Choice.trial_id)
+            .join(Participant, Participant.id == Choice.participant_id)
+        ).all()
+        completed = session.scalar(select(func.count()).select_from(Participant)
+                                   .where(Participant.status == "completed"))
+    engine.dispose()
+    assert len(rows) == 12 * 4, "one answer per trial, none twice"
+    assert {(tok, idx): pos for tok, idx, pos in rows} == acknowledged
+    assert completed == 12

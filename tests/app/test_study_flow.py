@@ -159,3 +159,58 @@ def test_a_study_refuses_answers_after_its_time_limit(client, session_factory, m
     answer = client.post(f"/api/v1/participants/{token}/choice",
                          json={"id": "late-0001", "position": 0, "trial_index": 0})
     assert answer.status_code == 410 and re.search("time .* run out", answer.json()["detail"])
+
+
+def test_the_bundle_has_long_format_trials_that_frictionless_accepts(
+        client, session_factory, make_stimulus_set, tmp_path):
+    import csv
+    import io
+    import json
+    import zipfile
+
+    import frictionless
+
+    from app.api.exports import bundle_bytes, codebook
+    from app.experiments import get_experiment
+
+    set_ids = [make_stimulus_set(n_levels=4) for _ in range(3)]
+    slug = _open(session_factory, set_ids)
+    tokens = [_enroll(client, slug, f"prolific-zz{i}") for i in range(3)]
+    for token in tokens[:2]:  # two complete, one leaves after its first trial
+        api = f"/api/v1/participants/{token}"
+        for index in range(10):
+            state = client.get(api).json()
+            position = 1
+            if state["kind"] == "catch":
+                asked = next(s["position"] for s in state["stimuli"]
+                             if s["label"] == state["catch_label"])
+                # The first catch trial (index 4) is failed on purpose, the second passed.
+                position = (asked + 1) % 4 if index == 4 else asked
+            if index == 5:
+                client.post(f"/p/{token}/continue", data={"block": "first"})
+            body = {"id": f"bundle-{index:04d}", "position": position, "trial_index": index}
+            assert client.post(f"{api}/choice", json=body).status_code == 201
+    client.post(f"/api/v1/participants/{tokens[2]}/choice",
+                json={"id": "leaver-0000", "position": 0, "trial_index": 0})
+    with session_factory() as session:
+        data = bundle_bytes(session, get_experiment(session, slug))
+    folder = tmp_path / "bundle"
+    zipfile.ZipFile(io.BytesIO(data)).extractall(folder)
+    rows = list(csv.DictReader((folder / "trials.csv").open()))
+    assert len(rows) == 3 * 10  # every trial of every participant, answered or not
+    done = [r for r in rows if r["participant"] in ("P0001", "P0002")]
+    main = [r for r in done if r["kind"] == "main"]
+    assert len(main) == 2 * 8, "K main rows per completed participant"
+    assert all(r["chosen_level"] != "" and r["amplitude_rad_p2p"] != "" for r in main)
+    assert all(len(r["offered_levels"].split()) == 4 for r in rows)
+    catch = [r for r in done if r["kind"] == "catch"]
+    assert [r["catch_passed"] for r in catch] == ["false", "true", "false", "true"]
+    leaver = [r for r in rows if r["participant"] == "P0003"]
+    assert leaver[0]["chosen_level"] != "" and leaver[1]["chosen_level"] == ""
+    assert not any("prolific-zz" in v for r in rows for v in r.values()), "no Prolific ids"
+    assert (folder / "study.toml").read_text().startswith('slug = "two-blocks"')
+    orders = json.loads((folder / "orders.json").read_text())
+    assert orders["blocks"][0]["rows"] and len(orders["blocks"][0]["participants"]) == 3
+    assert set(codebook()["trials"]) == set(rows[0])
+    report = frictionless.validate(folder / "datapackage.json")
+    assert report.valid, report.flatten(["type", "note"])

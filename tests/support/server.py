@@ -74,6 +74,34 @@ def setup_open_study(
     return folder.name
 
 
+def setup_open_study_file(settings: Settings, sets_root: Path, *, slug: str = "study") -> None:
+    """Migrate, import two small real sets, and open a study of 2 blocks x 2 trials with a
+    Williams order over them (from its study file)."""
+    import tomli_w
+
+    from app.experiments.studies import open_study
+    from app.experiments.study_file import parse_study
+
+    engine = make_engine(settings)
+    upgrade(engine)
+    factory = make_sessionmaker(engine)
+    for session in session_scope(factory):
+        ids = []
+        for tag in ("one", "two"):
+            folder = build_set(sets_root / tag, n_levels=4, n_frames=15, width=64, height=48,
+                               tag=tag)
+            ids.append(import_set(session, folder, settings.media_dir).set_id)
+        admin = create_admin(session, f"admin-{slug}", "a-long-test-password-1")
+        text = tomli_w.dumps({
+            "slug": slug, "title": "study", "texts": {"consent": "Consent."},
+            "sets": [{"name": "one", "set": ids[0]}, {"name": "two", "set": ids[1]}],
+            "blocks": [{"name": "a", "trials": ["one", "two"], "order": "williams"},
+                       {"name": "b", "trials": ["two", "one"], "order": "williams"}],
+        })
+        open_study(session, admin, parse_study(text), {"one": ids[0], "two": ids[1]})
+    engine.dispose()
+
+
 class ServerProcess:
     """`uvicorn app.commands.serve:build_app` in a child process, configured through the
     environment exactly as a deployment would be."""
