@@ -316,7 +316,7 @@ def _worst_opposition(tr) -> float:
     return float(max(values)) if all(math.isfinite(v) for v in values) else 1.0
 
 
-def _evaluate(args: tuple) -> float:
+def evaluate_candidate(args: tuple) -> float:
     runner, params, episodes, duration_s, weights, limits = args
     total = 0.0
     for ep in episodes:
@@ -381,7 +381,8 @@ def tune(
             limits = (cfg.stance_min_s, cfg.force_max_bw, cfg.cadence_hz)
             jobs = [(cfg.runner, decode(np.asarray(x), base, space), eps, cfg.episode_s,
                      cfg.weights, limits) for x in xs]  # fmt: skip
-            costs = pool.map(_evaluate, jobs) if pool else [_evaluate(j) for j in jobs]
+            costs = (pool.map(evaluate_candidate, jobs) if pool
+                     else [evaluate_candidate(j) for j in jobs])
             evaluations += len(xs)
             es.tell(xs, costs)
             row = {"generation": gen, "best": float(min(costs)), "median": float(np.median(costs)),

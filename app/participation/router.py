@@ -160,6 +160,25 @@ def _consent_page(
     )
 
 
+def _visitor(request: Request, session: Session, slug: str, *, preview: str | None,
+             prolific_pid: str | None, study_id: str | None, session_id: str | None,
+             pid: str | None, browser_key: str) -> tuple[Experiment, Identity]:
+    """The experiment a visitor of /e/{slug} asks for (a researcher's preview included) and who
+    the visitor is."""
+    is_preview = _preview_allowed(request, session, preview)
+    experiment = assignment.experiment_by_slug(session, slug, preview=is_preview)
+    identity = _identity(
+        request,
+        prolific_pid=prolific_pid,
+        study_id=study_id,
+        session_id=session_id,
+        pid=pid,
+        browser_key=browser_key,
+        is_preview=is_preview,
+    )
+    return experiment, identity
+
+
 @router.get("/e/{slug}")
 def consent(
     request: Request,
@@ -175,23 +194,16 @@ def consent(
     key, new_key = _browser_key(request)
     response: Response
     try:
-        is_preview = _preview_allowed(request, session, preview)
-        experiment = assignment.experiment_by_slug(session, slug, preview=is_preview)
-        identity = _identity(
-            request,
-            prolific_pid=PROLIFIC_PID,
-            study_id=STUDY_ID,
-            session_id=SESSION_ID,
-            pid=pid,
-            browser_key=key,
-            is_preview=is_preview,
+        experiment, identity = _visitor(
+            request, session, slug, preview=preview, prolific_pid=PROLIFIC_PID,
+            study_id=STUDY_ID, session_id=SESSION_ID, pid=pid, browser_key=key,
         )
         existing = assignment.existing_participant(session, experiment, identity)
         if existing is not None:
             response = RedirectResponse(f"/p/{existing.token}", status_code=303)
         else:
             assignment.check_exclusions(session, experiment, identity)
-            if not is_preview:
+            if not identity.is_preview:
                 assignment.check_room(session, experiment)
             assignment.record_arrival(session, experiment, identity)
             response = _consent_page(request, session, experiment, identity)
@@ -219,16 +231,9 @@ def give_consent(
     key, new_key = _browser_key(request)
     response: Response
     try:
-        is_preview = _preview_allowed(request, session, preview)
-        experiment = assignment.experiment_by_slug(session, slug, preview=is_preview)
-        identity = _identity(
-            request,
-            prolific_pid=PROLIFIC_PID,
-            study_id=STUDY_ID,
-            session_id=SESSION_ID,
-            pid=pid,
-            browser_key=key,
-            is_preview=is_preview,
+        experiment, identity = _visitor(
+            request, session, slug, preview=preview, prolific_pid=PROLIFIC_PID,
+            study_id=STUDY_ID, session_id=SESSION_ID, pid=pid, browser_key=key,
         )
         if agree != "yes":
             response = _consent_page(

@@ -31,7 +31,7 @@ def _consent(page, base: str, slug: str, pid: str) -> str:  # noqa: ANN001
     return page.url.rsplit("/", 1)[-1]
 
 
-def _wait_ready(page, n: int) -> None:  # noqa: ANN001
+def wait_ready(page, n: int) -> None:  # noqa: ANN001
     from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
     try:
@@ -102,7 +102,7 @@ def test_participant_completes_the_flow(
     page.click("#consent-continue")
     page.wait_for_url(f"{base}/p/*")
     token = page.url.rsplit("/", 1)[-1]
-    _wait_ready(page, 4)
+    wait_ready(page, 4)
     screenshot(page, "choice-ready")
 
     # Every video is a blob: URL (fetched whole), muted, at its native size, controls enabled.
@@ -176,7 +176,7 @@ def test_reload_mid_way_resumes_and_stores_once(
     page = record.page
     base = live_server.url
     token = _consent(page, base, "reload", PID)
-    _wait_ready(page, 5)
+    wait_ready(page, 5)
     shown = page.eval_on_selector_all(".video-card", "cs => cs.map(c => c.dataset.label)")
     _play_to_end(page, 1)
     # The tab is hidden while video 0 plays (headless Chromium never hides a page by itself).
@@ -199,7 +199,7 @@ def test_reload_mid_way_resumes_and_stores_once(
     page.fill("#comment", "half typed")
 
     page.reload()
-    _wait_ready(page, 5)
+    wait_ready(page, 5)
     assert page.url == f"{base}/p/{token}"
     assert page.eval_on_selector_all(".video-card", "cs => cs.map(c => c.dataset.label)") == shown
     assert page.is_checked('input[name="choice"][value="3"]')
@@ -207,7 +207,7 @@ def test_reload_mid_way_resumes_and_stores_once(
     # Coming back through the study link resumes the same session.
     page.goto(f"{base}/e/reload?PROLIFIC_PID={PID}")
     page.wait_for_url(f"{base}/p/{token}")
-    _wait_ready(page, 5)
+    wait_ready(page, 5)
     screenshot(page, "resumed")
     page.click("#confirm")
     page.wait_for_url(f"{base}/p/{token}/done")
@@ -260,7 +260,7 @@ def test_lost_responses_are_retried_and_stored_once(
     page.route("**/api/v1/participants/*/events", lose_first_answer)
     page.route("**/api/v1/participants/*/choice", lose_first_answer)
     token = _consent(page, base, "lossy", "lossy0participant")
-    _wait_ready(page, 3)
+    wait_ready(page, 3)
     _play_to_end(page, 0)
     page.check('input[name="choice"][value="1"]')
     page.click("#confirm")
@@ -297,7 +297,7 @@ def test_keyboard_only(live_server, open_page, make_stimulus_set, session_factor
     page.keyboard.press("Enter")
     page.wait_for_url(f"{base}/p/*")
     token = page.url.rsplit("/", 1)[-1]
-    _wait_ready(page, 3)
+    wait_ready(page, 3)
     _tab_to(page, '.video-card[data-position="0"] button.play')
     page.keyboard.press("Enter")
     page.wait_for_function("() => document.getElementById('video-0').ended")
@@ -344,7 +344,7 @@ def test_phone_viewport(
     page.locator("#consent-continue").tap()
     page.wait_for_url(f"{base}/p/*")
     token = page.url.rsplit("/", 1)[-1]
-    _wait_ready(page, 3)
+    wait_ready(page, 3)
     screenshot(page, "phone-choice")
     layout = page.evaluate(
         """() => ({scroll: document.documentElement.scrollWidth, inner: window.innerWidth,
@@ -379,7 +379,7 @@ def test_redirects_to_the_panel_only_after_the_choice(
     _experiment(session_factory, set_id, "panel", redirect_url=f"{base}/e/panel/declined")
     page = open_page().page
     token = _consent(page, base, "panel", "panel0user")
-    _wait_ready(page, 3)
+    wait_ready(page, 3)
     page.check('input[name="choice"][value="0"]')
     page.click("#confirm")
     page.wait_for_url(f"{base}/p/{token}/done")
@@ -425,6 +425,6 @@ def test_progress_is_shown_and_play_waits_for_the_whole_file(
         "Network.emulateNetworkConditions",
         {"offline": False, "latency": 0, "downloadThroughput": -1, "uploadThroughput": -1},
     )
-    _wait_ready(page, 2)
+    wait_ready(page, 2)
     assert page.eval_on_selector_all("button.play", "bs => bs.every(b => !b.disabled)")
     assert record.console_errors == []

@@ -9,7 +9,7 @@ import tomli_w
 from sqlalchemy import select
 
 from app.models import Choice, Participant, Trial, ViewEvent
-from tests.browser.test_participant_flow import _wait_ready
+from tests.browser.test_participant_flow import wait_ready
 
 pytestmark = pytest.mark.browser
 
@@ -61,7 +61,7 @@ def test_a_study_runs_in_the_browser_with_reloads_at_every_trial(
             shots.add("break")
             page.click("#continue")
             page.wait_for_url(f"{base}/p/{token}")
-        _wait_ready(page, 3)
+        wait_ready(page, 3)
         assert page.inner_text("#progress") == f"Trial {index + 1} of 10"
         position = 0
         if page.locator("#catch-prompt").count():

@@ -100,7 +100,7 @@ def test_episode_counts_are_checked():
 
 def test_slow_episodes_can_run_longer_than_the_others(tmp_path):
     from app.cli import main
-    from research.tune import _evaluate
+    from research.tune import evaluate_candidate
 
     cfg = TuneConfig(runner="male", episodes_clean=1, episodes_noisy=1, episodes_slow=2,
                      slow_episode_s=40.0)  # fmt: skip
@@ -113,8 +113,9 @@ def test_slow_episodes_can_run_longer_than_the_others(tmp_path):
     fall = ControllerParams.from_dict({**base.to_dict(), "torso_kp_pitch": 0.0})
     weights = {"survival": 1.0}
     limits = (0.19, 3.0, (2.7, 3.3))
-    short = _evaluate(("male", fall, [Episode(4, 0.0, duration_s=0.5)], 9.0, weights, limits))
-    long = _evaluate(("male", fall, [Episode(4, 0.0)], 9.0, weights, limits))
+    short = evaluate_candidate(
+        ("male", fall, [Episode(4, 0.0, duration_s=0.5)], 9.0, weights, limits))
+    long = evaluate_candidate(("male", fall, [Episode(4, 0.0)], 9.0, weights, limits))
     assert short == 0.0 and long > 0.5
     out, log = tmp_path / "p.toml", tmp_path / "t.log"
     rc = main(["tune", "--runner", "male", "--generations", "1", "--population", "2",
