@@ -71,6 +71,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     from app.admin.router import router as admin_router
     from app.api.router import router as api_router
+    from app.api.studies import router as studies_router
     from app.health import router as health_router
     from app.participation.api import router as participation_api_router
     from app.participation.router import router as participation_router
@@ -82,6 +83,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(participation_api_router)
     app.include_router(admin_router)
     app.include_router(api_router)
+    app.include_router(studies_router)
     app.mount(
         SWAGGER_UI_URL, StaticFiles(directory=swagger_ui_bundle.swagger_ui_path), name="swagger"
     )

@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session
 
 from app import auth
 from app import experiments as svc
-from app.admin import experiment_pages, set_pages
+from app.admin import experiment_pages, set_pages, study_pages
 from app.admin.rendering import MAX_ID, TEMPLATES, page_admin, render, see_other
 from app.auth import require_admin, require_csrf
 from app.deps import SESSION
@@ -189,3 +189,4 @@ router.include_router(public)
 router.include_router(guarded)
 router.include_router(experiment_pages.guarded)
 router.include_router(set_pages.guarded)
+router.include_router(study_pages.guarded)

@@ -4,6 +4,7 @@ resolved plan participants are enrolled from (`Experiment.study`)."""
 
 from __future__ import annotations
 
+import difflib
 from typing import Any
 
 from sqlalchemy.orm import Session
@@ -17,7 +18,7 @@ from app.experiments.service import (
     open_experiment,
 )
 from app.experiments.study_file import Study
-from app.models import AdminUser, Experiment
+from app.models import AdminUser, Experiment, StimulusSet
 
 PLAN_SCHEMA = "stridelab.study-plan/1"
 
@@ -93,3 +94,25 @@ def open_study(session: Session, admin: AdminUser, study: Study, set_ids: dict[s
     open_experiment(session, admin, experiment)
     session.flush()
     return experiment
+
+
+def study_set_ids(session: Session, study: Study) -> dict[str, str]:
+    """The set ids of a study whose sets are all given by id and imported; ExperimentServiceError
+    names a set given by its request (built by `stridelab study open`) or not imported."""
+    ids: dict[str, str] = {}
+    for i, s in enumerate(study.sets):
+        if s.set_id is None:
+            raise ExperimentServiceError(
+                f"sets[{i}].request: {s.name} must be built first; open a study with requests "
+                "through `stridelab study open`, or give the built set's id")
+        if session.get(StimulusSet, s.set_id) is None:
+            raise ExperimentServiceError(f"sets[{i}].set: no imported stimulus set {s.set_id!r}")
+        ids[s.name] = s.set_id
+    return ids
+
+
+def study_diff(experiment: Experiment, text: str) -> str:
+    """A unified diff from the running version's study file to `text` (empty when equal)."""
+    old = (experiment.study_text or "").splitlines(keepends=True)
+    new = text.splitlines(keepends=True)
+    return "".join(difflib.unified_diff(old, new, f"{experiment.slug} (running)", "proposed"))

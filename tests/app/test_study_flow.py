@@ -214,3 +214,72 @@ def test_the_bundle_has_long_format_trials_that_frictionless_accepts(
     assert set(codebook()["trials"]) == set(rows[0])
     report = frictionless.validate(folder / "datapackage.json")
     assert report.valid, report.flatten(["type", "note"])
+
+
+def test_study_files_through_the_api(client, session_factory, make_stimulus_set):
+    from app import auth
+
+    with session_factory() as session:
+        admin = auth.create_admin(session, "api-lead", "a-long-enough-password")
+        _row, token = auth.create_api_token(session, admin, "tests")
+        session.commit()
+    client.headers["Authorization"] = f"Bearer {token}"
+    set_ids = [make_stimulus_set(n_levels=3) for _ in range(3)]
+    text = tomli_w.dumps(_study(set_ids))
+    toml = {"Content-Type": "application/toml"}
+    checked = client.post("/api/v1/studies/check", content=text, headers=toml)
+    assert checked.status_code == 200 and checked.json()["main_trials"] == 8
+    assert "order table (4 rows" in checked.json()["plan"]
+    bad = client.post("/api/v1/studies/check", content=text.replace("williams", "balanced", 1),
+                      headers=toml)
+    assert bad.status_code == 422 and bad.json()["detail"][0].startswith("blocks[0].order")
+    assert client.post("/api/v1/studies/check", content=b"\xff\xfe", headers=toml
+                       ).status_code == 422
+    assert client.post("/api/v1/studies/check", content="", headers=toml).status_code == 422
+    made = client.post("/api/v1/studies", content=text, headers=toml)
+    assert made.status_code == 201, made.text
+    assert made.json()["participant_url"].endswith("/e/two-blocks")
+    again = client.post("/api/v1/studies", content=text, headers=toml)
+    assert again.status_code == 422 and "exists" in again.json()["detail"]
+    assert client.get("/api/v1/experiments/two-blocks/study.toml").text == text
+    diff = client.post("/api/v1/experiments/two-blocks/study/diff",
+                       content=text.replace("time_limit_min = 30", "time_limit_min = 40"),
+                       headers=toml)
+    assert diff.status_code == 200
+    assert "-time_limit_min = 30" in diff.text and "+time_limit_min = 40" in diff.text
+    requested = tomli_w.dumps(_study(set_ids, slug="by-request", sets=[
+        {"name": "a", "request": {"runner": "male", "noise": "white", "seed": 1}},
+        {"name": "b", "set": set_ids[1]}, {"name": "c", "set": set_ids[2]}]))
+    refused = client.post("/api/v1/studies", content=requested, headers=toml)
+    assert refused.status_code == 422 and refused.json()["detail"].startswith("sets[0].request")
+    assert client.get("/api/v1/experiments/nope/study.toml").status_code == 404
+
+
+def test_study_files_on_the_dashboard(client, session_factory, make_stimulus_set):
+    from tests.app.test_admin_support import login, page_csrf
+
+    with session_factory() as session:
+        create_admin(session, "dash-lead", "a-long-enough-password")
+        session.commit()
+    login(client, "dash-lead", "a-long-enough-password")
+    set_ids = [make_stimulus_set(n_levels=3) for _ in range(3)]
+    text = tomli_w.dumps(_study(set_ids))
+
+    def post(action: str, body: str):  # noqa: ANN202
+        data = {"study_text": body, "action": action,
+                "csrf_token": page_csrf(client, "/admin/studies/new")}
+        return client.post("/admin/studies", data=data, follow_redirects=False)
+
+    bad = post("check", text.replace("williams", "balanced", 1))
+    assert bad.status_code == 422 and "blocks[0].order (line" in bad.text
+    checked = post("check", text)
+    assert checked.status_code == 200 and "trials per participant: 10" in checked.text
+    opened = post("open", text)
+    assert opened.status_code == 303
+    assert opened.headers["location"] == "/admin/experiments/two-blocks"
+    page = client.get("/admin/experiments/two-blocks")
+    assert "download the study file" in page.text
+    assert client.get("/admin/experiments/two-blocks/study.toml").text == text
+    changed = post("check", text.replace("time_limit_min = 30", "time_limit_min = 45"))
+    assert "+time_limit_min = 45" in changed.text and "-time_limit_min = 30" in changed.text
+    assert client.get("/admin/experiments/two-blocks/results").status_code == 200
