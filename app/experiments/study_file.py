@@ -19,13 +19,13 @@ from urllib.parse import urlparse
 
 from app.experiments.exclusions import ExclusionRules
 from app.experiments.orders import ORDERS
+from app.i18n import available_languages
 from simulation.core.paths import mocap_dir
 from simulation.core.request import PrecomputeError, SetRequest
 
 SLUG = re.compile(r"^[a-z0-9](?:[a-z0-9-]{0,78}[a-z0-9])?$")
 NAME = re.compile(r"^[a-z0-9][a-z0-9_-]{0,62}$")
 SET_ID = re.compile(r"^[0-9a-f]{16}$")
-LANGUAGES = ("en",)
 TASKS = ("pick_one",)
 DISPLAY_ORDERS = ("increasing", "shuffled")
 CATCH_KINDS = ("instructed", "generated")
@@ -148,8 +148,9 @@ KEYS: tuple[Key, ...] = (
         '"noise-types"', _str(SLUG, "lowercase letters, digits and inner hyphens (1-80)")),
     Key("title", "string", "", "the title participants and researchers see",
         '"Which runner looks most natural?"', _str(max_len=200)),
-    Key("language", "string", "en", "the language of the participant pages",
-        '"en"', _choice(LANGUAGES)),
+    Key("language", "string", "en",
+        "the language of the participant pages (one with a catalogue in app/locale)",
+        '"en"', lambda v: _choice(available_languages())(v)),
     Key("texts.consent", "Markdown", "", "the consent page's text", '"You are invited..."',
         _str()),
     Key("texts.instructions", "Markdown", "", "shown before the first trial",

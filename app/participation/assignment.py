@@ -25,6 +25,7 @@ from sqlalchemy import func, or_, select, update
 from sqlalchemy.orm import Session
 
 from app.db import dialect_insert, utcnow
+from app.i18n import N_
 from app.models import (
     Arrival,
     Condition,
@@ -106,12 +107,12 @@ def experiment_by_slug(session: Session, slug: str, *, preview: bool = False) ->
     """The experiment participants join at /e/{slug}: open ones only, drafts too for previews."""
     # Only a plausible slug reaches the database (PostgreSQL refuses NUL characters outright).
     if not SLUG_PATTERN.match(slug):
-        raise ExperimentNotFoundError("There is no study at this address.")
+        raise ExperimentNotFoundError(N_("There is no study at this address."))
     experiment = session.scalar(select(Experiment).where(Experiment.slug == slug))
     if experiment is None or (experiment.status == "draft" and not preview):
-        raise ExperimentNotFoundError("There is no study at this address.")
+        raise ExperimentNotFoundError(N_("There is no study at this address."))
     if experiment.status == "closed" and not preview:
-        raise ExperimentClosedError("This study is closed. Thank you for your interest.")
+        raise ExperimentClosedError(N_("This study is closed. Thank you for your interest."))
     return experiment
 
 
@@ -181,8 +182,8 @@ def condition_loads(session: Session, experiment: Experiment, now: datetime) -> 
     return [ConditionLoad(c.id, counts.get(c.id, 0), c.target_n) for c in conditions]
 
 
-NOT_READY = "This study has no videos to show yet. Please try again later."
-FULL = "This study is full. Thank you for your interest."
+NOT_READY = N_("This study has no videos to show yet. Please try again later.")
+FULL = N_("This study is full. Thank you for your interest.")
 
 
 def _study_full(session: Session, experiment: Experiment, now: datetime) -> bool:
@@ -282,14 +283,16 @@ def existing_participant(
     if not matches:
         return None
     if any(m.status == "completed" for m in matches):
-        raise AlreadyParticipatedError("You have already taken part in this study. Thank you!")
+        raise AlreadyParticipatedError(
+            N_("You have already taken part in this study. Thank you!"))
     arriving = identity.prolific_pid or identity.external_pid
     for match in matches:
         known = match.prolific_pid or match.external_pid
         if arriving is None or known is None or known == arriving:
             return match
     # The browser holds an unfinished session of a different panel id: one browser, one person.
-    raise AlreadyParticipatedError("This browser has already been used to take part in this study.")
+    raise AlreadyParticipatedError(
+        N_("This browser has already been used to take part in this study."))
 
 
 def check_exclusions(session: Session, experiment: Experiment, identity: Identity) -> None:
@@ -310,10 +313,10 @@ def check_exclusions(session: Session, experiment: Experiment, identity: Identit
         )
     )
     if earlier:
-        raise NotEligibleError(
+        raise NotEligibleError(N_(
             "You are not eligible for this study because you took part in a related one. "
             "Thank you for your interest."
-        )
+        ))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -362,7 +365,8 @@ def enroll(
     texts = consent_texts(session, experiment)
     if consent_version != texts.version:
         raise ConsentChangedError(
-            "The consent text of this study has changed since you opened it; please read it again."
+            N_("The consent text of this study has changed since you opened it; please read it "
+               "again.")
         )
     found = existing_participant(session, experiment, identity)
     if found is not None:

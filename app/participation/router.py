@@ -20,6 +20,7 @@ from sqlalchemy.orm import Session
 
 from app.config import Settings
 from app.deps import SESSION, get_settings_dep
+from app.i18n import DEFAULT_LANGUAGE, N_, gettext_for, js_strings
 from app.models import Experiment, Participant
 from app.participation import assignment, errors, trials
 from app.participation.assignment import Identity
@@ -46,8 +47,8 @@ def paragraphs(text: str) -> Markup:
 
 templates.env.filters["paragraphs"] = paragraphs
 
-DEFAULT_BREAK = "Take a short break. Continue when you are ready."
-DEFAULT_INSTRUCTIONS = (
+DEFAULT_BREAK = N_("Take a short break. Continue when you are ready.")
+DEFAULT_INSTRUCTIONS = N_(
     "Below are several short videos of a running figure. Watch each of them, as often as you "
     "like and in any order.\n\n"
     "Then select the one whose motion looks the most natural to you, add a comment if you wish, "
@@ -55,8 +56,18 @@ DEFAULT_INSTRUCTIONS = (
 )
 
 
+def _language(context: dict[str, Any]) -> str:
+    """The page's language: the study's, else the default."""
+    experiment = context.get("experiment")
+    study = getattr(experiment, "study", None) or {}
+    return str(study.get("language") or DEFAULT_LANGUAGE)
+
+
 def _page(request: Request, name: str, context: dict[str, Any], status_code: int = 200) -> Response:
-    return templates.TemplateResponse(request, name, context, status_code=status_code)
+    language = _language(context)
+    translate = gettext_for(language)
+    full = {"_": translate, "language": language, "js_strings": js_strings(language), **context}
+    return templates.TemplateResponse(request, name, full, status_code=status_code)
 
 
 def _message(request: Request, title: str, message: str, status_code: int) -> Response:
@@ -70,16 +81,17 @@ def _message(request: Request, title: str, message: str, status_code: int) -> Re
 
 def _refusal(request: Request, exc: ParticipationError) -> Response:
     titles = {
-        errors.ExperimentNotFoundError: "Study not found",
-        errors.ExperimentClosedError: "Study closed",
-        errors.StudyFullError: "Study full",
-        errors.AlreadyParticipatedError: "Already taken part",
-        errors.NotEligibleError: "Not eligible",
-        errors.ConsentChangedError: "Consent text changed",
-        errors.UnsupportedDesignError: "Study unavailable",
-        errors.ParticipantNotFoundError: "Session not found",
+        errors.ExperimentNotFoundError: N_("Study not found"),
+        errors.ExperimentClosedError: N_("Study closed"),
+        errors.StudyFullError: N_("Study full"),
+        errors.AlreadyParticipatedError: N_("Already taken part"),
+        errors.NotEligibleError: N_("Not eligible"),
+        errors.ConsentChangedError: N_("Consent text changed"),
+        errors.UnsupportedDesignError: N_("Study unavailable"),
+        errors.ParticipantNotFoundError: N_("Session not found"),
+        errors.TimeLimitError: N_("The time for this study is up"),
     }
-    title = titles.get(type(exc), "Cannot continue")
+    title = titles.get(type(exc), N_("Cannot continue"))
     return _message(request, title, str(exc), exc.status_code)
 
 
@@ -241,7 +253,7 @@ def give_consent(
                 session,
                 experiment,
                 identity,
-                error="To take part, tick the box to say that you agree, then continue.",
+                error=N_("To take part, tick the box to say that you agree, then continue."),
                 status_code=422,
             )
         else:
@@ -260,8 +272,8 @@ def give_consent(
 def declined(request: Request, slug: str) -> Response:
     return _message(
         request,
-        "You chose not to take part",
-        "Nothing about you has been stored. You may close this page.",
+        N_("You chose not to take part"),
+        N_("Nothing about you has been stored. You may close this page."),
         200,
     )
 
@@ -298,7 +310,7 @@ def choice_page(
     if participant.status == "completed":
         return RedirectResponse(f"/p/{token}/done", status_code=303)
     if trials.time_is_up(participant):
-        return _message(request, "The time for this study is up", trials.TIME_UP, 410)
+        return _message(request, N_("The time for this study is up"), trials.TIME_UP, 410)
     view = trials.trial_view(session, participant)
     pending = _break_pending(session, participant, view, experiment)
     if pending is not None:

@@ -14,6 +14,7 @@ from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from app.db import as_utc, dialect_insert, utcnow
+from app.i18n import N_
 from app.models import (
     Choice,
     Experiment,
@@ -305,8 +306,8 @@ def record_choice(
     return ChoiceResult(choice, newly_stored=True, trial_index=view.index)
 
 
-TIME_UP = ("The time for this study has run out, so no more answers can be stored. Thank you "
-           "for your time.")
+TIME_UP = N_("The time for this study has run out, so no more answers can be stored. Thank "
+             "you for your time.")
 
 
 def time_is_up(participant: Participant, now: datetime | None = None) -> bool:

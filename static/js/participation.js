@@ -6,6 +6,13 @@
    and flushed with sendBeacon when the page is hidden; each carries a client-made id, so the
    server stores it once however often it is sent. */
 (function () {
+  // The page's strings in its language (app/i18n.py); English where a page has none.
+  var STRINGS = (function () {
+    var node = document.getElementById("strings");
+    try { return node ? JSON.parse(node.textContent) : {}; } catch (e) { return {}; }
+  })();
+  function t(key, english) { return STRINGS[key] || english; }
+
   "use strict";
 
   var BATCH_MAX = 50;
@@ -265,19 +272,19 @@
     v.addEventListener("play", function () {
       self.page.pauseOthers(self);
       self.record("play");
-      self.playButton.textContent = "Pause";
+      self.playButton.textContent = t("pause", "Pause");
     });
     v.addEventListener("pause", function () {
       var cause = self.pauseCause;
       self.pauseCause = null;
       // The browser fires pause before ended; the ended event carries the end.
       if (!v.ended) self.record("pause", cause ? { cause: cause } : null);
-      self.playButton.textContent = "Play";
+      self.playButton.textContent = t("play", "Play");
     });
     v.addEventListener("ended", function () {
       self.wasEnded = true;
       self.record("ended");
-      self.playButton.textContent = "Play again";
+      self.playButton.textContent = t("play_again", "Play again");
     });
     v.addEventListener("timeupdate", function () {
       if (!v.seeking) self.lastTimeS = v.currentTime;
@@ -348,7 +355,7 @@
           received += step.value.length;
           if (total > 0) {
             var pct = Math.min(100, Math.floor((100 * received) / total));
-            self.setStatus("Loading " + pct + "%", pct);
+            self.setStatus(t("loading", "Loading") + " " + pct + "%", pct);
           }
           return pump();
         });
@@ -365,7 +372,7 @@
   VideoCard.prototype.load = function () {
     var self = this;
     var attempt = 0;
-    this.setStatus("Loading 0%", 0);
+    this.setStatus(t("loading", "Loading") + " 0%", 0);
     function tryOnce() {
       attempt += 1;
       return self.fetchWhole().then(function (result) {
@@ -378,12 +385,12 @@
         });
       }, function (error) {
         if (attempt < LOAD_TRIES) {
-          self.setStatus("Retrying…", 0);
+          self.setStatus(t("retrying", "Retrying…"), 0);
           return new Promise(function (resolve) {
             window.setTimeout(resolve, 500 * Math.pow(2, attempt));
           }).then(tryOnce);
         }
-        self.setStatus("Could not load this video. Please reload the page.", 0);
+        self.setStatus(t("load_failed", "Could not load this video. Please reload the page."), 0);
         self.card.classList.add("failed");
         self.page.queue.push("video_load_failed", self.position, null, {
           error: String(error && error.message ? error.message : error).slice(0, 200),
@@ -405,7 +412,7 @@
         v.controls = true;
         self.playButton.disabled = false;
         self.card.classList.add("ready");
-        self.setStatus("Ready", 100);
+        self.setStatus(t("ready", "Ready"), 100);
         resolve();
       }
       v.addEventListener("loadeddata", onReady);
@@ -524,7 +531,7 @@
 
   ChoicePage.prototype.showSelection = function (card) {
     this.cards.forEach(function (c) { c.card.classList.toggle("selected", c === card); });
-    this.note.textContent = "Selected: video " + card.label + ".";
+    this.note.textContent = t("selected", "Selected: video") + " " + card.label + ".";
     this.confirm.disabled = false;
   };
 
@@ -544,7 +551,7 @@
     if (this.submitting) return;
     var position = this.state.position;
     if (position === null || position === undefined) {
-      this.showError("Select the video that looks the most natural first.");
+      this.showError(t("select_first", "Select the video that looks the most natural first."));
       return;
     }
     // A retry (even after a reload) of the same choice reuses its id, so it is stored once.
@@ -556,7 +563,7 @@
     this.submitting = true;
     this.confirm.disabled = true;
     this.showError("");
-    this.note.textContent = "Saving your choice…";
+    this.note.textContent = t("saving", "Saving your choice…");
     var body = {
       id: this.state.choice_id,
       position: position,
@@ -579,8 +586,8 @@
         // Stored now, or a choice was stored before (the first stands): either way the server
         // holds this trial's choice, and only now may the page move on.
         self.note.textContent = response.ok
-          ? "Your choice is stored."
-          : "A choice was already stored for you; the first one stands.";
+          ? t("stored", "Your choice is stored.")
+          : t("stored_before", "A choice was already stored for you; the first one stands.");
         if (!response.ok) {
           self.finish(self.study ? "/p/" + self.token : self.doneUrl);
           return;
@@ -594,8 +601,8 @@
           self.submitting = false;
           self.confirm.disabled = false;
           self.note.textContent = "";
-          self.showError("Your choice could not be saved: " +
-                         (data && data.detail ? data.detail : "error " + response.status));
+          self.showError(t("not_saved", "Your choice could not be saved:") + " " +
+                         (data && data.detail ? data.detail : t("error", "error") + " " + response.status));
         });
       }
       self.retrySend(body, retryMs);
@@ -606,7 +613,7 @@
 
   ChoicePage.prototype.retrySend = function (body, retryMs) {
     var self = this;
-    this.note.textContent = "Could not reach the server; trying again…";
+    this.note.textContent = t("offline", "Could not reach the server; trying again…");
     window.setTimeout(function () {
       self.send(body, Math.min(retryMs * 2, RETRY_MAX_MS));
     }, retryMs);

@@ -1,0 +1,76 @@
+"""Participant-facing text through gettext message catalogues (`app/locale/<language>/
+LC_MESSAGES/messages.po`, template `app/locale/messages.pot`, kept current by `make messages`
+and checked by a test). Catalogues are read with Babel at first use; a language without one, or a
+message it does not translate, falls back to the English source text.
+
+Python messages shown to participants are marked with `N_` where they are defined and
+translated with `gettext_for(language)` where they are shown; templates call `_` from their
+context; the participant page's script gets its strings from `js_strings`."""
+
+from __future__ import annotations
+
+import gettext
+import io
+from collections.abc import Callable
+from functools import lru_cache
+from pathlib import Path
+
+from babel.messages.mofile import write_mo
+from babel.messages.pofile import read_po
+
+LOCALE_DIR = Path(__file__).resolve().parent / "locale"
+DOMAIN = "messages"
+DEFAULT_LANGUAGE = "en"
+
+
+def N_(message: str) -> str:  # noqa: N802 - the gettext convention's name
+    """Mark a message for extraction; it is translated where it is shown."""
+    return message
+
+
+def available_languages() -> tuple[str, ...]:
+    """The languages with a catalogue."""
+    found = LOCALE_DIR.glob(f"*/LC_MESSAGES/{DOMAIN}.po")
+    return tuple(sorted(p.parent.parent.name for p in found))
+
+
+@lru_cache(maxsize=16)
+def translations(language: str) -> gettext.NullTranslations:
+    po = LOCALE_DIR / language / "LC_MESSAGES" / f"{DOMAIN}.po"
+    if not po.is_file():
+        return gettext.NullTranslations()
+    with po.open("rb") as handle:
+        catalog = read_po(handle, locale=language, domain=DOMAIN)
+    compiled = io.BytesIO()
+    write_mo(compiled, catalog)
+    compiled.seek(0)
+    return gettext.GNUTranslations(compiled)
+
+
+def gettext_for(language: str | None) -> Callable[[str], str]:
+    return translations(language or DEFAULT_LANGUAGE).gettext
+
+
+# The participant page's script's strings, by key (translated into the page's language).
+JS_MESSAGES: dict[str, str] = {
+    "play": N_("Play"),
+    "pause": N_("Pause"),
+    "play_again": N_("Play again"),
+    "loading": N_("Loading"),
+    "retrying": N_("Retrying…"),
+    "load_failed": N_("Could not load this video. Please reload the page."),
+    "ready": N_("Ready"),
+    "select_first": N_("Select the video that looks the most natural first."),
+    "selected": N_("Selected: video"),
+    "saving": N_("Saving your choice…"),
+    "stored": N_("Your choice is stored."),
+    "stored_before": N_("A choice was already stored for you; the first one stands."),
+    "not_saved": N_("Your choice could not be saved:"),
+    "error": N_("error"),
+    "offline": N_("Could not reach the server; trying again…"),
+}
+
+
+def js_strings(language: str | None) -> dict[str, str]:
+    _ = gettext_for(language)
+    return {key: _(message) for key, message in JS_MESSAGES.items()}
