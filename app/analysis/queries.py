@@ -21,6 +21,7 @@ from app.models import (
     Participant,
     Stimulus,
     StimulusSet,
+    Trial,
     ViewEvent,
 )
 
@@ -208,16 +209,39 @@ class Excluded:
     per_level: dict[tuple[int, int], int]  # (condition id, level) -> excluded participants
 
 
+def failed_catch_counts(session: Session, experiment_id: int) -> dict[int, int]:
+    """Per study participant, the answered catch trials failed: an instructed one answered with
+    another video than asked, a generated one answered with the catch clip."""
+    picked = Choice.position == Trial.catch_position
+    failed = or_(and_(Trial.catch_kind == "instructed", ~picked),
+                 and_(Trial.catch_kind == "generated", picked))
+    rows = session.execute(
+        select(Trial.participant_id, func.count(Trial.id))
+        .join(Choice, Choice.trial_id == Trial.id)
+        .join(Participant, Participant.id == Trial.participant_id)
+        .where(_real(experiment_id), Trial.kind == "catch", failed)
+        .group_by(Trial.participant_id)
+    ).all()
+    return {int(pid): int(n) for pid, n in rows}
+
+
 def exclusion_details(session: Session, experiment: Experiment) -> Excluded:
     rules = ExclusionRules.model_validate(experiment.exclusion_rules or {})
-    if not rules.any_active:
+    max_failed = (experiment.study or {}).get("max_failed_catch")
+    if not rules.any_active and max_failed is None:
         return Excluded({}, {})
     reasons: dict[int, list[str]] = {}
     per_level: dict[tuple[int, int], int] = {}
+    if max_failed is not None:
+        for pid, n in failed_catch_counts(session, experiment.id).items():
+            if n > int(max_failed):
+                reasons[pid] = [f"failed {n} catch trial(s), more than the {max_failed} allowed"]
+    if not rules.any_active:
+        return Excluded(reasons, per_level)
     for pid, facts in participant_facts(session, experiment.id).items():
         found = evaluate(facts, rules)
         if found:
-            reasons[pid] = found
+            reasons[pid] = reasons.get(pid, []) + found
             if facts.condition_id is not None and facts.level is not None:
                 key = (facts.condition_id, facts.level)
                 per_level[key] = per_level.get(key, 0) + 1

@@ -39,7 +39,8 @@ TRIAL_FIELDS: tuple[tuple[str, str, str], ...] = (
     ("set_id", "string", "the stimulus set's id (its manifest is in manifests/)"),
     ("task", "string", "what the trial asked (pick_one)"),
     ("offered_levels", "string", "the levels offered, in display order, separated by spaces"),
-    ("chosen_level", "integer", "the level picked (empty when not answered)"),
+    ("chosen_level", "integer", "the level picked (empty when not answered; a set's catch clip "
+     "counts as level N)"),
     ("chosen_position", "integer", "the screen position picked, from 0"),
     ("chosen_label", "string", "the label the participant saw on the picked video"),
     ("amplitude_rad_p2p", "number", "the picked level's noise amplitude, rad peak-to-peak on "
@@ -48,9 +49,10 @@ TRIAL_FIELDS: tuple[tuple[str, str, str], ...] = (
     ("response_time_s", "number", "seconds from the trial's first page event (or the previous "
      "answer) to the answer"),
     ("plays_per_video", "string", "play events per offered video, in display order"),
-    ("catch_kind", "string", "instructed (a catch trial), else empty"),
+    ("catch_kind", "string", "a catch trial: instructed or generated; else empty"),
     ("catch_target_level", "integer", "an instructed catch trial: the level it asked for"),
-    ("catch_passed", "boolean", "a catch trial: whether the answer was the asked video"),
+    ("catch_passed", "boolean", "a catch trial: instructed, whether the asked video was picked; "
+     "generated, whether the catch clip (level N) was not"),
     ("answered_at", "datetime", "UTC time the answer was stored"),
     ("excluded", "boolean", "whether the study's exclusion rules exclude the participant"),
 )
@@ -116,11 +118,14 @@ def trial_rows(session: Session, experiment: Experiment) -> Iterator[dict[str, A
             rt = None
             if choice is not None and start is not None:
                 rt = round((as_utc(choice.chosen_at) - as_utc(start)).total_seconds(), 3)
-            target = by_position.get(trial.catch_position) if trial.catch_position is not None \
-                else None
+            target = None
+            if trial.catch_kind == "instructed" and trial.catch_position is not None:
+                target = by_position.get(trial.catch_position)
             passed = None
             if trial.kind == "catch" and choice is not None:
-                passed = choice.position == trial.catch_position
+                # Instructed: the asked video; generated: anything but the catch clip.
+                picked = choice.position == trial.catch_position
+                passed = picked if trial.catch_kind == "instructed" else not picked
             chosen = by_position.get(choice.position) if choice is not None else None
             yield {
                 "participant": f"P{number:04d}",

@@ -40,6 +40,10 @@ def register(subparsers: Any) -> None:
                         "largest keeping the arm joints in range and the hands out of the torso; "
                         "paper-ratio (clips): the paper's limit as a share of the clip's range")
     parser.add_argument("--view", help="camera: side | three_quarter (default: render.toml)")
+    parser.add_argument("--catch", action="store_true",
+                        help="add a catch clip beside the levels: a known-unnatural motion (the "
+                        "runner past its limit until it stumbles or falls; a clip's hand pushed "
+                        "through the torso) for studies' generated catch trials")
     parser.add_argument("--workers", type=int, default=None,
                         help="local worker processes (default: the number of cores)")
     parser.add_argument("--dask", metavar="ADDRESS", help="run the levels on this Dask scheduler")
@@ -111,7 +115,7 @@ def _requests(args: argparse.Namespace) -> list[Any]:
             mocap=args.mocap, runner=args.runner, body=args.body, noise=args.noise,
             injection=args.injection, seed=args.seed, levels=args.levels,
             duration_s=args.duration, fps=args.fps, width=width, height=height, limit=limit,
-            view=args.view,
+            view=args.view, catch=args.catch,
         )
         return [request.validated()]
     except (PrecomputeError, ValueError) as exc:

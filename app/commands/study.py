@@ -69,6 +69,8 @@ def _read_study(path: Path):  # noqa: ANN202 - returns app.experiments.study_fil
 
 def handle_open(args: argparse.Namespace) -> int:
     # Imported when the command runs: the precompute pulls in MuJoCo (app/cli.py).
+    from dataclasses import replace
+
     from sqlalchemy import select
 
     from app.commands.session import cli_session, cli_settings
@@ -80,6 +82,7 @@ def handle_open(args: argparse.Namespace) -> int:
     from simulation.pipeline.build import build_set
 
     study = _read_study(args.file)
+    catch_sources = {c.source for c in study.catch if c.kind == "generated"}
     settings = cli_settings()
     media = Path(settings.media_dir)
     set_ids: dict[str, str] = {}
@@ -95,8 +98,11 @@ def handle_open(args: argparse.Namespace) -> int:
                 set_ids[s.name] = s.set_id
                 continue
             print(f"set {s.name}: building (or reusing) it", flush=True)
+            request = s.request
+            if s.name in catch_sources and not request.catch:
+                request = replace(request, catch=True)  # a generated catch trial shows its clip
             try:
-                folder = build_set(s.request, media, workers=args.workers)
+                folder = build_set(request, media, workers=args.workers)
                 result = import_set(session, folder, media)
             except (PrecomputeError, SetImportError) as exc:
                 raise CliError(f"sets: {s.name}: {exc}") from None

@@ -23,17 +23,20 @@ from app.models import AdminUser, Experiment, StimulusSet
 PLAN_SCHEMA = "stridelab.study-plan/1"
 
 
-def study_plan(study: Study, set_ids: dict[str, str]) -> dict[str, Any]:
+def study_plan(study: Study, set_ids: dict[str, str],
+               with_catch: set[str] | frozenset[str] = frozenset()) -> dict[str, Any]:
     """The study as participants are enrolled from it: every block with its trials' set ids and
-    order table, the catch trials, the time limit and the texts of the break and end pages."""
+    order table, the catch trials, the time limit and the texts of the break and end pages.
+    `with_catch`: the set ids with a catch clip (a generated catch trial's source needs one)."""
     missing = [s.name for s in study.sets if s.name not in set_ids]
     if missing:
         raise ExperimentServiceError(f"sets: no stimulus set for {', '.join(missing)}")
-    for c in study.catch:
-        if c.kind == "generated":
+    for i, c in enumerate(study.catch):
+        if c.kind == "generated" and set_ids[str(c.source)] not in with_catch:
             raise ExperimentServiceError(
-                "catch: generated catch trials need the set's catch clip, which the precompute "
-                "does not make yet; use instructed catch trials")
+                f"catch[{i}].source: set {c.source} ({set_ids[str(c.source)]}) has no catch clip; "
+                "build it with `stridelab precompute ... --catch` (or give it by its request: "
+                "`stridelab study open` adds the clip)")
     return {
         "schema": PLAN_SCHEMA,
         "language": study.language,
@@ -64,7 +67,10 @@ def open_study(session: Session, admin: AdminUser, study: Study, set_ids: dict[s
                ) -> Experiment:
     """Create the study's experiment from its file, with its sets (already imported), and open
     it at a frozen version. ExperimentServiceError names what is wrong."""
-    plan = study_plan(study, set_ids)
+    with_catch = {sid for sid in set(set_ids.values())
+                  if (s := session.get(StimulusSet, sid)) is not None
+                  and (s.manifest or {}).get("catch")}
+    plan = study_plan(study, set_ids, with_catch)
     if get_experiment(session, study.slug) is not None:
         raise ExperimentServiceError(f"slug: an experiment {study.slug!r} exists already")
     first = study.blocks[0]

@@ -33,7 +33,7 @@ OUTCOMES = ("chosen_level", "amplitude_rad")
 FIXED_EFFECTS = ("set", "block", "trial_index")
 RANDOM_INTERCEPTS = ("participant",)
 REQUEST_KEYS = ("runner", "mocap", "body", "noise", "injection", "seed", "levels", "duration_s",
-                "fps", "size", "limit", "view")
+                "fps", "size", "limit", "view", "catch")
 
 
 @dataclass(frozen=True)

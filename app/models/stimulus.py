@@ -50,6 +50,8 @@ class Stimulus(Base):
     amplitude_pct_p2p: Mapped[float] = mapped_column(Float)
     fraction_of_maximum: Mapped[float] = mapped_column(Float)
     fell: Mapped[bool] = mapped_column(Boolean, default=False)
+    # The set's catch clip (a known-unnatural motion, `precompute --catch`): never a level.
+    is_catch: Mapped[bool] = mapped_column(Boolean, default=False)
     video: Mapped[str] = mapped_column(String(300))
     video_sha256: Mapped[str] = mapped_column(String(64))
     poster: Mapped[str] = mapped_column(String(300))

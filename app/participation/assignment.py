@@ -386,7 +386,7 @@ def enroll(
         stimuli = list(
             session.scalars(
                 select(Stimulus)
-                .where(Stimulus.set_id == condition.stimulus_set_id)
+                .where(Stimulus.set_id == condition.stimulus_set_id, Stimulus.is_catch.is_(False))
                 .order_by(Stimulus.level)
             )
         )

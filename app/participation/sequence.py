@@ -64,8 +64,9 @@ def row_loads(session: Session, experiment: Experiment, block: str, n_rows: int,
 
 def plan_trials(plan: dict[str, Any], orders: dict[str, list[int]]) -> list[PlannedTrial]:
     """The whole sequence from the study plan and each block's slot order: after every
-    `every`-th main trial (counted over the study) the catch trials due there; an instructed
-    catch trial shows the set of the main trial just before it."""
+    `every`-th main trial (counted over the study) the catch trials due there. An instructed
+    catch trial shows the set of the main trial just before it; a generated one shows its source
+    set's levels with the set's catch clip among them."""
     out: list[PlannedTrial] = []
     done = 0
     for block in plan["blocks"]:
@@ -75,7 +76,13 @@ def plan_trials(plan: dict[str, Any], orders: dict[str, list[int]]) -> list[Plan
             out.append(main)
             done += 1
             for c in plan["catch"]:
-                if done % int(c["every"]) == 0:
+                if done % int(c["every"]) != 0:
+                    continue
+                if c["kind"] == "generated":
+                    name = str(c["source"])
+                    out.append(PlannedTrial(block["name"], "catch", None, name,
+                                            plan["sets"][name], "shuffled", "generated"))
+                else:
                     out.append(PlannedTrial(block["name"], "catch", None, main.set_name,
                                             main.set_id, block["display_order"], c["kind"]))
     return out
@@ -105,20 +112,25 @@ def enroll_sequence(session: Session, experiment: Experiment, participant: Parti
     planned = plan_trials(plan, orders)
     for index, p in enumerate(planned):
         if p.set_id not in stimuli_of:
+            # The levels in order, then the set's catch clip if it has one.
             stimuli_of[p.set_id] = list(session.scalars(
-                select(Stimulus).where(Stimulus.set_id == p.set_id).order_by(Stimulus.level)))
-        stimuli = stimuli_of[p.set_id]
+                select(Stimulus).where(Stimulus.set_id == p.set_id)
+                .order_by(Stimulus.is_catch, Stimulus.level)))
+        every = stimuli_of[p.set_id]
+        stimuli = every if p.catch_kind == "generated" else [s for s in every if not s.is_catch]
+        shown = shown_positions(len(stimuli), p.display_order, token, index)
         catch_position = None
         if p.catch_kind == "instructed":
             catch_position = int(token_rng(token, "catch", index).integers(len(stimuli)))
+        elif p.catch_kind == "generated":
+            catch_position = next(pos for pos, k in enumerate(shown) if stimuli[k].is_catch)
         trial = Trial(participant_id=participant.id, index=index, design="pick_one",
                       created_at=now, block=p.block, kind=p.kind, slot=p.slot,
                       set_name=p.set_name, catch_kind=p.catch_kind,
                       catch_position=catch_position)
         session.add(trial)
         session.flush()
-        for position, k in enumerate(shown_positions(len(stimuli), p.display_order, token,
-                                                     index)):
+        for position, k in enumerate(shown):
             session.add(TrialStimulus(trial_id=trial.id, position=position,
                                       stimulus_id=stimuli[k].id, label=str(position + base)))
     session.flush()

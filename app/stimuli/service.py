@@ -121,6 +121,26 @@ def _create_rows(session: Session, manifest: Manifest, digest: str, folder: Path
                 duration_s=manifest.video.duration_s,
             )
         )
+    if manifest.catch is not None:
+        # The catch clip: offered only in generated catch trials, numbered after the top level.
+        c = manifest.catch
+        session.add(
+            Stimulus(
+                set_id=manifest.set_id,
+                level=manifest.n_levels,
+                is_catch=True,
+                amplitude_rad_p2p=c.amplitude_rad_p2p,
+                amplitude_pct_p2p=c.amplitude_pct_p2p,
+                fraction_of_maximum=1.0,
+                fell=c.fell,
+                video=c.video,
+                video_sha256=c.video_sha256,
+                poster=c.poster,
+                width=manifest.video.width,
+                height=manifest.video.height,
+                duration_s=manifest.video.duration_s,
+            )
+        )
 
 
 def import_tree(session: Session, root: Path, media_dir: Path) -> list[ImportResult]:

@@ -1,4 +1,5 @@
-"""studies: experiments opened from a study file, trials of several blocks, counterbalancing rows
+"""studies: experiments opened from a study file, trials of several blocks, counterbalancing rows,
+a set's catch clip
 
 Revision ID: 0004
 Revises: 0003
@@ -19,6 +20,9 @@ depends_on = None
 
 
 def upgrade() -> None:
+    with op.batch_alter_table("stimuli") as batch:
+        batch.add_column(sa.Column("is_catch", sa.Boolean(), nullable=False,
+                                   server_default=sa.false()))
     with op.batch_alter_table("experiments") as batch:
         batch.add_column(sa.Column("study_text", sa.Text(), nullable=True))
         batch.add_column(sa.Column("study", app.models.types.JSONType(), nullable=True))
@@ -72,3 +76,5 @@ def downgrade() -> None:
     with op.batch_alter_table("experiments") as batch:
         batch.drop_column("study")
         batch.drop_column("study_text")
+    with op.batch_alter_table("stimuli") as batch:
+        batch.drop_column("is_catch")

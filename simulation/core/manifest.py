@@ -169,6 +169,34 @@ class Level(_Strict):
         return value
 
 
+class CatchClip(_Strict):
+    """The set's catch clip (`--catch`): a known-unnatural motion beside the levels."""
+
+    amplitude_rad_p2p: float = Field(ge=0)
+    amplitude_pct_p2p: float = Field(ge=0)
+    fell: bool = False
+    why: str
+    checks: LevelChecks
+    video: str
+    video_sha256: str
+    poster: str
+    poster_sha256: str
+    trajectory: str
+    trajectory_sha256: str
+
+    @field_validator("video", "poster", "trajectory")
+    @classmethod
+    def _inside(cls, value: str) -> str:
+        return _relative_path(value)
+
+    @field_validator("video_sha256", "poster_sha256", "trajectory_sha256")
+    @classmethod
+    def _is_sha256(cls, value: str) -> str:
+        if not _SHA256.match(value):
+            raise ValueError("must be 64 lowercase hex digits")
+        return value
+
+
 class VideoInfo(_Strict):
     fps: int = Field(gt=0)
     duration_s: float = Field(gt=0)
@@ -206,6 +234,7 @@ class Manifest(_Strict):
     stability: StabilityInfo | None = None
     maximum: MaximumInfo
     levels: list[Level] = Field(min_length=2)
+    catch: CatchClip | None = None
     video: VideoInfo
     figures: list[FileEntry] = Field(default_factory=list)
     versions: dict[str, str]
@@ -251,13 +280,19 @@ class Manifest(_Strict):
             entries.append(FileEntry(path=lv.video, sha256=lv.video_sha256))
             entries.append(FileEntry(path=lv.poster, sha256=lv.poster_sha256))
             entries.append(FileEntry(path=lv.trajectory, sha256=lv.trajectory_sha256))
+        if self.catch is not None:
+            c = self.catch
+            entries += [FileEntry(path=c.video, sha256=c.video_sha256),
+                        FileEntry(path=c.poster, sha256=c.poster_sha256),
+                        FileEntry(path=c.trajectory, sha256=c.trajectory_sha256)]
         entries.extend(self.figures)
         return entries
 
     def to_json(self) -> str:
-        return (
-            json.dumps(self.model_dump(mode="json", by_alias=True), indent=2, sort_keys=True) + "\n"
-        )
+        data = self.model_dump(mode="json", by_alias=True)
+        if data.get("catch") is None:
+            data.pop("catch", None)  # a set without a catch clip reads as before the field
+        return json.dumps(data, indent=2, sort_keys=True) + "\n"
 
 
 def sha256_file(path: Path, chunk_bytes: int = 1 << 20) -> str:

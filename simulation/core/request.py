@@ -48,6 +48,7 @@ class SetRequest:
     limit: str | float | None = None
     view: str | None = None
     title: str = ""
+    catch: bool = False  # add the catch clip (`simulation.pipeline.catch`) beside the levels
 
     def validated(self) -> SetRequest:
         """The request with defaults filled in, or PrecomputeError naming the bad parameter."""
@@ -110,6 +111,8 @@ class SetRequest:
             if not (math.isfinite(limit) and limit > 0):
                 raise PrecomputeError(f"limit: must be > 0 rad peak-to-peak, got {limit!r}")
 
+        if not isinstance(self.catch, bool):
+            raise PrecomputeError(f"catch: must be true or false, got {self.catch!r}")
         if self.view is not None and self.view not in VIEWS:
             raise PrecomputeError(f"view: must be one of {', '.join(VIEWS)}, got {self.view!r}")
         return replace(self, injection=injection, limit=limit,

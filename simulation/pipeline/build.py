@@ -28,6 +28,7 @@ from simulation.core.amplitude import fraction_of_maximum, level_amplitude_rad, 
 from simulation.core.dofs import ARM_NOISE_DOFS
 from simulation.core.manifest import (
     SCHEMA,
+    CatchClip,
     Level,
     LevelChecks,
     Manifest,
@@ -44,6 +45,7 @@ from simulation.noise.injection import NoiseSetup
 from simulation.noise.injection import noise_setup as injection_noise_setup
 from simulation.noise.scaling import ScaleTable
 from simulation.noise.signals import NoiseSpec
+from simulation.pipeline.catch import catch_plan
 from simulation.pipeline.code_hash import code_sha256, library_versions
 from simulation.pipeline.figures import arm_dofs_figure, checks_detail
 from simulation.pipeline.levels import LevelTask, level_checks, run_levels
@@ -90,7 +92,7 @@ def set_inputs(request: SetRequest, source_inputs: dict[str, Any], noise_spec: A
                maximum: dict[str, Any], render_manifest: dict[str, Any]) -> dict[str, Any]:
     """Every input of the set id (never the number of workers, Dask or quiet). Nothing here
     needs the motion, so a complete set is found before any simulation or limit search."""
-    return {
+    inputs = {
         "schema": SCHEMA,
         "source": source_inputs,
         "noise": {**noise_spec.to_manifest(), "injection": request.injection},
@@ -102,6 +104,9 @@ def set_inputs(request: SetRequest, source_inputs: dict[str, Any], noise_spec: A
         "code_sha256": code_sha256(),
         "versions": library_versions(),
     }
+    if request.catch:
+        inputs["catch"] = True  # only then: the ids of sets without a catch clip stay as they were
+    return inputs
 
 
 def _check_out_dir(out: Path) -> None:
@@ -223,6 +228,13 @@ def _build_new(request: SetRequest, out: Path, set_id: str, inputs: dict[str, An
                            body_xml=src.body_xml, noise=noise, render_raw=render_manifest,
                            folder=str(work), runner=src.runner, sim_seed=src.sim_seed)
                  for k, a in enumerate(amplitudes)]
+        catch = None
+        if request.catch:
+            start = time.perf_counter()
+            catch = catch_plan(request, src, noise, float(maximum["rad_p2p"]), units_per_rad)
+            timings["catch search"] = time.perf_counter() - start
+            tasks.append(replace(tasks[-1], level=request.levels, catch=True,
+                                 amplitude=catch.amplitude_rad * units_per_rad))
         start = time.perf_counter()
         results = run_levels(tasks, workers=workers, dask=dask, progress=progress)
         timings["levels_wall"] = time.perf_counter() - start
@@ -236,15 +248,17 @@ def _build_new(request: SetRequest, out: Path, set_id: str, inputs: dict[str, An
             timings[f"{stage}_summed_over_workers"] = sum(r.timings_s.get(stage, 0.0)
                                                           for r in results)
 
-        motions = [Motion.load_npz(work / r.files["trajectory"]) for r in results]
-        checks = level_checks(motions, tuple(noise.spec.dofs))
+        all_motions = [Motion.load_npz(work / r.files["trajectory"]) for r in results]
+        all_checks = level_checks(all_motions, tuple(noise.spec.dofs))
+        n = request.levels
+        motions, checks = all_motions[:n], all_checks[:n]
         start = time.perf_counter()
         figures = arm_dofs_figure(work, motions, noise, table, amplitudes)
-        figures.append(checks_detail(work, results, checks))
+        figures.append(checks_detail(work, results[:n], checks))
         timings["figures"] = time.perf_counter() - start
         ref = float(table.reference_p2p_rad)
         levels = []
-        for k, result in enumerate(results):
+        for k, result in enumerate(results[:n]):
             files = result.files
             levels.append(Level(
                 level=k, amplitude_rad_p2p=float(amplitudes[k]),
@@ -258,6 +272,20 @@ def _build_new(request: SetRequest, out: Path, set_id: str, inputs: dict[str, An
                 trajectory=files["trajectory"],
                 trajectory_sha256=sha256_file(work / files["trajectory"]),
             ))
+        catch_clip = None
+        if catch is not None:
+            result, files = results[n], results[n].files
+            catch_clip = CatchClip(
+                amplitude_rad_p2p=float(catch.amplitude_rad),
+                amplitude_pct_p2p=float(pct_of_nominal(catch.amplitude_rad, ref)),
+                fell=result.fell, why=catch.why,
+                checks=LevelChecks(**all_checks[n], foot_skate_cm=result.foot_skate_cm,
+                                   penetration=result.penetration),
+                video=files["video"], video_sha256=sha256_file(work / files["video"]),
+                poster=files["poster"], poster_sha256=sha256_file(work / files["poster"]),
+                trajectory=files["trajectory"],
+                trajectory_sha256=sha256_file(work / files["trajectory"]),
+            )
         timings["total"] = time.perf_counter() - wall
         manifest = Manifest(
             set_id=set_id,
@@ -269,6 +297,7 @@ def _build_new(request: SetRequest, out: Path, set_id: str, inputs: dict[str, An
             stability=stability,
             maximum=maximum,
             levels=levels,
+            catch=catch_clip,
             video={"fps": request.fps, "duration_s": float(request.duration_s),
                    "width": request.width, "height": request.height, "codec": "h264",
                    "crf": int(settings.encode["crf"]), "render": render_manifest},

@@ -40,6 +40,7 @@ class LevelTask:
     runner: str | None = None
     sim_seed: int = 0
     progress_queue: str | None = None  # a Dask worker reports to this distributed.Queue
+    catch: bool = False  # the set's catch clip (`simulation.pipeline.catch`), not a level
 
 
 @dataclass
@@ -103,9 +104,9 @@ def level_motion(task: LevelTask) -> Motion:
     return video_frames(trajectory, request)
 
 
-def level_names(level: int) -> dict[str, str]:
-    return {"video": f"level-{level:02d}.mp4", "poster": f"level-{level:02d}.jpg",
-            "trajectory": f"level-{level:02d}.npz"}
+def level_names(level: int, catch: bool = False) -> dict[str, str]:
+    stem = "catch" if catch else f"level-{level:02d}"
+    return {"video": f"{stem}.mp4", "poster": f"{stem}.jpg", "trajectory": f"{stem}.npz"}
 
 
 def run_level(task: LevelTask) -> LevelResult:
@@ -119,7 +120,7 @@ def run_level(task: LevelTask) -> LevelResult:
     if task.folder is None:
         scratch = tempfile.mkdtemp(prefix="stridelab-level-")
     folder = Path(task.folder or scratch)
-    names = level_names(task.level)
+    names = level_names(task.level, task.catch)
     try:
         start = time.perf_counter()
         report = _reporter(task)

@@ -283,3 +283,51 @@ def test_study_files_on_the_dashboard(client, session_factory, make_stimulus_set
     changed = post("check", text.replace("time_limit_min = 30", "time_limit_min = 45"))
     assert "+time_limit_min = 45" in changed.text and "-time_limit_min = 30" in changed.text
     assert client.get("/admin/experiments/two-blocks/results").status_code == 200
+
+
+def test_generated_catch_trials_show_the_sets_catch_clip(client, settings, session_factory,
+                                                         tmp_path):
+    import json
+
+    from app.api.exports import bundle_bytes
+    from app.experiments import get_experiment
+    from app.stimuli.service import import_set
+    from simulation.core.paths import mocap_dir
+    from simulation.core.request import SetRequest
+    from simulation.pipeline.build import build_set
+
+    request = SetRequest(mocap=mocap_dir() / "09_01.bvh", noise="in_phase_sine", seed=1,
+                         levels=3, duration_s=1.0, width=160, height=120, limit=0.5, catch=True)
+    folder = build_set(request.validated(), tmp_path / "sets", workers=1)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["catch"]["video"] == "catch.mp4" and manifest["catch"]["why"]
+    with session_factory() as session:
+        sid = import_set(session, folder, settings.media_dir).set_id
+        session.commit()
+    slug = _open(session_factory, [sid, sid, sid], catch=[
+        {"kind": "generated", "source": "a", "every": 4}], exclusions={"max_failed_catch": 0})
+    token = _enroll(client, slug, "catcher")
+    api = f"/api/v1/participants/{token}"
+    for index in range(10):
+        state = client.get(api).json()
+        assert len(state["stimuli"]) == (4 if state["kind"] == "catch" else 3)
+        assert state["catch_label"] is None  # a generated catch trial asks nothing special
+        if index == 5:
+            client.post(f"/p/{token}/continue", data={"block": "first"})
+        position = 0
+        body = {"id": f"gen-{index:04d}", "position": position, "trial_index": index}
+        assert client.post(f"{api}/choice", json=body).status_code == 201
+    with session_factory() as session:
+        trials = list(session.scalars(select(Trial).order_by(Trial.index)))
+        catch = [t for t in trials if t.kind == "catch"]
+        assert [t.catch_kind for t in catch] == ["generated", "generated"]
+        expected = ["false" if t.catch_position == 0 else "true" for t in catch]
+        data = bundle_bytes(session, get_experiment(session, slug))
+    import csv
+    import io
+    import zipfile
+
+    rows = list(csv.DictReader(io.StringIO(zipfile.ZipFile(io.BytesIO(data)).read(
+        "trials.csv").decode())))
+    assert [r["catch_passed"] for r in rows if r["kind"] == "catch"] == expected
+    assert {r["excluded"] for r in rows} == {"true" if "false" in expected else "false"}

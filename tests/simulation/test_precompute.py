@@ -635,3 +635,22 @@ def test_limit_auto_copies_the_curve_in_rad(injection, gain, tmp_path, monkeypat
     assert stability["curve_amplitudes_rad"] == pytest.approx([0.0, 0.5, 0.6])
     assert stability["curve_survivors"] == [2, 1, 0]
     assert stability["criterion_fraction"] == 0.5
+
+
+def test_a_catch_clip_is_built_beside_the_levels_only_when_asked(tmp_path):
+    plain = build_set(_request(), tmp_path, workers=1, source=_source())
+    caught = build_set(_request(catch=True), tmp_path, workers=1, source=_source())
+    assert plain.name != caught.name, "the catch clip is an input of the set id"
+    assert "catch" not in json.loads((plain / "manifest.json").read_text())
+    manifest = verify_set(caught)  # every file, the catch clip's included, matches its hash
+    clip = manifest.catch
+    assert clip is not None and (caught / clip.video).is_file() and clip.video == "catch.mp4"
+    assert clip.amplitude_rad_p2p == pytest.approx(2 * manifest.maximum.rad_p2p)
+    assert "2 x the set's maximum" in clip.why  # a prepared source has no clip skeleton
+    assert clip.checks.rms_arm_deviation_rad > manifest.levels[-1].checks.rms_arm_deviation_rad
+    assert [lv.video for lv in manifest.levels] == [lv.video for lv in verify_set(plain).levels]
+    (caught / "catch.mp4").write_bytes(b"tampered")
+    with pytest.raises(ManifestError, match="catch.mp4"):
+        verify_set(caught)
+    with pytest.raises(PrecomputeError, match="catch: must be true or false"):
+        _request(catch="yes", mocap=CLIP).validated()
