@@ -12,7 +12,7 @@ from app import experiments as svc
 from app.admin.rendering import page_admin, render, see_other
 from app.auth import require_admin, require_csrf
 from app.deps import SESSION
-from app.experiments.studies import open_study, study_diff, study_set_ids
+from app.experiments.studies import open_study, study_diff, study_file_of, study_set_ids
 from app.experiments.study_file import StudyFileError, parse_study
 from app.experiments.study_plan import format_plan, plan_study
 from app.models import AdminUser
@@ -74,7 +74,8 @@ async def check_or_open_study(
 def download_study(slug: str, admin: AdminUser = Depends(page_admin),
                    session: Session = SESSION) -> PlainTextResponse:
     experiment = svc.get_experiment(session, slug)
-    if experiment is None or experiment.study_text is None:
-        raise HTTPException(status_code=404, detail=f"no study file for {slug!r}")
-    return PlainTextResponse(experiment.study_text, media_type="application/toml", headers={
+    if experiment is None:
+        raise HTTPException(status_code=404, detail=f"no experiment {slug!r}")
+    return PlainTextResponse(study_file_of(session, experiment), media_type="application/toml",
+                             headers={
         "Content-Disposition": f'attachment; filename="{slug}.toml"'})

@@ -14,7 +14,7 @@ from app import experiments as svc
 from app.auth import require_api_user
 from app.config import Settings
 from app.deps import SESSION, get_settings_dep
-from app.experiments.studies import open_study, study_diff, study_set_ids
+from app.experiments.studies import open_study, study_diff, study_file_of, study_set_ids
 from app.experiments.study_file import Study, StudyFileError, parse_study
 from app.experiments.study_plan import format_plan, plan_study
 from app.models import AdminUser
@@ -97,9 +97,12 @@ def _study_experiment(session: Session, slug: str):  # noqa: ANN202
 
 @router.get("/experiments/{slug}/study.toml", response_class=PlainTextResponse, responses=ERRORS)
 def download_study(slug: str, session: Session = SESSION) -> PlainTextResponse:
-    """The study file the experiment runs, as written."""
-    experiment = _study_experiment(session, slug)
-    return PlainTextResponse(experiment.study_text or "", media_type="application/toml")
+    """The study file the experiment runs, as written; a single-trial experiment's written from
+    its settings (one between block over its conditions)."""
+    experiment = svc.get_experiment(session, slug)
+    if experiment is None:
+        raise HTTPException(status_code=404, detail=f"no experiment {slug!r}")
+    return PlainTextResponse(study_file_of(session, experiment), media_type="application/toml")
 
 
 @router.post("/experiments/{slug}/study/diff", response_class=PlainTextResponse,

@@ -5,19 +5,22 @@ resolved plan participants are enrolled from (`Experiment.study`)."""
 from __future__ import annotations
 
 import difflib
+import re
 from typing import Any
 
+import tomli_w
 from sqlalchemy.orm import Session
 
 from app.experiments.orders import design
 from app.experiments.schemas import ConditionInput, ExperimentInput, ExperimentServiceError
 from app.experiments.service import (
     add_condition,
+    conditions_of,
     create_experiment,
     get_experiment,
     open_experiment,
 )
-from app.experiments.study_file import Study
+from app.experiments.study_file import NAME, Study
 from app.models import AdminUser, Experiment, StimulusSet
 
 PLAN_SCHEMA = "stridelab.study-plan/1"
@@ -47,7 +50,10 @@ def study_plan(study: Study, set_ids: dict[str, str],
                 "trials": list(b.trials),
                 "set_ids": [set_ids[name] for name in b.trials],
                 "order": b.order,
-                "rows": design(b.order, len(b.trials)),
+                "between": b.between,
+                # A between block's rows are its single trials: least-filled, one per participant.
+                "rows": ([[slot] for slot in range(len(b.trials))] if b.between
+                         else design(b.order, len(b.trials))),
                 "display_order": b.display_order,
                 "break_after": b.break_after,
             }
@@ -122,3 +128,43 @@ def study_diff(experiment: Experiment, text: str) -> str:
     old = (experiment.study_text or "").splitlines(keepends=True)
     new = text.splitlines(keepends=True)
     return "".join(difflib.unified_diff(old, new, f"{experiment.slug} (running)", "proposed"))
+
+
+def study_file_of(session: Session, experiment: Experiment) -> str:
+    """The experiment's study file: the one it was opened from, or for a single-trial experiment
+    one written from its settings, a between block over its active conditions (opening it makes
+    a study experiment that assigns the sets the same way)."""
+    if experiment.study_text is not None:
+        return experiment.study_text
+    conditions = [c for c in conditions_of(session, experiment) if c.active]
+    names: list[str] = []
+    for i, c in enumerate(conditions):
+        label = re.sub(r"[^a-z0-9_-]+", "-", (c.label or "").lower()).strip("-_")[:50]
+        name = label if label and NAME.match(label) and label not in names else f"set-{i + 1}"
+        names.append(name)
+    targets = ", ".join(f"{n}: {c.target_n}" for n, c in zip(names, conditions, strict=True))
+    doc: dict[str, Any] = {
+        "slug": experiment.slug,
+        "title": experiment.title,
+        "texts": {"consent": experiment.consent_text,
+                  "instructions": experiment.instructions_text},
+        "recruitment": {
+            "target_participants": max(1, sum(c.target_n for c in conditions)),
+            "completion_code": experiment.completion_code,
+            "redirect_url": experiment.redirect_url,
+            "time_limit_min": experiment.assignment_timeout_min,
+        },
+        "sets": [{"name": n, "set": c.stimulus_set_id}
+                 for n, c in zip(names, conditions, strict=True)],
+        "blocks": [{"name": "main", "task": experiment.design, "trials": names,
+                    "between": True, "display_order": experiment.display_order}],
+        "exclusions": {k: v for k, v in (experiment.exclusion_rules or {}).items()
+                       if v is not None},
+    }
+    header = (f"# The single-trial experiment {experiment.slug!r} (version "
+              f"{experiment.current_version}) as a study file of one between block.\n"
+              f"# Its conditions' targets were {targets or 'none'}; a study balances them "
+              "equally.\n")
+    if experiment.label_base:
+        header += "# Its labels started at 1; a study's labels start at 0.\n"
+    return header + tomli_w.dumps(doc)

@@ -189,6 +189,9 @@ KEYS: tuple[Key, ...] = (
         _choice(DISPLAY_ORDERS)),
     Key("blocks[].break_after", "boolean", False, "a break page after this block", "true",
         _bool),
+    Key("blocks[].between", "boolean", False,
+        "between participants: each participant gets one trial of the block, the least-filled "
+        "of its sets (a single-trial experiment's conditions)", "true", _bool),
     Key("catch[].kind", "string", REQUIRED,
         "instructed (\"please pick video k\") or generated (a known-unnatural clip of a set)",
         '"instructed"', _choice(CATCH_KINDS)),
@@ -245,6 +248,7 @@ class Block:
     order: str
     display_order: str
     break_after: bool
+    between: bool = False
 
 
 @dataclass(frozen=True)
@@ -390,7 +394,7 @@ def parse_study(text: str, source: str = "study file") -> Study:
     for i, entry in enumerate(raw_blocks):
         at = f"blocks[{i}]"
         unknown(entry, f"{at}.", {"name", "task", "trials", "order", "display_order",
-                                  "break_after"})
+                                  "break_after", "between"})
         name = value(entry, f"{at}.name", "name")
         if name in block_names:
             problem(f"{at}.name", f"names the block {name!r} twice")
@@ -399,7 +403,10 @@ def parse_study(text: str, source: str = "study file") -> Study:
             if t not in set_names:
                 problem(f"{at}.trials", f"names no set {t!r}; sets: {', '.join(sorted(set_names))}")
         fields_ = {k: value(entry, f"{at}.{k}", k)
-                   for k in ("task", "order", "display_order", "break_after")}
+                   for k in ("task", "order", "display_order", "break_after", "between")}
+        if fields_["between"] and entry.get("order", "fixed") != "fixed":
+            problem(f"{at}.order", "a between block gives each participant one trial: its order "
+                    "is fixed")
         if name is not None and None not in fields_.values():
             block_names.add(name)
             blocks.append(Block(name=name, trials=tuple(trials), **fields_))

@@ -120,7 +120,8 @@ def set_info(study: Study, media_dir: Path) -> dict[str, SetInfo]:
 
 
 def plan_study(study: Study, media_dir: Path) -> StudyPlan:
-    blocks = [BlockPlan(b, design(b.order, len(b.trials))) for b in study.blocks]
+    blocks = [BlockPlan(b, [[s] for s in range(len(b.trials))] if b.between
+                        else design(b.order, len(b.trials))) for b in study.blocks]
     return StudyPlan(study, blocks, set_info(study, media_dir))
 
 

@@ -57,7 +57,7 @@ BAD: dict[str, Any] = {
     "sets[].name": "Sine", "sets[].set": "xyz", "sets[].request": "male",
     "blocks[].name": "", "blocks[].task": "rate", "blocks[].trials": [],
     "blocks[].order": "balanced", "blocks[].display_order": "sorted",
-    "blocks[].break_after": "yes",
+    "blocks[].break_after": "yes", "blocks[].between": 1,
     "catch[].kind": "trick", "catch[].every": 0, "catch[].source": "Sine",
     "exclusions.require_all_ended": "yes", "exclusions.max_dropped_frame_fraction": 2.0,
     "exclusions.exclude_rate_changed": 1, "exclusions.exclude_hidden_while_playing": "no",

@@ -331,3 +331,36 @@ def test_generated_catch_trials_show_the_sets_catch_clip(client, settings, sessi
         "trials.csv").decode())))
     assert [r["catch_passed"] for r in rows if r["kind"] == "catch"] == expected
     assert {r["excluded"] for r in rows} == {"true" if "false" in expected else "false"}
+
+
+def test_a_single_trial_experiment_exports_as_a_study_file_of_one_between_block(
+        client, session_factory, make_stimulus_set):
+    from app import auth
+    from app.experiments import get_experiment
+    from app.experiments.studies import study_file_of
+    from tests.app.test_participation_support import make_experiment
+
+    set_ids = [make_stimulus_set(n_levels=3) for _ in range(2)]
+    make_experiment(session_factory, set_ids, slug="single", targets=[5, 7])
+    with session_factory() as session:
+        admin = auth.create_admin(session, "exporter", "a-long-enough-password")
+        _row, token = auth.create_api_token(session, admin, "tests")
+        session.commit()
+        text = study_file_of(session, get_experiment(session, "single"))
+    client.headers["Authorization"] = f"Bearer {token}"
+    assert client.get("/api/v1/experiments/single/study.toml").text == text
+    assert "targets were set-1: 5, set-2: 7" in text
+    study = parse_study(text)
+    assert study.blocks[0].between and study.blocks[0].trials == ("set-1", "set-2")
+    assert study.recruitment["target_participants"] == 12
+    reopened = parse_study(text.replace('slug = "single"', 'slug = "single-study"'))
+    with session_factory() as session:
+        admin = session.get(type(admin), admin.id)
+        open_study(session, admin, reopened, {"set-1": set_ids[0], "set-2": set_ids[1]})
+        session.commit()
+    tokens = [_enroll(client, "single-study", f"between-{i}") for i in range(4)]
+    with session_factory() as session:
+        trials = list(session.scalars(select(Trial)))
+        assert len(trials) == 4, "one trial per participant"
+        assert Counter(t.set_name for t in trials) == {"set-1": 2, "set-2": 2}
+    assert client.get(f"/api/v1/participants/{tokens[0]}").json()["trial_count"] == 1
