@@ -13,7 +13,7 @@ from app.admin.rendering import page_admin, render, see_other
 from app.auth import require_admin, require_csrf
 from app.deps import SESSION
 from app.experiments.studies import open_study, study_diff, study_file_of, study_set_ids
-from app.experiments.study_file import StudyFileError, parse_study
+from app.experiments.study_file import KEYS, REQUIRED, StudyFileError, parse_study
 from app.experiments.study_plan import format_plan, plan_study
 from app.models import AdminUser
 
@@ -23,9 +23,11 @@ MAX_STUDY_CHARS = 500_000
 
 def _page(request: Request, text: str, *, problems: list[str] | None = None, plan: str = "",
           diff: str = "", status_code: int = 200) -> HTMLResponse:
+    keys = [{"path": k.path, "type": k.type, "meaning": k.meaning,
+             "default": "required" if k.default is REQUIRED else k.default} for k in KEYS]
     return render(request, "admin/study.html",
-                  {"text": text, "problems": problems or [], "plan": plan, "diff": diff},
-                  status_code=status_code)
+                  {"text": text, "problems": problems or [], "plan": plan, "diff": diff,
+                   "keys": keys}, status_code=status_code)
 
 
 @guarded.get("/studies/new", response_class=HTMLResponse)

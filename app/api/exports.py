@@ -74,6 +74,10 @@ CHOICE_CODEBOOK: dict[str, str] = {
     "so spreadsheets do not run it)",
 }
 CHOICE_COLUMNS = tuple(CHOICE_CODEBOOK)
+# The publication bundle is pseudonymous: Prolific's ids stay in the database and the
+# researcher-only exports (/participants, /choices, the dashboard's CSV).
+PANEL_ID_COLUMNS = ("prolific_pid", "study_id", "session_id")
+BUNDLE_CHOICE_COLUMNS = tuple(c for c in CHOICE_COLUMNS if c not in PANEL_ID_COLUMNS)
 
 EVENT_CODEBOOK: dict[str, str] = {
     "event_id": "stridelab's id of the event",
@@ -327,6 +331,8 @@ def codebook() -> dict[str, Any]:
         "trials": {name: meaning for name, _type, meaning in trial_export.TRIAL_FIELDS},
         "notes": [
             "One row per participant in choices; preview participants are never exported.",
+            "The publication bundle (zip) is pseudonymous: its choices.csv leaves out "
+            "prolific_pid, study_id and session_id, which the researcher-only exports keep.",
             "A study's bundle adds trials.csv (one row per trial, participants under "
             "pseudonymous ids), study.toml (its file as it ran), orders.json (its order tables "
             "and each participant's rows) and datapackage.json (Frictionless).",
@@ -400,7 +406,8 @@ def bundle_bytes(session: Session, experiment: Experiment, settings: Any = None)
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         zf.writestr(
             "choices.csv",
-            "".join(csv_stream(choice_rows(session, experiment, filters), CHOICE_COLUMNS)),
+            "".join(csv_stream(choice_rows(session, experiment, filters),
+                               BUNDLE_CHOICE_COLUMNS)),
         )
         zf.writestr(
             "events.csv",

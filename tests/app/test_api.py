@@ -166,6 +166,13 @@ def test_compare_and_pooled(api, study) -> None:  # noqa: ANN001
     assert api.get("/api/v1/analysis/compare?a=study").status_code == 422
 
 
+def _panel_pids(api) -> list[str]:  # noqa: ANN001
+    rows = api.get("/api/v1/experiments/study/choices").json()
+    pids = [r["prolific_pid"] for r in rows if r["prolific_pid"]]
+    assert pids, "the researcher export keeps the panel ids"
+    return pids
+
+
 def test_bundle_and_codebook(api, study) -> None:  # noqa: ANN001
     r = api.get("/api/v1/experiments/study/bundle")
     assert r.status_code == 200 and r.headers["content-type"] == "application/zip"
@@ -185,7 +192,10 @@ def test_bundle_and_codebook(api, study) -> None:  # noqa: ANN001
     assert version["stridelab"]
     header = zf.read("choices.csv").decode().splitlines()[0].split(",")
     book = api.get("/api/v1/codebook").json()
-    assert header == list(book["choices"])  # every column documented, in order
+    panel_ids = {"prolific_pid", "study_id", "session_id"}
+    # Every column documented, in order; the bundle is pseudonymous (no panel ids).
+    assert header == [c for c in book["choices"] if c not in panel_ids]
+    assert not any(pid in zf.read("choices.csv").decode() for pid in _panel_pids(api))
     analysis = json.loads(zf.read("analysis.json"))
     assert analysis["conditions"][0]["n"] == len(LEVELS_A)
 

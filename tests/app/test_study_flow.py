@@ -270,6 +270,8 @@ def test_study_files_on_the_dashboard(client, session_factory, make_stimulus_set
                 "csrf_token": page_csrf(client, "/admin/studies/new")}
         return client.post("/admin/studies", data=data, follow_redirects=False)
 
+    form = client.get("/admin/studies/new").text
+    assert "<code>blocks[].order</code>" in form and "<code>catch[].every</code>" in form
     bad = post("check", text.replace("williams", "balanced", 1))
     assert bad.status_code == 422 and "blocks[0].order (line" in bad.text
     checked = post("check", text)
