@@ -20,27 +20,25 @@ depends_on = None
 
 
 def upgrade() -> None:
-    with op.batch_alter_table("stimuli") as batch:
-        batch.add_column(sa.Column("is_catch", sa.Boolean(), nullable=False,
-                                   server_default=sa.false()))
-    with op.batch_alter_table("experiments") as batch:
-        batch.add_column(sa.Column("study_text", sa.Text(), nullable=True))
-        batch.add_column(sa.Column("study", app.models.types.JSONType(), nullable=True))
-    with op.batch_alter_table("trials") as batch:
-        batch.add_column(sa.Column("block", sa.String(length=63), nullable=False,
-                                   server_default=""))
-        batch.add_column(sa.Column("kind", sa.String(length=20), nullable=False,
-                                   server_default="main"))
-        batch.add_column(sa.Column("slot", sa.Integer(), nullable=True))
-        batch.add_column(sa.Column("set_name", sa.String(length=63), nullable=False,
-                                   server_default=""))
-        batch.add_column(sa.Column("catch_kind", sa.String(length=20), nullable=True))
-        batch.add_column(sa.Column("catch_position", sa.Integer(), nullable=True))
-    with op.batch_alter_table("participants") as batch:
-        batch.add_column(sa.Column("deadline_at", app.models.types.UTCDateTime(timezone=True),
-                                   nullable=True))
-        batch.add_column(sa.Column("breaks_done", app.models.types.JSONType(), nullable=False,
-                                   server_default="[]"))
+    # Plain ADD COLUMNs (constant defaults), so SQLite needs no table rebuild: a rebuild would
+    # drop tables that others reference.
+    op.add_column("stimuli", sa.Column("is_catch", sa.Boolean(), nullable=False,
+                                       server_default=sa.false()))
+    op.add_column("experiments", sa.Column("study_text", sa.Text(), nullable=True))
+    op.add_column("experiments", sa.Column("study", app.models.types.JSONType(), nullable=True))
+    for column in (
+        sa.Column("block", sa.String(length=63), nullable=False, server_default=""),
+        sa.Column("kind", sa.String(length=20), nullable=False, server_default="main"),
+        sa.Column("slot", sa.Integer(), nullable=True),
+        sa.Column("set_name", sa.String(length=63), nullable=False, server_default=""),
+        sa.Column("catch_kind", sa.String(length=20), nullable=True),
+        sa.Column("catch_position", sa.Integer(), nullable=True),
+    ):
+        op.add_column("trials", column)
+    op.add_column("participants", sa.Column(
+        "deadline_at", app.models.types.UTCDateTime(timezone=True), nullable=True))
+    op.add_column("participants", sa.Column(
+        "breaks_done", app.models.types.JSONType(), nullable=False, server_default="[]"))
     op.create_table(
         "participant_orders",
         sa.Column("id", sa.Integer(), nullable=False),
