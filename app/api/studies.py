@@ -95,7 +95,14 @@ def _study_experiment(session: Session, slug: str):  # noqa: ANN202
     return experiment
 
 
-@router.get("/experiments/{slug}/study.toml", response_class=PlainTextResponse, responses=ERRORS)
+TOML_200 = {200: {"description": "the study file",
+                  "content": {"application/toml": {"schema": {"type": "string"}}}}}
+DIFF_200 = {200: {"description": "a unified diff (empty when the files are equal)",
+                  "content": {"text/x-diff": {"schema": {"type": "string"}}}}}
+
+
+@router.get("/experiments/{slug}/study.toml", response_class=PlainTextResponse,
+            responses={**ERRORS, **TOML_200})
 def download_study(slug: str, session: Session = SESSION) -> PlainTextResponse:
     """The study file the experiment runs, as written; a single-trial experiment's written from
     its settings (one between block over its conditions)."""
@@ -106,7 +113,7 @@ def download_study(slug: str, session: Session = SESSION) -> PlainTextResponse:
 
 
 @router.post("/experiments/{slug}/study/diff", response_class=PlainTextResponse,
-             responses=ERRORS, openapi_extra=STUDY_REQUEST_BODY)
+             responses={**ERRORS, **DIFF_200}, openapi_extra=STUDY_REQUEST_BODY)
 def diff_study(slug: str, text: str = STUDY_BODY, session: Session = SESSION
                ) -> PlainTextResponse:
     """A unified diff from the running study file to a proposed one (checked first)."""
