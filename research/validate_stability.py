@@ -83,7 +83,8 @@ METHOD = """\
   plus the noise's shift of them, at 30 fps over the same seeds' unperturbed runs) puts a
   hand inside the torso or a noise DOF outside its joint range, found the same way.
   A set's maximum is the smaller of the two, stepped down by 0.01 rad until every level of
-  its own seed survives (`simulation/limits/set_maximum.py`).
+  its own seed survives, checked on the set's own runs: its duration, its noise setup, its seed
+  (`simulation/limits/set_maximum.py`, `simulation/pipeline/maximum.py`).
 
 """
 

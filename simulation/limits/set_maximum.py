@@ -8,7 +8,9 @@ until every level k / (N - 1) x maximum of this seed survives the horizon. The r
 constraint won: the stability limit, the kinematic bound, or the set's seed.
 
 `step_down` is the pure rule (tested with a synthetic survival function); `set_maximum_for` backs
-it with the simulation, exactly the runs the set's levels will be.
+it with the simulation. The precompute passes the set's own runs (`level_survives`: its duration,
+its noise setup, its seed), so the check simulates exactly what the set's levels will be; without
+it, the seed's runs over the limits entry's horizon are used.
 """
 
 from __future__ import annotations
@@ -142,6 +144,7 @@ def set_maximum_for(
     n_levels: int = 10,
     resample_hz: float = DEFAULT_RESAMPLE_HZ,
     path: Path = LIMITS_TOML,
+    level_survives: Callable[[float], bool] | None = None,
 ) -> SetMaximum:
     """The maximum of the set (runner, noise, injection, seed) from limits.toml, simulating this
     seed's levels as the set will."""
@@ -175,11 +178,14 @@ def set_maximum_for(
         horizon_s=entry.horizon_s,
         warmup_s=entry.warmup_s,
     )
-    setup = seed_setup((config, int(seed)))
     gain = entry.gain
+    reference_p2p_rad = None
+    if level_survives is None:
+        setup = seed_setup((config, int(seed)))
+        reference_p2p_rad = setup.reference_p2p_rad
 
-    def level_survives(amplitude: float) -> bool:
-        return run_trial(Trial(config, setup, amplitude))[0]
+        def level_survives(amplitude: float) -> bool:
+            return run_trial(Trial(config, setup, amplitude))[0]
 
     result = step_down(
         limit,
@@ -192,5 +198,5 @@ def set_maximum_for(
         units=units,
     )
     return SetMaximum(
-        **{**result.__dict__, "reference_p2p_rad": setup.reference_p2p_rad, "gain_nm_per_rad": gain}
+        **{**result.__dict__, "reference_p2p_rad": reference_p2p_rad, "gain_nm_per_rad": gain}
     )

@@ -49,7 +49,12 @@ from simulation.pipeline.catch import catch_plan
 from simulation.pipeline.code_hash import code_sha256, library_versions
 from simulation.pipeline.figures import arm_dofs_figure, checks_detail
 from simulation.pipeline.levels import LevelTask, level_checks, run_levels
-from simulation.pipeline.maximum import find_maximum, kinematic_maximum, maximum_inputs
+from simulation.pipeline.maximum import (
+    find_maximum,
+    kinematic_maximum,
+    maximum_inputs,
+    set_run_survives,
+)
 from simulation.pipeline.render import load_render_settings
 from simulation.pipeline.sources import Source, resolve_source, source_id_inputs
 
@@ -78,7 +83,9 @@ def noise_setup(request: SetRequest, nominal: Motion) -> tuple[NoiseSetup, Scale
 def noise_manifest(request: SetRequest, noise: NoiseSetup, units_per_rad: float | None = None
                    ) -> dict[str, Any]:
     """The manifest's `noise` section: the spec's own, the injection, and for torque the units."""
-    section = {**noise.spec.to_manifest(), "injection": request.injection}
+    # The in-phase knots' phases (each DOF's maximum and minimum in the set's unperturbed motion)
+    # are recorded where the spec's types use them.
+    section = {**noise.spec.to_manifest(noise.knot_phases), "injection": request.injection}
     if request.injection == "torque":
         parameters = dict(section["parameters"])
         parameters["torque_units"] = "N m peak-to-peak = amplitude_rad_p2p x gain"
@@ -213,7 +220,8 @@ def _build_new(request: SetRequest, out: Path, set_id: str, inputs: dict[str, An
     noise, table = noise_setup(request, src.nominal)
     timings["source"] = time.perf_counter() - start
     maximum, stability, timings["limit search"], units_per_rad = find_maximum(
-        request, table, progress, kinematic=lambda: kinematic_maximum(src, noise))
+        request, table, progress, kinematic=lambda: kinematic_maximum(src, noise),
+        survives=set_run_survives(request, src, noise) if src.runner is not None else None)
     try:
         work = Path(tempfile.mkdtemp(prefix=f".{set_id}-", dir=out))
     except OSError as exc:

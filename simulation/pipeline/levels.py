@@ -273,15 +273,34 @@ class _Tracker:
             self.progress(stage, sum(self.state[stage].values()), float(self.n))
 
 
-def level_checks(motions: list[Motion], dofs: tuple[str, ...]) -> list[dict[str, float]]:
-    """Per level: RMS deviation of the noise DOFs from level 0 (rad, over frames and DOFs) and the
-    mean horizontal speed of the root (m/s, first to last frame)."""
-    base = motions[0]
+def phase_aligned(base: Motion, motion: Motion, dofs: tuple[str, ...]
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The noise DOFs of `motion` and of `base` at the same gait phase: each frame of `motion`
+    against `base` interpolated at the frame's cycle coordinate (cycles and phase), so a run that
+    drifts in gait phase is compared with the same moment of the stride, not the same clock time.
+    Frames outside the base's cycle range are left out; where fewer than half the frames fall
+    inside (or the base's cycle coordinate does not increase), frames are compared at the same
+    index instead. Returns (motion's, base's) angles (F, D)."""
     idx0 = [base.dof_names.index(d) for d in dofs]
+    idx = [motion.dof_names.index(d) for d in dofs]
+    u0, u = np.asarray(base.cycle_u, dtype=float), np.asarray(motion.cycle_u, dtype=float)
+    inside = (u >= u0[0]) & (u <= u0[-1])
+    if inside.sum() * 2 < len(u) or np.any(np.diff(u0) <= 0):
+        n = min(base.n_frames, motion.n_frames)
+        return motion.angles_rad[:n][:, idx], base.angles_rad[:n][:, idx0]
+    at = np.column_stack([np.interp(u[inside], u0, base.angles_rad[:, j]) for j in idx0])
+    return motion.angles_rad[inside][:, idx], at
+
+
+def level_checks(motions: list[Motion], dofs: tuple[str, ...]) -> list[dict[str, float]]:
+    """Per level: RMS deviation of the noise DOFs from level 0 in gait-phase coordinates (rad,
+    over frames and DOFs, `phase_aligned`) and the mean horizontal speed of the root (m/s, first
+    to last frame)."""
+    base = motions[0]
     out = []
     for motion in motions:
-        idx = [motion.dof_names.index(d) for d in dofs]
-        diff = motion.angles_rad[:, idx] - base.angles_rad[:, idx0]
+        angles, at = phase_aligned(base, motion, dofs)
+        diff = angles - at
         span = float(motion.times_s[-1] - motion.times_s[0])
         travel = float(np.linalg.norm(motion.root_pos_m[-1, :2] - motion.root_pos_m[0, :2]))
         out.append({"rms_arm_deviation_rad": float(np.sqrt(np.mean(diff ** 2))),

@@ -17,8 +17,8 @@ from simulation.core.vocabulary import PAPER_LIMIT_RAD, PAPER_NOMINAL_RAD
 from simulation.limits.set_maximum import set_maximum_for
 from simulation.limits.trials import reference_gain_nm_per_rad
 from simulation.mocap.kinematic_limit import HAND_RADIUS_M, TORSO_RADIUS_M, kinematic_limit
-from simulation.noise.injection import NoiseSetup
-from simulation.pipeline.sources import Source
+from simulation.noise.injection import NoisePerturbation, NoiseSetup
+from simulation.pipeline.sources import Source, simulate_runner
 
 DEFAULT_CLIP_MAXIMUM_PCT = 100.0 * PAPER_LIMIT_RAD / PAPER_NOMINAL_RAD
 
@@ -77,12 +77,14 @@ def kinematic_maximum(source: Source, noise: NoiseSetup) -> dict[str, Any]:
 
 
 def find_maximum(request: SetRequest, table: Any, progress: Progress | None,
-             kinematic: Callable[[], dict[str, Any]] | None = None
-             ) -> tuple[dict[str, Any], dict[str, Any] | None, float, float]:
+                 kinematic: Callable[[], dict[str, Any]] | None = None,
+                 survives: Callable[[float], bool] | None = None,
+                 ) -> tuple[dict[str, Any], dict[str, Any] | None, float, float]:
     """The set's maximum (rad p2p on the reference DOF; rad-equivalent for torque), its stability
     section, the seconds the limit search took, and the perturbation's units per rad (the
     reference servo's gain k in N m / rad for torque injection, else 1). `kinematic` finds a
-    clip's maximum by the kinematic criterion (`kinematic_maximum`), for `--limit kinematic`."""
+    clip's maximum by the kinematic criterion (`kinematic_maximum`), for `--limit kinematic`;
+    `survives(amplitude)` runs one of the set's own levels (`set_run_survives`), for `auto`."""
     ref_p2p = float(table.reference_p2p_rad)
     units_per_rad = 1.0
     if request.injection == "torque":
@@ -126,7 +128,7 @@ def find_maximum(request: SetRequest, table: Any, progress: Progress | None,
     # The limit holds for the search's seeds together; this set's own seed may still fall at
     # some level, and set_maximum steps the maximum down until every level survives.
     found = set_maximum_for(runner, noise, injection, request.seed, n_levels=request.levels,
-                            path=LIMITS_TOML)
+                            path=LIMITS_TOML, level_survives=survives)
     if progress:
         progress("limit search", 1, 1)
     rad = float(found.value) / float(found.gain_nm_per_rad)
@@ -148,3 +150,16 @@ def find_maximum(request: SetRequest, table: Any, progress: Progress | None,
         stability["kinematic_bound_rad_p2p"] = entry.kinematic_bound_rad
     maximum = {"rad_p2p": rad, "pct_p2p": float(pct_of_nominal(rad, ref_p2p)), "how": found.how}
     return maximum, stability, time.perf_counter() - start, float(found.gain_nm_per_rad)
+
+
+def set_run_survives(request: SetRequest, source: Source, noise: NoiseSetup
+                     ) -> Callable[[float], bool]:
+    """Whether one of the set's own levels stands: the set's runner, seed, duration and noise
+    setup at `amplitude` (the limits entry's units: rad, or N m for torque), exactly the run its
+    level task will simulate."""
+    def survives(amplitude: float) -> bool:
+        perturbation = NoisePerturbation(noise, str(request.injection), amplitude)
+        trajectory = simulate_runner(str(source.runner), request, source.sim_seed, perturbation)
+        return not trajectory.fell
+
+    return survives

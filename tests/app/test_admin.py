@@ -216,6 +216,10 @@ def test_set_page_shows_levels_and_videos(admin_client, make_stimulus_set) -> No
     assert page.status_code == 200
     assert page.text.count(f'<video class="stimulus" src="/media/{sid}/') == 3
     assert "Scale table" in page.text
+    # Each check is explained in a sentence.
+    for check in ("Fell", "RMS arm deviation", "Speed", "Foot skate", "Penetration"):
+        assert f"<dt>{check}</dt><dd>" in page.text
+    assert "at the same gait phase" in page.text
     assert admin_client.get(f"/media/{sid}/level-00.mp4").status_code == 200
     assert sid in admin_client.get("/admin/sets").text
 

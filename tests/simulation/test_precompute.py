@@ -654,3 +654,80 @@ def test_a_catch_clip_is_built_beside_the_levels_only_when_asked(tmp_path):
         verify_set(caught)
     with pytest.raises(PrecomputeError, match="catch: must be true or false"):
         _request(catch="yes", mocap=CLIP).validated()
+
+
+def test_the_arm_deviation_compares_frames_at_the_same_gait_phase():
+    """A run that drifts in gait phase (a slightly slower stride, same movement) deviates little
+    from level 0 in gait-phase coordinates, though much frame by frame."""
+    from simulation.pipeline.levels import level_checks
+
+    base = syn.motion(duration_s=4.0)
+    dofs = ("shoulder_l_y", "shoulder_r_y", "elbow_l_y", "elbow_r_y")
+    slow_u = base.cycle_u * 0.93  # the same cycle, 7 % slower
+    col = {d: i for i, d in enumerate(base.dof_names)}
+    angles = base.angles_rad.copy()
+    for side, sign in (("l", 1.0), ("r", -1.0)):
+        angles[:, col[f"shoulder_{side}_y"]] = sign * 0.6 * np.sin(2 * np.pi * slow_u)
+        angles[:, col[f"elbow_{side}_y"]] = 1.4 + 0.3 * np.sin(2 * np.pi * slow_u + 0.5)
+    drifted = replace(base, angles_rad=angles, cycle_u=slow_u)
+    noisy = replace(drifted, angles_rad=angles + 0.05 * np.sin(np.arange(len(angles)))[:, None])
+    checks = level_checks([base, drifted, noisy], dofs)
+    assert checks[0]["rms_arm_deviation_rad"] == 0.0
+    assert checks[1]["rms_arm_deviation_rad"] < 0.01  # only interpolation error
+    columns = [col[d] for d in dofs]
+    clock = float(np.sqrt(np.mean((drifted.angles_rad - base.angles_rad)[:, columns] ** 2)))
+    assert clock > 0.2, "frame by frame the drift would dominate"
+    assert checks[2]["rms_arm_deviation_rad"] > checks[1]["rms_arm_deviation_rad"] + 0.02
+
+
+def test_the_set_maximum_checks_the_sets_own_runs(tmp_path, monkeypatch):
+    """`--limit auto` steps the maximum down on exactly the runs the set's levels will be: the
+    set's duration, seed and noise setup (not the limits entry's 10-s horizon)."""
+    from simulation.limits.set_maximum import SetMaximum
+
+    seen: dict = {}
+    found = SetMaximum(value=0.5, units="rad", limit=0.5, bound=None, won="stability_limit",
+                       steps_down=0, seed=1, fell_levels=(), gain_nm_per_rad=1.0)
+
+    def fake_set_maximum_for(*args, **kwargs):
+        seen["survives"] = kwargs["level_survives"]
+        return found
+
+    def fake_simulate_runner(runner, request, seed, perturbation):
+        seen["run"] = (runner, request.duration_s, seed, perturbation)
+
+        class Run:
+            fell = False
+        return Run()
+
+    monkeypatch.setattr(maximum_module, "set_maximum_for", fake_set_maximum_for)
+    monkeypatch.setattr(maximum_module, "simulate_runner", fake_simulate_runner)
+    monkeypatch.setattr(maximum_module, "read_limit", lambda *a, **k: _entry_for_auto())
+    request = SetRequest(runner="male", noise="in_phase_sine", seed=1, levels=2, duration_s=3.0,
+                         limit="auto").validated()
+    setup, table = noise_setup(request, syn.motion(duration_s=3.0))
+    src = Source(manifest={}, id_inputs={}, nominal=syn.motion(duration_s=3.0), body_xml="",
+                 runner="male", sim_seed=1)
+    find_maximum(request, table, None,
+                 survives=maximum_module.set_run_survives(request, src, setup))
+    assert seen["survives"](0.2) is True
+    runner, duration_s, seed, perturbation = seen["run"]
+    assert (runner, duration_s, seed) == ("male", 3.0, 1)
+    assert perturbation.dofs == tuple(setup.spec.dofs)
+
+
+def _entry_for_auto():
+    from simulation.core.limits import LimitEntry
+    from tests.support.limits import full_entry
+
+    return LimitEntry.model_validate(full_entry(seeds=[1, 2]))
+
+
+def test_the_manifest_records_the_in_phase_knot_phases(tmp_path):
+    folder = build_set(_request(), tmp_path, workers=1, source=_source())
+    manifest = verify_set(folder)
+    knots = manifest.noise.parameters["knot_phases"]
+    assert set(knots) == set(manifest.noise.dofs)
+    assert all(0 <= k["max"] < 1 and 0 <= k["min"] < 1 for k in knots.values())
+    white = build_set(_request(noise="white"), tmp_path, workers=1, source=_source())
+    assert "knot_phases" not in verify_set(white).noise.parameters
