@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session
 
 from app import experiments as svc
 from app.admin.rendering import MAX_ID, page_admin, render, see_other
-from app.analysis import plots, queries, report, selection
+from app.analysis import plots, queries, report, selection, stats
 from app.api import exports
 from app.auth import require_admin, require_csrf
 from app.deps import SESSION
@@ -265,6 +265,9 @@ def _parse_half_width(raw: str) -> float | None:
         raise HTTPException(status_code=422, detail="half_width: must be a number") from None
     if not (value > 0 and math.isfinite(value)):
         raise HTTPException(status_code=422, detail="half_width: must be a positive number")
+    if value < stats.MIN_HALF_WIDTH_LEVELS:
+        raise HTTPException(status_code=422, detail=(
+            f"half_width: at least {stats.MIN_HALF_WIDTH_LEVELS} levels"))
     return value
 
 

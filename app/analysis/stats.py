@@ -441,18 +441,26 @@ def ci_half_width(sd: float, n: int, confidence: float = 0.95) -> float:
     return float(sps.t.ppf(0.5 + confidence / 2.0, n - 1)) * sd / math.sqrt(n)
 
 
+# The planner's smallest half-width (levels): below it no study is plannable (1e-2 levels at an SD
+# of 2 already needs over 150,000 participants), and the arithmetic would overflow.
+MIN_HALF_WIDTH_LEVELS = 0.01
+
+
 def sample_size_for_half_width(
     sd: float, half_width: float, confidence: float = 0.95, max_n: int = 1_000_000
 ) -> int:
     """Smallest n whose t interval half-width, at this SD, is at most half_width (levels)."""
     if not sd > 0 or not math.isfinite(sd):
         raise StatsError("sd must be a positive number")
-    if not half_width > 0:
-        raise StatsError("half_width must be positive")
+    if not (half_width >= MIN_HALF_WIDTH_LEVELS and math.isfinite(half_width)):
+        raise StatsError(f"half_width must be at least {MIN_HALF_WIDTH_LEVELS} levels")
     _check_confidence(confidence)
     z = float(sps.norm.ppf(0.5 + confidence / 2.0))
     # The normal approximation is a lower bound on n; walk up from there.
-    n = max(2, int((z * sd / half_width) ** 2))
+    guess = (z * sd / half_width) ** 2
+    if guess > max_n:
+        raise StatsError(f"half_width needs more than {max_n} participants")
+    n = max(2, int(guess))
     while ci_half_width(sd, n, confidence) > half_width:
         n += 1
         if n > max_n:

@@ -14,7 +14,7 @@ from pydantic import BaseModel, Field
 from sqlalchemy.orm import Session
 
 from app import experiments as svc
-from app.analysis import report, selection
+from app.analysis import report, selection, stats
 from app.api import exports
 from app.auth import require_api_user
 from app.db import as_utc
@@ -273,7 +273,8 @@ def analysis(
     slug: str,
     bootstrap_seed: int = Query(report.DEFAULT_BOOTSTRAP_SEED, ge=0),
     half_width: float | None = Query(
-        None, gt=0, le=100, description="planner: CI half-width in levels"
+        None, ge=stats.MIN_HALF_WIDTH_LEVELS, le=100,
+        description=f"planner: CI half-width in levels (at least {stats.MIN_HALF_WIDTH_LEVELS})",
     ),
     session: Session = SESSION,
 ) -> dict[str, Any]:

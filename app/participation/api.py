@@ -30,6 +30,7 @@ from app.participation.schemas import (
     ParticipantStateOut,
     StimulusOut,
 )
+from app.stimuli.responses import MediaFileResponse
 from app.stimuli.router import resolve_media
 
 router = APIRouter(prefix="/api/v1/participants", tags=["participants"])
@@ -174,7 +175,7 @@ def _file(
         raise HTTPException(
             status_code=404, detail=f"the {kind} file of position {position} is missing"
         )
-    return FileResponse(
+    return MediaFileResponse(
         path,
         media_type=_MEDIA_TYPES.get(path.suffix.lower(), "application/octet-stream"),
         headers={"Cache-Control": FILE_CACHE_CONTROL},
@@ -182,7 +183,8 @@ def _file(
     )
 
 
-@router.get("/{token}/videos/{position}", response_class=FileResponse, responses=ERRORS)
+@router.api_route("/{token}/videos/{position}", methods=["GET", "HEAD"],
+                  response_class=FileResponse, responses=ERRORS)
 def video(
     token: str,
     position: int,
@@ -194,7 +196,8 @@ def video(
     return _file(token, position, "video", session, settings, trial)
 
 
-@router.get("/{token}/posters/{position}", response_class=FileResponse, responses=ERRORS)
+@router.api_route("/{token}/posters/{position}", methods=["GET", "HEAD"],
+                  response_class=FileResponse, responses=ERRORS)
 def poster(
     token: str,
     position: int,

@@ -7,10 +7,11 @@ import re
 from pathlib import Path
 
 from fastapi import APIRouter, Depends, HTTPException, Request
-from fastapi.responses import FileResponse, Response
+from fastapi.responses import Response
 
 from app.config import Settings
 from app.deps import get_settings_dep
+from app.stimuli.responses import MediaFileResponse
 
 router = APIRouter()
 
@@ -43,7 +44,8 @@ def resolve_media(media_dir: Path, set_id: str, file_path: str) -> Path | None:
     return candidate
 
 
-@router.get("/media/{set_id}/{file_path:path}", tags=["media"], include_in_schema=False)
+@router.api_route("/media/{set_id}/{file_path:path}", methods=["GET", "HEAD"], tags=["media"],
+                  include_in_schema=False)
 def media(
     request: Request,
     set_id: str,
@@ -53,7 +55,7 @@ def media(
     path = resolve_media(settings.media_dir, set_id, file_path)
     if path is None:
         raise HTTPException(status_code=404, detail="no such media file")
-    response = FileResponse(
+    response = MediaFileResponse(
         path,
         media_type=_MEDIA_TYPES.get(path.suffix.lower(), "application/octet-stream"),
         headers={"Cache-Control": CACHE_CONTROL},

@@ -328,6 +328,8 @@ def test_hostile_input_is_4xx_never_500(admin_client, make_stimulus_set, session
         "/admin/compare?a=h%00&b=h",
         "/admin/compare?pool=h,%00",
         "/admin/experiments/h/results?half_width=1e400",
+        "/admin/experiments/h/results?half_width=1e-10",
+        "/admin/experiments/h/results?half_width=1e-300",
     ):
         assert c.get(url).status_code in (404, 422), url
     posts = [

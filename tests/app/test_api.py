@@ -144,6 +144,10 @@ def test_analysis_matches_scipy_and_dashboard(api, study) -> None:  # noqa: ANN0
     again = api.get("/api/v1/experiments/study/analysis").json()
     assert again["conditions"][0]["ci_bootstrap"] == row["ci_bootstrap"]  # seeded
     assert api.get("/api/v1/experiments/study/analysis?half_width=0").status_code == 422
+    for tiny in ("1e-10", "1e-300", "0.009"):  # below the planner's stated minimum: 422, never 500
+        r = api.get(f"/api/v1/experiments/study/analysis?half_width={tiny}")
+        assert r.status_code == 422 and "half_width" in r.text, tiny
+    assert api.get("/api/v1/experiments/study/analysis?half_width=0.01").status_code == 200
     planned = api.get("/api/v1/experiments/study/analysis?half_width=0.5").json()
     assert planned["planner"]["requested"]["n"] == stats.sample_size_for_half_width(
         raw.std(ddof=1), 0.5

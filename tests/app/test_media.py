@@ -43,3 +43,27 @@ def test_security_headers_on_every_response(client) -> None:  # noqa: ANN001
     assert "default-src 'self'" in csp and "media-src 'self' blob:" in csp
     assert response.headers["x-content-type-options"] == "nosniff"
     assert response.headers["referrer-policy"]
+
+
+def test_head_and_a_reversed_range(client, make_stimulus_set, session_factory) -> None:  # noqa: ANN001
+    """HEAD answers as GET without the body (media and participant videos); a reversed Range is
+    no valid range set and is ignored (RFC 9110, section 14.2): the whole file, not a 400."""
+    from tests.app.test_participation_support import consent_form, make_experiment, token_of
+
+    sid = make_stimulus_set(n_levels=3)
+    url = f"/media/{sid}/level-01.mp4"
+    full = client.get(url)
+    head = client.head(url)
+    assert head.status_code == 200 and head.content == b""
+    assert head.headers["content-length"] == str(len(full.content))
+    reversed_range = client.get(url, headers={"Range": "bytes=100-50"})
+    assert reversed_range.status_code == 200 and reversed_range.content == full.content
+    beyond = client.get(url, headers={"Range": f"bytes={len(full.content) + 10}-"})
+    assert beyond.status_code == 416
+    make_experiment(session_factory, [sid], slug="heads")
+    client.get("/e/heads")
+    token = token_of(client.post("/e/heads", data=consent_form(),
+                                 follow_redirects=False).headers["location"])
+    video = f"/api/v1/participants/{token}/videos/0"
+    assert client.head(video).status_code == 200 and client.head(video).content == b""
+    assert client.get(video, headers={"Range": "bytes=9-3"}).status_code == 200

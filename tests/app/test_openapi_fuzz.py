@@ -22,7 +22,7 @@ from app.experiments import (
     open_experiment,
 )
 
-MAX_EXAMPLES = 12
+MAX_EXAMPLES = 30
 
 
 @pytest.fixture
