@@ -22,7 +22,7 @@ from urllib.parse import quote
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
 from fastapi import HTTPException, Request, Response
-from sqlalchemy import select
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from app.config import Settings
@@ -257,6 +257,16 @@ def attempt_login(
     if admin is None:
         verify_password(_DUMMY_HASH, password)
         return LoginResult(None)
+    # Attempts on one account take turns (a row lock on PostgreSQL, the write lock on SQLite,
+    # held to the request's commit): each sees the failures and the lock of the ones before it,
+    # so parallel guesses are checked no more often than sequential ones.
+    session.execute(
+        update(AdminUser)
+        .where(AdminUser.id == admin.id)
+        .values(failed_logins=AdminUser.failed_logins)
+        .execution_options(synchronize_session=False)
+    )
+    session.refresh(admin)
     if admin.locked_until is not None and admin.locked_until > now:
         return LoginResult(None, int((admin.locked_until - now).total_seconds()) + 1)
     if verify_password(admin.password_hash, password):
@@ -267,13 +277,20 @@ def attempt_login(
             admin.password_hash = _hasher.hash(password)
         audit(session, admin.id, "login", {})
         return LoginResult(admin)
-    admin.failed_logins += 1
-    over = admin.failed_logins - settings.login_max_failures
+    failures = session.execute(
+        update(AdminUser)
+        .where(AdminUser.id == admin.id)
+        .values(failed_logins=AdminUser.failed_logins + 1)
+        .returning(AdminUser.failed_logins)
+        .execution_options(synchronize_session=False)
+    ).scalar_one()
+    session.refresh(admin)
+    over = failures - settings.login_max_failures
     locked = 0
     if over >= 0:
         locked = min(LOCK_MAX_S, LOCK_BASE_S * 2 ** min(over, 20))
         admin.locked_until = now + timedelta(seconds=locked)
-        audit(session, admin.id, "login_locked", {"failures": admin.failed_logins, "s": locked})
+        audit(session, admin.id, "login_locked", {"failures": failures, "s": locked})
     return LoginResult(None, locked)
 
 

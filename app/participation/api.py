@@ -183,8 +183,8 @@ def _file(
     )
 
 
-@router.api_route("/{token}/videos/{position}", methods=["GET", "HEAD"],
-                  response_class=FileResponse, responses=ERRORS)
+@router.get("/{token}/videos/{position}", response_class=FileResponse, responses=ERRORS)
+@router.head("/{token}/videos/{position}", include_in_schema=False)
 def video(
     token: str,
     position: int,
@@ -196,8 +196,8 @@ def video(
     return _file(token, position, "video", session, settings, trial)
 
 
-@router.api_route("/{token}/posters/{position}", methods=["GET", "HEAD"],
-                  response_class=FileResponse, responses=ERRORS)
+@router.get("/{token}/posters/{position}", response_class=FileResponse, responses=ERRORS)
+@router.head("/{token}/posters/{position}", include_in_schema=False)
 def poster(
     token: str,
     position: int,

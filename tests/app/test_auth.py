@@ -181,3 +181,40 @@ def test_api_tokens_shown_once_hashed_revocable(client, session_factory) -> None
     with session_factory() as session:
         actions = set(session.scalars(select(AuditLog.action)))
     assert {"api_token_created", "api_token_revoked", "login"} <= actions
+
+
+def test_parallel_wrong_passwords_are_checked_no_more_than_the_limit(
+        app, session_factory, settings) -> None:  # noqa: ANN001
+    """30 wrong passwords at the same instant (each its own browser): the failures are counted
+    without a lost update, and no more than `login_max_failures` passwords are checked before the
+    account locks (the others are refused as locked, 429)."""
+    import threading
+
+    from fastapi.testclient import TestClient
+
+    make_admin(session_factory)
+    n = 30
+    barrier = threading.Barrier(n)
+    statuses: list[int] = [0] * n
+
+    def attempt(k: int) -> None:
+        with TestClient(app) as c:
+            page = c.get("/admin/login")
+            token = csrf_from(page.text)
+            barrier.wait()
+            statuses[k] = c.post("/admin/login", data={
+                "username": "alice", "password": "wrong password!", "csrf_token": token},
+                follow_redirects=False).status_code
+
+    threads = [threading.Thread(target=attempt, args=(k,)) for k in range(n)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=120)
+    checked = statuses.count(401) + 1  # the failure that locks answers 429 too
+    assert sorted(set(statuses)) == [401, 429], statuses
+    assert checked == settings.login_max_failures, statuses
+    with session_factory() as session:
+        admin = session.scalar(select(AdminUser))
+        assert admin.failed_logins == settings.login_max_failures
+        assert admin.locked_until is not None
