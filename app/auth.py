@@ -17,7 +17,7 @@ import secrets
 import time
 from dataclasses import dataclass
 from datetime import timedelta
-from urllib.parse import quote
+from urllib.parse import quote, urlsplit
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
@@ -205,9 +205,30 @@ def session_csrf_token(request: Request) -> str:
     return csrf_token_for(_settings(request), "session|" + parsed.sid)
 
 
+def _origin_of(url: str) -> str:
+    parts = urlsplit(url)
+    return f"{parts.scheme}://{parts.netloc}".lower() if parts.scheme and parts.netloc else ""
+
+
+def check_origin(request: Request) -> None:
+    """A state-changing admin request that says where it comes from (browsers send Origin on
+    every POST) must come from this site: the configured base URL's origin or the request's own.
+    Besides the CSRF token, this refuses a cross-site form post even if a token leaked."""
+    origin = request.headers.get("origin")
+    if origin is None:
+        return
+    allowed = {_origin_of(str(request.base_url)),
+               _origin_of(request.app.state.settings.base_url)} - {""}
+    if origin.strip().lower() not in allowed:
+        raise HTTPException(status_code=403, detail=(
+            f"origin: a request from {origin[:100]!r} is not from this site"))
+
+
 async def require_csrf(request: Request) -> None:
-    """Dependency for state-changing admin requests: the form field or X-CSRF-Token header must
-    carry this session's token. Runs after require_admin (which binds the session)."""
+    """Dependency for state-changing admin requests: the request comes from this site
+    (`check_origin`) and the form field or X-CSRF-Token header carries this session's token.
+    Runs after require_admin (which binds the session)."""
+    check_origin(request)
     expected = session_csrf_token(request)
     sent = request.headers.get(CSRF_HEADER, "")
     if not sent:

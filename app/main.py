@@ -67,7 +67,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.engine = engine
     app.state.session_factory = make_sessionmaker(engine)
-    app.add_middleware(SecurityHeadersMiddleware, max_body_bytes=settings.max_body_bytes)
+    app.add_middleware(SecurityHeadersMiddleware, max_body_bytes=settings.max_body_bytes,
+                       hsts=settings.base_url.startswith("https://"))
 
     from app.admin.router import router as admin_router
     from app.api.router import router as api_router

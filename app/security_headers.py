@@ -16,10 +16,16 @@ HEADERS = [
 ]
 
 
+# Browsers that reached the site over HTTPS keep to HTTPS for a year (only sent when the
+# configured base URL is https: over plain HTTP the header would be ignored or lock users out).
+HSTS = (b"strict-transport-security", b"max-age=31536000; includeSubDomains")
+
+
 class SecurityHeadersMiddleware:
-    def __init__(self, app: ASGIApp, max_body_bytes: int) -> None:
+    def __init__(self, app: ASGIApp, max_body_bytes: int, hsts: bool = False) -> None:
         self.app = app
         self.max_body_bytes = max_body_bytes
+        self.headers = [*HEADERS, HSTS] if hsts else list(HEADERS)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -30,7 +36,7 @@ class SecurityHeadersMiddleware:
             if message["type"] == "http.response.start":
                 existing = {k.lower() for k, _ in message.get("headers", [])}
                 message["headers"] = list(message.get("headers", [])) + [
-                    (k, v) for k, v in HEADERS if k not in existing
+                    (k, v) for k, v in self.headers if k not in existing
                 ]
             await send(message)
 

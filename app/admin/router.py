@@ -59,6 +59,7 @@ def login_form(request: Request, next: str = "/admin") -> HTMLResponse:  # noqa:
 @public.post("/login")
 async def login(request: Request, session: Session = SESSION) -> Response:
     settings = request.app.state.settings
+    auth.check_origin(request)
     form = await request.form()
     username = str(form.get("username", ""))[:200]
     password = str(form.get("password", ""))[:1000]

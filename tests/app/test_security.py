@@ -163,3 +163,36 @@ def test_api_docs_load_nothing_from_the_internet(client) -> None:  # noqa: ANN00
     for ref in refs:
         assert client.get(ref).status_code == 200, ref
     assert "<script>" not in page.text.replace(" ", "")  # the CSP allows no inline script
+
+
+def test_hsts_only_when_the_base_url_is_https(settings) -> None:  # noqa: ANN001
+    from fastapi.testclient import TestClient
+
+    from app.main import create_app
+
+    with TestClient(create_app(settings)) as plain:
+        assert "strict-transport-security" not in plain.get("/health/live").headers
+    secure = settings.model_copy(update={"base_url": "https://study.example.org"})
+    with TestClient(create_app(secure)) as c:
+        assert c.get("/health/live").headers["strict-transport-security"].startswith(
+            "max-age=31536000")
+
+
+def test_admin_posts_from_another_site_are_refused(client, session_factory) -> None:  # noqa: ANN001
+    from tests.app.test_admin_support import login, make_admin, page_csrf
+
+    make_admin(session_factory)
+    assert login(client).status_code == 303
+    admin_client = client
+    token = page_csrf(admin_client, "/admin/experiments/new")
+    data = {"title": "T", "slug": "from-elsewhere", "csrf_token": token}
+    foreign = admin_client.post("/admin/experiments", data=data, follow_redirects=False,
+                                headers={"Origin": "https://evil.example"})
+    assert foreign.status_code == 403 and "origin" in foreign.text
+    same = admin_client.post("/admin/experiments", data=data, follow_redirects=False,
+                             headers={"Origin": "http://testserver"})
+    assert same.status_code == 303
+    login_page = admin_client.get("/admin/login")
+    assert admin_client.post("/admin/login", data={"username": "a", "password": "b"},
+                             headers={"Origin": "https://evil.example"}).status_code == 403
+    assert login_page.status_code in (200, 303)
