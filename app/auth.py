@@ -26,7 +26,7 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from app.config import Settings
-from app.db import utcnow
+from app.db import as_utc, utcnow
 from app.deps import SESSION
 from app.models import AdminUser, ApiToken, AuditLog
 
@@ -322,18 +322,35 @@ def _token_hash(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
-def create_api_token(session: Session, admin: AdminUser, name: str) -> tuple[ApiToken, str]:
-    """A new token; the plaintext is returned once and never stored."""
+TOKEN_SCOPES = ("full", "read")
+TOKEN_MAX_DAYS = 3650
+
+
+def create_api_token(session: Session, admin: AdminUser, name: str, *,
+                     expires_in_days: int | None = None, scope: str = "full"
+                     ) -> tuple[ApiToken, str]:
+    """A new token; the plaintext is returned once and never stored. `expires_in_days`: it stops
+    working then (None: until revoked); `scope` "read": GET requests only (exports, analysis)."""
     name = name.strip()
     if not name or len(name) > 120 or not name.isprintable():
         raise AuthError("name must be 1 to 120 printable characters")
+    if scope not in TOKEN_SCOPES:
+        raise AuthError(f"scope must be one of {', '.join(TOKEN_SCOPES)}")
+    expires_at = None
+    if expires_in_days is not None:
+        if isinstance(expires_in_days, bool) or not 1 <= expires_in_days <= TOKEN_MAX_DAYS:
+            raise AuthError(f"expires_in_days must be from 1 to {TOKEN_MAX_DAYS}")
+        expires_at = utcnow() + timedelta(days=expires_in_days)
     plaintext = TOKEN_PREFIX + secrets.token_urlsafe(32)
     row = ApiToken(
-        admin_id=admin.id, name=name, prefix=plaintext[:12], token_hash=_token_hash(plaintext)
+        admin_id=admin.id, name=name, prefix=plaintext[:12], token_hash=_token_hash(plaintext),
+        expires_at=expires_at, scope=scope,
     )
     session.add(row)
     session.flush()
-    audit(session, admin.id, "api_token_created", {"token_id": row.id, "name": name})
+    audit(session, admin.id, "api_token_created",
+          {"token_id": row.id, "name": name, "scope": scope,
+           "expires_at": expires_at.isoformat() if expires_at else None})
     return row, plaintext
 
 
@@ -356,12 +373,21 @@ def revoke_api_token(session: Session, admin: AdminUser, token_id: int) -> bool:
     return True
 
 
-def admin_for_token(session: Session, plaintext: str) -> AdminUser | None:
+def token_row(session: Session, plaintext: str) -> ApiToken | None:
+    """The token's row when it is valid now (not revoked, not expired)."""
     row = session.scalar(select(ApiToken).where(ApiToken.token_hash == _token_hash(plaintext)))
+    now = utcnow()
     if row is None or row.revoked_at is not None:
         return None
-    row.last_used_at = utcnow()
-    return session.get(AdminUser, row.admin_id)
+    if row.expires_at is not None and as_utc(row.expires_at) <= now:
+        return None
+    row.last_used_at = now
+    return row
+
+
+def admin_for_token(session: Session, plaintext: str) -> AdminUser | None:
+    row = token_row(session, plaintext)
+    return None if row is None else session.get(AdminUser, row.admin_id)
 
 
 def require_api_user(request: Request, session: Session = SESSION) -> AdminUser:
@@ -374,11 +400,15 @@ def require_api_user(request: Request, session: Session = SESSION) -> AdminUser:
             detail="an API token is required: Authorization: Bearer <token>",
             headers={"WWW-Authenticate": "Bearer"},
         )
-    admin = admin_for_token(session, value.strip())
-    if admin is None:
+    row = token_row(session, value.strip())
+    admin = None if row is None else session.get(AdminUser, row.admin_id)
+    if row is None or admin is None:
         raise HTTPException(
             status_code=401,
-            detail="invalid or revoked API token",
+            detail="invalid, expired or revoked API token",
             headers={"WWW-Authenticate": "Bearer"},
         )
+    if row.scope == "read" and request.method not in ("GET", "HEAD"):
+        raise HTTPException(status_code=403, detail=(
+            "this API token is read-only (exports and analysis): it may only GET"))
     return admin

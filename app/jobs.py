@@ -140,16 +140,18 @@ def claim_next(session: Session, worker_pid: int) -> PrecomputeJob | None:
 
 
 def heartbeat(session: Session, job_id: int, stage: str, fraction: float) -> bool:
-    """Record progress and liveness; True when the job has been asked to stop."""
-    job = session.get(PrecomputeJob, job_id)
-    if job is None:
-        return True
-    session.refresh(job)
-    job.stage = stage[:40]
-    job.fraction = max(0.0, min(1.0, float(fraction)))
-    job.heartbeat_at = utcnow()
-    session.flush()
-    return bool(job.cancel_requested)
+    """Record progress and liveness of a running job in one conditional UPDATE (a heartbeat that
+    races the job's end never overwrites its final state); True when the job has been asked to
+    stop, or is no longer running."""
+    asked = session.execute(
+        update(PrecomputeJob)
+        .where(PrecomputeJob.id == job_id, PrecomputeJob.state == "running")
+        .values(stage=stage[:40], fraction=max(0.0, min(1.0, float(fraction))),
+                heartbeat_at=utcnow())
+        .returning(PrecomputeJob.cancel_requested)
+        .execution_options(synchronize_session=False)
+    ).scalar_one_or_none()
+    return True if asked is None else bool(asked)
 
 
 def finish(session: Session, job_id: int, *, state: str, set_id: str | None = None,

@@ -87,6 +87,8 @@ def run_job(factory: sessionmaker[Session], job: PrecomputeJob, settings: Settin
         if cancelled.is_set():
             raise JobCancelled
         progress.stage = "importing"
+        stop.set()  # no heartbeat after this point: the job's final state is written next
+        thread.join(timeout=5)
 
         def store(session: Session) -> str:
             result = import_set(session, folder, settings.media_dir)

@@ -161,8 +161,16 @@ async def create_token(
     request: Request, admin: AdminUser = Depends(page_admin), session: Session = SESSION
 ) -> HTMLResponse:
     form = await request.form()
+    days_raw = str(form.get("expires_in_days", "")).strip()
     try:
-        _row, plaintext = auth.create_api_token(session, admin, str(form.get("name", "")))
+        days = int(days_raw) if days_raw else None
+    except ValueError:
+        raise HTTPException(status_code=422,
+                            detail="expires_in_days: a whole number of days") from None
+    scope = "read" if form.get("read_only") else "full"
+    try:
+        _row, plaintext = auth.create_api_token(session, admin, str(form.get("name", "")),
+                                                expires_in_days=days, scope=scope)
     except auth.AuthError as exc:
         raise HTTPException(status_code=422, detail=str(exc)) from None
     # Shown once, on this response only; never stored in plaintext.

@@ -35,6 +35,10 @@ class ApiToken(Base):
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     last_used_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
     revoked_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    # An optional end of validity, and the scope: "full", or "read" (GET only: exports and
+    # analysis).
+    expires_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    scope: Mapped[str] = mapped_column(String(10), default="full")
 
 
 class AuditLog(Base):

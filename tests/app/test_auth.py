@@ -218,3 +218,37 @@ def test_parallel_wrong_passwords_are_checked_no_more_than_the_limit(
         admin = session.scalar(select(AdminUser))
         assert admin.failed_logins == settings.login_max_failures
         assert admin.locked_until is not None
+
+
+def test_api_tokens_expire_and_read_only_ones_only_get(client, session_factory) -> None:  # noqa: ANN001
+    from app.db import utcnow
+
+    make_admin(session_factory)
+    with session_factory() as session:
+        admin = session.scalar(select(AdminUser))
+        expiring, expiring_token = auth.create_api_token(session, admin, "a day",
+                                                         expires_in_days=1)
+        _read, read_token = auth.create_api_token(session, admin, "reader", scope="read")
+        session.commit()
+        expiring_id = expiring.id
+    reader = {"Authorization": f"Bearer {read_token}"}
+    assert client.get("/api/v1/experiments", headers=reader).status_code == 200
+    refused = client.post("/api/v1/experiments", headers=reader,
+                          json={"title": "t", "slug": "by-reader"})
+    assert refused.status_code == 403 and "read-only" in refused.json()["detail"]
+    day = {"Authorization": f"Bearer {expiring_token}"}
+    assert client.get("/api/v1/experiments", headers=day).status_code == 200
+    with session_factory() as session:
+        session.get(ApiToken, expiring_id).expires_at = utcnow() - timedelta(seconds=1)
+        session.commit()
+    expired = client.get("/api/v1/experiments", headers=day)
+    assert expired.status_code == 401 and "expired" in expired.json()["detail"]
+    with session_factory() as session:
+        admin = session.scalar(select(AdminUser))
+        for bad in ({"expires_in_days": 0}, {"expires_in_days": 5000}, {"scope": "admin"}):
+            try:
+                auth.create_api_token(session, admin, "bad", **bad)
+            except auth.AuthError as exc:
+                assert str(exc).split()[0] in ("expires_in_days", "scope")
+            else:
+                raise AssertionError(f"{bad} was accepted")
