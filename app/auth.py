@@ -110,13 +110,14 @@ class AdminSession:
     issued_at_s: int
     sid: str
     fingerprint: str
+    generation: int = 0
 
 
 def make_session_cookie(settings: Settings, admin: AdminUser, now_s: float | None = None) -> str:
     issued = int(now_s if now_s is not None else time.time())
     payload = _b64(
         f"{admin.id}|{issued}|{secrets.token_urlsafe(18)}|"
-        f"{_password_fingerprint(admin.password_hash)}"
+        f"{_password_fingerprint(admin.password_hash)}|{admin.session_generation or 0}"
     )
     return f"{payload}.{_sign(settings, payload)}"
 
@@ -130,8 +131,8 @@ def parse_session_cookie(
     if not hmac.compare_digest(sig, _sign(settings, payload)):
         return None
     try:
-        uid, issued, sid, fp = _unb64(payload).split("|")
-        parsed = AdminSession(int(uid), int(issued), sid, fp)
+        uid, issued, sid, fp, generation = _unb64(payload).split("|")
+        parsed = AdminSession(int(uid), int(issued), sid, fp, int(generation))
     except (ValueError, UnicodeDecodeError):
         return None
     now = now_s if now_s is not None else time.time()
@@ -170,7 +171,42 @@ def current_session_optional(
     admin = session.get(AdminUser, parsed.admin_id)
     if admin is None or _password_fingerprint(admin.password_hash) != parsed.fingerprint:
         return None
+    if parsed.generation != (admin.session_generation or 0):
+        return None  # ended by a logout or a password change
     return admin, parsed
+
+
+def end_sessions(session: Session, admin: AdminUser, why: str) -> None:
+    """End every session of the account (this browser's and any other, a stolen one too)."""
+    session.execute(
+        update(AdminUser)
+        .where(AdminUser.id == admin.id)
+        .values(session_generation=AdminUser.session_generation + 1)
+        .execution_options(synchronize_session=False)
+    )
+    session.refresh(admin)
+    audit(session, admin.id, "sessions_ended", {"why": why})
+
+
+def set_password(session: Session, admin: AdminUser, new_password: str, *, why: str) -> None:
+    """A new password for the account; every session of it ends."""
+    admin.password_hash = hash_password(new_password)
+    admin.failed_logins = 0
+    admin.locked_until = None
+    session.flush()
+    end_sessions(session, admin, why)
+
+
+def change_password(session: Session, admin: AdminUser, current: str, new: str, again: str
+                    ) -> None:
+    """The researcher's own change (dashboard): the current password, and the new one twice."""
+    if not verify_password(admin.password_hash, current):
+        raise AuthError("current_password: that is not your current password")
+    if new != again:
+        raise AuthError("new_password: the two new passwords differ")
+    if new == current:
+        raise AuthError("new_password: choose a password other than the current one")
+    set_password(session, admin, new, why="password changed in the dashboard")
 
 
 def current_admin_optional(request: Request, session: Session) -> AdminUser | None:

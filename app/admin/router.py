@@ -95,7 +95,33 @@ async def login(request: Request, session: Session = SESSION) -> Response:
 
 
 @guarded.post("/logout", dependencies=[Depends(require_csrf)])
-def logout(request: Request) -> Response:
+def logout(
+    request: Request, admin: AdminUser = Depends(page_admin), session: Session = SESSION
+) -> Response:
+    """Log out: the cookie goes, and every session of the account ends on the server."""
+    auth.end_sessions(session, admin, "logout")
+    response = see_other("/admin/login")
+    response.delete_cookie(auth.SESSION_COOKIE, path="/")
+    return response
+
+
+@guarded.get("/password", response_class=HTMLResponse)
+def password_form(request: Request, admin: AdminUser = Depends(page_admin)) -> HTMLResponse:
+    return render(request, "admin/password.html", {"error": ""})
+
+
+@guarded.post("/password", dependencies=[Depends(require_csrf)])
+async def change_password(
+    request: Request, admin: AdminUser = Depends(page_admin), session: Session = SESSION
+) -> Response:
+    """Change the password: every session of the account ends, this one too (log in again)."""
+    form = await request.form()
+    values = [str(form.get(k, ""))[:1000] for k in ("current_password", "new_password",
+                                                     "new_password_again")]
+    try:
+        auth.change_password(session, admin, *values)
+    except auth.AuthError as exc:
+        return render(request, "admin/password.html", {"error": str(exc)}, status_code=422)
     response = see_other("/admin/login")
     response.delete_cookie(auth.SESSION_COOKIE, path="/")
     return response

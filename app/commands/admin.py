@@ -1,5 +1,7 @@
-"""`stridelab admin create USERNAME`: a researcher account (password asked twice, or read from
-STRIDELAB_ADMIN_PASSWORD for scripts; never taken from the command line, where `ps` shows it)."""
+"""`stridelab admin create USERNAME` and `stridelab admin set-password USERNAME`: a researcher
+account, or a new password for one (a lost or compromised password; every session of the account
+ends). The password is asked twice, or read from STRIDELAB_ADMIN_PASSWORD for scripts; never taken
+from the command line, where `ps` shows it."""
 
 from __future__ import annotations
 
@@ -19,6 +21,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     create = sub.add_parser("create", help="create a researcher account")
     create.add_argument("username")
     create.set_defaults(handler=handle_create)
+    reset = sub.add_parser("set-password", help="set a researcher account's password (every "
+                           "session of the account ends)")
+    reset.add_argument("username")
+    reset.set_defaults(handler=handle_set_password)
 
 
 def _password() -> str:
@@ -48,4 +54,24 @@ def handle_create(args: argparse.Namespace) -> int:
     except AuthError as exc:
         raise CliError(str(exc)) from None
     print(f"created researcher account {username!r}; log in at /admin/login")
+    return 0
+
+
+def handle_set_password(args: argparse.Namespace) -> int:
+    from sqlalchemy import select
+
+    from app.auth import AuthError, set_password
+    from app.commands.session import cli_session
+    from app.models import AdminUser
+
+    password = _password()
+    try:
+        with cli_session() as session:
+            admin = session.scalar(select(AdminUser).where(AdminUser.username == args.username))
+            if admin is None:
+                raise CliError(f"no researcher account {args.username!r}")
+            set_password(session, admin, password, why="password set from the command line")
+    except AuthError as exc:
+        raise CliError(str(exc)) from None
+    print(f"password of {args.username!r} set; its sessions have ended")
     return 0

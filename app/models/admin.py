@@ -22,6 +22,9 @@ class AdminUser(Base):
     last_login_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
     failed_logins: Mapped[int] = mapped_column(Integer, default=0)
     locked_until: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    # Raised at logout and at a password change: every session cookie of an older generation
+    # stops working, a stolen one included.
+    session_generation: Mapped[int] = mapped_column(Integer, default=0)
 
 
 class ApiToken(Base):

@@ -1,4 +1,4 @@
-"""api tokens: an optional expiry and a read-only scope
+"""api tokens: an optional expiry and a read-only scope; revocable admin sessions
 
 Revision ID: 0005
 Revises: 0004
@@ -24,9 +24,13 @@ def upgrade() -> None:
         "expires_at", app.models.types.UTCDateTime(timezone=True), nullable=True))
     op.add_column("api_tokens", sa.Column("scope", sa.String(length=10), nullable=False,
                                           server_default="full"))
+    op.add_column("admin_users", sa.Column("session_generation", sa.Integer(), nullable=False,
+                                           server_default="0"))
 
 
 def downgrade() -> None:
+    with op.batch_alter_table("admin_users") as batch:
+        batch.drop_column("session_generation")
     with op.batch_alter_table("api_tokens") as batch:
         batch.drop_column("scope")
         batch.drop_column("expires_at")

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from sqlalchemy import select
 
+from app import auth
 from app.analysis import stats
 from app.cli import main
 from app.models import AdminUser
@@ -41,6 +42,18 @@ def test_admin_create(cli_env, session_factory, monkeypatch, capsys) -> None:  #
     monkeypatch.setenv("STRIDELAB_ADMIN_PASSWORD", "short")
     assert main(["admin", "create", "dave"]) == 2
     assert "at least 10 characters" in capsys.readouterr().err
+    # A lost or compromised password: set a new one; every session of the account ends.
+    assert main(["admin", "set-password", "carol"]) == 2
+    assert "at least 10 characters" in capsys.readouterr().err
+    monkeypatch.setenv("STRIDELAB_ADMIN_PASSWORD", "a brand new password")
+    assert main(["admin", "set-password", "carol"]) == 0
+    assert "sessions have ended" in capsys.readouterr().out
+    with session_factory() as session:
+        carol = session.scalar(select(AdminUser))
+        assert auth.verify_password(carol.password_hash, "a brand new password")
+        assert carol.session_generation == 1
+    assert main(["admin", "set-password", "nobody"]) == 2
+    assert "no researcher account 'nobody'" in capsys.readouterr().err
 
 
 A = [0, 1, 2, 2, 3, 3, 3, 4, 5, 6, 8]

@@ -140,6 +140,48 @@ def test_logout(client, session_factory) -> None:  # noqa: ANN001
     assert client.get("/admin", follow_redirects=False).status_code == 303
 
 
+def test_logout_ends_the_session_on_the_server(client, session_factory) -> None:  # noqa: ANN001
+    """A cookie copied before the logout (a stolen one) stops working: logout ends every session
+    of the account, not just this browser's cookie."""
+    make_admin(session_factory)
+    login(client)
+    stolen = client.cookies.get(auth.SESSION_COOKIE)
+    assert stolen
+    token = page_csrf(client)
+    client.post("/admin/logout", data={"csrf_token": token}, follow_redirects=False)
+    client.cookies.set(auth.SESSION_COOKIE, stolen)
+    assert client.get("/admin", follow_redirects=False).status_code == 303
+    with session_factory() as session:
+        assert session.scalar(select(AdminUser)).session_generation == 1
+        assert session.scalar(select(AuditLog).where(AuditLog.action == "sessions_ended"))
+
+
+def test_password_change_in_the_dashboard(client, session_factory) -> None:  # noqa: ANN001
+    make_admin(session_factory)
+    login(client)
+    old_cookie = client.cookies.get(auth.SESSION_COOKIE)
+
+    def change(current: str, new: str, again: str):  # noqa: ANN202
+        token = page_csrf(client, "/admin/password")
+        return client.post("/admin/password", follow_redirects=False, data={
+            "current_password": current, "new_password": new, "new_password_again": again,
+            "csrf_token": token})
+
+    wrong = change("not my password", "a new long password", "a new long password")
+    assert wrong.status_code == 422 and "current_password" in wrong.text
+    differ = change(PASSWORD, "a new long password", "another long password")
+    assert differ.status_code == 422 and "differ" in differ.text
+    short = change(PASSWORD, "short", "short")
+    assert short.status_code == 422 and "at least 10" in short.text
+    done = change(PASSWORD, "a new long password", "a new long password")
+    assert done.status_code == 303 and done.headers["location"] == "/admin/login"
+    client.cookies.set(auth.SESSION_COOKIE, old_cookie)
+    assert client.get("/admin", follow_redirects=False).status_code == 303
+    client.cookies.clear()
+    assert login(client, password="a new long password").status_code == 303
+    assert client.get("/admin", follow_redirects=False).status_code == 200
+
+
 def test_next_is_kept_and_open_redirects_refused(client, session_factory) -> None:  # noqa: ANN001
     make_admin(session_factory)
     response = client.get("/admin/tokens", follow_redirects=False)
