@@ -142,11 +142,12 @@ class LevelChecks(_Strict):
     penetration: bool
 
 
-class Level(_Strict):
-    level: int = Field(ge=0)
+class _Clip(_Strict):
+    """What a level and the catch clip share: amplitude, outcome, checks and their three files
+    (paths inside the set folder, each with its sha256)."""
+
     amplitude_rad_p2p: float = Field(ge=0)
     amplitude_pct_p2p: float = Field(ge=0)
-    fraction_of_maximum: float = Field(ge=0, le=1)
     fell: bool = False
     checks: LevelChecks
     video: str
@@ -168,33 +169,21 @@ class Level(_Strict):
             raise ValueError("must be 64 lowercase hex digits")
         return value
 
+    def file_entries(self) -> list[FileEntry]:
+        return [FileEntry(path=self.video, sha256=self.video_sha256),
+                FileEntry(path=self.poster, sha256=self.poster_sha256),
+                FileEntry(path=self.trajectory, sha256=self.trajectory_sha256)]
 
-class CatchClip(_Strict):
+
+class Level(_Clip):
+    level: int = Field(ge=0)
+    fraction_of_maximum: float = Field(ge=0, le=1)
+
+
+class CatchClip(_Clip):
     """The set's catch clip (`--catch`): a known-unnatural motion beside the levels."""
 
-    amplitude_rad_p2p: float = Field(ge=0)
-    amplitude_pct_p2p: float = Field(ge=0)
-    fell: bool = False
     why: str
-    checks: LevelChecks
-    video: str
-    video_sha256: str
-    poster: str
-    poster_sha256: str
-    trajectory: str
-    trajectory_sha256: str
-
-    @field_validator("video", "poster", "trajectory")
-    @classmethod
-    def _inside(cls, value: str) -> str:
-        return _relative_path(value)
-
-    @field_validator("video_sha256", "poster_sha256", "trajectory_sha256")
-    @classmethod
-    def _is_sha256(cls, value: str) -> str:
-        if not _SHA256.match(value):
-            raise ValueError("must be 64 lowercase hex digits")
-        return value
 
 
 class VideoInfo(_Strict):
@@ -277,14 +266,9 @@ class Manifest(_Strict):
         """Every file the set consists of (besides the manifest), with its expected sha256."""
         entries: list[FileEntry] = []
         for lv in self.levels:
-            entries.append(FileEntry(path=lv.video, sha256=lv.video_sha256))
-            entries.append(FileEntry(path=lv.poster, sha256=lv.poster_sha256))
-            entries.append(FileEntry(path=lv.trajectory, sha256=lv.trajectory_sha256))
+            entries += lv.file_entries()
         if self.catch is not None:
-            c = self.catch
-            entries += [FileEntry(path=c.video, sha256=c.video_sha256),
-                        FileEntry(path=c.poster, sha256=c.poster_sha256),
-                        FileEntry(path=c.trajectory, sha256=c.trajectory_sha256)]
+            entries += self.catch.file_entries()
         entries.extend(self.figures)
         return entries
 
