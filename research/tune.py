@@ -25,8 +25,10 @@ import mujoco
 import numpy as np
 import tomli_w
 
+from research.likeness import likeness_cost, trajectory_likeness
 from simulation.bodies.humanoid import check_runner, geometry
 from simulation.core.dofs import ARM_NOISE_DOFS, DOF_NAMES
+from simulation.mocap.cycles import CycleError
 from simulation.runner.controller import ControllerParams
 from simulation.runner.gait import arm_leg_correlation, gait_summary, per_cycle_p2p, windowed_drift
 from simulation.runner.simulate import simulate
@@ -79,6 +81,10 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "lateral": 1.0,  # per m of lateral drift per 10 s above 0.5 m
     "heading": 1.0,  # per degree of heading drift per 10-s window above HEADING_MAX_DEG
     "knee_range": 1.0,  # per 0.1 rad of per-cycle knee flexion range below KNEE_P2P_MIN_RAD
+    # research.likeness_cost of the noise-free episodes: the misses of the clip-likeness
+    # targets (curve correlation, range and mean; shoulder x and z; knee at toe-off; thigh
+    # retraction). Noisy episodes are not scored on it: their arms are meant to differ.
+    "likeness": 0.0,
 }
 # 0.6 x the CMU clips' mean hip flexion range (1.36 rad), plus a margin: issue 6's lower bound.
 HIP_P2P_MIN_RAD = 0.9
@@ -289,8 +295,20 @@ def episode_cost(
         "lateral": max(0.0, g.lateral_drift_m_per_10s - 0.5),
         "heading": max(0.0, math.degrees(heading_rad) - HEADING_MAX_DEG),
     }  # fmt: skip
+    if weights.get("likeness", 0.0) > 0.0 and episode.noise_p2p_rad == 0.0:
+        terms["likeness"] = _likeness_term(tr)
     cost = sum(weights.get(k, 0.0) * v for k, v in terms.items())
     return cost, terms
+
+
+def _likeness_term(tr) -> float:
+    """likeness_cost of a run's 30-fps frames; a run with no whole kinematic cycle pays 10."""
+    if tr.fell or tr.times_s[-1] < 3.0:
+        return 10.0
+    try:
+        return likeness_cost(trajectory_likeness(tr))
+    except CycleError:
+        return 10.0
 
 
 def speed_term(speed_m_s: float, command_m_s: float, survived: float) -> float:

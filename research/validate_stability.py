@@ -4,7 +4,7 @@ preferred level; the sensor/torque comparison; the simulated runners' scale tabl
 docs/stability.md with the survival curves under docs/figures/.
 
     python -m research.validate_stability [--only male:in_phase_sine:sensor ...] [--reuse]
-        [--workers N] [--seeds 10] [--skip-checks] [--docs-only]
+        [--workers N] [--seeds 20] [--skip-checks] [--docs-only]
 
 `--reuse` keeps entries already in limits.toml that were measured with the current params file;
 `--docs-only` rewrites the docs from limits.toml without simulating. A runner that cannot run (it
@@ -59,6 +59,7 @@ FIGURES = REPO / "docs" / "figures"
 NOISES = ("in_phase_sine", "in_phase_triangle", "white", "sinusoidal")
 CHECKS_KEY = "checks"  # limits.toml: [checks.<runner>] holds the 100-s check and the comparison
 LONG_RUN_S = 100.0
+LONG_RUN_SEEDS = 10
 GOAL_PCT = 30.0
 
 METHOD = """\
@@ -69,19 +70,28 @@ METHOD = """\
   ground) within 10 s after the 5-s warm-up. A seed is what it is for a stimulus set with
   that seed: the same initial state, unperturbed run, scale table, in-phase knots and noise
   draws.
-- **Grid**: 12 amplitudes from 0 to twice the reference DOF's nominal peak-to-peak range
-  (the reference is the DOF type with scale 1.0, the mean of its sides over each seed's
-  unperturbed run), 10 seeds each.
-- **Bisection** to 0.01 rad in the first grid cell where fewer than 9 of 10 seeds survive;
-  the limit is the largest amplitude that met the criterion there. "above grid": it never
-  dropped (the limit is a lower bound); "below grid": it falls without noise.
+- **Survival curve**: 13 amplitudes from 0 to twice the reference DOF's nominal peak-to-peak
+  range (the reference is the DOF type with scale 1.0, the mean of its sides over each seed's
+  unperturbed run), and 8 more inside the two grid cells around the first amplitude where
+  fewer than 90% of the seeds survive; 20 seeds (0 to 19) at every amplitude, the same seeds
+  throughout (common random numbers: a seed's noise is one draw, only scaled). The tuner's
+  episodes use other seeds (even numbers drawn from its own seed sequence).
+- **Fit and limit**: the survival fraction made monotone non-increasing in amplitude by
+  isotonic regression (pool adjacent violators, weighted by seeds), so a seed that falls at
+  one amplitude and survives a larger one is averaged, not read as a limit; the limit is the
+  amplitude where the fit, linear between amplitudes, crosses 90%. **95% CI**: the 2.5th and
+  97.5th percentiles of the limit over 2000 bootstrap resamples of the 20 seeds (each seed
+  with all its amplitudes). "above grid": the fit never drops below 90% (the limit is a lower
+  bound); "below grid": it falls without noise. Entries with status "bracketed" were measured
+  by the earlier bisection over 10 seeds (schema 1) and carry no CI.
 - **Sensor** injection (Eq. 5): rad peak-to-peak on the reference DOF, the other arm DOFs
   (shoulder x, y, z and elbow, both sides) scaled by the runner's scale table. **Torque**
-  (Eq. 4): N m peak-to-peak on the reference DOF, scaled the same way, with the grid and
-  tolerance multiplied by the reference servo's gain k; the % column divides by k.
+  (Eq. 4): N m peak-to-peak on the reference DOF, scaled the same way, with the grid
+  multiplied by the reference servo's gain k; the % column divides by k.
 - **Kinematic bound**: the amplitude at which the desired arm posture (the servo targets
   plus the noise's shift of them, at 30 fps over the same seeds' unperturbed runs) puts a
-  hand inside the torso or a noise DOF outside its joint range, found the same way.
+  hand inside the torso or a noise DOF outside its joint range: a deterministic answer, found
+  on the grid and by bisection to 0.01 rad.
   A set's maximum is the smaller of the two, stepped down by 0.01 rad until every level of
   its own seed survives, checked on the set's own runs: its duration, its noise setup, its seed
   (`simulation/limits/set_maximum.py`, `simulation/pipeline/maximum.py`).
@@ -263,8 +273,15 @@ def survival_figure(table: dict[str, Any], runner: str, injection: str, out: Pat
         factor = 1.0 if e["units"] == "rad" else float(e["reference_gain_nm_per_rad"])
         x = 100.0 * np.array(e["curve_amplitude"]) / factor / float(e["reference_p2p_rad"])
         y = np.array(e["curve_survivors"]) / len(e["seeds"])
-        (line,) = ax.plot(x, y, marker="o", ms=3, label=noise)
+        (line,) = ax.plot(x, y, marker="o", ms=3, ls="none", label=noise)
+        if e.get("curve_fit"):
+            ax.plot(x, e["curve_fit"], color=line.get_color(), lw=1.2)
+        else:
+            line.set_linestyle("-")
         ax.axvline(float(e["limit_pct_p2p"]), color=line.get_color(), ls=":", lw=1)
+        ci = e.get("limit_ci95_pct_p2p") or []
+        if len(ci) == 2:
+            ax.axvspan(ci[0], ci[1], color=line.get_color(), alpha=0.12, lw=0)
         drawn = True
     if not drawn:
         plt.close(fig)
@@ -281,7 +298,7 @@ def survival_figure(table: dict[str, Any], runner: str, injection: str, out: Pat
         "amplitude, % of the reference DOF's nominal range"
         + (" (torque: tau / k)" if injection == "torque" else "")
     )
-    ax.set_ylabel("fraction of seeds surviving 10 s")
+    ax.set_ylabel("fraction of seeds surviving 10 s (dots; line: monotone fit)")
     ax.set_title(f"{runner} runner, {injection} injection")
     ax.set_ylim(-0.03, 1.03)
     ax.legend(fontsize=8)
@@ -314,11 +331,13 @@ def _row(runner: str, noise: str, injection: str, e: dict[str, Any]) -> str:
     limit = e.get("limit_rad_p2p", e.get("limit_nm_p2p"))
     bound = e.get("kinematic_bound_rad_p2p", e.get("kinematic_bound_nm_p2p"))
     goal = "yes" if e["limit_pct_p2p"] >= GOAL_PCT else "**no**"
+    ci = e.get("limit_ci95") or []
+    ci_text = f"{ci[0]:.3f} to {ci[1]:.3f}" if len(ci) == 2 else "-"
     status = e["status"]
     if e.get("params_sha256") != _current_sha(runner):
         status += " (**stale**: measured with other params)"
     return (
-        f"| {runner} | {noise} | {injection} | {_fmt(limit)} | {e['units']} | "
+        f"| {runner} | {noise} | {injection} | {_fmt(limit)} | {ci_text} | {e['units']} | "
         f"{e['limit_pct_p2p']:.1f} | {status} | {_fmt(bound)} | "
         f"{e['reference_p2p_rad']:.3f} ({e['reference_dof']}) | "
         f"{e.get('nominal_fell_seeds') or '-'} | {e.get('wall_s', 0):.0f} | {goal} |"
@@ -348,9 +367,10 @@ def write_docs(
         "The paper: male runner, in_phase_sine sensor noise, 0.65 rad peak-to-peak on shoulder y,",
         "about 45% of its 1.5 rad swing. Goal: at least 30% of the nominal range for both runners.",
         "",
-        "| runner | noise | injection | limit | units | % nominal | status | kinematic bound | "
-        "reference (rad p2p) | seeds falling unperturbed | wall s | goal >= 30% |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| runner | noise | injection | limit | 95% CI | units | % nominal | status | "
+        "kinematic bound | reference (rad p2p) | seeds falling unperturbed | wall s | "
+        "goal >= 30% |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     missing = []
     for runner in RUNNERS:
@@ -361,7 +381,7 @@ def write_docs(
                     why = failures.get((runner, noise, inj), "not measured yet")
                     missing.append(f"{runner} {noise} {inj}: {why}")
                     lines.append(
-                        f"| {runner} | {noise} | {inj} | - | - | - | not measured | - | "
+                        f"| {runner} | {noise} | {inj} | - | - | - | - | not measured | - | "
                         "- | - | - | - |"
                     )
                     continue
@@ -521,7 +541,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="every cell of this runner (repeatable)")  # fmt: skip
     parser.add_argument("--reuse", action="store_true")
     parser.add_argument("--workers", type=int, default=None)
-    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--skip-checks", action="store_true")
     parser.add_argument("--docs-only", action="store_true")
     args = parser.parse_args(list(argv) if argv is not None else [])
@@ -552,7 +572,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     ("scale", lambda r: scaling_check(r)),
                     (
                         "long_run",
-                        lambda r: long_run_check(r, seeds=args.seeds, workers=args.workers),
+                        lambda r: long_run_check(r, seeds=LONG_RUN_SEEDS, workers=args.workers),
                     ),
                     ("compare", lambda r: comparison_check(r, workers=args.workers)),
                 ):

@@ -16,14 +16,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "stability",
         help="measure a runner's stability limit (survival over seeds) and write limits.toml",
-        description="Survival fraction over seeds on a grid of 12 amplitudes from 0 to twice the "
-        "reference DOF's nominal range, then bisection to 0.01 rad where survival first drops "
-        "below the criterion; plus the kinematic bound at the desired angles.",
+        description="Survival over seeds on 13 amplitudes from 0 to twice the reference DOF's "
+        "nominal range and 8 more where it drops, fitted monotonically (isotonic regression); "
+        "the limit is where the fit crosses the criterion, with a bootstrap 95% CI over the "
+        "seeds; plus the kinematic bound at the desired angles.",
     )
     parser.add_argument("--runner", required=True, help="male or female")
     parser.add_argument("--noise", required=True, help=", ".join(NOISE_TYPES))
     parser.add_argument("--injection", default="sensor", help="sensor (default) or torque")
-    parser.add_argument("--seeds", type=int, default=10, help="number of seeds, 0..N-1 (10)")
+    parser.add_argument("--seeds", type=int, default=20, help="number of seeds, 0..N-1 (20)")
     parser.add_argument(
         "--resample-hz", type=float, default=30.0, help="white noise's draw rate in Hz (30)"
     )
@@ -31,7 +32,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--criterion",
         type=float,
         default=0.9,
-        help="fraction of seeds that must survive (0.9: 9 of 10)",
+        help="survival fraction at the limit, in (0, 1) (0.9)",
     )
     parser.add_argument(
         "--horizon-s", type=float, default=10.0, help="survival horizon after the warm-up, s (10)"
@@ -69,12 +70,12 @@ def _check(args: argparse.Namespace) -> None:
         raise CliError(f"--noise: one of {', '.join(NOISE_TYPES)}, got {args.noise!r}")
     if args.injection not in ("sensor", "torque"):
         raise CliError(f"--injection: sensor or torque, got {args.injection!r}")
-    if args.seeds < 1:
-        raise CliError(f"--seeds: at least 1, got {args.seeds}")
+    if args.seeds < 2:
+        raise CliError(f"--seeds: at least 2 (the CI resamples them), got {args.seeds}")
     if not (math.isfinite(args.resample_hz) and args.resample_hz > 0):
         raise CliError(f"--resample-hz: a positive rate, got {args.resample_hz}")
-    if not (0 < args.criterion <= 1):
-        raise CliError(f"--criterion: a fraction in (0, 1], got {args.criterion}")
+    if not (0 < args.criterion < 1):
+        raise CliError(f"--criterion: a survival fraction in (0, 1), got {args.criterion}")
     if not (math.isfinite(args.horizon_s) and args.horizon_s > 0):
         raise CliError(f"--horizon-s: must be > 0, got {args.horizon_s}")
     if args.params is not None:
@@ -131,8 +132,11 @@ def handle(args: argparse.Namespace) -> int:
         )
     print(
         f"  {r.limit_pct:.1f}% of the nominal {r.reference_p2p_rad:.3f} rad p2p; "
-        f"{config.criterion_text()}; bracket {list(s.bracket) if s.bracket else '-'}"
+        f"{config.criterion_text()}"
     )
+    lo, hi = s.ci95
+    print(f"  95% CI {lo:.4f} to {hi:.4f} {r.units} ({s.resamples} bootstrap resamples of the "
+          f"seeds); survival at {len(s.amplitudes)} amplitudes")  # fmt: skip
     b = measured.bound.search
     print(f"kinematic bound: {b.limit:.4f} {r.units} p2p ({b.status})")
     if e.get("kinematic_bound_reason"):

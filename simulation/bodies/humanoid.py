@@ -12,8 +12,10 @@ Joint layout and signs are those of `simulation.core.dofs`. Every DOF has one ac
 it:
 a `general` actuator that is a PD servo at the physics rate, torque = kp (ctrl - q) - kd qdot,
 clamped to the joint's human torque limit (`forcerange`). The feet touch the ground only through
-four spheres each (heel and ball, medial and lateral; condim 4: torsional friction). Arms collide
-with the torso, pelvis and thighs; nothing else collides with the body itself.
+four spheres each (heel and ball, medial and lateral; condim 4: torsional friction; contact
+softness `FOOT_CONTACT_SOLREF`); what is drawn of a foot is those spheres' hull. Arms collide with
+the torso, pelvis and thighs; the legs collide with each other; nothing else collides with the
+body itself.
 """
 
 from __future__ import annotations
@@ -31,6 +33,13 @@ TIMESTEP_S: float = 1.0 / 900.0
 GRAVITY_M_S2: float = -9.81
 
 FOOT_SPHERE_RADIUS_M = 0.025
+# The feet's ground contact (time constant s, damping ratio), stiffer and more damped than
+# MuJoCo's default (0.02, 1): under a 3-body-weight stance force the default let the spheres
+# sink 1.4 to 2.0 cm into the floor (95th percentile over stance frames), which a viewer sees
+# as feet in the ground; this keeps them under 0.4 cm, and the damping keeps the stance-force
+# peaks of the stiffer contact below 3.5 body weights. The time constant stays above twice the
+# physics step, MuJoCo's lower bound for a stable contact.
+FOOT_CONTACT_SOLREF = (0.004, 2.0)
 FOOT_TORSIONAL_FRICTION = 0.02
 FOOT_SLIDING_FRICTION = 1.0
 
@@ -112,9 +121,10 @@ _ARMATURE = {"wrist": 0.005, "neck": 0.01, "elbow": 0.01, "shoulder": 0.01}
 _DEFAULT_ARMATURE = 0.02
 _JOINT_DAMPING_NMS = 0.5
 
-# Collision bits: 1 = the ground pair (every body geom against the floor), 2 = arms against torso,
-# pelvis and thighs.
-_GROUND_BIT, _ARM_BIT = 1, 2
+# Collision bits: the ground touches the feet's spheres and any fallen body part; arms touch the
+# torso, pelvis and thighs; legs touch the other leg (thighs, shanks and the feet's drawn soles),
+# so that the drawn legs cannot pass through each other.
+_GROUND_BIT, _ARM_BIT, _LEG_BIT = 1, 2, 4
 
 
 class UnknownRunnerError(ValueError):
@@ -263,6 +273,7 @@ def build_spec(runner: str) -> mujoco.MjSpec:
         contype=_GROUND_BIT,
         conaffinity=_GROUND_BIT,
         friction=[FOOT_SLIDING_FRICTION, FOOT_TORSIONAL_FRICTION, 0.0001],
+        solref=list(FOOT_CONTACT_SOLREF),
         rgba=[0.55, 0.6, 0.55, 1.0],
     )
     world.add_light(name="sun", pos=[0, 0, 6], dir=[0, 0, -1])
@@ -421,13 +432,15 @@ def _build_leg(
     _add_hinges(thigh, [f"hip_{side}_z", f"hip_{side}_x", f"hip_{side}_y"])
     _set_inertial(thigh, th.mass_kg, np.array([0, 0, -th.com_frac * th.length_m]), th.inertia_kg_m2)
     r = br["thigh_radius"]
-    _capsule(thigh, f"thigh_{side}_geom", [0, 0, -0.05], [0, 0, -th.length_m + r], r, *arm_target)
+    _capsule(thigh, f"thigh_{side}_geom", [0, 0, -0.05], [0, 0, -th.length_m + r], r,
+             arm_target[0] | _LEG_BIT, arm_target[1] | _LEG_BIT)  # fmt: skip
 
     shank = thigh.add_body(name=f"shank_{side}", pos=[0, 0, -th.length_m])
     _add_hinges(shank, [f"knee_{side}_y"])
     _set_inertial(shank, sh.mass_kg, np.array([0, 0, -sh.com_frac * sh.length_m]), sh.inertia_kg_m2)
     r = br["shank_radius"]
-    _capsule(shank, f"shank_{side}_geom", [0, 0, -r], [0, 0, -sh.length_m + r], r, *body_only)
+    _capsule(shank, f"shank_{side}_geom", [0, 0, -r], [0, 0, -sh.length_m + r], r,
+             body_only[0] | _LEG_BIT, body_only[1] | _LEG_BIT)  # fmt: skip
 
     # Foot: origin at the ankle joint (LMAL), heel `heel_back` behind it, toe tip ahead.
     foot = shank.add_body(name=f"foot_{side}", pos=[0, 0, -sh.length_m])
@@ -438,22 +451,31 @@ def _build_leg(
     # de Leva's foot axes: its long axis is x here, so longitudinal radius -> x, sagittal -> z.
     ix, iy, iz = ft.inertia_kg_m2
     _set_inertial(foot, ft.mass_kg, com, np.array([iz, iy, ix]))
+    # Ground contact: spheres at the heel and the ball, medial and lateral, all centred at one
+    # height. The drawn foot is their hull (a capsule along each edge through the spheres, a
+    # plate between them up to the ankle's height), so no drawn part reaches lower than the
+    # spheres that carry the weight, however the foot is pitched or rolled. It ends at the
+    # ball's front, 3.5 cm short of the toe tip: the foot is one rigid body with no toe joint,
+    # so drawn toes would pass through the floor at push-off, and toe contact spheres catch
+    # the floor in swing (both tuned gaits fall within 5 s with them).
+    rad = FOOT_SPHERE_RADIUS_M
+    z = -br["ankle_height"] + rad
+    heel_c, ball_c = heel_x + rad, toe_x - 0.06
+    edge_y = br["foot_half_width"] - rad
+    edges = (("in", -s * edge_y), ("out", s * edge_y))
+    plate_top = -0.15 * br["ankle_height"]
     foot.add_geom(
         name=f"foot_{side}_geom",
         type=mujoco.mjtGeom.mjGEOM_BOX,
-        pos=[0.5 * (heel_x + toe_x), 0, -0.55 * br["ankle_height"]],
-        size=[0.5 * ft.length_m, br["foot_half_width"], 0.4 * br["ankle_height"]],
+        pos=[0.5 * (heel_c + ball_c), 0, 0.5 * (z + plate_top)],
+        size=[0.5 * (ball_c - heel_c), edge_y, 0.5 * (plate_top - z)],
         contype=0,
         conaffinity=0,
         density=0.0,
         rgba=[0.25, 0.25, 0.25, 1.0],
     )
-    rad = FOOT_SPHERE_RADIUS_M
-    z = -br["ankle_height"] + rad
-    ball_x = toe_x - 0.06
-    for tag, x in (("heel", heel_x + rad), ("ball", ball_x)):
-        for edge, y in (("in", -s * (br["foot_half_width"] - rad)),
-                        ("out", s * (br["foot_half_width"] - rad))):  # fmt: skip
+    for tag, x in (("heel", heel_c), ("ball", ball_c)):
+        for edge, y in edges:
             foot.add_geom(
                 name=f"foot_{side}_{tag}_{edge}",
                 type=mujoco.mjtGeom.mjGEOM_SPHERE,
@@ -463,17 +485,29 @@ def _build_leg(
                 conaffinity=0,
                 condim=4,
                 friction=[FOOT_SLIDING_FRICTION, FOOT_TORSIONAL_FRICTION, 0.0001],
+                solref=list(FOOT_CONTACT_SOLREF),
                 density=0.0,
                 rgba=[0.2, 0.2, 0.2, 1.0],
             )
-    foot.add_site(name=f"foot_{side}_site", pos=[0.5 * (heel_x + ball_x), 0, -br["ankle_height"]])
+    for edge, y in edges:
+        foot.add_geom(
+            name=f"foot_{side}_sole_{edge}",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            fromto=[heel_c, y, z, ball_c, y, z],
+            size=[rad, 0, 0],
+            contype=_LEG_BIT,
+            conaffinity=_LEG_BIT,
+            density=0.0,
+            rgba=[0.25, 0.25, 0.25, 1.0],
+        )
+    foot.add_site(name=f"foot_{side}_site", pos=[0.5 * (heel_x + ball_c), 0, -br["ankle_height"]])
     # The touch sensor's volume encloses the four spheres' ground contacts: it reads the foot's
     # normal ground force (N), which on the flat floor is its vertical ground reaction.
     foot.add_site(
         name=f"foot_{side}_touch",
         type=mujoco.mjtGeom.mjGEOM_BOX,
-        pos=[0.5 * (heel_x + ball_x), 0, -br["ankle_height"]],
-        size=[0.5 * (ball_x - heel_x) + 2 * rad, br["foot_half_width"] + rad, 2 * rad],
+        pos=[0.5 * (heel_x + ball_c), 0, -br["ankle_height"]],
+        size=[0.5 * (ball_c - heel_x) + 2 * rad, br["foot_half_width"] + rad, 2 * rad],
         rgba=[0, 0, 0, 0],
     )
 
@@ -483,4 +517,5 @@ def build_model(runner: str) -> mujoco.MjModel:
 
 
 def foot_geom_names(side: str) -> tuple[str, ...]:
+    """The foot's ground-contact spheres."""
     return tuple(f"foot_{side}_{t}_{e}" for t in ("heel", "ball") for e in ("in", "out"))

@@ -58,9 +58,11 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from simulation.core.paths import LIMITS_TOML
 
-SCHEMA = "stridelab.limits/1"
+SCHEMA = "stridelab.limits/2"
+SCHEMAS_READ = ("stridelab.limits/1", SCHEMA)
 DEFAULT_RESAMPLE_HZ = 30.0
-STATUSES = ("bracketed", "above_grid", "below_grid")
+# "estimated": a survival-curve entry (schema 2); "bracketed": a bisection entry (schema 1).
+STATUSES = ("estimated", "bracketed", "above_grid", "below_grid")
 RATES_KEY = "by_resample_hz"  # sub-tables of the entries measured at other resample rates
 CHECKS_KEY = "checks"  # [checks.<runner>]: the validation's figures, not limits
 
@@ -78,9 +80,12 @@ class LimitEntry(BaseModel):
     limit_nm_p2p: float | None = None
     limit_rad_equivalent_p2p: float | None = None
     limit_pct_p2p: float
-    status: Literal["bracketed", "above_grid", "below_grid"]
+    status: Literal["estimated", "bracketed", "above_grid", "below_grid"]
     limit_above_grid: bool = False
     bracket: list[float] = Field(default_factory=list)
+    limit_ci95: list[float] = Field(default_factory=list)  # schema 2 (units as the limit)
+    limit_ci95_pct_p2p: list[float] = Field(default_factory=list)  # schema 2
+    bootstrap_resamples: int = 0  # schema 2
     reference_dof: str
     reference_p2p_rad: float
     reference_gain_nm_per_rad: float
@@ -90,11 +95,12 @@ class LimitEntry(BaseModel):
     seeds: list[int]
     criterion: str
     criterion_fraction: float
-    tolerance: float
+    tolerance: float | None = None  # schema 1: the bisection's tolerance
     method: str
     grid_amplitude: list[float]
     curve_amplitude: list[float]
     curve_survivors: list[int]
+    curve_fit: list[float] = Field(default_factory=list)  # schema 2: the monotone fit
     curve_fell_seeds: list[list[int]]
     nominal_fell_seeds: list[int] = Field(default_factory=list)
     kinematic_bound_rad_p2p: float | None = None

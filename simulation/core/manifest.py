@@ -140,6 +140,9 @@ class LevelChecks(_Strict):
     speed_m_s: float
     foot_skate_cm: float = Field(ge=0)
     penetration: bool
+    # The drawn feet's depth below the floor: 95th percentile over the frames in which a foot
+    # touches it (cm). None in sets built before the check existed.
+    foot_depth_p95_cm: float | None = Field(default=None, ge=0)
 
 
 class _Clip(_Strict):

@@ -10,6 +10,7 @@ from typing import Any
 import mujoco
 import tomli_w
 
+from simulation.core.amplitude import pct_of_nominal
 from simulation.core.limits import (
     DEFAULT_RESAMPLE_HZ,
     RATES_KEY,
@@ -35,12 +36,12 @@ def entry_of(
     """The limits.toml entry of a result, checked against the store's schema
     (`simulation.core.limits.LimitEntry`), as the file stores it."""
     c, s = result.config, result.search
-    curve = s.curve()
     method = (
-        f"survival over {len(c.seeds)} seeds on a grid of {c.n_grid} amplitudes from 0 to "
-        f"{GRID_TOP_FACTOR:g} x the reference DOF's nominal range, then bisection to "
-        f"{c.tolerance_rad:g} rad{' (x k)' if result.units != 'rad' else ''} in the first grid "
-        f"cell where survival drops below the criterion; {c.injection} injection"
+        f"survival over {len(c.seeds)} seeds (common random numbers) on {len(s.coarse)} "
+        f"amplitudes from 0 to {GRID_TOP_FACTOR:g} x the reference DOF's nominal range and "
+        f"{len(s.amplitudes) - len(s.coarse)} more where it drops; isotonic (monotone) fit; the "
+        f"limit where the fit crosses {c.criterion:.0%}; 95% CI from {s.resamples} bootstrap "
+        f"resamples of the seeds; {c.injection} injection"
     )
     entry: dict[str, Any] = {"units": result.units}
     if result.units == "rad":
@@ -48,12 +49,17 @@ def entry_of(
     else:
         entry["limit_nm_p2p"] = s.limit
         entry["limit_rad_equivalent_p2p"] = result.limit_rad_equivalent
+    cell = s.cell()
     entry.update(
         {
             "limit_pct_p2p": result.limit_pct,
             "status": s.status,
             "limit_above_grid": s.above_grid,
-            "bracket": list(s.bracket) if s.bracket else [],
+            "bracket": list(cell) if cell else [],
+            "limit_ci95": list(s.ci95),
+            "limit_ci95_pct_p2p": [pct_of_nominal(v, result.reference_p2p_rad)
+                                   for v in result.ci95_rad_equivalent],  # fmt: skip
+            "bootstrap_resamples": s.resamples,
             "reference_dof": result.reference_dof,
             "reference_p2p_rad": result.reference_p2p_rad,
             "reference_gain_nm_per_rad": result.reference_gain_nm_per_rad,
@@ -63,13 +69,13 @@ def entry_of(
             "seeds": list(c.seeds),
             "criterion": c.criterion_text(),
             "criterion_fraction": c.criterion,
-            "tolerance": c.tolerance_rad * result.unit_factor,
             "method": method,
-            "grid_amplitude": [p.amplitude for p in s.grid],
-            "curve_amplitude": [p.amplitude for p in curve],
-            "curve_survivors": [p.n_survived for p in curve],
+            "grid_amplitude": list(s.coarse),
+            "curve_amplitude": list(s.amplitudes),
+            "curve_survivors": s.survivors,
+            "curve_fit": list(s.fit),
             "curve_fell_seeds": [
-                [sd for sd, ok in zip(c.seeds, p.survived, strict=True) if not ok] for p in curve
+                [sd for sd, ok in zip(c.seeds, row, strict=True) if not ok] for row in s.survived
             ],
             "nominal_fell_seeds": list(result.nominal_fell_seeds),
         }

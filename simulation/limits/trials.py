@@ -1,16 +1,17 @@
 """The stability limit: the largest noise amplitude a simulated runner tolerates (paper section 4).
 
-For one runner, noise type, injection and resample rate, the survival fraction over seeds (default
-10 seeds, 10 s counted after the warm-up) is measured on a fixed grid of 12 amplitudes from 0 to
-twice the reference DOF's nominal peak-to-peak range; in the bracket where the survival first drops
-below the criterion (default: at least 9 of 10 seeds survive) the amplitude is bisected to 0.01 rad.
-A runner that never drops below the criterion on the grid has its limit reported as "above the
-grid" (the grid's top, a lower bound); one that already fails without noise as "below the grid"
-(limit 0).
+For one runner, noise type, injection and resample rate, survival over seeds (default 20 seeds,
+10 s counted after the warm-up) is measured on a grid of 13 amplitudes from 0 to twice the
+reference DOF's nominal peak-to-peak range and 8 more inside the cells where it drops; the
+survival curve is fitted monotonically and the limit is the amplitude at 90% survival, with a
+bootstrap 95% CI over the seeds (`simulation.limits.survival`). A runner whose fit never drops
+below 90% on the grid has its limit reported as "above the grid" (the grid's top, a lower bound);
+one that already fails without noise as "below the grid" (limit 0).
 
-The search logic (`search_limit`) is pure and takes a survival oracle, so it is tested with
+The curve logic (`measure_curve`) is pure and takes a survival oracle, so it is tested with
 synthetic oracles; `measure_limit` is the oracle that simulates, one task per (amplitude, seed),
-on a spawn process pool or a Dask cluster.
+on a spawn process pool or a Dask cluster. The kinematic bound (`simulation.limits.kinematic_bound`)
+keeps the grid-and-bisection search of `simulation.limits.search`: its answer is deterministic.
 
 A seed means what it means for a stimulus set with that seed: the same initial state
 (`simulation.pipeline.simulation_rng`), the same unperturbed run, the same scale table and
@@ -48,19 +49,24 @@ from simulation.limits.search import (
     DEFAULT_CRITERION,
     N_GRID,
     TOLERANCE_RAD,
-    LimitSearch,
     StabilityError,
     Survivals,
     grid_amplitudes,
     required_survivors,
-    search_limit,
+)
+from simulation.limits.survival import (
+    BOOTSTRAP_RESAMPLES,
+    N_COARSE,
+    N_FINE,
+    SurvivalCurve,
+    measure_curve,
 )
 from simulation.noise.injection import NoisePerturbation, noise_setup, simulation_rng
 from simulation.noise.signals import NoiseSpec
 from simulation.runner.simulate import load_params, simulate
 
 HORIZON_S = 10.0
-DEFAULT_N_SEEDS = 10
+DEFAULT_N_SEEDS = 20
 DEFAULT_SEEDS: tuple[int, ...] = tuple(range(DEFAULT_N_SEEDS))
 GRID_TOP_FACTOR = 2.0  # the grid spans 0 .. twice the reference DOF's nominal range
 
@@ -87,7 +93,11 @@ class StabilityConfig:
     horizon_s: float = HORIZON_S
     criterion: float = DEFAULT_CRITERION
     n_grid: int = N_GRID
-    tolerance_rad: float = TOLERANCE_RAD
+    tolerance_rad: float = TOLERANCE_RAD  # the kinematic bound's bisection
+    n_coarse: int = N_COARSE
+    n_fine: int = N_FINE
+    resamples: int = BOOTSTRAP_RESAMPLES
+    bootstrap_seed: int = 0  # seeds the bootstrap's numpy Generator
     warmup_s: float | None = None  # None: simulate()'s default
     # A candidate params file (e.g. from `stridelab tune`) instead of simulation/params/<runner>.
     params_path: str | None = None
@@ -120,10 +130,20 @@ class StabilityConfig:
         grid_amplitudes(1.0, self.n_grid)
         if not (self.tolerance_rad > 0):
             raise StabilityError(f"tolerance_rad: must be > 0, got {self.tolerance_rad!r}")
+        if not (isinstance(self.n_coarse, int) and self.n_coarse >= 12):
+            raise StabilityError(f"n_coarse: at least 12 amplitudes, got {self.n_coarse!r}")
+        if not (isinstance(self.n_fine, int) and self.n_fine >= 0):
+            raise StabilityError(f"n_fine: a count >= 0, got {self.n_fine!r}")
+        if not (isinstance(self.resamples, int) and self.resamples >= 0):
+            raise StabilityError(f"resamples: a count >= 0, got {self.resamples!r}")
+        if not (0.0 < self.criterion < 1.0):
+            raise StabilityError(
+                f"criterion: a survival fraction in (0, 1), got {self.criterion!r}"
+            )
 
     def criterion_text(self) -> str:
-        need = required_survivors(len(self.seeds), self.criterion)
-        return f"at least {need} of {len(self.seeds)} seeds survive {self.horizon_s:g} s"
+        return (f"the monotone fit of survival over {len(self.seeds)} seeds stays at or above "
+                f"{self.criterion:.0%} for {self.horizon_s:g} s")  # fmt: skip
 
 
 def reference_gain_nm_per_rad(dof: str) -> float:
@@ -240,7 +260,7 @@ def run_trial(trial: Trial) -> tuple[bool, float]:
 @dataclass(frozen=True)
 class StabilityResult:
     config: StabilityConfig
-    search: LimitSearch
+    search: SurvivalCurve
     units: str  # "rad" or "N m"
     reference_dof: str
     reference_p2p_rad: float
@@ -260,6 +280,11 @@ class StabilityResult:
     @property
     def limit_pct(self) -> float:
         return pct_of_nominal(self.limit_rad_equivalent, self.reference_p2p_rad)
+
+    @property
+    def ci95_rad_equivalent(self) -> tuple[float, float]:
+        lo, hi = self.search.ci95
+        return lo / self.unit_factor, hi / self.unit_factor
 
     @property
     def unit_factor(self) -> float:
@@ -326,7 +351,7 @@ def measure_limit(
     started: float | None = None,
     executor: Executor | None = None,
 ) -> StabilityResult:
-    """The stability limit of `config`, simulated: grid and bisection over the config's seeds
+    """The stability limit of `config`, simulated: the survival curve over the config's seeds
     (`setups`: their unperturbed runs, when the caller made them; `started`: its perf_counter)."""
     if executor is None:
         with search_executor(workers=workers, dask=dask) as own:
@@ -339,7 +364,6 @@ def measure_limit(
         setups = prepare_seeds(config, executor=executor)
     sim_s = sum(s.sim_s for s in setups)
     top, ref_dof, ref_p2p, gain = grid_top(setups, config.injection)
-    factor = 1.0 if config.injection == "sensor" else gain
     fell0 = tuple(s.seed for s in setups if s.nominal_fell)
     say(
         f"{config.runner} {config.noise} {config.injection}: reference {ref_dof} "
@@ -357,13 +381,15 @@ def measure_limit(
             say(f"  amplitude {a:.4f}: {sum(r)}/{n} survive")
         return rows
 
-    search = search_limit(
+    search = measure_curve(
         oracle,
         top=top,
         n_seeds=len(setups),
+        rng=np.random.default_rng(np.random.SeedSequence(config.bootstrap_seed)),
         criterion=config.criterion,
-        n_grid=config.n_grid,
-        tolerance=config.tolerance_rad * factor,
+        n_coarse=config.n_coarse,
+        n_fine=config.n_fine,
+        resamples=config.resamples,
     )
     return StabilityResult(
         config=config,

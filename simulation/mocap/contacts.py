@@ -113,41 +113,60 @@ def periodicity_frames(angles: np.ndarray, lo: int, hi: int) -> int:
     return lo + int(np.argmin(cost))
 
 
-def touchdown_cycle_frames(skeleton: ClipSkeleton, motion: Motion) -> float | None:
-    """Touchdown-to-touchdown time of the same foot (frames), mean over the feet that have two."""
-    rate = 1.0 / float(np.mean(np.diff(motion.times_s)))
-    contacts = foot_contacts(points_fk(skeleton, motion), rate)
-    periods = []
+def touchdown_period_frames(contacts: dict[str, np.ndarray]) -> float | None:
+    """Touchdown-to-touchdown frames of the same foot, mean over the feet that have two."""
+    periods: list[int] = []
     for s in SIDES:
-        td = touchdowns(contacts[s])
-        periods.extend(np.diff(td).tolist())
+        periods.extend(np.diff(touchdowns(contacts[s])).tolist())
     return float(np.mean(periods)) if periods else None
 
 
-def clip_cycle_u(skeleton: ClipSkeleton, motion: Motion) -> np.ndarray:
-    """Cycle coordinate of a clip's frames: phase 0 at right-foot touchdown, linear between
-    touchdowns, extrapolated with the cycle period; integer part counts cycles from frame 0."""
-    n = motion.n_frames
+def touchdown_cycle_frames(skeleton: ClipSkeleton, motion: Motion) -> float | None:
+    """Touchdown-to-touchdown time of the same foot (frames), mean over the feet that have two."""
     rate = 1.0 / float(np.mean(np.diff(motion.times_s)))
-    contacts = foot_contacts(points_fk(skeleton, motion), rate)
+    return touchdown_period_frames(foot_contacts(points_fk(skeleton, motion), rate))
+
+
+def cycle_u_from_contacts(
+    contacts: dict[str, np.ndarray], fallback_period_frames: float | None = None
+) -> np.ndarray:
+    """Cycle coordinate of every frame from the feet's contacts: phase 0 at right-foot touchdown,
+    linear between touchdowns, extrapolated with the cycle period; integer part counts cycles
+    from frame 0. `fallback_period_frames` stands in when no foot touches down twice."""
+    n = int(contacts["r"].shape[0])
     td_r = touchdowns(contacts["r"])
-    period = touchdown_cycle_frames(skeleton, motion)
+    period = touchdown_period_frames(contacts)
     if period is None:
-        # fewer than two touchdowns of either foot: the joint angles' own period
-        period = float(periodicity_frames(motion.angles_rad, int(0.4 * rate), int(1.0 * rate)))
+        if fallback_period_frames is None:
+            raise LoopError("no foot touches down twice: no gait period")
+        period = float(fallback_period_frames)
     if td_r.size == 0:
         td_l = touchdowns(contacts["l"])
         if td_l.size == 0:
-            raise LoopError(f"clip {motion.meta.get('clip', '')}: no foot touchdown found")
+            raise LoopError("no foot touchdown found")
         td_r = np.array([td_l[0] - period / 2.0])
     frames = np.arange(n, dtype=float)
     if td_r.size >= 2:
         knots_x = np.concatenate([[td_r[0] - period], td_r, [td_r[-1] + period]]).astype(float)
         knots_u = np.arange(-1, td_r.size + 1, dtype=float)
-        u = np.interp(frames, knots_x, knots_u, left=np.nan, right=np.nan)
+        u = np.interp(frames, knots_x, knots_u)
         before, after = frames < knots_x[0], frames > knots_x[-1]
         u[before] = -1 + (frames[before] - knots_x[0]) / period
         u[after] = knots_u[-1] + (frames[after] - knots_x[-1]) / period
     else:
         u = (frames - td_r[0]) / period
     return u + math.ceil(-u[0]) if u[0] < 0 else u - math.floor(u[0])
+
+
+def clip_cycle_u(skeleton: ClipSkeleton, motion: Motion) -> np.ndarray:
+    """Cycle coordinate of a clip's frames (`cycle_u_from_contacts` on its foot points); with
+    fewer than two touchdowns of either foot the joint angles' own period stands in."""
+    rate = 1.0 / float(np.mean(np.diff(motion.times_s)))
+    contacts = foot_contacts(points_fk(skeleton, motion), rate)
+    fallback = None
+    if touchdown_period_frames(contacts) is None:
+        fallback = float(periodicity_frames(motion.angles_rad, int(0.4 * rate), int(1.0 * rate)))
+    try:
+        return cycle_u_from_contacts(contacts, fallback)
+    except LoopError:
+        raise LoopError(f"clip {motion.meta.get('clip', '')}: no foot touchdown found") from None

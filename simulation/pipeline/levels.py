@@ -52,6 +52,7 @@ class LevelResult:
     foot_skate_cm: float
     fell: bool
     timings_s: dict[str, float]
+    foot_depth_p95_cm: float = 0.0
     payload: dict[str, bytes] = field(default_factory=dict)
 
 
@@ -168,6 +169,7 @@ def run_level(task: LevelTask) -> LevelResult:
         return LevelResult(level=task.level, files=names, penetration=checks.penetration,
                            penetration_depth_m=dict(sorted(checks.depth_by_pair_m.items())),
                            foot_skate_cm=checks.foot_skate_cm(), fell=bool(motion.fell),
+                           foot_depth_p95_cm=checks.foot_depth_p95_cm(),
                            timings_s=timings, payload=payload)
     finally:
         if scratch is not None:

@@ -260,6 +260,8 @@ class FrameChecks:
     _last: dict[int, tuple[np.ndarray, int, np.ndarray]] = field(default_factory=dict)
     _stance_slip_m: dict[int, float] = field(default_factory=dict)
     _stances: list[float] = field(default_factory=list)
+    # Per frame and foot on the floor, the deepest any of that foot's drawn geoms reaches (m).
+    _foot_depths_m: list[float] = field(default_factory=list)
 
     def observe(self, data: Any) -> None:
         """Record one frame (after mj_forward): penetrations and the slip of each foot's contact."""
@@ -280,6 +282,8 @@ class FrameChecks:
             elif dist < -PENETRATION_TOLERANCE_M and (
                     (min(g1, g2), max(g1, g2)) not in self.rest_pairs):
                 self._penetrate(dist, g1, g2)
+        for dist, _, _ in contacts_by_foot.values():
+            self._foot_depths_m.append(max(0.0, -dist))
         for foot in set(self._last) | set(contacts_by_foot):
             if foot in self._last and foot in contacts_by_foot:
                 point_local, body, was = self._last[foot]
@@ -306,6 +310,13 @@ class FrameChecks:
             for g in (g1, g2))
         key = " / ".join(names)
         self.depth_by_pair_m[key] = max(self.depth_by_pair_m.get(key, 0.0), -dist)
+
+    def foot_depth_p95_cm(self) -> float:
+        """95th percentile (cm) over the frames a foot is on the floor of its drawn depth below
+        it; 0 when no foot touches the floor."""
+        if not self._foot_depths_m:
+            return 0.0
+        return 100.0 * float(np.percentile(self._foot_depths_m, 95))
 
     def foot_skate_cm(self) -> float:
         """Mean horizontal slip of the ground-contact point per stance (cm); 0 with no stance."""

@@ -34,6 +34,7 @@ import numpy as np
 
 from simulation.bodies.humanoid import DEFAULT_GAINS, geometry, joint_kind
 from simulation.core.dofs import DOF_NAMES, SIDES
+from simulation.runner.reference import ReferenceCycle, load_reference
 
 SWING, LOADING, THRUST = 0, 1, 2
 STATE_NAMES = {SWING: "swing", LOADING: "loading", THRUST: "thrust"}
@@ -70,6 +71,10 @@ class ControllerParams:
     # Swing leg.
     swing_knee_tuck_rad: float = 1.7
     swing_tuck_time_s: float = 0.16
+    # For this long after take-off the swing knee's target stays at the thrust knee's (people's
+    # knee keeps extending for about 0.1 cycle after toe-off, then flexes to its peak at 0.65
+    # cycle): a tuck that starts at once peaks 0.1 to 0.2 cycle early. 0: tuck at once.
+    swing_knee_delay_s: float = 0.0
     swing_knee_land_rad: float = 0.25
     swing_ankle_rad: float = 0.15
     # Blend of the ankle targets in swing and loading: 0 = the joint angle itself, 1 = the ankle
@@ -138,6 +143,33 @@ class ControllerParams:
     elbow_rad: float = 1.45
     elbow_swing_amp_rad: float = 0.15
     arm_phase_rad: float = 0.0
+    # Reference mode (1): the arms follow the CMU clips' mean cycle (`simulation.runner.reference`,
+    # per side, shoulder z, x, y and elbow) instead of the sinusoids above: desired angle = the
+    # curve's mean + gain (curve(u + arm_lead_cycles) - mean) + offset. The lead makes up for the
+    # servos' lag. 0: the sinusoids.
+    arm_reference: float = 0.0
+    arm_lead_cycles: float = 0.0
+    arm_ref_gain_shoulder_x: float = 1.0
+    arm_ref_gain_shoulder_y: float = 1.0
+    arm_ref_gain_shoulder_z: float = 1.0
+    arm_ref_gain_elbow: float = 1.0
+    arm_ref_offset_shoulder_y_rad: float = 0.0
+    arm_ref_offset_elbow_rad: float = 0.0
+    # Reference mode (1) of the swing legs: the swing hip and knee follow the clips' swing, the
+    # phase running from the clips' toe-off to their touchdown over the expected swing time
+    # (measured cycle - stance), plus leg_lead_cycles. The hip's target is the Raibert
+    # placement angle plus swing_hip_shape_gain times the clips' hip curve relative to its
+    # touchdown value (so the thigh swings past the placement and retracts onto it, as people's
+    # does); the knee's is the clips' knee about its mean, scaled, plus an offset. The stance
+    # leg's state machine is unchanged. 0: the tuck-and-land targets above.
+    leg_reference: float = 0.0
+    leg_lead_cycles: float = 0.0
+    # The knee's phase runs this much ahead of the hip's (the clips' knee flexes within 0.1
+    # cycle of toe-off; a servo that follows late leaves the foot to scuff the floor).
+    swing_knee_lead_cycles: float = 0.0
+    swing_hip_shape_gain: float = 1.0
+    swing_knee_ref_gain: float = 1.0
+    swing_knee_ref_offset_rad: float = 0.0
 
     @classmethod
     def from_dict(cls, values: dict[str, float]) -> ControllerParams:
@@ -168,6 +200,12 @@ def arm_targets_rad(p: ControllerParams, cycle_u: float) -> dict[str, float]:
         out[elbow] = p.elbow_rad + sign * p.elbow_swing_amp_rad * c
         out[wx] = 0.0
         out[wy] = 0.0
+    w = p.arm_reference
+    if w > 0.0:
+        ref = load_reference()
+        for name, _ in _arm_reference_terms(p):
+            target = ref_value(ref, name, cycle_u + p.arm_lead_cycles, p)
+            out[name] = (1.0 - w) * out[name] + w * target
     return out
 
 
@@ -179,6 +217,26 @@ _ARM_NAMES = tuple(
     )
     for side, sign in (("r", -1.0), ("l", 1.0))
 )  # fmt: skip
+
+
+def _arm_reference_terms(p: ControllerParams) -> list[tuple[str, tuple[float, float]]]:
+    """(DOF, (gain, offset_rad)) of every arm DOF the reference mode drives."""
+    out = []
+    for side in SIDES:
+        out += [
+            (f"shoulder_{side}_z", (p.arm_ref_gain_shoulder_z, 0.0)),
+            (f"shoulder_{side}_x", (p.arm_ref_gain_shoulder_x, 0.0)),
+            (f"shoulder_{side}_y", (p.arm_ref_gain_shoulder_y, p.arm_ref_offset_shoulder_y_rad)),
+            (f"elbow_{side}_y", (p.arm_ref_gain_elbow, p.arm_ref_offset_elbow_rad)),
+        ]
+    return out
+
+
+def ref_value(ref: ReferenceCycle, dof: str, phase: float, p: ControllerParams) -> float:
+    """A reference-mode arm target: the curve's mean + gain (curve(phase) - mean) + offset."""
+    gain, offset = dict(_arm_reference_terms(p))[dof]
+    mean = ref.mean(dof)
+    return mean + gain * (ref.value(dof, phase) - mean) + offset
 
 
 _NO_BACKSWING = {"l": False, "r": False}
@@ -266,6 +324,27 @@ class Controller:
              sign * params.elbow_swing_amp_rad)
             for (_z, x, y, elbow, _wx, _wy), sign in _ARM_NAMES
         )  # fmt: skip
+        # Reference mode: per arm DOF (actuator, curve, mean, gain, offset); per leg the hip's
+        # and knee's curves and the clips' toe-off and touchdown phases.
+        self._arm_refs: tuple[tuple[int, float | None, tuple[float, ...], float, float, float],
+                              ...] = ()  # fmt: skip
+        self._leg_refs: dict[str, tuple] = {}
+        if params.arm_reference > 0.0 or params.leg_reference > 0.0:
+            ref = load_reference()
+            if params.arm_reference > 0.0:
+                # Shoulder z has no sinusoid: its own target is the constant rotation.
+                self._arm_refs = tuple(
+                    (self.act[dof], params.shoulder_rotation_rad if dof.endswith("_z") else None,
+                     ref.curves_rad[dof], ref.mean(dof), gain, offset)
+                    for dof, (gain, offset) in _arm_reference_terms(params)
+                )  # fmt: skip
+            for s in SIDES if params.leg_reference > 0.0 else ():
+                hip, knee = ref.curves_rad[f"hip_{s}_y"], ref.curves_rad[f"knee_{s}_y"]
+                to, td = ref.toe_off_phase[s], ref.touchdown_phase[s]
+                other_to = ref.toe_off_phase["r" if s == "l" else "l"]
+                self._leg_refs[s] = (hip, knee, ref.mean(f"knee_{s}_y"), to,
+                                     (other_to - to) % 1.0, other_to, (td - other_to) % 1.0,
+                                     ref.value(f"hip_{s}_y", td))  # fmt: skip
         self._lean_cos_sin = (math.cos(params.lean_rad), math.sin(params.lean_rad))
         self.reset()
 
@@ -275,7 +354,8 @@ class Controller:
         p = self.p
         out = {
             k: v for k, v in arm_targets_rad(p, 0.0).items()
-            if k.startswith("wrist_") or (k.startswith("shoulder_") and k.endswith("_z"))
+            if k.startswith("wrist_")
+            or (k.startswith("shoulder_") and k.endswith("_z") and p.arm_reference <= 0.0)
         }  # fmt: skip
         out.update(waist_z=0.0, waist_x=0.0, waist_y=p.waist_lean_rad, neck_x=0.0,
                    neck_y=-(p.lean_rad + p.waist_lean_rad), ankle_l_x=0.0, ankle_r_x=0.0)
@@ -409,12 +489,23 @@ class Controller:
         self._update_phase(t_s)
 
         ctrl = self._ctrl
-        # The arms' phase-indexed swing: arm_targets_rad's shoulder x, y and elbow, inlined.
+        # The arms' phase-indexed swing: arm_targets_rad's sinusoids, inlined.
         c_arm = math.cos(2.0 * math.pi * (self.cycle_u % 1.0) + p.arm_phase_rad)
         for shoulder_x, shoulder_y, elbow, x_amp, y_amp, elbow_amp in self._arm_acts:
             ctrl[shoulder_x] = p.shoulder_abduction_rad + x_amp * c_arm
             ctrl[shoulder_y] = p.shoulder_offset_rad + y_amp * c_arm
             ctrl[elbow] = p.elbow_rad + elbow_amp * c_arm
+        if self._arm_refs:
+            # ... blended toward the clips' cycle (arm_targets_rad's reference terms, inlined).
+            w_ref = p.arm_reference
+            x_ref = ((self.cycle_u + p.arm_lead_cycles) % 1.0) * len(self._arm_refs[0][2])
+            k_ref = int(x_ref)
+            f_ref = x_ref - k_ref
+            for aid, sine_free, curve, mean, gain, offset in self._arm_refs:
+                n = len(curve)
+                value = curve[k_ref % n] * (1.0 - f_ref) + curve[(k_ref + 1) % n] * f_ref
+                own = sine_free if sine_free is not None else ctrl[aid]
+                ctrl[aid] = (1.0 - w_ref) * own + w_ref * (mean + gain * (value - mean) + offset)
         # The gains depend on the two legs' states (and back-swings) only: computed and written
         # when they change.
         backswing = self._backswing(t_s) if p.backswing_s > 0.0 else _NO_BACKSWING
@@ -440,11 +531,13 @@ class Controller:
                 since = t_s - self.takeoff_at_s[side]
                 landing = side == self.next_leg
                 final_flight = state["r" if side == "l" else "l"] == SWING
+                leg_ref = self._leg_refs.get(side)
+                x_f = v_fwd * self.stance_time_s / 2 + p.k_v_s * (v_fwd - p.speed_m_s)
+                if p.k_v_int > 0.0:
+                    x_f += self.placement_int_m
+                phi_place = math.asin(_clip(x_f / length, -0.8, 0.8))
                 if landing:
-                    x_f = v_fwd * self.stance_time_s / 2 + p.k_v_s * (v_fwd - p.speed_m_s)
-                    if p.k_v_int > 0.0:
-                        x_f += self.placement_int_m
-                    phi = math.asin(_clip(x_f / length, -0.8, 0.8))
+                    phi = phi_place
                     if not final_flight:
                         phi += p.swing_hip_overshoot_rad
                 elif backswing[side]:
@@ -461,6 +554,38 @@ class Controller:
                 wait = p.tuck_until_final_flight > 0.5 and not final_flight
                 tuck = (not landing) or wait or since < p.swing_tuck_time_s
                 ctrl[kn] = p.swing_knee_tuck_rad if tuck else p.swing_knee_land_rad
+                if since < p.swing_knee_delay_s:
+                    ctrl[kn] = p.thrust_knee_rad - 0.5 * self.thrust_offset_rad
+                if leg_ref is not None:
+                    w_ref = p.leg_reference
+                    hip_curve, knee_curve, knee_mean, to, span_a, other_to, span_b, hip_td = leg_ref
+                    # Two events pace the clips' swing: until the other foot takes off, the
+                    # phase runs from this leg's toe-off to the other's over half a cycle; in
+                    # the final flight, from the other's toe-off to this leg's touchdown over
+                    # the expected flight. Each part holds at its end until its event comes.
+                    if final_flight and landing:
+                        flight_s = max(0.5 * self.cycle_s - self.stance_time_s, 0.05)
+                        since_other = t_s - self.takeoff_at_s["r" if side == "l" else "l"]
+                        phase = other_to + min(since_other / flight_s, 1.0) * span_b
+                    else:
+                        phase = to + min(since / (0.5 * self.cycle_s), 1.0) * span_a
+                    phase += p.leg_lead_cycles
+                    n = len(hip_curve)
+                    x_ref = (phase % 1.0) * n
+                    k_ref = int(x_ref)
+                    f_ref = x_ref - k_ref
+                    hip_now = (hip_curve[k_ref % n] * (1.0 - f_ref)
+                               + hip_curve[(k_ref + 1) % n] * f_ref)  # fmt: skip
+                    x_ref = ((phase + p.swing_knee_lead_cycles) % 1.0) * n
+                    k_ref = int(x_ref)
+                    f_ref = x_ref - k_ref
+                    knee_now = (knee_curve[k_ref % n] * (1.0 - f_ref)
+                                + knee_curve[(k_ref + 1) % n] * f_ref)  # fmt: skip
+                    hip_ref = phi_place + pitch_ref + p.swing_hip_shape_gain * (hip_now - hip_td)
+                    knee_ref = (knee_mean + p.swing_knee_ref_gain * (knee_now - knee_mean)
+                                + p.swing_knee_ref_offset_rad)  # fmt: skip
+                    ctrl[hy] = (1.0 - w_ref) * ctrl[hy] + w_ref * hip_ref
+                    ctrl[kn] = (1.0 - w_ref) * ctrl[kn] + w_ref * knee_ref
                 ctrl[ay] = self._ankle_for_foot_pitch(data, side, p.swing_ankle_rad)
                 if need_gains:
                     kp[hy] = kp[hx] = p.swing_hip_kp

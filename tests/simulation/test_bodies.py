@@ -134,3 +134,41 @@ def test_hand_collides_with_torso():
 def test_unknown_runner_is_a_clear_error():
     with pytest.raises(UnknownRunnerError, match="runner must be one of"):
         build_spec("robot")
+
+
+def test_no_drawn_part_of_a_foot_reaches_below_its_contact_spheres(built):
+    """The drawn foot is the spheres' hull: under any pitch and roll of the ankle its lowest
+    point is the lowest sphere's (so feet resting on their spheres look like resting)."""
+    from simulation.pipeline.render import lowest_sole_m
+
+    _, model = built
+    data = mujoco.MjData(model)
+    spheres = [model.geom(n).id for s in ("l", "r") for n in foot_geom_names(s)]
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        mujoco.mj_resetData(model, data)
+        for side in ("l", "r"):
+            for axis, (lo, hi) in (("y", JOINT_RANGES_RAD[f"ankle_{side}_y"]),
+                                   ("x", JOINT_RANGES_RAD[f"ankle_{side}_x"])):  # fmt: skip
+                adr = model.jnt_qposadr[model.joint(f"ankle_{side}_{axis}").id]
+                data.qpos[adr] = rng.uniform(lo, hi)
+        mujoco.mj_kinematics(model, data)
+        lowest_sphere = min(data.geom_xpos[g, 2] - model.geom_size[g, 0] for g in spheres)
+        assert lowest_sole_m(model, data.qpos[None, :]) == pytest.approx(lowest_sphere, abs=1e-9)
+
+
+def test_the_legs_collide_with_each_other_and_the_feet_contact_is_stiffened(built):
+    from simulation.bodies.humanoid import FOOT_CONTACT_SOLREF
+
+    _, model = built
+    data = mujoco.MjData(model)
+    # Cross the left leg over the right: the thighs or shanks meet.
+    data.qpos[model.jnt_qposadr[model.joint("hip_l_x").id]] = -0.5
+    mujoco.mj_forward(model, data)
+    pairs = {frozenset((model.geom(c.geom1).name, model.geom(c.geom2).name))
+             for c in data.contact[: data.ncon]}  # fmt: skip
+    legs = {f"{part}_{s}_geom" for part in ("thigh", "shank") for s in ("l", "r")}
+    assert any(len(pair & legs) == 2 for pair in pairs)
+    for name in foot_geom_names("l"):
+        np.testing.assert_allclose(model.geom_solref[model.geom(name).id], FOOT_CONTACT_SOLREF)
+    np.testing.assert_allclose(model.geom_solref[model.geom("floor").id], FOOT_CONTACT_SOLREF)

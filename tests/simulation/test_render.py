@@ -155,6 +155,9 @@ def test_checks_measure_a_sliding_foot():
 def test_checks_see_the_ground_and_body_penetration():
     checks, _ = _run_checks(_standing(drop_m=0.05))
     assert checks.penetration and checks.max_depth_m > 0.03
+    assert checks.foot_depth_p95_cm() == pytest.approx(100 * checks.max_depth_m, rel=0.05)
+    clean, _ = _run_checks(_standing())
+    assert clean.foot_depth_p95_cm() < 0.05
     through = _standing()
     angles = through.angles_rad.copy()
     # Right elbow bent forward, upper arm turned inward: the forearm crosses the torso.

@@ -131,8 +131,12 @@ def test_config_names_the_bad_parameter():
         StabilityConfig(runner="male", noise="white", injection="kinematic")
     with pytest.raises(StabilityError, match="seeds"):
         StabilityConfig(runner="male", noise="white", seeds=(1, 1))
+    with pytest.raises(StabilityError, match="criterion"):
+        StabilityConfig(runner="male", noise="white", criterion=1.0)
+    with pytest.raises(StabilityError, match="n_coarse"):
+        StabilityConfig(runner="male", noise="white", n_coarse=6)
     assert StabilityConfig(runner="male", noise="white").criterion_text() == (
-        "at least 9 of 10 seeds survive 10 s"
+        "the monotone fit of survival over 20 seeds stays at or above 90% for 10 s"
     )
 
 
@@ -196,7 +200,7 @@ def test_limits_toml_round_trip_and_the_precompute_reads_it(tmp_path: Path):
     # Rewriting the default rate keeps the other rate's sub-table.
     write_entry(_entry(0.61), runner="male", noise="white", injection="sensor", path=path)
     table = read_raw(path)
-    assert table["schema"] == "stridelab.limits/1"
+    assert table["schema"] == "stridelab.limits/2"
     assert lookup(table, "male", "white", "sensor")["limit_rad_p2p"] == 0.61
     assert lookup(table, "male", "white", "sensor", 60.0)["limit_rad_p2p"] == 0.3
     assert lookup(table, "male", "white", "sensor", 90.0) is None
@@ -222,7 +226,8 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
     [
         (["--runner", "robot", "--noise", "white"], "runner"),
         (["--runner", "male", "--noise", "pink"], "noise"),
-        (["--runner", "male", "--noise", "white", "--seeds", "0"], "seeds"),
+        (["--runner", "male", "--noise", "white", "--seeds", "1"], "seeds"),
+        (["--runner", "male", "--noise", "white", "--criterion", "1"], "criterion"),
         (["--runner", "male", "--noise", "white", "--resample-hz", "-3"], "resample"),
         (["--runner", "male", "--noise", "white", "--workers", "0"], "workers"),
     ],
@@ -356,22 +361,26 @@ def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
         criterion=0.75,
         horizon_s=3.0,
         warmup_s=0.7,
+        resamples=200,
     )
     m = measure_and_record(config, workers=1, path=path)
     s = m.result.search
     assert m.result.reference_dof == "shoulder_l_y"
     assert m.result.reference_p2p_rad == pytest.approx(1.1, rel=0.02)  # 30 fps samples
-    assert s.status == "bracketed" and 0.2 <= s.limit <= 0.4
-    # |theta_p| <= A / 2, so every seed survives 0.2 rad; the criterion fails just above.
-    assert all(p.n_survived == 4 for p in s.curve() if p.amplitude <= 0.2)
-    above = [p for p in s.curve() if p.amplitude > s.limit]
-    assert above and above[0].n_survived < 3
+    assert s.status == "estimated" and 0.2 <= s.limit <= 0.45
+    # |theta_p| <= A / 2, so every seed survives 0.2 rad; the fit crosses 75% just above.
+    survivors = dict(zip(s.amplitudes, s.survivors, strict=True))
+    assert all(n == 4 for a, n in survivors.items() if a <= 0.2)
+    assert s.ci95[0] <= s.limit <= s.ci95[1]
     entry = read_limit("male", "in_phase_sine", "sensor", path)
     assert entry.limit_rad_p2p == s.limit
+    assert entry.limit_ci95 == list(s.ci95) and entry.bootstrap_resamples == 200
     assert entry.kinematic_bound_rad_p2p == m.bound.search.limit
-    assert entry.seeds == [0, 1, 2, 3] and len(entry.grid_amplitude) == 12
+    assert entry.seeds == [0, 1, 2, 3] and len(entry.grid_amplitude) == 13
     assert set(entry.grid_amplitude) <= set(entry.curve_amplitude)
-    assert entry.curve_survivors == [p.n_survived for p in s.curve()]
+    assert len(entry.curve_amplitude) > 13  # the finer steps near the drop
+    assert entry.curve_survivors == s.survivors
+    assert entry.curve_fit == list(s.fit) and entry.status == "estimated"
     # The set's maximum for seed 3 (the most robust) is the limit; it never exceeds the bound.
     sm = set_maximum_for("male", "in_phase_sine", "sensor", 3, path=path)
     assert sm.value <= min(s.limit, m.bound.search.limit) + 1e-12
@@ -401,7 +410,8 @@ def test_pipeline_on_a_synthetic_simulation(tmp_path: Path, monkeypatch):
     text = docs.read_text()
     assert (tmp_path / "figures" / "stability-male-sensor.png").is_file()
     assert "![male sensor](figures/stability-male-sensor.png)" in text
-    assert f"| male | in_phase_sine | sensor | {s.limit:.3f} | rad |" in text
+    lo, hi = s.ci95
+    assert f"| male | in_phase_sine | sensor | {s.limit:.3f} | {lo:.3f} to {hi:.3f} | rad |" in text
 
 
 def test_cli_measures_and_writes_the_entry(tmp_path: Path, monkeypatch, capsys):
@@ -433,6 +443,7 @@ def test_cli_measures_and_writes_the_entry(tmp_path: Path, monkeypatch, capsys):
     assert status == 0
     entry = lookup(read_raw(path), "female", "white", "sensor")
     assert f"stability limit: {entry['limit_rad_p2p']:.4f} rad p2p on shoulder_l_y" in out
+    assert "95% CI" in out and entry["limit_ci95"][0] <= entry["limit_rad_p2p"]
     assert "kinematic bound:" in out and f"written to {path}" in out
 
 
@@ -496,3 +507,15 @@ def test_validate_selection_by_runner_and_cell():
         selected_combos(["male:white"], None)
     again = selected_combos(["male:white:torque"], ["male"])
     assert len(again) == len(male) and set(again) == set(male)  # measured once
+
+
+def test_a_schema_1_bisection_entry_still_reads(tmp_path: Path):
+    from simulation.core.limits import read_limits
+
+    path = tmp_path / "limits.toml"
+    path.write_text('schema = "stridelab.limits/1"\n' + __import__("tomli_w").dumps(
+        {"male": {"white": {"sensor": full_entry(status="bracketed", tolerance=0.01,
+                                                 bracket=[0.4, 0.6])}}}))  # fmt: skip
+    entry = read_limits(path).entry("male", "white", "sensor")
+    assert entry.status == "bracketed" and entry.tolerance == 0.01
+    assert entry.limit_ci95 == [] and entry.curve_fit == []
