@@ -161,3 +161,50 @@ def test_upgrade_from_first_revision_keeps_data(settings: Settings, make_stimulu
             == manifest
         )
     engine.dispose()
+
+
+def test_prolific_ids_that_differ_only_by_case_are_one_person_after_0006(
+    settings: Settings,
+) -> None:
+    """0006 keeps every row: the earliest keeps its PID, a later case-duplicate keeps its data
+    with the PID moved into client_info; afterwards the index refuses another case variant."""
+    import pytest
+    from sqlalchemy import text
+    from sqlalchemy.exc import IntegrityError
+
+    engine = make_engine(settings)
+    downgrade(engine, "0005")
+    with engine.begin() as conn:
+        conn.execute(text(
+            "INSERT INTO experiments (id, slug, title, design, status, display_order, label_base,"
+            " assignment_timeout_min, completion_code, redirect_url, exclude_experiments,"
+            " exclusion_rules, consent_text, instructions_text, current_version, created_at)"
+            " VALUES (7, 'case', 'Case', 'pick_one', 'open', 'increasing', 0, 30, 'C', '',"
+            " '[]', '{}', 'c', 'i', 1, CURRENT_TIMESTAMP)"))
+        for pid_id, pid in ((11, "AbC123"), (12, "abc123"), (13, "zz9")):
+            conn.execute(text(
+                "INSERT INTO participants (id, token, experiment_id, experiment_version, status,"
+                " is_preview, user_agent, client_info, arrived_at, prolific_pid)"
+                " VALUES (:i, :t, 7, 1, 'assigned', false, 'ua', '{}', CURRENT_TIMESTAMP, :p)"),
+                {"i": pid_id, "t": f"token-case-{pid_id:020d}", "p": pid})
+    upgrade(engine)
+    with make_sessionmaker(engine)() as session:
+        rows = {p.id: p for p in session.scalars(select(Participant).where(
+            Participant.experiment_id == 7))}  # fmt: skip
+        assert rows[11].prolific_pid == "AbC123" and rows[13].prolific_pid == "zz9"
+        assert rows[12].prolific_pid is None
+        assert rows[12].client_info["prolific_pid_case_duplicate"] == {
+            "prolific_pid": "abc123", "of_participant": 11}
+    with pytest.raises(IntegrityError), engine.begin() as conn:
+        conn.execute(text(
+            "INSERT INTO participants (id, token, experiment_id, experiment_version, status,"
+            " is_preview, user_agent, client_info, arrived_at, prolific_pid)"
+            " VALUES (14, 'token-case-14', 7, 1, 'assigned', false, 'ua', '{}',"
+            " CURRENT_TIMESTAMP, 'ABC123')"))
+    # The downgrade gives the moved ID back.
+    downgrade(engine, "0005")
+    with engine.begin() as conn:
+        assert conn.execute(text("SELECT prolific_pid FROM participants WHERE id = 12")
+                            ).scalar_one() == "abc123"  # fmt: skip
+    upgrade(engine)
+    engine.dispose()

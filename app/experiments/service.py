@@ -279,12 +279,14 @@ def prolific_link(base_url: str, slug: str) -> str:
 
 def delete_participant_data(session: Session, admin: AdminUser, prolific_pid: str) -> int:
     """Delete every participant row (and by cascade their trials, events and choices) with this
-    Prolific PID, in every experiment: one action, logged. The log keeps a hash of the PID, not
-    the PID, so the request can be evidenced without keeping the identifier."""
+    Prolific PID in any letter case, in every experiment: one action, logged. The log keeps a
+    hash of the PID, not the PID, so the request can be evidenced without keeping the
+    identifier."""
     pid = prolific_pid.strip()
     if not pid or len(pid) > 64 or "\x00" in pid:
         raise ExperimentServiceError("prolific_pid: give the participant's Prolific ID")
-    ids = list(session.scalars(select(Participant.id).where(Participant.prolific_pid == pid)))
+    ids = list(session.scalars(
+        select(Participant.id).where(func.lower(Participant.prolific_pid) == pid.lower())))
     n = len(ids)
     if ids:
         # Children first, explicitly: SQLite enforces ON DELETE CASCADE only with foreign keys on,

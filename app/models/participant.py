@@ -15,6 +15,7 @@ from sqlalchemy import (
     String,
     Text,
     UniqueConstraint,
+    func,
 )
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
@@ -44,6 +45,9 @@ class Arrival(Base):
 
 class Participant(Base):
     __tablename__ = "participants"
+    # One PROLIFIC_PID per experiment whatever its case (Prolific's IDs are case-insensitive):
+    # the unique index on lower(prolific_pid) below the class; the exact-case constraint stays
+    # from the first schema (migration 0006 says why).
     __table_args__ = (
         UniqueConstraint("experiment_id", "prolific_pid"),
         UniqueConstraint("experiment_id", "browser_key"),
@@ -89,6 +93,14 @@ class Participant(Base):
     trials: Mapped[list[Trial]] = relationship(
         back_populates="participant", lazy="raise", order_by="Trial.index"
     )
+
+
+Index(
+    "uq_participants_experiment_id_lower_prolific_pid",
+    Participant.experiment_id,
+    func.lower(Participant.prolific_pid),
+    unique=True,
+)
 
 
 class ParticipantOrder(Base):

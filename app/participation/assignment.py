@@ -41,6 +41,7 @@ from app.participation.errors import (
     ConsentChangedError,
     ExperimentClosedError,
     ExperimentNotFoundError,
+    InProgressElsewhereError,
     InvalidInputError,
     NotEligibleError,
     StudyFullError,
@@ -226,7 +227,8 @@ def _lock_experiment(session: Session, experiment_id: int) -> None:
 def _identity_clauses(identity: Identity) -> list[Any]:
     clauses: list[Any] = []
     if identity.prolific_pid:
-        clauses.append(Participant.prolific_pid == identity.prolific_pid)
+        # Prolific's IDs are case-insensitive (the unique index is on lower(prolific_pid)).
+        clauses.append(func.lower(Participant.prolific_pid) == identity.prolific_pid.lower())
     if identity.external_pid:
         clauses.append(Participant.external_pid == identity.external_pid)
     if identity.browser_key:
@@ -285,14 +287,35 @@ def existing_participant(
     if any(m.status == "completed" for m in matches):
         raise AlreadyParticipatedError(
             N_("You have already taken part in this study. Thank you!"))
-    arriving = identity.prolific_pid or identity.external_pid
+    arriving = _panel_id(identity.prolific_pid, identity.external_pid)
+    elsewhere = False
     for match in matches:
-        known = match.prolific_pid or match.external_pid
-        if arriving is None or known is None or known == arriving:
+        known = _panel_id(match.prolific_pid, match.external_pid)
+        if not (arriving is None or known is None or known == arriving):
+            continue
+        if identity.browser_key and match.browser_key == identity.browser_key:
             return match
+        # Another browser with the same panel id resumes only with the same Prolific session
+        # (SESSION_ID is issued per attempt): knowing someone's PID is not enough.
+        if (identity.prolific_pid and match.prolific_pid and identity.session_id
+                and match.session_id == identity.session_id):  # fmt: skip
+            return match
+        elsewhere = True
+    if elsewhere:
+        raise InProgressElsewhereError(N_(
+            "This study is already in progress in another browser. Please continue it there; "
+            "if you cannot, contact the researcher through Prolific."
+        ))
     # The browser holds an unfinished session of a different panel id: one browser, one person.
     raise AlreadyParticipatedError(
         N_("This browser has already been used to take part in this study."))
+
+
+def _panel_id(prolific_pid: str | None, external_pid: str | None) -> str | None:
+    """The id a panel gave this person, compared case-insensitively for Prolific's."""
+    if prolific_pid:
+        return "prolific:" + prolific_pid.lower()
+    return ("pid:" + external_pid) if external_pid else None
 
 
 def check_exclusions(session: Session, experiment: Experiment, identity: Identity) -> None:

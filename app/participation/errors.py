@@ -26,6 +26,13 @@ class AlreadyParticipatedError(ParticipationError):
     status_code = 409
 
 
+class InProgressElsewhereError(ParticipationError):
+    """The panel id has an unfinished session in another browser, and this request brings no
+    proof that it is that person's (the participant cookie, or the same Prolific SESSION_ID)."""
+
+    status_code = 409
+
+
 class NotEligibleError(ParticipationError):
     status_code = 403
 

@@ -85,6 +85,7 @@ def _refusal(request: Request, exc: ParticipationError) -> Response:
         errors.ExperimentClosedError: N_("Study closed"),
         errors.StudyFullError: N_("Study full"),
         errors.AlreadyParticipatedError: N_("Already taken part"),
+        errors.InProgressElsewhereError: N_("In progress in another browser"),
         errors.NotEligibleError: N_("Not eligible"),
         errors.ConsentChangedError: N_("Consent text changed"),
         errors.UnsupportedDesignError: N_("Study unavailable"),

@@ -342,7 +342,7 @@ def test_unsafe_redirect_url_is_never_used(client, make_stimulus_set, session_fa
 
 def test_resume_and_no_repeat_participation(client, make_stimulus_set, session_factory) -> None:  # noqa: ANN001
     made = make_experiment(session_factory, [make_stimulus_set()])
-    token = _enroll(client, made.slug, PROLIFIC_PID=PID)
+    token = _enroll(client, made.slug, PROLIFIC_PID=PID, SESSION_ID="attempt-1")
     # The same browser coming back resumes, with or without the panel id.
     for params in ({"PROLIFIC_PID": PID}, {}):
         again = client.get(f"/e/{made.slug}", params=params, follow_redirects=False)
@@ -355,10 +355,26 @@ def test_resume_and_no_repeat_participation(client, make_stimulus_set, session_f
         )
         == token
     )
-    # The same person on another browser resumes too.
+    # Another browser that knows only the PID (in any case) cannot take the session over ...
+    for pid in (PID, PID.upper(), PID.lower()):
+        client.cookies.clear()
+        taker = client.get(f"/e/{made.slug}", params={"PROLIFIC_PID": pid},
+                           follow_redirects=False)  # fmt: skip
+        assert taker.status_code == 409 and "in progress in another browser" in taker.text
+        assert token not in taker.text
+        client.cookies.clear()
+        posted = client.post(f"/e/{made.slug}", data=consent_form(PROLIFIC_PID=pid),
+                             follow_redirects=False)  # fmt: skip
+        assert posted.status_code == 409 and token not in posted.text
+    client.cookies.clear()
+    wrong_session = client.get(f"/e/{made.slug}", params={"PROLIFIC_PID": PID,
+                                                           "SESSION_ID": "attempt-2"})  # fmt: skip
+    assert wrong_session.status_code == 409
+    # ... but the same person resuming from Prolific (the same SESSION_ID) does.
     client.cookies.clear()
     other_browser = client.get(
-        f"/e/{made.slug}", params={"PROLIFIC_PID": PID}, follow_redirects=False
+        f"/e/{made.slug}", params={"PROLIFIC_PID": PID.upper(), "SESSION_ID": "attempt-1"},
+        follow_redirects=False,
     )
     assert other_browser.headers["location"] == f"/p/{token}"
     # Another person on the first browser is refused while that session is open.
