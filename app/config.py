@@ -41,6 +41,11 @@ class Settings(BaseSettings):
     db_pool_size: int = Field(default=5, ge=1, le=200)
     db_max_overflow: int = Field(default=0, ge=0, le=200)
     sqlite_busy_timeout_ms: int = Field(default=5000, ge=0)
+    # How long a request waits for a database slot (a pooled connection) before it is answered
+    # 503 with Retry-After, instead of queueing without bound behind a lock or a slow query.
+    db_pool_timeout_s: float = Field(default=10.0, gt=0, le=300)
+    # PostgreSQL cancels any statement running longer (a request then gets a 503); 0: no limit.
+    db_statement_timeout_ms: int = Field(default=15000, ge=0)
     max_event_batch: int = Field(default=200, ge=1, le=10000)
     max_body_bytes: int = Field(default=256 * 1024, ge=1024)
     login_max_failures: int = Field(default=5, ge=1)

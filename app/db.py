@@ -16,6 +16,7 @@ from pathlib import Path
 from sqlalchemy import MetaData, create_engine, event, inspect
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.engine import Engine
+from sqlalchemy.exc import InterfaceError, OperationalError
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
 from sqlalchemy.pool import StaticPool
 
@@ -46,6 +47,10 @@ def as_utc(value: datetime | None) -> datetime | None:
     return value if value.tzinfo is not None else value.replace(tzinfo=UTC)
 
 
+class DatabaseUnavailableError(RuntimeError):
+    """The configured database cannot be opened or written; the message names the setting."""
+
+
 def _sqlite_pragmas(busy_timeout_ms: int):  # noqa: ANN202 - SQLAlchemy event hook
     def on_connect(dbapi_connection, _record) -> None:  # noqa: ANN001
         cursor = dbapi_connection.cursor()
@@ -58,8 +63,17 @@ def _sqlite_pragmas(busy_timeout_ms: int):  # noqa: ANN202 - SQLAlchemy event ho
     return on_connect
 
 
-def make_engine(settings: Settings) -> Engine:
+def make_engine(settings: Settings, *, pool_size: int | None = None,
+                statement_timeout_ms: int | None = None,
+                pool_timeout_s: float | None = None) -> Engine:  # fmt: skip
+    """The app's engine; `pool_size`, `statement_timeout_ms` and `pool_timeout_s` override the
+    settings (the health check's own small engine)."""
+    wait_s = settings.db_pool_timeout_s if pool_timeout_s is None else pool_timeout_s
     url = settings.database_url
+    size = settings.db_pool_size if pool_size is None else pool_size
+    overflow = settings.db_max_overflow if pool_size is None else 0
+    timeout_ms = (settings.db_statement_timeout_ms if statement_timeout_ms is None
+                  else statement_timeout_ms)  # fmt: skip
     if url.startswith("sqlite"):
         if url in ("sqlite://", "sqlite:///:memory:"):
             engine = create_engine(
@@ -67,24 +81,36 @@ def make_engine(settings: Settings) -> Engine:
             )
         else:
             path = url.split("sqlite:///", 1)[-1]
-            if path and not path.startswith(":"):
-                Path(path).parent.mkdir(parents=True, exist_ok=True)
+            if path and not path.startswith((":", "file:")):
+                try:
+                    Path(path).parent.mkdir(parents=True, exist_ok=True)
+                except OSError as exc:
+                    raise DatabaseUnavailableError(
+                        f"STRIDELAB_DATABASE_URL: cannot create the folder of {path}: "
+                        f"{exc.strerror or exc}") from None
             engine = create_engine(
                 url,
                 connect_args={
                     "check_same_thread": False,
                     "timeout": settings.sqlite_busy_timeout_ms / 1000,
                 },
-                pool_size=settings.db_pool_size,
-                max_overflow=settings.db_max_overflow,
+                pool_size=size,
+                max_overflow=overflow,
+                pool_timeout=wait_s,
             )
         event.listen(engine, "connect", _sqlite_pragmas(settings.sqlite_busy_timeout_ms))
         return engine
+    connect_args: dict[str, object] = {"connect_timeout": 5}
+    if timeout_ms > 0:
+        # Server-side: a statement running past it (a lock wait included) is cancelled.
+        connect_args["options"] = f"-c statement_timeout={int(timeout_ms)}"
     return create_engine(
         url,
-        pool_size=settings.db_pool_size,
-        max_overflow=settings.db_max_overflow,
+        pool_size=size,
+        max_overflow=overflow,
+        pool_timeout=wait_s,
         pool_pre_ping=True,
+        connect_args=connect_args,
     )
 
 
@@ -119,6 +145,26 @@ def dialect_insert(session: Session):  # noqa: ANN201 - the dialect's insert() c
     if dialect == "sqlite":
         return sqlite.insert
     raise RuntimeError(f"unsupported database dialect {dialect}")  # pragma: no cover
+
+
+def check_writable(engine: Engine) -> None:
+    """DatabaseUnavailableError unless the database opens and takes a write (a SQLite write lock,
+    taken and released; a PostgreSQL server that is not read-only)."""
+    where = engine.url.render_as_string(hide_password=True)
+    try:
+        with engine.connect() as conn:
+            if engine.dialect.name == "sqlite":
+                conn.exec_driver_sql("BEGIN IMMEDIATE")
+                conn.exec_driver_sql("ROLLBACK")
+                return
+            read_only = conn.exec_driver_sql("SHOW transaction_read_only").scalar()
+    except (OperationalError, InterfaceError) as exc:
+        reason = str(getattr(exc, "orig", exc)).strip().splitlines()[0]
+        raise DatabaseUnavailableError(
+            f"STRIDELAB_DATABASE_URL: cannot use the database {where}: {reason}") from None
+    if str(read_only).lower() == "on":
+        raise DatabaseUnavailableError(
+            f"STRIDELAB_DATABASE_URL: the database {where} is read-only")
 
 
 def is_migrated(engine: Engine) -> bool:

@@ -20,6 +20,7 @@ from sqlalchemy.orm import Session
 
 from app.config import Settings
 from app.db import session_scope
+from app.faults import DatabaseBusyError
 
 
 def get_settings_dep(request: Request) -> Settings:
@@ -50,8 +51,21 @@ def database_slots(app: FastAPI) -> anyio.Semaphore:
 
 
 async def database_slot(request: Request) -> AsyncIterator[None]:
-    async with database_slots(request.app):
+    """Hold one of the app's database slots for the request; waiting longer than the pool
+    timeout for one is a database fault (503 with Retry-After, `app.faults`)."""
+    slots = database_slots(request.app)
+    timeout_s = request.app.state.settings.db_pool_timeout_s
+    try:
+        with anyio.fail_after(timeout_s):
+            await slots.acquire()
+    except TimeoutError:
+        raise DatabaseBusyError(
+            f"no database slot free within {timeout_s:g} s (STRIDELAB_DB_POOL_TIMEOUT_S)"
+        ) from None
+    try:
         yield
+    finally:
+        slots.release()
 
 
 def get_session(

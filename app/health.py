@@ -1,14 +1,17 @@
-"""Health check: the process is up and the database answers."""
+"""Health check: the process is up and the database answers.
+
+`/health` has its own engine of one connection (`app.state.health_engine`) with a one-second
+statement timeout on PostgreSQL, and takes no request slot: it answers within a second even while
+a lock holds every connection of the requests' pool (a 503 from `app.faults` when the database
+does not answer)."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 from sqlalchemy import text
-from sqlalchemy.orm import Session
-
-from app.deps import SESSION
 
 router = APIRouter()
+HEALTH_STATEMENT_TIMEOUT_MS = 1000
 
 
 @router.get("/health/live", tags=["health"])
@@ -18,6 +21,7 @@ def live() -> dict[str, str]:
 
 
 @router.get("/health", tags=["health"])
-def health(session: Session = SESSION) -> dict[str, str]:
-    session.execute(text("SELECT 1"))
+def health(request: Request) -> dict[str, str]:
+    with request.app.state.health_engine.connect() as conn:
+        conn.execute(text("SELECT 1"))
     return {"status": "ok"}

@@ -14,7 +14,15 @@ from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.config import Settings, get_settings
-from app.db import is_migrated, make_engine, make_sessionmaker
+from app.db import (
+    DatabaseUnavailableError,
+    check_writable,
+    is_migrated,
+    make_engine,
+    make_sessionmaker,
+)
+from app.faults import FaultMiddleware
+from app.health import HEALTH_STATEMENT_TIMEOUT_MS
 from app.security_headers import SecurityHeadersMiddleware
 
 STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
@@ -35,8 +43,15 @@ class NotMigratedError(RuntimeError):
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
+    """The app; DatabaseUnavailableError (naming the setting) when the database cannot be
+    opened or written, NotMigratedError when it is not at this code's migration head."""
     settings = settings or get_settings()
     engine = make_engine(settings)
+    try:
+        check_writable(engine)
+    except DatabaseUnavailableError:
+        engine.dispose()
+        raise
     if not is_migrated(engine):
         if settings.env == "development" and settings.auto_migrate:
             from app.migrate import upgrade
@@ -49,10 +64,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 "to this version of stridelab: run `stridelab db upgrade` first"
             )
 
+    health_engine = make_engine(settings, pool_size=1, pool_timeout_s=1.0,
+                                statement_timeout_ms=HEALTH_STATEMENT_TIMEOUT_MS)  # fmt: skip
+
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         yield
         engine.dispose()
+        health_engine.dispose()
 
     from app import __version__
 
@@ -66,7 +85,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     app.state.engine = engine
+    app.state.health_engine = health_engine
     app.state.session_factory = make_sessionmaker(engine)
+    # Innermost of the two: its 503 and 500 answers get the security headers too.
+    app.add_middleware(FaultMiddleware)
     app.add_middleware(SecurityHeadersMiddleware, max_body_bytes=settings.max_body_bytes,
                        hsts=settings.base_url.startswith("https://"))
 

@@ -5,8 +5,11 @@ Two workloads per backend (SQLite and, when reachable, PostgreSQL):
   times (pages, the first 64 KiB of each video by Range, batched view events, the choice); prints
   p50 and p99 per endpoint, errors, and choices stored against choices acknowledged.
   Goal: p99 under 250 ms on the API calls, no errors, stored = acknowledged.
-- saturation: choice POSTs at concurrency C, and in the same run a no-op endpoint's throughput as
-  the ceiling, for several connection-pool sizes. Goal: choice throughput >= 0.3 of the ceiling.
+- saturation: `wrk` (C, pinned to its own core; one server worker pinned to the other) posting
+  choices of distinct participants enrolled beforehand, and in the same run the no-op endpoint
+  `/health/live` driven the same way as the ceiling, for several connection-pool sizes. Goal:
+  choice throughput >= 0.3 of the ceiling, every sent choice stored. (A Python client saturates
+  before a one-worker server does, so it cannot measure the ceiling.)
 
 Only loopback addresses are used; every loop is bounded in count and time.
 """
@@ -184,80 +187,78 @@ def latency(
     return ok
 
 
-async def _enroll_many(base: str, prefix: str, n: int, rec: Recorder) -> list[str]:
-    sem = asyncio.Semaphore(16)
+def _enroll_direct(settings: Settings, prefix: str, n: int) -> list[str]:
+    """Enrol n participants through the service (as the consent POST does), before the run, so
+    the saturation run measures choices only."""
+    from app.participation.assignment import Identity, consent_texts, enroll, experiment_by_slug
 
-    async def one(i: int) -> str | None:
-        async with sem, httpx.AsyncClient(timeout=30.0) as http:
-            return await _enroll(http, base, f"{prefix}-{i:06d}", rec)
-
-    tokens = await asyncio.gather(*(one(i) for i in range(n)))
-    return [t for t in tokens if t]
-
-
-async def _blast(
-    jobs: list[tuple[str, dict | None]], concurrency: int, rec: Recorder
-) -> tuple[float, list[float]]:
-    """Send every request with at most `concurrency` in flight; wall time and latencies."""
-    sem = asyncio.Semaphore(concurrency)
-    lat: list[float] = []
-    limits = httpx.Limits(max_connections=concurrency)
-    async with httpx.AsyncClient(timeout=30.0, limits=limits) as http:
-
-        async def one(url: str, body: dict | None) -> None:
-            async with sem:
-                t = time.perf_counter()
-                try:
-                    r = await (http.post(url, json=body) if body is not None else http.get(url))
-                except httpx.HTTPError as exc:
-                    rec.errors[f"saturation {type(exc).__name__}"] += 1
-                    return
-                lat.append(time.perf_counter() - t)
-                if r.status_code >= 400:
-                    rec.errors["saturation"] += 1
-
-        t0 = time.perf_counter()
-        await asyncio.gather(*(one(u, b) for u, b in jobs))
-        return time.perf_counter() - t0, lat
+    engine = make_engine(settings)
+    factory = make_sessionmaker(engine)
+    tokens: list[str] = []
+    for start in range(0, n, 500):
+        with factory() as session:
+            experiment = experiment_by_slug(session, SLUG)
+            version = consent_texts(session, experiment).version
+            for i in range(start, min(n, start + 500)):
+                identity = Identity(prolific_pid=f"{prefix}{i:07d}", session_id=f"s{i}",
+                                    browser_key=f"{prefix}-browser-{i:07d}-{'x' * 12}",
+                                    user_agent="wrk")  # fmt: skip
+                tokens.append(enroll(session, experiment, identity,
+                                     consent_version=version).participant.token)  # fmt: skip
+            session.commit()
+    engine.dispose()
+    return tokens
 
 
-def _saturate(settings: Settings, pool: int, requests: int, concurrency: int) -> bool:
+def _saturate(settings: Settings, pool: int, seconds: float, connections: int,
+              participants: int, tmp: Path) -> bool:  # fmt: skip
+    """wrk on core 1 against one server worker pinned to core 0: the no-op ceiling
+    (/health/live) and choice POSTs of distinct participants, in the same run."""
+    from bench._wrk import CHOICE_LUA, WrkError, wrk_run
+
     pooled = settings.model_copy(update={"db_pool_size": pool, "db_max_overflow": 0})
+    tokens = _enroll_direct(pooled, f"sat{pool}x", participants)
+    token_file = tmp / f"tokens-{pool}.txt"
+    token_file.write_text("\n".join(tokens) + "\n")
+    script = tmp / "choice.lua"
+    script.write_text(CHOICE_LUA)
     server = ServerProcess(pooled)
     server.start()
-    rec = Recorder()
+    cores = sorted(os.sched_getaffinity(0))
+    pinned = len(cores) >= 2
+    if pinned:
+        os.sched_setaffinity(server.proc.pid, {cores[0]})  # type: ignore[union-attr]
+    wrk_cpu = cores[1] if pinned else None
+    before = _stored_choices(pooled)
     try:
-        tokens = asyncio.run(_enroll_many(server.url, f"sat{pool}", requests, rec))
-        if len(tokens) < requests:
-            print(f"  enrolment: only {len(tokens)} of {requests} participants enrolled; "
-                  f"errors {dict(rec.errors)}")
-        choice_jobs: list[tuple[str, dict | None]] = [
-            (f"{server.url}/api/v1/participants/{t}/choice",
-             {"id": client_id(), "position": 0, "comment": ""}) for t in tokens
-        ]
-        wall_c, lat_c = asyncio.run(_blast(choice_jobs, concurrency, rec))
-        noop_jobs: list[tuple[str, dict | None]] = [(f"{server.url}/health/live", None)] * len(
-            tokens
-        )
-        wall_n, lat_n = asyncio.run(_blast(noop_jobs, concurrency, rec))
+        noop = wrk_run(f"{server.url}/health/live", seconds=seconds, connections=connections,
+                       cpu=wrk_cpu)  # fmt: skip
+        choice = wrk_run(server.url, seconds=seconds, connections=connections, script=script,
+                         env={"STRIDELAB_WRK_TOKENS": str(token_file)}, cpu=wrk_cpu)  # fmt: skip
+    except WrkError as exc:
+        print(f"  saturation pool={pool}: {exc}")
+        return False
     finally:
         server.stop()
-    if not lat_c or not lat_n:
-        print(f"  saturation pool={pool}: no request succeeded; errors {dict(rec.errors)}")
-        return False
-    thr_c, thr_n = len(lat_c) / wall_c, len(lat_n) / wall_n
-    p50, p99 = _percentiles(lat_c)
-    ratio = thr_c / thr_n
-    ok = ratio >= 0.3 and not rec.errors
-    print(f"  saturation pool={pool:3d} concurrency={concurrency}: choices {thr_c:7.1f}/s "
-          f"(p50 {1000 * p50:.0f} ms, p99 {1000 * p99:.0f} ms), no-op ceiling "
-          f"{thr_n:7.1f}/s; ratio {ratio:.2f} (goal >= 0.3) errors={sum(rec.errors.values())}"
-          f": {'PASS' if ok else 'FAIL'}")
+    stored = _stored_choices(pooled) - before
+    ratio = choice.requests_per_s / noop.requests_per_s
+    enough = choice.requests <= participants
+    ok = (ratio >= 0.3 and choice.non_2xx == 0 and choice.socket_errors == 0
+          and stored == choice.requests and enough)  # fmt: skip
+    where = f"server on core {cores[0]}, wrk on core {cores[1]}" if pinned else "unpinned"
+    print(f"  saturation pool={pool:3d} connections={connections} ({where}):")
+    print(f"    no-op ceiling (/health/live): {noop.line()}")
+    print(f"    choice POSTs:                 {choice.line()}")
+    print(f"    choices stored {stored} of {choice.requests} sent"
+          f"{'' if enough else ' (more requests than enrolled participants: repeats got 409)'}")
+    print(f"    ratio {ratio:.2f} (goal >= 0.3): {'PASS' if ok else 'FAIL'}")
     return ok
 
 
-def saturation(settings: Settings, requests: int, concurrency: int, pools: list[int]) -> bool:
-    results = [_saturate(settings, pool, requests, concurrency) for pool in pools]
+def saturation(settings: Settings, seconds: float, connections: int, pools: list[int],
+               participants: int, tmp: Path) -> bool:  # fmt: skip
+    results = [_saturate(settings, pool, seconds, connections, participants, tmp)
+               for pool in pools]  # fmt: skip
     return all(results)
 
 
@@ -306,13 +307,18 @@ def main() -> int:
     parser.add_argument("--participants", type=int, default=500)
     parser.add_argument("--arrival-s", type=float, default=300.0)
     parser.add_argument("--think-scale", type=float, default=1.0)
-    parser.add_argument("--saturation-requests", type=int, default=600)
-    parser.add_argument("--concurrency", type=int, default=50)
+    parser.add_argument("--saturation-s", type=float, default=10.0,
+                        help="seconds per wrk run (no-op and choices)")
+    parser.add_argument("--saturation-participants", type=int, default=12000,
+                        help="participants enrolled before each choice run (one choice each)")
+    parser.add_argument("--connections", type=int, default=32, help="wrk's open connections")
     parser.add_argument("--pools", default="1,5,20")
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
-    if args.participants < 1 or args.arrival_s <= 0 or args.concurrency < 1:
-        parser.error("--participants, --arrival-s and --concurrency must be positive")
+    if (args.participants < 1 or args.arrival_s <= 0 or args.connections < 1
+            or args.saturation_s <= 0 or args.saturation_participants < 1):
+        parser.error("--participants, --arrival-s, --connections, --saturation-s and "
+                     "--saturation-participants must be positive")
     pools = [int(p) for p in args.pools.split(",")]
     ok = True
     with tempfile.TemporaryDirectory(prefix="stridelab-load-") as tmp_name:
@@ -340,9 +346,8 @@ def main() -> int:
                             settings, args.participants, args.arrival_s, args.seed, args.think_scale
                         )
                     else:
-                        ok &= saturation(
-                            settings, args.saturation_requests, args.concurrency, pools
-                        )
+                        ok &= saturation(settings, args.saturation_s, args.connections, pools,
+                                         args.saturation_participants, tmp)
                 finally:
                     if drop:
                         drop()

@@ -37,12 +37,15 @@ def lazy_handler(module_name: str) -> Callable[[argparse.Namespace], int]:
 
 
 def dispatch(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> int:
-    """Parse `argv` and run the chosen command's handler: a CliError or ResearchError is printed
-    without a traceback (exit status 2), an interrupt gives 130."""
+    """Parse `argv` and run the chosen command's handler: a CliError, a ResearchError or a
+    database that cannot be used is printed without a traceback (exit status 2), an interrupt
+    gives 130."""
+    from app.db import DatabaseUnavailableError
+
     args = parser.parse_args(argv)
     try:
         status = args.handler(args)
-    except (CliError, ResearchError) as exc:
+    except (CliError, ResearchError, DatabaseUnavailableError) as exc:
         print(f"stridelab {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -26,6 +26,7 @@ def handle(args: argparse.Namespace) -> int:
     import uvicorn
 
     from app.config import SettingsError, load_settings
+    from app.db import DatabaseUnavailableError
     from app.main import NotMigratedError, create_app
 
     if not 0 < args.port < 65536:
@@ -35,7 +36,7 @@ def handle(args: argparse.Namespace) -> int:
     try:
         settings = load_settings()
         create_app(settings).state.engine.dispose()  # fail here, before binding, if unmigrated
-    except (SettingsError, NotMigratedError) as exc:
+    except (SettingsError, NotMigratedError, DatabaseUnavailableError) as exc:
         raise CliError(str(exc)) from None
     uvicorn.run(
         "app.commands.serve:build_app",

@@ -73,15 +73,23 @@ def test_simultaneous_arrivals_of_one_person_make_one_participant(
     made = make_experiment(session_factory, [make_stimulus_set()])
 
     def arrive(_k: int) -> str:
-        response = TestClient(app).post(
-            f"/e/{made.slug}", data=consent_form(PROLIFIC_PID="sameperson"), follow_redirects=False
-        )
+        # One Prolific attempt (the same SESSION_ID) from six fresh browsers at once.
+        form = consent_form(PROLIFIC_PID="sameperson", SESSION_ID="attempt-1")
+        response = TestClient(app).post(f"/e/{made.slug}", data=form, follow_redirects=False)
         assert response.status_code == 303, response.text
         return token_of(response.headers["location"])
 
     results = _simultaneously(6, arrive)
     assert all(isinstance(r, str) for r in results), results
     assert len(set(results)) == 1
+
+    def take_over(k: int) -> int:
+        # The same PID in another letter case from fresh browsers without that session: refused.
+        form = consent_form(PROLIFIC_PID="SamePerson" if k % 2 else "SAMEPERSON")
+        return TestClient(app).post(f"/e/{made.slug}", data=form,
+                                    follow_redirects=False).status_code  # fmt: skip
+
+    assert _simultaneously(6, take_over) == [409] * 6
     with session_factory() as session:
         assert session.scalar(select(func.count(Participant.id))) == 1
 

@@ -41,9 +41,7 @@ def _gait(n_cycles: float = 4.3, period: int = 70, stance: int = 22, shift: int 
 
 
 def test_cycle_coordinate_is_zero_at_right_touchdowns_and_linear_between():
-    from simulation.mocap.contacts import foot_contacts
-
-    from simulation.mocap.contacts import touchdowns
+    from simulation.mocap.contacts import foot_contacts, touchdowns
 
     points, n, period = _gait()
     contacts = foot_contacts(points, RATE)
