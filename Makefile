@@ -19,6 +19,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 # Mesa's software EGL for MuJoCo's renderer on machines without a GPU (Debian packages).
 system-deps:
 	@bash scripts/system_deps.sh render
+	@bash scripts/system_deps.sh bench
 
 browser:
 	@bash scripts/system_deps.sh browser

@@ -1,15 +1,11 @@
 """Load benchmark: a real server process on loopback, scripted participants over HTTP.
 
-Two workloads per backend (SQLite and, when reachable, PostgreSQL):
-- latency: P participants arriving over A seconds, each doing the whole flow with human think
-  times (pages, the first 64 KiB of each video by Range, batched view events, the choice); prints
-  p50 and p99 per endpoint, errors, and choices stored against choices acknowledged.
-  Goal: p99 under 250 ms on the API calls, no errors, stored = acknowledged.
-- saturation: `wrk` (C, pinned to its own core; one server worker pinned to the other) posting
-  choices of distinct participants enrolled beforehand, and in the same run the no-op endpoint
-  `/health/live` driven the same way as the ceiling, for several connection-pool sizes. Goal:
-  choice throughput >= 0.3 of the ceiling, every sent choice stored. (A Python client saturates
-  before a one-worker server does, so it cannot measure the ceiling.)
+Per backend (SQLite and, when reachable, PostgreSQL), the latency workload: P participants
+arriving over A seconds, each doing the whole flow with human think times (pages, the first
+64 KiB of each video by Range, batched view events, the choice); prints p50 and p99 per endpoint,
+errors, and choices stored against choices acknowledged. Goal: p99 under 250 ms on the API calls,
+no errors, stored = acknowledged. Throughput under saturation is bench/saturation.py's (wrk,
+which outruns the server).
 
 Only loopback addresses are used; every loop is bounded in count and time.
 """
@@ -18,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import os
 import sys
 import tempfile
 import time
@@ -30,16 +25,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from sqlalchemy import func, select  # noqa: E402
-
 from app.config import Settings, load_settings  # noqa: E402
-from app.db import make_engine, make_sessionmaker  # noqa: E402
-from app.models import Choice  # noqa: E402
+from bench._backends import SLUG, backend_urls, fresh_pg, stored_choices  # noqa: E402
 from tests.support.participants import client_id, event_batch  # noqa: E402
 from tests.support.server import ServerProcess, setup_open_study  # noqa: E402
 
 API_ENDPOINTS = ("state", "events", "choice")
-SLUG = "load"
 CONSENT_RE = r'name="consent_version" value="(\d+)"'
 HARD_LIMIT_S = 1800
 
@@ -128,14 +119,6 @@ def _percentiles(values: list[float]) -> tuple[float, float]:
     return float(np.percentile(arr, 50)), float(np.percentile(arr, 99))
 
 
-def _stored_choices(settings: Settings) -> int:
-    engine = make_engine(settings)
-    with make_sessionmaker(engine)() as session:
-        n = session.scalar(select(func.count()).select_from(Choice))
-    engine.dispose()
-    return int(n or 0)
-
-
 def latency(
     settings: Settings, participants: int, arrival_s: float, seed: int, think_scale: float
 ) -> bool:
@@ -163,7 +146,7 @@ def latency(
     finally:
         server.stop()
     wall = time.perf_counter() - t0
-    stored = _stored_choices(settings)
+    stored = stored_choices(settings)
     print(
         f"  latency workload: {participants} participants over {arrival_s:.0f} s "
         f"(wall {wall:.0f} s)"
@@ -187,170 +170,37 @@ def latency(
     return ok
 
 
-def _enroll_direct(settings: Settings, prefix: str, n: int) -> list[str]:
-    """Enrol n participants through the service (as the consent POST does), before the run, so
-    the saturation run measures choices only."""
-    from app.participation.assignment import Identity, consent_texts, enroll, experiment_by_slug
-
-    engine = make_engine(settings)
-    factory = make_sessionmaker(engine)
-    tokens: list[str] = []
-    for start in range(0, n, 500):
-        with factory() as session:
-            experiment = experiment_by_slug(session, SLUG)
-            version = consent_texts(session, experiment).version
-            for i in range(start, min(n, start + 500)):
-                identity = Identity(prolific_pid=f"{prefix}{i:07d}", session_id=f"s{i}",
-                                    browser_key=f"{prefix}-browser-{i:07d}-{'x' * 12}",
-                                    user_agent="wrk")  # fmt: skip
-                tokens.append(enroll(session, experiment, identity,
-                                     consent_version=version).participant.token)  # fmt: skip
-            session.commit()
-    engine.dispose()
-    return tokens
-
-
-def _saturate(settings: Settings, pool: int, seconds: float, connections: int,
-              participants: int, tmp: Path) -> bool:  # fmt: skip
-    """wrk on core 1 against one server worker pinned to core 0: the no-op ceiling
-    (/health/live) and choice POSTs of distinct participants, in the same run."""
-    from bench._wrk import CHOICE_LUA, WrkError, wrk_run
-
-    pooled = settings.model_copy(update={"db_pool_size": pool, "db_max_overflow": 0})
-    tokens = _enroll_direct(pooled, f"sat{pool}x", participants)
-    token_file = tmp / f"tokens-{pool}.txt"
-    token_file.write_text("\n".join(tokens) + "\n")
-    script = tmp / "choice.lua"
-    script.write_text(CHOICE_LUA)
-    server = ServerProcess(pooled)
-    server.start()
-    cores = sorted(os.sched_getaffinity(0))
-    pinned = len(cores) >= 2
-    if pinned:
-        os.sched_setaffinity(server.proc.pid, {cores[0]})  # type: ignore[union-attr]
-    wrk_cpu = cores[1] if pinned else None
-    before = _stored_choices(pooled)
-    try:
-        noop = wrk_run(f"{server.url}/health/live", seconds=seconds, connections=connections,
-                       cpu=wrk_cpu)  # fmt: skip
-        choice = wrk_run(server.url, seconds=seconds, connections=connections, script=script,
-                         env={"STRIDELAB_WRK_TOKENS": str(token_file)}, cpu=wrk_cpu)  # fmt: skip
-    except WrkError as exc:
-        print(f"  saturation pool={pool}: {exc}")
-        return False
-    finally:
-        server.stop()
-    stored = _stored_choices(pooled) - before
-    ratio = choice.requests_per_s / noop.requests_per_s
-    enough = choice.requests <= participants
-    ok = (ratio >= 0.3 and choice.non_2xx == 0 and choice.socket_errors == 0
-          and stored == choice.requests and enough)  # fmt: skip
-    where = f"server on core {cores[0]}, wrk on core {cores[1]}" if pinned else "unpinned"
-    print(f"  saturation pool={pool:3d} connections={connections} ({where}):")
-    print(f"    no-op ceiling (/health/live): {noop.line()}")
-    print(f"    choice POSTs:                 {choice.line()}")
-    print(f"    choices stored {stored} of {choice.requests} sent"
-          f"{'' if enough else ' (more requests than enrolled participants: repeats got 409)'}")
-    print(f"    ratio {ratio:.2f} (goal >= 0.3): {'PASS' if ok else 'FAIL'}")
-    return ok
-
-
-def saturation(settings: Settings, seconds: float, connections: int, pools: list[int],
-               participants: int, tmp: Path) -> bool:  # fmt: skip
-    results = [_saturate(settings, pool, seconds, connections, participants, tmp)
-               for pool in pools]  # fmt: skip
-    return all(results)
-
-
-def _backend_urls(which: str, tmp: Path) -> list[tuple[str, str]]:
-    out = []
-    if which in ("sqlite", "both"):
-        out.append(("sqlite", f"sqlite:///{tmp / 'load.db'}"))
-    if which in ("postgresql", "both"):
-        sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
-        base = (
-            os.environ.get("STRIDELAB_TEST_DATABASE_URL")
-            or os.popen(f"{sys.executable} scripts/probe_postgres.py").read().strip()
-        )
-        if base:
-            out.append(("postgresql", base))
-        elif which == "postgresql":
-            raise SystemExit("PostgreSQL not reachable on 127.0.0.1:5432")
-        else:
-            print("PostgreSQL not reachable: SQLite only")
-    return out
-
-
-def _fresh_pg(base: str) -> tuple[str, callable]:
-    import uuid
-
-    from sqlalchemy import create_engine, text
-    from sqlalchemy.engine import make_url
-
-    url = make_url(base.replace("postgresql://", "postgresql+psycopg://", 1))
-    name = f"stridelab_bench_{uuid.uuid4().hex[:8]}"
-    admin = create_engine(url, isolation_level="AUTOCOMMIT")
-    with admin.connect() as conn:
-        conn.execute(text(f'CREATE DATABASE "{name}"'))
-
-    def drop() -> None:
-        with admin.connect() as conn:
-            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-        admin.dispose()
-
-    return url.set(database=name).render_as_string(hide_password=False), drop
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--backend", choices=("sqlite", "postgresql", "both"), default="both")
     parser.add_argument("--participants", type=int, default=500)
     parser.add_argument("--arrival-s", type=float, default=300.0)
     parser.add_argument("--think-scale", type=float, default=1.0)
-    parser.add_argument("--saturation-s", type=float, default=10.0,
-                        help="seconds per wrk run (no-op and choices)")
-    parser.add_argument("--saturation-participants", type=int, default=12000,
-                        help="participants enrolled before each choice run (one choice each)")
-    parser.add_argument("--connections", type=int, default=32, help="wrk's open connections")
-    parser.add_argument("--pools", default="1,5,20")
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
-    if (args.participants < 1 or args.arrival_s <= 0 or args.connections < 1
-            or args.saturation_s <= 0 or args.saturation_participants < 1):
-        parser.error("--participants, --arrival-s, --connections, --saturation-s and "
-                     "--saturation-participants must be positive")
-    pools = [int(p) for p in args.pools.split(",")]
+    if args.participants < 1 or args.arrival_s <= 0:
+        parser.error("--participants and --arrival-s must be positive")
     ok = True
     with tempfile.TemporaryDirectory(prefix="stridelab-load-") as tmp_name:
         tmp = Path(tmp_name)
-        for backend, base_url in _backend_urls(args.backend, tmp):
-            for workload in ("latency", "saturation"):
-                drop = None
-                if backend == "postgresql":
-                    url, drop = _fresh_pg(base_url)
-                else:
-                    url = f"sqlite:///{tmp / f'{workload}.db'}"
-                media = tmp / f"{backend}-{workload}-media"
-                settings = load_settings(
-                    env="test",
-                    database_url=url,
-                    media_dir=media,
-                    var_dir=tmp / "var",
-                    secret_key="bench-" + "k" * 40,
-                )
-                setup_open_study(settings, tmp / f"{backend}-{workload}-sets", slug=SLUG)
-                print(f"{backend}:")
-                try:
-                    if workload == "latency":
-                        ok &= latency(
-                            settings, args.participants, args.arrival_s, args.seed, args.think_scale
-                        )
-                    else:
-                        ok &= saturation(settings, args.saturation_s, args.connections, pools,
-                                         args.saturation_participants, tmp)
-                finally:
-                    if drop:
-                        drop()
+        for backend, base_url in backend_urls(args.backend, tmp):
+            drop = None
+            if backend == "postgresql":
+                url, drop = fresh_pg(base_url)
+            else:
+                url = f"sqlite:///{tmp / 'latency.db'}"
+            settings = load_settings(env="test", database_url=url,
+                                     media_dir=tmp / f"{backend}-latency-media",
+                                     var_dir=tmp / "var",
+                                     secret_key="bench-" + "k" * 40)  # fmt: skip
+            setup_open_study(settings, tmp / f"{backend}-latency-sets", slug=SLUG)
+            print(f"{backend}:")
+            try:
+                ok &= latency(settings, args.participants, args.arrival_s, args.seed,
+                              args.think_scale)  # fmt: skip
+            finally:
+                if drop:
+                    drop()
     print(f"load: {'all goals met' if ok else 'some goals missed'}")
     return 0
 

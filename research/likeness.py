@@ -87,6 +87,7 @@ class Likeness:
     retraction_deg: float
     cycles: int
     mean_cycle_rad: dict[str, np.ndarray]
+    range_rad: dict[str, float]  # per-cycle range of every reference joint
 
     def failures(self) -> list[str]:
         out = []
@@ -135,6 +136,7 @@ def likeness(model: mujoco.MjModel, qpos: np.ndarray, rate_hz: float,
         retraction_deg=math.degrees(float(np.mean(retraction))) if retraction.size else math.nan,
         cycles=curves.windows,
         mean_cycle_rad=mean,
+        range_rad=rng,
     )
 
 

@@ -20,7 +20,25 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from research.runner_figures import clip_ranges, draw_fig4, draw_ranges, motion_ranges
+from research.likeness import (
+    ABDUCTION_ROTATION,
+    CORRELATION_MIN,
+    CURVES,
+    KNEE_TOE_OFF_MAX_DEG,
+    MEAN_OFFSET_MAX_DEG,
+    RANGE_RATIO,
+    RETRACTION_MIN_DEG,
+    SHOULDER_XZ_RANGE_MIN,
+    clip_band,
+    trajectory_likeness,
+)
+from research.runner_figures import (
+    clip_cycle_ranges,
+    draw_cycles,
+    draw_fig4,
+    draw_ranges,
+    runner_cycle_ranges,
+)
 from simulation.bodies.humanoid import geometry
 from simulation.core.dofs import ARM_NOISE_DOFS
 from simulation.core.vocabulary import RUNNERS
@@ -91,8 +109,6 @@ def _run(job: Job) -> dict:
         out["drift"] = windowed_drift(tr, 10.0, 0.0)
         motion = tr.video_motion(30.0)
         out["corr"] = [arm_leg_correlation(motion.angles_rad, s) for s in "lr"]
-
-        out["ranges"] = motion_ranges(job.runner, motion).p2p_rad
     return out
 
 
@@ -161,19 +177,6 @@ def validate(
         check("shoulder y vs hip y correlation (same side)", corr < -0.5, f"{corr:.2f} (worst)",
               "< -0.5")  # fmt: skip
         ref = clean[0]
-        try:
-            clips = clip_ranges()
-        except (ImportError, ValueError, OSError) as exc:
-            clips = []
-            lines.append(f"| joint ranges vs clips | not measured: {exc} | | **FAIL** |")
-            ok = False
-        if clips:
-            for kind, val in ref["ranges"].items():
-                vals = [c.p2p_rad[kind] for c in clips if math.isfinite(c.p2p_rad[kind])]
-                m = float(np.mean(vals))
-                ratio = val / m
-                check(f"{kind} peak-to-peak / clips' mean", 0.6 <= ratio <= 1.5,
-                      f"{val:.2f} / {m:.2f} rad = {ratio:.2f}", "0.6 to 1.5")  # fmt: skip
         gg = ref["gait"]
         check("step frequency", 2.4 <= gg["step_frequency_hz"] <= 3.4,
               f"{gg['step_frequency_hz']:.2f} Hz", "2.4 to 3.4 Hz")  # fmt: skip
@@ -193,6 +196,8 @@ def validate(
     # Noise headroom on held-out seeds: in-phase sine scaled by the runner's own table, and white.
     nominal = simulate(runner, duration_s=10.0, rng=np.random.default_rng(held_out_seed(100)),
                        params=pp)  # fmt: skip
+    likeness_ok, like = _likeness_checks(nominal, check, lines)
+    ok = ok and likeness_ok
     noisy_jobs: list[Job] = []
     if not nominal.fell:
         motion = nominal.video_motion(30.0)
@@ -226,17 +231,58 @@ def validate(
         f4 = draw_fig4(FIG_DIR / f"runner-{runner}-fig4.png", motion,
                        f"{runner} runner: right shoulder zxy angles at 3.5 m/s")  # fmt: skip
         lines += ["", f"![Fig. 4, {runner}](figures/{f4.name})"]
-        try:
-            fr = draw_ranges(
-                FIG_DIR / f"runner-{runner}-ranges.png",
-                motion_ranges(f"{runner} runner", motion),
-                clip_ranges(),
-            )
-            lines += ["", f"![joint ranges, {runner}](figures/{fr.name})"]
-        except (ImportError, ValueError, OSError) as exc:
-            lines.append(f"(joint-range figure not drawn: {exc})")
+        if like is not None:
+            band = clip_band()
+            fc = draw_cycles(FIG_DIR / f"runner-{runner}-cycles.png",
+                             f"{runner} runner (30 fps, held-out seed) over the CMU clips' band",
+                             like.mean_cycle_rad, band.mean_rad, band.sd_rad, CURVES)  # fmt: skip
+            lines += ["", f"![gait cycles, {runner}](figures/{fc.name})"]
+            try:
+                fr = draw_ranges(FIG_DIR / f"runner-{runner}-ranges.png", f"{runner} runner",
+                                 runner_cycle_ranges(like), clip_cycle_ranges())  # fmt: skip
+                lines += ["", f"![joint ranges, {runner}](figures/{fr.name})"]
+            except (ImportError, ValueError, OSError) as exc:
+                lines.append(f"(joint-range figure not drawn: {exc})")
     lines.append("")
     return lines, ok
+
+
+def _likeness_checks(nominal, check, lines: list[str]):  # noqa: ANN001, ANN202
+    """The clip-likeness targets (research.likeness) on the held-out nominal run, at 30 fps (a
+    set's level 0) and at the physics rate; (all passed, the 30-fps figures or None)."""
+    if nominal.fell:
+        check("clip likeness", False, "not measured: the nominal run fell", "")
+        return False, None
+    ok = True
+    first = None
+    lo, hi = RANGE_RATIO
+    for fps, label in ((30.0, "30 fps"), (1.0 / nominal.timestep_s, "physics rate")):
+        like = trajectory_likeness(nominal, fps=fps)
+        first = first or like
+        rows = []
+        for j in CURVES:
+            rows.append((f"{j} vs clips ({label}): r at zero lag, range ratio, mean offset",
+                         like.correlation[j] >= CORRELATION_MIN
+                         and lo <= like.range_ratio[j] <= hi
+                         and abs(like.mean_offset_deg[j]) <= MEAN_OFFSET_MAX_DEG,
+                         f"{like.correlation[j]:.2f}, {like.range_ratio[j]:.2f}, "
+                         f"{like.mean_offset_deg[j]:+.1f} deg",
+                         f">= {CORRELATION_MIN}, {lo}-{hi}, within {MEAN_OFFSET_MAX_DEG:g} deg"))
+        for j in ABDUCTION_ROTATION:
+            rows.append((f"{j} range / clips' ({label})",
+                         like.xz_range_ratio[j] >= SHOULDER_XZ_RANGE_MIN,
+                         f"{like.xz_range_ratio[j]:.2f}", f">= {SHOULDER_XZ_RANGE_MIN}"))
+        rows.append((f"knee at toe-off ({label})",
+                     like.knee_toe_off_deg <= KNEE_TOE_OFF_MAX_DEG,
+                     f"{like.knee_toe_off_deg:.1f} deg", f"<= {KNEE_TOE_OFF_MAX_DEG:g} deg"))
+        rows.append((f"thigh retraction before touchdown ({label})",
+                     like.retraction_deg >= RETRACTION_MIN_DEG,
+                     f"{like.retraction_deg:.1f} deg", f">= {RETRACTION_MIN_DEG:g} deg"))
+        for name, passed, measured, target in rows:
+            check(name, passed, measured, target)
+            ok = ok and passed
+    lines.append(f"| kinematic cycles measured (30 fps) | {first.cycles} | | |")
+    return ok, first
 
 
 def runner_sections(body: str) -> dict[str, str]:

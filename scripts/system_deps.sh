@@ -2,9 +2,10 @@
 # Installs the Debian packages stridelab needs when they are missing and we are root:
 #   render:  Mesa's EGL (MuJoCo's offscreen renderer on CPU-only machines)
 #   browser: Chromium for the Playwright browser tests
+#   bench:   wrk, the load generator of bench/saturation.py
 # Under CI=true a missing browser that cannot be installed is an error.
 set -euo pipefail
-what="${1:?render|browser}"
+what="${1:?render|browser|bench}"
 have_pkg() { dpkg-query -W -f='${Status}' "$1" 2>/dev/null | grep -q "install ok installed"; }
 install() {
   if [ "$(id -u)" != 0 ] || ! command -v apt-get >/dev/null; then
@@ -27,5 +28,10 @@ case "$what" in
       fi
     fi
     ;;
-  *) echo "usage: $0 render|browser" >&2; exit 2 ;;
+  bench)
+    if ! command -v wrk >/dev/null; then
+      install wrk || echo "wrk missing: bench/saturation.py cannot run" >&2
+    fi
+    ;;
+  *) echo "usage: $0 render|browser|bench" >&2; exit 2 ;;
 esac
