@@ -14,8 +14,9 @@ after every take-off). A foot that leaves the ground after thrust returns to SWI
   y_f = v_y T_st / 2 + k_y v_y.
 - The swing and flight hip servo works partly in the pelvis frame: its reference is
   w * measured pelvis pitch/roll + (1 - w) * desired lean (the feasibility study's finding).
-- Arms swing along a phase-indexed trajectory in opposition to the legs; `arm_targets_rad` is
-  where the noise enters (sensor noise shifts the servo's reference, torque noise its torque).
+- Arms swing along a phase-indexed trajectory in opposition to the legs, sinusoids blended with
+  the CMU clips' mean cycle (`arm_reference`); `arm_targets_rad` is where the noise enters
+  (sensor noise shifts the servo's reference, torque noise its torque).
 - Gait phase `cycle_u`: integer part counts right-foot touch-downs, fractional part the elapsed
   fraction of the last measured cycle (capped below 1), 0 at right-foot touch-down.
 
@@ -143,10 +144,11 @@ class ControllerParams:
     elbow_rad: float = 1.45
     elbow_swing_amp_rad: float = 0.15
     arm_phase_rad: float = 0.0
-    # Reference mode (1): the arms follow the CMU clips' mean cycle (`simulation.runner.reference`,
-    # per side, shoulder z, x, y and elbow) instead of the sinusoids above: desired angle = the
-    # curve's mean + gain (curve(u + arm_lead_cycles) - mean) + offset. The lead makes up for the
-    # servos' lag. 0: the sinusoids.
+    # The arms' reference: the CMU clips' mean cycle (`simulation.runner.reference`, per side,
+    # shoulder z, x, y and elbow), desired angle = the curve's mean + gain (curve(u +
+    # arm_lead_cycles) - mean) + offset, the lead making up for the servos' lag. `arm_reference`
+    # blends it with the sinusoids above (and shoulder z's constant): 0 the sinusoids only, 1
+    # the clips' cycle only.
     arm_reference: float = 0.0
     arm_lead_cycles: float = 0.0
     arm_ref_gain_shoulder_x: float = 1.0
@@ -155,21 +157,6 @@ class ControllerParams:
     arm_ref_gain_elbow: float = 1.0
     arm_ref_offset_shoulder_y_rad: float = 0.0
     arm_ref_offset_elbow_rad: float = 0.0
-    # Reference mode (1) of the swing legs: the swing hip and knee follow the clips' swing, the
-    # phase running from the clips' toe-off to their touchdown over the expected swing time
-    # (measured cycle - stance), plus leg_lead_cycles. The hip's target is the Raibert
-    # placement angle plus swing_hip_shape_gain times the clips' hip curve relative to its
-    # touchdown value (so the thigh swings past the placement and retracts onto it, as people's
-    # does); the knee's is the clips' knee about its mean, scaled, plus an offset. The stance
-    # leg's state machine is unchanged. 0: the tuck-and-land targets above.
-    leg_reference: float = 0.0
-    leg_lead_cycles: float = 0.0
-    # The knee's phase runs this much ahead of the hip's (the clips' knee flexes within 0.1
-    # cycle of toe-off; a servo that follows late leaves the foot to scuff the floor).
-    swing_knee_lead_cycles: float = 0.0
-    swing_hip_shape_gain: float = 1.0
-    swing_knee_ref_gain: float = 1.0
-    swing_knee_ref_offset_rad: float = 0.0
 
     @classmethod
     def from_dict(cls, values: dict[str, float]) -> ControllerParams:
@@ -324,27 +311,18 @@ class Controller:
              sign * params.elbow_swing_amp_rad)
             for (_z, x, y, elbow, _wx, _wy), sign in _ARM_NAMES
         )  # fmt: skip
-        # Reference mode: per arm DOF (actuator, curve, mean, gain, offset); per leg the hip's
-        # and knee's curves and the clips' toe-off and touchdown phases.
+        # Reference mode: per arm DOF (actuator, its own constant target or None, curve, mean,
+        # gain, offset).
         self._arm_refs: tuple[tuple[int, float | None, tuple[float, ...], float, float, float],
                               ...] = ()  # fmt: skip
-        self._leg_refs: dict[str, tuple] = {}
-        if params.arm_reference > 0.0 or params.leg_reference > 0.0:
+        if params.arm_reference > 0.0:
             ref = load_reference()
-            if params.arm_reference > 0.0:
-                # Shoulder z has no sinusoid: its own target is the constant rotation.
-                self._arm_refs = tuple(
-                    (self.act[dof], params.shoulder_rotation_rad if dof.endswith("_z") else None,
-                     ref.curves_rad[dof], ref.mean(dof), gain, offset)
-                    for dof, (gain, offset) in _arm_reference_terms(params)
-                )  # fmt: skip
-            for s in SIDES if params.leg_reference > 0.0 else ():
-                hip, knee = ref.curves_rad[f"hip_{s}_y"], ref.curves_rad[f"knee_{s}_y"]
-                to, td = ref.toe_off_phase[s], ref.touchdown_phase[s]
-                other_to = ref.toe_off_phase["r" if s == "l" else "l"]
-                self._leg_refs[s] = (hip, knee, ref.mean(f"knee_{s}_y"), to,
-                                     (other_to - to) % 1.0, other_to, (td - other_to) % 1.0,
-                                     ref.value(f"hip_{s}_y", td))  # fmt: skip
+            # Shoulder z has no sinusoid: its own target is the constant rotation.
+            self._arm_refs = tuple(
+                (self.act[dof], params.shoulder_rotation_rad if dof.endswith("_z") else None,
+                 ref.curves_rad[dof], ref.mean(dof), gain, offset)
+                for dof, (gain, offset) in _arm_reference_terms(params)
+            )  # fmt: skip
         self._lean_cos_sin = (math.cos(params.lean_rad), math.sin(params.lean_rad))
         self.reset()
 
@@ -531,13 +509,11 @@ class Controller:
                 since = t_s - self.takeoff_at_s[side]
                 landing = side == self.next_leg
                 final_flight = state["r" if side == "l" else "l"] == SWING
-                leg_ref = self._leg_refs.get(side)
-                x_f = v_fwd * self.stance_time_s / 2 + p.k_v_s * (v_fwd - p.speed_m_s)
-                if p.k_v_int > 0.0:
-                    x_f += self.placement_int_m
-                phi_place = math.asin(_clip(x_f / length, -0.8, 0.8))
                 if landing:
-                    phi = phi_place
+                    x_f = v_fwd * self.stance_time_s / 2 + p.k_v_s * (v_fwd - p.speed_m_s)
+                    if p.k_v_int > 0.0:
+                        x_f += self.placement_int_m
+                    phi = math.asin(_clip(x_f / length, -0.8, 0.8))
                     if not final_flight:
                         phi += p.swing_hip_overshoot_rad
                 elif backswing[side]:
@@ -556,36 +532,6 @@ class Controller:
                 ctrl[kn] = p.swing_knee_tuck_rad if tuck else p.swing_knee_land_rad
                 if since < p.swing_knee_delay_s:
                     ctrl[kn] = p.thrust_knee_rad - 0.5 * self.thrust_offset_rad
-                if leg_ref is not None:
-                    w_ref = p.leg_reference
-                    hip_curve, knee_curve, knee_mean, to, span_a, other_to, span_b, hip_td = leg_ref
-                    # Two events pace the clips' swing: until the other foot takes off, the
-                    # phase runs from this leg's toe-off to the other's over half a cycle; in
-                    # the final flight, from the other's toe-off to this leg's touchdown over
-                    # the expected flight. Each part holds at its end until its event comes.
-                    if final_flight and landing:
-                        flight_s = max(0.5 * self.cycle_s - self.stance_time_s, 0.05)
-                        since_other = t_s - self.takeoff_at_s["r" if side == "l" else "l"]
-                        phase = other_to + min(since_other / flight_s, 1.0) * span_b
-                    else:
-                        phase = to + min(since / (0.5 * self.cycle_s), 1.0) * span_a
-                    phase += p.leg_lead_cycles
-                    n = len(hip_curve)
-                    x_ref = (phase % 1.0) * n
-                    k_ref = int(x_ref)
-                    f_ref = x_ref - k_ref
-                    hip_now = (hip_curve[k_ref % n] * (1.0 - f_ref)
-                               + hip_curve[(k_ref + 1) % n] * f_ref)  # fmt: skip
-                    x_ref = ((phase + p.swing_knee_lead_cycles) % 1.0) * n
-                    k_ref = int(x_ref)
-                    f_ref = x_ref - k_ref
-                    knee_now = (knee_curve[k_ref % n] * (1.0 - f_ref)
-                                + knee_curve[(k_ref + 1) % n] * f_ref)  # fmt: skip
-                    hip_ref = phi_place + pitch_ref + p.swing_hip_shape_gain * (hip_now - hip_td)
-                    knee_ref = (knee_mean + p.swing_knee_ref_gain * (knee_now - knee_mean)
-                                + p.swing_knee_ref_offset_rad)  # fmt: skip
-                    ctrl[hy] = (1.0 - w_ref) * ctrl[hy] + w_ref * hip_ref
-                    ctrl[kn] = (1.0 - w_ref) * ctrl[kn] + w_ref * knee_ref
                 ctrl[ay] = self._ankle_for_foot_pitch(data, side, p.swing_ankle_rad)
                 if need_gains:
                     kp[hy] = kp[hx] = p.swing_hip_kp
