@@ -340,3 +340,36 @@ def test_shoulder_x_swings_in_phase_with_shoulder_y_when_asked():
     expected = [arm_targets_rad(male, u % 1.0)["shoulder_r_x"] for u in tr.cycle_u]
     np.testing.assert_allclose(xr, expected, atol=1e-12)
     assert np.ptp(xr) > 0.15 and np.corrcoef(xr, yr)[0, 1] > 0.99
+
+
+def test_arm_reference_follows_the_clips_cycle_and_blends_with_the_sinusoids():
+    from simulation.runner.reference import load_reference
+
+    ref = load_reference()
+    sine = ControllerParams()
+    full = ControllerParams.from_dict({"arm_reference": 1.0, "arm_lead_cycles": 0.1,
+                                       "arm_ref_gain_shoulder_y": 0.8,
+                                       "arm_ref_offset_elbow_rad": 0.2})  # fmt: skip
+    half = replace(full, arm_reference=0.5)
+    for u in (0.0, 0.3, 0.77):
+        got = arm_targets_rad(full, u)
+        # Shoulder z moves with the clips (the sinusoids hold it).
+        assert got["shoulder_r_z"] == pytest.approx(ref.value("shoulder_r_z", u + 0.1))
+        mean = ref.mean("shoulder_l_y")
+        assert got["shoulder_l_y"] == pytest.approx(
+            mean + 0.8 * (ref.value("shoulder_l_y", u + 0.1) - mean))
+        assert got["elbow_r_y"] == pytest.approx(ref.value("elbow_r_y", u + 0.1) + 0.2)
+        own, blended = arm_targets_rad(sine, u), arm_targets_rad(half, u)
+        for dof in ("shoulder_r_x", "shoulder_l_y", "shoulder_r_z", "elbow_l_y"):
+            assert blended[dof] == pytest.approx(0.5 * (own[dof] + got[dof]))
+
+
+def test_the_controllers_inlined_arm_targets_match_arm_targets_rad():
+    p = ControllerParams.from_dict({"arm_reference": 0.7, "arm_lead_cycles": 0.05})
+    tr = simulate("male", duration_s=0.4, warmup_s=0.3, rng=np.random.default_rng(2), params=p,
+                  record_arm_desired=True)  # fmt: skip
+    # Every recorded step holds the targets its control step wrote for its gait phase.
+    for k in range(0, tr.n_steps, 7):
+        want = arm_targets_rad(p, float(tr.cycle_u[k]) % 1.0)
+        got = dict(zip(ARM_DESIRED_DOFS, tr.arm_desired_rad[k], strict=True))
+        assert all(got[d] == pytest.approx(want[d], abs=1e-12) for d in ARM_DESIRED_DOFS), k
