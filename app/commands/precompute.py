@@ -38,7 +38,8 @@ def register(subparsers: Any) -> None:
                         "or a rule: auto (runners, the default): the stability limit in "
                         "simulation/results/limits.toml; kinematic (clips, the default): the "
                         "largest keeping the arm joints in range and the hands out of the torso; "
-                        "paper-ratio (clips): the paper's limit as a share of the clip's range")
+                        "paper-ratio (clips and runners): the paper's limit as a share of the "
+                        "reference DOF's own range, so the levels are spaced as the paper's")
     parser.add_argument("--view", help="camera: side | three_quarter (default: render.toml)")
     parser.add_argument("--catch", action="store_true",
                         help="add a catch clip beside the levels: a known-unnatural motion (the "

@@ -113,6 +113,11 @@ class StabilityInfo(_Strict):
     curve_survivors: list[int] = Field(default_factory=list)
     # The criterion as a share of the seeds that must survive (0.9 for "9 of 10").
     criterion_fraction: float | None = Field(default=None, ge=0, le=1)
+    # A survival-curve limit (limits schema 2): its monotone fit at the curve's amplitudes, its
+    # bootstrap 95% CI (rad p2p) and status; empty for a bisection limit (schema 1).
+    curve_fit: list[float] = Field(default_factory=list)
+    limit_ci95_rad_p2p: list[float] = Field(default_factory=list)
+    limit_status: str = ""
 
     @model_validator(mode="after")
     def _curve_consistent(self) -> StabilityInfo:

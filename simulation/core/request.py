@@ -15,6 +15,7 @@ from simulation.core.vocabulary import (
     CLIP_LIMIT_RULES,
     INJECTIONS,
     NOISE_TYPES,
+    RUNNER_LIMIT_RULES,
     RUNNERS,
     VIDEO_FPS,
     VIEWS,
@@ -98,16 +99,17 @@ class SetRequest:
                     "limit: 'auto' is for simulated runners; a clip takes kinematic, "
                     "paper-ratio or RAD")
         elif limit in CLIP_LIMIT_RULES:
-            if self.runner is not None:
+            if self.runner is not None and limit not in RUNNER_LIMIT_RULES:
                 raise PrecomputeError(
-                    f"limit: {limit!r} is for clips; a simulated runner takes auto or RAD")
+                    f"limit: {limit!r} is for clips; a simulated runner takes auto, "
+                    "paper-ratio or RAD")
         else:
             try:
                 limit = float(limit)
             except (TypeError, ValueError):
                 raise PrecomputeError(
-                    "limit: expected auto (runners), kinematic or paper-ratio (clips), or "
-                    f"radians, got {limit!r}") from None
+                    "limit: expected auto or paper-ratio (runners), kinematic or paper-ratio "
+                    f"(clips), or radians, got {limit!r}") from None
             if not (math.isfinite(limit) and limit > 0):
                 raise PrecomputeError(f"limit: must be > 0 rad peak-to-peak, got {limit!r}")
 

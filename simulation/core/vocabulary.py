@@ -26,6 +26,11 @@ VIEWS: Final[tuple[str, ...]] = ("side", "three_quarter")
 CLIP_LIMIT_RULES: Final[tuple[str, ...]] = ("kinematic", "paper-ratio")
 """How a clip's maximum is found when no value is given (`--limit`)."""
 
+RUNNER_LIMIT_RULES: Final[tuple[str, ...]] = ("auto", "paper-ratio")
+"""How a simulated runner's maximum is found: the measured stability limit stepped down for the
+set's own seed (`auto`, the default), or the paper's ratio of the reference DOF's own range
+(`paper-ratio`, so that a set's levels are spaced as the paper's were)."""
+
 VIDEO_FPS: Final[int] = 30
 """The paper's video rate (frames/s): the sets' default and the rate the scale table and the
 in-phase knots are measured at."""

@@ -110,7 +110,10 @@ def find_maximum(request: SetRequest, table: Any, progress: Progress | None,
             rad = DEFAULT_CLIP_MAXIMUM_PCT / 100.0 * ref_p2p
             how = (f"rule paper-ratio (--limit paper-ratio): {DEFAULT_CLIP_MAXIMUM_PCT:.1f} % of "
                    f"the reference DOF's nominal range, the paper's male stability limit as a "
-                   f"share of its range ({PAPER_LIMIT_RAD} of {PAPER_NOMINAL_RAD} rad p2p)")
+                   f"share of its range ({PAPER_LIMIT_RAD} of {PAPER_NOMINAL_RAD} rad p2p), so "
+                   f"the levels are spaced as the paper's were")
+            if request.runner is not None:
+                how += _against_measured_limit(request, rad)
         else:
             rad, how = float(request.limit), "given (--limit RAD)"
         stability = None
@@ -145,11 +148,38 @@ def find_maximum(request: SetRequest, table: Any, progress: Progress | None,
         "curve_amplitudes_rad": entry.curve_amplitudes_rad,
         "curve_survivors": list(entry.curve_survivors),
         "criterion_fraction": entry.criterion_fraction,
+        "curve_fit": list(entry.curve_fit),
+        "limit_ci95_rad_p2p": [v / entry.gain for v in entry.limit_ci95],
+        "limit_status": entry.status,
     }
     if entry.kinematic_bound_rad is not None:
         stability["kinematic_bound_rad_p2p"] = entry.kinematic_bound_rad
-    maximum = {"rad_p2p": rad, "pct_p2p": float(pct_of_nominal(rad, ref_p2p)), "how": found.how}
+    how = f"rule auto (--limit auto): {found.how}"
+    if len(entry.limit_ci95) == 2:
+        lo, hi = (v / entry.gain for v in entry.limit_ci95)
+        how += f"; the measured limit's 95% CI is {lo:.3f} to {hi:.3f} rad"
+    maximum = {"rad_p2p": rad, "pct_p2p": float(pct_of_nominal(rad, ref_p2p)), "how": how}
     return maximum, stability, time.perf_counter() - start, float(found.gain_nm_per_rad)
+
+
+def _against_measured_limit(request: SetRequest, rad: float) -> str:
+    """How a runner's paper-ratio maximum stands against its measured stability limit (the set
+    keeps the paper's spacing either way; its levels' `fell` flags say what happened)."""
+    from simulation.core.limits import LimitsError, read_limits
+
+    try:
+        entry = read_limits(LIMITS_TOML).entry(str(request.runner), request.noise,
+                                               str(request.injection))  # fmt: skip
+    except LimitsError:
+        entry = None
+    if entry is None:
+        return "; no measured stability limit to compare it with"
+    ci = entry.limit_ci95
+    ci_text = (f", 95% CI {ci[0] / entry.gain:.3f} to {ci[1] / entry.gain:.3f}"
+               if len(ci) == 2 else "")  # fmt: skip
+    side = "below" if rad <= entry.limit_rad else "ABOVE"
+    return (f"; {side} the measured stability limit ({entry.limit_rad:.3f} rad{ci_text}, "
+            f"{entry.status})")
 
 
 def set_run_survives(request: SetRequest, source: Source, noise: NoiseSetup

@@ -407,6 +407,20 @@ def test_perturbation_is_zero_in_the_warmup_and_scales_with_amplitude():
     assert np.abs(large(0.77, 1.6)).max() > 0
 
 
+def test_a_runner_takes_paper_ratio_and_refuses_the_kinematic_rule():
+    runner = SetRequest(runner="male", noise="in_phase_sine", seed=1, levels=3, duration_s=1.0,
+                        limit="paper-ratio").validated()  # fmt: skip
+    assert runner.limit == "paper-ratio" and runner.injection == "sensor"
+    _, table = noise_setup(replace(runner, runner=None, mocap=CLIP),
+                           syn.motion(duration_s=1.0))  # fmt: skip
+    maximum, stability, search_s, _units = find_maximum(runner, table, None)
+    assert maximum["rad_p2p"] == pytest.approx(0.65 / 1.5 * table.reference_p2p_rad)
+    assert maximum["how"].startswith("rule paper-ratio") and "stability limit" in maximum["how"]
+    assert stability is not None and search_s == 0
+    with pytest.raises(PrecomputeError, match="auto, paper-ratio or RAD"):
+        SetRequest(runner="male", noise="in_phase_sine", limit="kinematic").validated()
+
+
 def test_limit_paper_ratio_gets_the_papers_share_of_the_clips_own_range():
     # A prepared source has no clip skeleton for the kinematic rule: without a limit it takes the
     # paper's ratio, the same rule as --limit paper-ratio.
@@ -436,8 +450,7 @@ def test_limit_rules_for_clips_are_validated_and_in_the_set_id():
     runner = replace(clip, mocap=None, runner="male", injection="sensor")
     for bad, match in ((replace(clip, limit="auto"), "runners"),
                        (replace(clip, limit="steep"), "kinematic or paper-ratio"),
-                       (replace(runner, limit="kinematic"), "for clips"),
-                       (replace(runner, limit="paper-ratio"), "for clips")):
+                       (replace(runner, limit="kinematic"), "for clips")):
         with pytest.raises(PrecomputeError, match=match):
             bad.validated()
     ids = {json.dumps(maximum_inputs(replace(clip, limit=rule).validated()), sort_keys=True)
