@@ -26,7 +26,7 @@ import numpy as np
 import tomli_w
 
 from research.likeness import likeness_cost, trajectory_likeness
-from simulation.bodies.humanoid import check_runner, geometry
+from simulation.bodies.humanoid import Contact, check_runner, geometry
 from simulation.core.dofs import ARM_NOISE_DOFS, DOF_NAMES
 from simulation.mocap.cycles import CycleError
 from simulation.runner.controller import ControllerParams
@@ -143,6 +143,8 @@ class TuneConfig:
     # Boxes added to (or replacing those of) SEARCH_SPACE: name -> (low, high).
     search: dict[str, tuple[float, float]] = field(default_factory=dict)
     log_path: Path | None = None
+    # The body's contact physics the candidates run on (the start file's [body] table).
+    contact: Contact = field(default_factory=Contact)
 
     @property
     def search_space(self) -> dict[str, tuple[float, float]]:
@@ -261,6 +263,7 @@ def episode_cost(
     runner: str, params: ControllerParams, episode: Episode, duration_s: float,
     weights: dict[str, float], stance_min_s: float = STANCE_MIN_S,
     force_max_bw: float = FORCE_MAX_BW, cadence_hz: tuple[float, float] = CADENCE_HZ,
+    contact: Contact | None = None,
 ) -> tuple[float, dict[str, float]]:  # fmt: skip
     """One episode's cost (lower is better) and its terms."""
     ss = np.random.SeedSequence(episode.seed)
@@ -271,7 +274,8 @@ def episode_cost(
         noise = kind(episode.noise_p2p_rad, noise_rng)
     command = params.speed_m_s if episode.speed_m_s is None else episode.speed_m_s
     tr = simulate(runner, duration_s=duration_s, warmup_s=0.0, rng=sim_rng, perturbation=noise,
-                  params=params, command_speed_m_s=episode.speed_m_s)  # fmt: skip
+                  params=params, command_speed_m_s=episode.speed_m_s,
+                  contact=contact)  # fmt: skip
     survived = float(tr.times_s[-1]) / duration_s
     g = gait_summary(tr, geometry(runner).mass_kg, skip_s=min(1.0, 0.3 * duration_s))
     # One 10-s window when the episode is long enough (issue 6 measures heading per 10 s).
@@ -335,11 +339,11 @@ def _worst_opposition(tr) -> float:
 
 
 def evaluate_candidate(args: tuple) -> float:
-    runner, params, episodes, duration_s, weights, limits = args
+    runner, params, episodes, duration_s, weights, limits, contact = args
     total = 0.0
     for ep in episodes:
         seconds = duration_s if ep.duration_s is None else ep.duration_s
-        cost, _ = episode_cost(runner, params, ep, seconds, weights, *limits)
+        cost, _ = episode_cost(runner, params, ep, seconds, weights, *limits, contact=contact)
         total += cost
     return total / len(episodes)
 
@@ -398,7 +402,7 @@ def tune(
             eps = _episodes(cfg, gen)
             limits = (cfg.stance_min_s, cfg.force_max_bw, cfg.cadence_hz)
             jobs = [(cfg.runner, decode(np.asarray(x), base, space), eps, cfg.episode_s,
-                     cfg.weights, limits) for x in xs]  # fmt: skip
+                     cfg.weights, limits, cfg.contact) for x in xs]  # fmt: skip
             costs = (pool.map(evaluate_candidate, jobs) if pool
                      else [evaluate_candidate(j) for j in jobs])
             evaluations += len(xs)
@@ -466,6 +470,7 @@ def params_document(cfg: TuneConfig, result: TuneResult) -> dict:
             "final_median_cost": result.history[-1]["median"] if result.history else math.nan,
         },
         "objective_weights": dict(cfg.weights),
+        "body": cfg.contact.to_dict(),
         "controller": result.params.to_dict(),
     }
 

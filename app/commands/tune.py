@@ -112,12 +112,13 @@ def handle(args: argparse.Namespace) -> int:
     if args.noise_p2p_rad is not None:
         optional["noise_p2p_rad"] = tuple(args.noise_p2p_rad)
     try:
+        start = load_params(args.runner, args.start)
         cfg = TuneConfig(runner=args.runner, seed=args.seed, generations=args.generations,
                          population=args.population, episode_s=args.episode_s,
                          processes=args.processes, max_wall_s=args.max_wall_s,
                          sigma0=args.sigma0, weights=weights, search=search,
-                         **optional)  # fmt: skip
-        base = load_params(args.runner, args.start).controller
+                         contact=start.contact, **optional)  # fmt: skip
+        base = start.controller
     except (TuneError, SimulationError) as exc:
         raise CliError(str(exc)) from None
     log_path = args.log or Path("var/tune") / f"{args.runner}-seed{args.seed}.log"
@@ -139,6 +140,7 @@ def handle(args: argparse.Namespace) -> int:
             doc = {"meta": {"runner": args.runner, "generation": gen,
                             "mujoco_version": mujoco.__version__,
                             "note": "CMA mean while tuning (not validated)"},
+                   "body": cfg.contact.to_dict(),
                    "controller": mean.to_dict()}  # type: ignore[attr-defined]  # fmt: skip
             mean_path.write_bytes(tomli_w.dumps(doc).encode("utf-8"))
 

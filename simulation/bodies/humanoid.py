@@ -13,9 +13,9 @@ it:
 a `general` actuator that is a PD servo at the physics rate, torque = kp (ctrl - q) - kd qdot,
 clamped to the joint's human torque limit (`forcerange`). The feet touch the ground only through
 four spheres each (heel and ball, medial and lateral; condim 4: torsional friction; contact
-softness `FOOT_CONTACT_SOLREF`); what is drawn of a foot is those spheres' hull. Arms collide with
-the torso, pelvis and thighs; the legs collide with each other; nothing else collides with the
-body itself.
+softness and whether the legs collide with each other are a runner's params' `[body]` table,
+`Contact`); what is drawn of a foot is those spheres' hull. Arms collide with the torso, pelvis
+and thighs; nothing else collides with the body itself.
 """
 
 from __future__ import annotations
@@ -33,13 +33,41 @@ TIMESTEP_S: float = 1.0 / 900.0
 GRAVITY_M_S2: float = -9.81
 
 FOOT_SPHERE_RADIUS_M = 0.025
-# The feet's ground contact (time constant s, damping ratio), stiffer and more damped than
-# MuJoCo's default (0.02, 1): under a 3-body-weight stance force the default let the spheres
-# sink 1.4 to 2.0 cm into the floor (95th percentile over stance frames), which a viewer sees
-# as feet in the ground; this keeps them under 0.4 cm, and the damping keeps the stance-force
-# peaks of the stiffer contact below 3.5 body weights. The time constant stays above twice the
-# physics step, MuJoCo's lower bound for a stable contact.
-FOOT_CONTACT_SOLREF = (0.004, 2.0)
+# The feet's ground contact (time constant s, damping ratio): MuJoCo's default unless a runner's
+# params say otherwise (`Contact`).
+FOOT_CONTACT_SOLREF = (0.02, 1.0)
+# Stiffer and more damped: under a 3-body-weight stance force the default lets the spheres sink
+# 1.4 to 2.0 cm into the floor (95th percentile over stance frames), which a viewer sees as feet
+# in the ground; this keeps them under 0.4 cm, and the damping keeps the stiffer contact's
+# stance-force peaks near the default's (male 2.95, female 3.40 body weights). The time
+# constant stays above twice the physics step, MuJoCo's lower bound for a stable contact.
+FIRM_FOOT_CONTACT_SOLREF = (0.004, 2.0)
+
+
+@dataclass(frozen=True)
+class Contact:
+    """The body's contact physics, a runner's params' `[body]` table (tuned with the controller:
+    a gait tuned on one contact does not run on another)."""
+    foot_solref: tuple[float, float] = FOOT_CONTACT_SOLREF
+    # The legs collide with each other (thighs, shanks, the feet's drawn soles), so that the
+    # drawn legs cannot pass through each other.
+    leg_collisions: bool = False
+
+    @classmethod
+    def from_dict(cls, values: dict) -> Contact:
+        unknown = sorted(set(values) - {"foot_solref", "leg_collisions"})
+        if unknown:
+            raise ValueError(f"unknown [body] setting(s): {', '.join(unknown)}")
+        solref = tuple(float(v) for v in values.get("foot_solref", FOOT_CONTACT_SOLREF))
+        if len(solref) != 2 or not (2 * TIMESTEP_S <= solref[0] <= 1.0 and solref[1] > 0):
+            raise ValueError(
+                f"[body] foot_solref: (time constant s >= {2 * TIMESTEP_S:.4f}, damping ratio "
+                f"> 0), got {values.get('foot_solref')!r}")
+        return cls(foot_solref=(solref[0], solref[1]),
+                   leg_collisions=bool(values.get("leg_collisions", False)))
+
+    def to_dict(self) -> dict:
+        return {"foot_solref": list(self.foot_solref), "leg_collisions": self.leg_collisions}
 FOOT_TORSIONAL_FRICTION = 0.02
 FOOT_SLIDING_FRICTION = 1.0
 
@@ -122,8 +150,7 @@ _DEFAULT_ARMATURE = 0.02
 _JOINT_DAMPING_NMS = 0.5
 
 # Collision bits: the ground touches the feet's spheres and any fallen body part; arms touch the
-# torso, pelvis and thighs; legs touch the other leg (thighs, shanks and the feet's drawn soles),
-# so that the drawn legs cannot pass through each other.
+# torso, pelvis and thighs; with `Contact.leg_collisions`, legs touch the other leg.
 _GROUND_BIT, _ARM_BIT, _LEG_BIT = 1, 2, 4
 
 
@@ -249,9 +276,11 @@ def _capsule(
     )
 
 
-def build_spec(runner: str) -> mujoco.MjSpec:
-    """The runner's model with a floor: free root at the pelvis, DOFs and actuators as DOF_NAMES."""
+def build_spec(runner: str, contact: Contact | None = None) -> mujoco.MjSpec:
+    """The runner's model with a floor: free root at the pelvis, DOFs and actuators as DOF_NAMES;
+    `contact` its contact physics (default: `Contact()`)."""
     check_runner(runner)
+    contact = contact or Contact()
     br = _BREADTHS_M[runner]
     geo = geometry(runner)
     spec = mujoco.MjSpec()
@@ -273,7 +302,7 @@ def build_spec(runner: str) -> mujoco.MjSpec:
         contype=_GROUND_BIT,
         conaffinity=_GROUND_BIT,
         friction=[FOOT_SLIDING_FRICTION, FOOT_TORSIONAL_FRICTION, 0.0001],
-        solref=list(FOOT_CONTACT_SOLREF),
+        solref=list(contact.foot_solref),
         rgba=[0.55, 0.6, 0.55, 1.0],
     )
     world.add_light(name="sun", pos=[0, 0, 6], dir=[0, 0, -1])
@@ -345,7 +374,7 @@ def build_spec(runner: str) -> mujoco.MjSpec:
     for side in SIDES:
         s = 1.0 if side == "l" else -1.0
         _build_arm(spec, torso, runner, side, s, br, torso_len, arm_geom)
-        _build_leg(pelvis, runner, side, s, br, body_only, arm_target)
+        _build_leg(pelvis, runner, side, s, br, body_only, arm_target, contact)
 
     for dof in DOF_NAMES:
         kp, kd = DEFAULT_GAINS[joint_kind(dof)]
@@ -426,21 +455,23 @@ def _build_leg(
     br: dict[str, float],
     body_only: tuple[int, int],
     arm_target: tuple[int, int],
+    contact: Contact,
 ) -> None:
+    leg = _LEG_BIT if contact.leg_collisions else 0
     th, sh, ft = (segment(runner, n) for n in ("thigh", "shank", "foot"))
     thigh = pelvis.add_body(name=f"thigh_{side}", pos=[0, s * br["hip_half_width"], 0])
     _add_hinges(thigh, [f"hip_{side}_z", f"hip_{side}_x", f"hip_{side}_y"])
     _set_inertial(thigh, th.mass_kg, np.array([0, 0, -th.com_frac * th.length_m]), th.inertia_kg_m2)
     r = br["thigh_radius"]
     _capsule(thigh, f"thigh_{side}_geom", [0, 0, -0.05], [0, 0, -th.length_m + r], r,
-             arm_target[0] | _LEG_BIT, arm_target[1] | _LEG_BIT)  # fmt: skip
+             arm_target[0] | leg, arm_target[1] | leg)  # fmt: skip
 
     shank = thigh.add_body(name=f"shank_{side}", pos=[0, 0, -th.length_m])
     _add_hinges(shank, [f"knee_{side}_y"])
     _set_inertial(shank, sh.mass_kg, np.array([0, 0, -sh.com_frac * sh.length_m]), sh.inertia_kg_m2)
     r = br["shank_radius"]
     _capsule(shank, f"shank_{side}_geom", [0, 0, -r], [0, 0, -sh.length_m + r], r,
-             body_only[0] | _LEG_BIT, body_only[1] | _LEG_BIT)  # fmt: skip
+             body_only[0] | leg, body_only[1] | leg)  # fmt: skip
 
     # Foot: origin at the ankle joint (LMAL), heel `heel_back` behind it, toe tip ahead.
     foot = shank.add_body(name=f"foot_{side}", pos=[0, 0, -sh.length_m])
@@ -485,7 +516,7 @@ def _build_leg(
                 conaffinity=0,
                 condim=4,
                 friction=[FOOT_SLIDING_FRICTION, FOOT_TORSIONAL_FRICTION, 0.0001],
-                solref=list(FOOT_CONTACT_SOLREF),
+                solref=list(contact.foot_solref),
                 density=0.0,
                 rgba=[0.2, 0.2, 0.2, 1.0],
             )
@@ -495,8 +526,8 @@ def _build_leg(
             type=mujoco.mjtGeom.mjGEOM_CAPSULE,
             fromto=[heel_c, y, z, ball_c, y, z],
             size=[rad, 0, 0],
-            contype=_LEG_BIT,
-            conaffinity=_LEG_BIT,
+            contype=leg,
+            conaffinity=leg,
             density=0.0,
             rgba=[0.25, 0.25, 0.25, 1.0],
         )

@@ -24,7 +24,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from simulation.bodies.humanoid import TIMESTEP_S, build_spec, check_runner, geometry
+from simulation.bodies.humanoid import TIMESTEP_S, Contact, build_spec, check_runner, geometry
 from simulation.core.dofs import DOF_NAMES, JOINT_RANGES_RAD
 from simulation.core.motion import Motion, Perturbation
 from simulation.core.paths import params_path
@@ -51,6 +51,7 @@ class RunnerParams:
     meta: dict[str, object]
     sha256: str | None
     path: Path | None
+    contact: Contact = field(default_factory=Contact)  # the file's [body] table
 
 
 def load_params(runner: str, path: Path | None = None) -> RunnerParams:
@@ -74,9 +75,10 @@ def load_params(runner: str, path: Path | None = None) -> RunnerParams:
         )
     try:
         ctrl = ControllerParams.from_dict(dict(data.get("controller", {})))
+        contact = Contact.from_dict(dict(data.get("body", {})))
     except (TypeError, ValueError) as exc:
         raise SimulationError(f"{path.name}: {exc}") from None
-    return RunnerParams(ctrl, meta, hashlib.sha256(raw).hexdigest(), path)
+    return RunnerParams(ctrl, meta, hashlib.sha256(raw).hexdigest(), path, contact)
 
 
 @dataclass
@@ -273,12 +275,15 @@ def simulate(
     record_arm_desired: bool = False,
     step_hook: Callable[[mujoco.MjModel, mujoco.MjData], None] | None = None,
     perturbation_rate: str = "control",
+    contact: Contact | None = None,
 ) -> Trajectory:
     """Simulate `runner` for warm-up + duration_s seconds; stops early at a fall.
 
     `params` overrides the runner's params file (tuning uses it); `step_hook(model, data)` is called
     before every physics step (the tests use it to check that nothing but the joints acts).
-    `perturbation_rate` is "control" (the perturbation is evaluated once per control step and held)
+    `contact` overrides the params' contact physics (tuning passes its candidates' controller
+    params, which carry none). `perturbation_rate` is "control" (the perturbation is evaluated
+    once per control step and held)
     or "physics" (evaluated before every physics step: torque noise redrawn every step, as the
     paper's; it costs a Python call per step, so only that comparison uses it).
     """
@@ -296,6 +301,7 @@ def simulate(
         params = load_params(runner)
     if isinstance(params, RunnerParams):
         ctrl_params, params_sha = params.controller, params.sha256
+        contact = contact or params.contact
     else:
         ctrl_params, params_sha = params, None
     if command_speed_m_s is not None:
@@ -319,7 +325,7 @@ def simulate(
         )
     per_physics_step = perturbation is not None and perturbation_rate == "physics"
 
-    spec = build_spec(runner)
+    spec = build_spec(runner, contact)
     model = spec.compile()
     xml = spec.to_xml()
     data = mujoco.MjData(model)

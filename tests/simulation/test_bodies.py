@@ -16,6 +16,7 @@ from simulation.bodies.humanoid import (
     torque_limit_nm,
 )
 from simulation.core.dofs import ARM_NOISE_DOFS, DOF_NAMES, JOINT_RANGES_RAD, mirror
+from simulation.core.paths import PARAMS_DIR as REPO_PARAMS
 from simulation.core.vocabulary import RUNNERS
 
 
@@ -157,10 +158,11 @@ def test_no_drawn_part_of_a_foot_reaches_below_its_contact_spheres(built):
         assert lowest_sole_m(model, data.qpos[None, :]) == pytest.approx(lowest_sphere, abs=1e-9)
 
 
-def test_the_legs_collide_with_each_other_and_the_feet_contact_is_stiffened(built):
-    from simulation.bodies.humanoid import FOOT_CONTACT_SOLREF
+def test_with_leg_collisions_the_legs_meet_instead_of_passing_through(built):
+    from simulation.bodies.humanoid import FIRM_FOOT_CONTACT_SOLREF, Contact
 
-    _, model = built
+    runner, _ = built
+    model = build_spec(runner, Contact(FIRM_FOOT_CONTACT_SOLREF, leg_collisions=True)).compile()
     data = mujoco.MjData(model)
     # Cross the left leg over the right: the thighs or shanks meet.
     data.qpos[model.jnt_qposadr[model.joint("hip_l_x").id]] = -0.5
@@ -170,5 +172,28 @@ def test_the_legs_collide_with_each_other_and_the_feet_contact_is_stiffened(buil
     legs = {f"{part}_{s}_geom" for part in ("thigh", "shank") for s in ("l", "r")}
     assert any(len(pair & legs) == 2 for pair in pairs)
     for name in foot_geom_names("l"):
-        np.testing.assert_allclose(model.geom_solref[model.geom(name).id], FOOT_CONTACT_SOLREF)
-    np.testing.assert_allclose(model.geom_solref[model.geom("floor").id], FOOT_CONTACT_SOLREF)
+        np.testing.assert_allclose(model.geom_solref[model.geom(name).id],
+                                   FIRM_FOOT_CONTACT_SOLREF)  # fmt: skip
+    np.testing.assert_allclose(model.geom_solref[model.geom("floor").id], FIRM_FOOT_CONTACT_SOLREF)
+
+
+def test_contact_settings_come_from_the_params_and_are_checked(tmp_path):
+    from simulation.bodies.humanoid import FIRM_FOOT_CONTACT_SOLREF, Contact
+    from simulation.runner.simulate import SimulationError, load_params
+
+    default = build_spec("male").compile()
+    firm = build_spec("male", Contact(FIRM_FOOT_CONTACT_SOLREF, leg_collisions=True)).compile()
+    for model, solref in ((default, (0.02, 1.0)), (firm, FIRM_FOOT_CONTACT_SOLREF)):
+        np.testing.assert_allclose(model.geom_solref[model.geom("foot_l_heel_in").id], solref)
+    assert not default.geom_contype[default.geom("thigh_l_geom").id] & 4
+    assert firm.geom_contype[firm.geom("thigh_l_geom").id] & 4
+    path = tmp_path / "male.toml"
+    text = (REPO_PARAMS / "male.toml").read_text()
+    path.write_text(text + '\n[body]\nfoot_solref = [0.004, 2.0]\nleg_collisions = true\n')
+    assert load_params("male", path).contact == Contact((0.004, 2.0), True)
+    path.write_text(text + '\n[body]\nfoot_solref = [0.001, 1.0]\n')
+    with pytest.raises(SimulationError, match="foot_solref"):
+        load_params("male", path)
+    path.write_text(text + '\n[body]\nsoftness = 1\n')
+    with pytest.raises(SimulationError, match="softness"):
+        load_params("male", path)

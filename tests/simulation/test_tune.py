@@ -114,8 +114,8 @@ def test_slow_episodes_can_run_longer_than_the_others(tmp_path):
     weights = {"survival": 1.0}
     limits = (0.19, 3.0, (2.7, 3.3))
     short = evaluate_candidate(
-        ("male", fall, [Episode(4, 0.0, duration_s=0.5)], 9.0, weights, limits))
-    long = evaluate_candidate(("male", fall, [Episode(4, 0.0)], 9.0, weights, limits))
+        ("male", fall, [Episode(4, 0.0, duration_s=0.5)], 9.0, weights, limits, None))
+    long = evaluate_candidate(("male", fall, [Episode(4, 0.0)], 9.0, weights, limits, None))
     assert short == 0.0 and long > 0.5
     out, log = tmp_path / "p.toml", tmp_path / "t.log"
     rc = main(["tune", "--runner", "male", "--generations", "1", "--population", "2",
