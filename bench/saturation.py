@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from app.config import Settings, load_settings  # noqa: E402
 from app.db import make_engine, make_sessionmaker  # noqa: E402
 from bench._backends import SLUG, backend_urls, fresh_pg, stored_choices  # noqa: E402
+from bench._profile import breakdown, start_recording  # noqa: E402
 from bench._wrk import CHOICE_LUA, WrkError, wrk_path, wrk_run  # noqa: E402
 from tests.support.server import ServerProcess, setup_open_study  # noqa: E402
 
@@ -57,7 +58,7 @@ def _enroll_direct(settings: Settings, prefix: str, n: int) -> list[str]:
 
 
 def _saturate(settings: Settings, pool: int, seconds: float, connections: int,
-              participants: int, tmp: Path) -> bool:  # fmt: skip
+              participants: int, tmp: Path, profile: bool = False) -> bool:  # fmt: skip
     """wrk on core 1 against one server worker pinned to core 0: the no-op ceiling
     (/health/live) and choice POSTs of distinct participants, in the same run."""
     pooled = settings.model_copy(update={"db_pool_size": pool, "db_max_overflow": 0})
@@ -77,8 +78,12 @@ def _saturate(settings: Settings, pool: int, seconds: float, connections: int,
     try:
         noop = wrk_run(f"{server.url}/health/live", seconds=seconds, connections=connections,
                        cpu=wrk_cpu)  # fmt: skip
+        raw = tmp / f"profile-{pool}.txt"
+        spy = start_recording(server.proc.pid, seconds, raw) if profile else None  # type: ignore[union-attr]
         choice = wrk_run(server.url, seconds=seconds, connections=connections, script=script,
                          env={"STRIDELAB_WRK_TOKENS": str(token_file)}, cpu=wrk_cpu)  # fmt: skip
+        if spy is not None:
+            spy.wait(timeout=seconds + 60)
     except WrkError as exc:
         print(f"  saturation pool={pool}: {exc}")
         return False
@@ -86,16 +91,23 @@ def _saturate(settings: Settings, pool: int, seconds: float, connections: int,
         server.stop()
     stored = stored_choices(pooled) - before
     ratio = choice.requests_per_s / noop.requests_per_s
-    enough = choice.requests <= participants
+    enough = choice.requests + connections <= participants
+    # wrk counts the responses it read in its window; the requests still in flight at its end
+    # (at most one per connection) are stored too.
+    all_stored = choice.requests <= stored <= choice.requests + connections
     ok = (ratio >= GOAL and choice.non_2xx == 0 and choice.socket_errors == 0
-          and stored == choice.requests and enough)  # fmt: skip
+          and all_stored and enough)  # fmt: skip
     where = f"server on core {cores[0]}, wrk on core {cores[1]}" if pinned else "unpinned"
     print(f"  saturation pool={pool:3d} connections={connections} ({where}):")
     print(f"    no-op ceiling (/health/live): {noop.line()}")
     print(f"    choice POSTs:                 {choice.line()}")
-    print(f"    choices stored {stored} of {choice.requests} sent"
-          f"{'' if enough else ' (more requests than enrolled participants: repeats got 409)'}")
+    print(f"    choices stored {stored} for {choice.requests} answered (+ at most {connections} "
+          "in flight at the end)"
+          f"{'' if enough else '; more requests than enrolled participants'}")
     print(f"    ratio {ratio:.2f} (goal >= {GOAL}): {'PASS' if ok else 'FAIL'}")
+    if profile and raw.is_file():
+        print("    profile of the server during the choice run (py-spy):")
+        print("\n".join(breakdown(raw, ["post_choice", "record_choice", "trial_view"])))
     return ok
 
 
@@ -103,10 +115,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--backend", choices=("sqlite", "postgresql", "both"), default="both")
     parser.add_argument("--seconds", type=float, default=10.0, help="seconds per wrk run")
-    parser.add_argument("--participants", type=int, default=12000,
+    parser.add_argument("--participants", type=int, default=3000,
                         help="participants enrolled before each choice run (one choice each)")
     parser.add_argument("--connections", type=int, default=32, help="wrk's open connections")
     parser.add_argument("--pools", default="1,5", help="connection-pool sizes to run")
+    parser.add_argument("--no-profile", action="store_true",
+                        help="skip the py-spy profile of the choice run")
     args = parser.parse_args()
     if args.seconds <= 0 or args.participants < 1 or args.connections < 1:
         parser.error("--seconds, --participants and --connections must be positive")
@@ -137,7 +151,8 @@ def main() -> int:
                 print(f"{backend}:")
                 try:
                     ok &= _saturate(settings, pool, args.seconds, args.connections,
-                                    args.participants, tmp)  # fmt: skip
+                                    args.participants, tmp,
+                                    profile=not args.no_profile)  # fmt: skip
                 finally:
                     if drop:
                         drop()
