@@ -64,3 +64,21 @@ def fresh_pg(base: str) -> tuple[str, Callable[[], None]]:
     return url.set(database=name).render_as_string(hide_password=False), drop
 
 
+
+
+def open_study_database(backend: str, base_url: str, tmp: Path,
+                        tag: str) -> tuple[Settings, Callable[[], None] | None]:  # fmt: skip
+    """A fresh database (a SQLite file, or a new PostgreSQL database) migrated, with a small real
+    set imported and a study open over it: its settings, and how to drop it (PostgreSQL)."""
+    from app.config import load_settings
+    from tests.support.server import setup_open_study
+
+    drop = None
+    if backend == "postgresql":
+        url, drop = fresh_pg(base_url)
+    else:
+        url = f"sqlite:///{tmp / f'{tag}.db'}"
+    settings = load_settings(env="test", database_url=url, media_dir=tmp / f"{backend}-{tag}-media",
+                             var_dir=tmp / "var", secret_key="bench-" + "k" * 40)  # fmt: skip
+    setup_open_study(settings, tmp / f"{backend}-{tag}-sets", slug=SLUG)
+    return settings, drop

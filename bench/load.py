@@ -25,10 +25,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from app.config import Settings, load_settings  # noqa: E402
-from bench._backends import SLUG, backend_urls, fresh_pg, stored_choices  # noqa: E402
+from app.config import Settings  # noqa: E402
+from bench._backends import (  # noqa: E402
+    SLUG,
+    backend_urls,
+    open_study_database,
+    stored_choices,
+)
 from tests.support.participants import client_id, event_batch  # noqa: E402
-from tests.support.server import ServerProcess, setup_open_study  # noqa: E402
+from tests.support.server import ServerProcess  # noqa: E402
 
 API_ENDPOINTS = ("state", "events", "choice")
 CONSENT_RE = r'name="consent_version" value="(\d+)"'
@@ -184,16 +189,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="stridelab-load-") as tmp_name:
         tmp = Path(tmp_name)
         for backend, base_url in backend_urls(args.backend, tmp):
-            drop = None
-            if backend == "postgresql":
-                url, drop = fresh_pg(base_url)
-            else:
-                url = f"sqlite:///{tmp / 'latency.db'}"
-            settings = load_settings(env="test", database_url=url,
-                                     media_dir=tmp / f"{backend}-latency-media",
-                                     var_dir=tmp / "var",
-                                     secret_key="bench-" + "k" * 40)  # fmt: skip
-            setup_open_study(settings, tmp / f"{backend}-latency-sets", slug=SLUG)
+            settings, drop = open_study_database(backend, base_url, tmp, "latency")
             print(f"{backend}:")
             try:
                 ok &= latency(settings, args.participants, args.arrival_s, args.seed,

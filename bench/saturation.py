@@ -24,12 +24,17 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from app.config import Settings, load_settings  # noqa: E402
+from app.config import Settings  # noqa: E402
 from app.db import make_engine, make_sessionmaker  # noqa: E402
-from bench._backends import SLUG, backend_urls, fresh_pg, stored_choices  # noqa: E402
+from bench._backends import (  # noqa: E402
+    SLUG,
+    backend_urls,
+    open_study_database,
+    stored_choices,
+)
 from bench._profile import breakdown, start_recording  # noqa: E402
 from bench._wrk import CHOICE_LUA, WrkError, wrk_path, wrk_run  # noqa: E402
-from tests.support.server import ServerProcess, setup_open_study  # noqa: E402
+from tests.support.server import ServerProcess  # noqa: E402
 
 GOAL = 0.3
 
@@ -138,16 +143,7 @@ def main() -> int:
         tmp = Path(tmp_name)
         for backend, base_url in backend_urls(args.backend, tmp):
             for pool in pools:
-                drop = None
-                if backend == "postgresql":
-                    url, drop = fresh_pg(base_url)
-                else:
-                    url = f"sqlite:///{tmp / f'saturation-{pool}.db'}"
-                settings = load_settings(env="test", database_url=url,
-                                         media_dir=tmp / f"{backend}-{pool}-media",
-                                         var_dir=tmp / "var",
-                                         secret_key="bench-" + "k" * 40)  # fmt: skip
-                setup_open_study(settings, tmp / f"{backend}-{pool}-sets", slug=SLUG)
+                settings, drop = open_study_database(backend, base_url, tmp, f"saturation-{pool}")
                 print(f"{backend}:")
                 try:
                     ok &= _saturate(settings, pool, args.seconds, args.connections,

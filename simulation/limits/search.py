@@ -89,7 +89,8 @@ class LimitSearch:
         return sorted((*self.grid, *self.bisection), key=lambda p: p.amplitude)
 
 
-def _check_survivals(result: list[Survivals], n_amplitudes: int, n_seeds: int) -> list[Survivals]:
+def check_survivals(result: list[Survivals], n_amplitudes: int, n_seeds: int) -> list[Survivals]:
+    """An oracle's answer as bool rows, StabilityError when its shape is not (amplitudes, seeds)."""
     if len(result) != n_amplitudes:
         raise StabilityError(
             f"oracle: returned {len(result)} results for {n_amplitudes} amplitudes"
@@ -121,7 +122,7 @@ def search_limit(
         raise StabilityError(f"tolerance: must be > 0, got {tolerance!r}")
     need = required_survivors(n_seeds, criterion)
     amps = grid_amplitudes(top, n_grid)
-    rows = _check_survivals(oracle([float(a) for a in amps]), len(amps), n_seeds)
+    rows = check_survivals(oracle([float(a) for a in amps]), len(amps), n_seeds)
     grid = tuple(SurvivalPoint(float(a), r) for a, r in zip(amps, rows, strict=True))
     failed = [i for i, p in enumerate(grid) if p.n_survived < need]
     if not failed:
@@ -133,7 +134,7 @@ def search_limit(
     bisection: list[SurvivalPoint] = []
     while hi - lo > tolerance * (1 + 1e-9):
         mid = 0.5 * (lo + hi)
-        (row,) = _check_survivals(oracle([mid]), 1, n_seeds)
+        (row,) = check_survivals(oracle([mid]), 1, n_seeds)
         point = SurvivalPoint(mid, row)
         bisection.append(point)
         if point.n_survived >= need:

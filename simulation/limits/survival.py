@@ -20,14 +20,13 @@ the grid top is a lower bound), `below_grid` (already below without noise: limit
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import isotonic_regression
 
-from simulation.limits.search import StabilityError, Survivals, grid_amplitudes
+from simulation.limits.search import StabilityError, Survivals, check_survivals, grid_amplitudes
 
 N_COARSE = 13
 N_FINE = 8
@@ -147,12 +146,12 @@ def measure_curve(
     if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or n_seeds < 2:
         raise StabilityError(f"seeds: at least 2 seeds for a bootstrap, got {n_seeds!r}")
     coarse = [float(a) for a in grid_amplitudes(top, n_coarse)]
-    rows: dict[float, Survivals] = dict(zip(coarse, _checked(oracle(coarse), len(coarse), n_seeds),
-                                            strict=True))  # fmt: skip
+    answered = check_survivals(oracle(coarse), len(coarse), n_seeds)
+    rows: dict[float, Survivals] = dict(zip(coarse, answered, strict=True))
     fractions = [sum(rows[a]) / n_seeds for a in coarse]
     fine = fine_amplitudes(coarse, fractions, criterion, n_fine)
     if fine:
-        rows.update(zip(fine, _checked(oracle(fine), len(fine), n_seeds), strict=True))
+        rows.update(zip(fine, check_survivals(oracle(fine), len(fine), n_seeds), strict=True))
     amps = sorted(rows)
     matrix = np.array([rows[a] for a in amps], dtype=bool)
     limit, status, fit = limit_of(amps, matrix, criterion)
@@ -169,23 +168,3 @@ def measure_curve(
         resamples=resamples,
         coarse=tuple(coarse),
     )
-
-
-def _checked(result: list[Survivals], n_amplitudes: int, n_seeds: int) -> list[Survivals]:
-    if len(result) != n_amplitudes:
-        raise StabilityError(f"oracle: returned {len(result)} results for {n_amplitudes} "
-                             "amplitudes")  # fmt: skip
-    out = []
-    for row in result:
-        row = tuple(bool(x) for x in row)
-        if len(row) != n_seeds:
-            raise StabilityError(f"oracle: returned {len(row)} seeds, expected {n_seeds}")
-        out.append(row)
-    return out
-
-
-def paper_ratio_limit(reference_p2p_rad: float, ratio: float) -> float:
-    """A limit set at the paper's ratio of the reference DOF's own range (rad)."""
-    if not (math.isfinite(reference_p2p_rad) and reference_p2p_rad > 0):
-        raise StabilityError(f"reference range: must be positive, got {reference_p2p_rad!r}")
-    return float(ratio * reference_p2p_rad)
