@@ -83,7 +83,7 @@ METHOD = """\
   97.5th percentiles of the limit over 2000 bootstrap resamples of the 20 seeds (each seed
   with all its amplitudes). "above grid": the fit never drops below 90% (the limit is a lower
   bound); "below grid": it falls without noise. Entries with status "bracketed" were measured
-  by the earlier bisection over 10 seeds (schema 1) and carry no CI.
+  by grid and bisection over 10 seeds (limits schema 1) and carry no CI.
 - **Sensor** injection (Eq. 5): rad peak-to-peak on the reference DOF, the other arm DOFs
   (shoulder x, y, z and elbow, both sides) scaled by the runner's scale table. **Torque**
   (Eq. 4): N m peak-to-peak on the reference DOF, scaled the same way, with the grid
