@@ -103,6 +103,8 @@ CADENCE_HZ = (2.7, 3.3)
 FORCE_MAX_BW = 3.0
 # Issue 6's bound is 5 degrees per 10 s; the tuner aims under 3 for a margin.
 HEADING_MAX_DEG = 3.0
+# Episode seeds start here (x2): far above any stability seed set (0..N-1 with N in the tens).
+TUNING_SEED_FLOOR = 1_000_000
 # 0.6 x the CMU clips' mean knee flexion range (1.97 rad) is 1.18; 1.3 leaves a margin.
 KNEE_P2P_MIN_RAD = 1.3
 
@@ -352,8 +354,10 @@ def _episodes(cfg: TuneConfig, generation: int) -> list[Episode]:
     seq = np.random.SeedSequence(cfg.seed, spawn_key=(1, generation))
     n_clean, n_noisy = cfg.episodes_clean, cfg.episodes_noisy
     draws = seq.generate_state(n_clean + n_noisy + cfg.episodes_slow)
-    # Tuning seeds are even; held-out validation seeds are odd: they can never coincide.
-    seeds = [int(s) * 2 for s in draws]
+    # Tuning seeds are even; held-out validation seeds are odd: they can never coincide. The
+    # floor keeps them above the stability seeds (0..N-1, `simulation.limits.trials`) too, so a
+    # limit is never measured on a seed the optimiser saw.
+    seeds = [(int(s) + TUNING_SEED_FLOOR) * 2 for s in draws]
     eps = [Episode(s, 0.0) for s in seeds[:n_clean]]
     eps += [Episode(s, 0.0, speed_m_s=cfg.slow_speed_m_s, duration_s=cfg.slow_episode_s)
             for s in seeds[n_clean + n_noisy :]]

@@ -10,6 +10,7 @@ import pytest
 
 from research.tune import (
     SEARCH_SPACE,
+    TUNING_SEED_FLOOR,
     Episode,
     SmoothArmNoise,
     TuneConfig,
@@ -61,6 +62,13 @@ def test_tuning_seeds_never_meet_held_out_odd_seeds():
     eps = [e for g in range(20) for e in _episodes(_cfg(), g)]
     assert all(e.seed % 2 == 0 for e in eps)
     assert len({e.seed for e in eps}) == len(eps)
+
+
+def test_tuning_seeds_never_meet_the_stability_seeds():
+    from simulation.limits.trials import DEFAULT_SEEDS
+
+    eps = [e for g in range(20) for e in _episodes(_cfg(), g)]
+    assert min(e.seed for e in eps) >= 2 * TUNING_SEED_FLOOR > 100 * max(DEFAULT_SEEDS)
 
 
 def test_tuning_noise_is_zero_in_warmup_and_bounded():
