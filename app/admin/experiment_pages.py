@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session
 
 from app import experiments as svc
 from app.admin.rendering import MAX_ID, page_admin, render, see_other
-from app.analysis import plots, queries, report, selection, stats
+from app.analysis import plots, queries, report, selection, stats, study_report
 from app.api import exports
 from app.auth import require_admin, require_csrf
 from app.deps import SESSION
@@ -296,6 +296,21 @@ def results_page(
             "label_base": experiment.label_base,
         },
     )
+
+
+@guarded.get("/experiments/{slug}/study-analysis", response_class=HTMLResponse)
+def study_analysis_page(
+    request: Request,
+    slug: str,
+    admin: AdminUser = Depends(page_admin),
+    session: Session = SESSION,
+) -> HTMLResponse:
+    experiment = _experiment_or_404(session, slug)
+    try:
+        rep = study_report.study_report(session, experiment)
+    except report.AnalysisError as exc:
+        raise HTTPException(status_code=422, detail=str(exc)) from None
+    return render(request, "admin/study_analysis.html", {"experiment": experiment, "rep": rep})
 
 
 @guarded.get("/experiments/{slug}/participants", response_class=HTMLResponse)

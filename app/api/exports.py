@@ -26,6 +26,7 @@ from sqlalchemy.orm import Session
 
 from app import __version__
 from app.analysis import queries, report
+from app.analysis import trials as trials_table
 from app.api import trial_export
 from app.db import as_utc
 from app.experiments import conditions_of, snapshot, versions_of
@@ -328,7 +329,7 @@ def codebook() -> dict[str, Any]:
     return {
         "choices": CHOICE_CODEBOOK,
         "events": EVENT_CODEBOOK,
-        "trials": {name: meaning for name, _type, meaning in trial_export.TRIAL_FIELDS},
+        "trials": {name: meaning for name, _type, meaning in trials_table.TRIAL_FIELDS},
         "notes": [
             "One row per participant in choices; preview participants are never exported.",
             "The publication bundle (zip) is pseudonymous: its choices.csv leaves out "
@@ -345,7 +346,7 @@ def codebook() -> dict[str, Any]:
 
 def codebook_markdown() -> str:
     lines = ["# stridelab export codebook", ""]
-    trials = {name: meaning for name, _type, meaning in trial_export.TRIAL_FIELDS}
+    trials = {name: meaning for name, _type, meaning in trials_table.TRIAL_FIELDS}
     for table, book in (("choices.csv", CHOICE_CODEBOOK), ("events.csv", EVENT_CODEBOOK),
                         ("trials.csv (studies)", trials)):
         lines += [f"## {table}", "", "| column | meaning |", "|---|---|"]
@@ -387,14 +388,14 @@ def _write_study_files(zf: zipfile.ZipFile, session: Session, experiment: Experi
     that describes the trials table."""
     rows = (
         {k: trial_export.csv_cell(v) for k, v in row.items()}
-        for row in trial_export.trial_rows(session, experiment)
+        for row in trials_table.trial_rows(session, experiment)
     )
-    zf.writestr("trials.csv", "".join(csv_stream(rows, trial_export.TRIAL_COLUMNS)))
+    zf.writestr("trials.csv", "".join(csv_stream(rows, trials_table.TRIAL_COLUMNS)))
     zf.writestr("study.toml", experiment.study_text or "")
     zf.writestr("orders.json", json.dumps(trial_export.order_tables(session, experiment),
                                           indent=2))
     zf.writestr("datapackage.json", json.dumps(trial_export.datapackage(
-        experiment.slug, {"trials.csv": trial_export.TRIAL_FIELDS}), indent=2))
+        experiment.slug, {"trials.csv": trials_table.TRIAL_FIELDS}), indent=2))
 
 
 def bundle_bytes(session: Session, experiment: Experiment, settings: Any = None) -> bytes:

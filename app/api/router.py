@@ -14,7 +14,7 @@ from pydantic import BaseModel, Field
 from sqlalchemy.orm import Session
 
 from app import experiments as svc
-from app.analysis import report, selection, stats
+from app.analysis import report, selection, stats, study_report
 from app.api import exports
 from app.auth import require_api_user
 from app.db import as_utc
@@ -286,6 +286,19 @@ def analysis(
             session, experiment, bootstrap_seed, planner_half_width=half_width
         )
     except (report.AnalysisError, ValueError) as exc:
+        raise HTTPException(status_code=422, detail=str(exc)) from None
+
+
+@router.get("/experiments/{slug}/study-analysis", responses=ERRORS)
+def study_analysis(slug: str, session: Session = SESSION) -> dict[str, Any]:
+    """A study's analysis: per set n, mean, SD and CI; within-subject pairs (paired t, Wilcoxon,
+    d_z), Friedman per block, test-retest consistency, and the planned mixed model with its
+    ordinal alternative (as `stridelab analyze --study FILE --json`). 422 for an experiment that
+    was not opened from a study file."""
+    experiment = _experiment(session, slug)
+    try:
+        return study_report.study_report(session, experiment)
+    except report.AnalysisError as exc:
         raise HTTPException(status_code=422, detail=str(exc)) from None
 
 

@@ -1,10 +1,12 @@
 """`stridelab analyze --experiment SLUG [--compare SLUG2]`: the Table 2-style table, amplitudes,
-histograms, distribution checks and tests, from the same code as the dashboard."""
+histograms, distribution checks and tests; `stridelab analyze --study FILE`: a study's
+within-subject analysis and planned model. Both from the same code as the dashboard and the API."""
 
 from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 from app.commands import CliError
 
@@ -13,7 +15,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "analyze", help="print an experiment's Table 2 and tests (exclusions applied)"
     )
-    parser.add_argument("--experiment", required=True, metavar="SLUG")
+    which = parser.add_mutually_exclusive_group(required=True)
+    which.add_argument("--experiment", metavar="SLUG")
+    which.add_argument("--study", type=Path, metavar="FILE",
+                       help="a study file: analyse the study opened from it (its slug)")
     parser.add_argument(
         "--compare",
         metavar="SLUG2",
@@ -42,6 +47,10 @@ def handle(args: argparse.Namespace) -> int:
     from app.commands.session import cli_session
     from app.experiments import get_experiment
 
+    if args.study is not None:
+        if args.compare or args.pool or args.half_width is not None:
+            raise CliError("--study: --compare, --pool and --half-width are for --experiment")
+        return _study(args)
     if args.half_width is not None and not args.half_width > 0:
         raise CliError("--half-width must be a positive number of levels")
     if args.bootstrap_seed is not None and args.bootstrap_seed < 0:
@@ -93,4 +102,29 @@ def handle(args: argparse.Namespace) -> int:
         print("\npooled:")
         print(text.table2(pooled["rows"]))
         print(text.distribution("All", pooled["distribution"]))
+    return 0
+
+
+def _study(args: argparse.Namespace) -> int:
+    from app.analysis.report import AnalysisError
+    from app.analysis.study_report import study_report
+    from app.analysis.study_text import study_report_text
+    from app.commands.session import cli_session
+    from app.commands.study import read_study
+    from app.experiments import get_experiment
+
+    study = read_study(args.study)
+    with cli_session() as session:
+        experiment = get_experiment(session, study.slug)
+        if experiment is None:
+            raise CliError(f"--study: no study {study.slug!r} is open here (open it with "
+                           "`stridelab study open FILE`)")
+        try:
+            rep = study_report(session, experiment)
+        except AnalysisError as exc:
+            raise CliError(f"--study: {exc}") from None
+    if args.json:
+        print(json.dumps(rep, indent=2))
+    else:
+        print(study_report_text(rep))
     return 0

@@ -1,6 +1,7 @@
-"""`stridelab study check FILE | open FILE | keys`: validate a study file and print its plan;
-open it (build and import its sets, create the experiment at a frozen version, print the
-participant link); or print the study file's keys table (the one docs/studies.md carries)."""
+"""`stridelab study check FILE | open FILE | simulate FILE | keys`: validate a study file and
+print its plan; open it (build and import its sets, create the experiment at a frozen version,
+print the participant link); run its simulated pilot (simulated observers through the HTTP flow
+and the planned model's power); or print the study file's keys table (docs/studies.md)."""
 
 from __future__ import annotations
 
@@ -29,6 +30,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     opener.add_argument("--workers", type=int, default=None,
                         help="local worker processes for building sets (default: every core)")
     opener.set_defaults(handler=handle_open)
+    pilot = actions.add_parser(
+        "simulate", help="the simulated pilot: observers with a stated model take the study "
+        "through the HTTP flow on a local server (a fresh database), then --runs more runs by "
+        "direct calls; prints the planned model's estimates against the truth and the power")
+    pilot.add_argument("file", type=Path, help="the study file (TOML)")
+    pilot.add_argument("--participants", type=int, required=True, metavar="N")
+    pilot.add_argument("--observer", default="mean=3,between_sd=1.5,within_sd=2",
+                       metavar="SPEC", help="mean=3,between_sd=1.5,within_sd=2,effect=set:NAME="
+                       "AMOUNT[,effect=block:NAME=AMOUNT][,catch_fail=SHARE] (levels)")
+    pilot.add_argument("--runs", type=int, default=1, metavar="R",
+                       help="simulated studies; the first through HTTP (default 1)")
+    pilot.add_argument("--size", default=None, metavar="WxH",
+                       help="build the sets given by request at this video size (e.g. 64x48): "
+                       "observers answer from the levels, not the pixels")
+    pilot.add_argument("--seed", type=int, default=0, help="the observers' seed (default 0)")
+    pilot.add_argument("--workers", type=int, default=None,
+                       help="local worker processes for building sets (default: every core)")
+    pilot.add_argument("--json", action="store_true", help="print the report as JSON")
+    pilot.set_defaults(handler=handle_simulate)
     keys = actions.add_parser("keys", help="print the study file's keys as a Markdown table")
     keys.set_defaults(handler=handle_keys)
 
@@ -38,7 +58,7 @@ def handle_check(args: argparse.Namespace) -> int:
     from app.commands.session import cli_settings
     from app.experiments.study_plan import format_plan, plan_study
 
-    study = _read_study(args.file)
+    study = read_study(args.file)
     media = args.media if args.media is not None else cli_settings().media_dir
     print(format_plan(plan_study(study, Path(media))))
     return 0
@@ -51,7 +71,7 @@ def handle_keys(_args: argparse.Namespace) -> int:
     return 0
 
 
-def _read_study(path: Path):  # noqa: ANN202 - returns app.experiments.study_file.Study
+def read_study(path: Path):  # noqa: ANN202 - returns app.experiments.study_file.Study
     from app.experiments.study_file import StudyFileError, parse_study
 
     if not path.is_file():
@@ -81,7 +101,7 @@ def handle_open(args: argparse.Namespace) -> int:
     from simulation.core.request import PrecomputeError
     from simulation.pipeline.build import build_set
 
-    study = _read_study(args.file)
+    study = read_study(args.file)
     catch_sources = {c.source for c in study.catch if c.kind == "generated"}
     settings = cli_settings()
     media = Path(settings.media_dir)
@@ -125,3 +145,74 @@ def handle_open(args: argparse.Namespace) -> int:
     print(f"participant link: {settings.base_url}/e/{slug}")
     print(f"Prolific link:    {prolific_link(settings.base_url, slug)}")
     return 0
+
+
+def _size(text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    w, sep, h = text.lower().partition("x")
+    if not (sep and w.isdigit() and h.isdigit()) or int(w) <= 0 or int(h) <= 0 \
+            or int(w) % 2 or int(h) % 2:
+        raise CliError(f"--size: expected WxH in even pixels (e.g. 64x48), got {text!r}")
+    return int(w), int(h)
+
+
+def handle_simulate(args: argparse.Namespace) -> int:
+    import json
+
+    from app.commands.session import cli_settings
+    from app.pilot.observers import ObserverError, parse_observer
+    from app.pilot.report import pilot_text
+    from app.pilot.service import PilotConfig, PilotError, run_pilot, with_size
+    from simulation.core.request import PrecomputeError
+    from simulation.pipeline.build import build_set
+
+    study = read_study(args.file)
+    size = _size(args.size)
+    try:
+        spec = parse_observer(args.observer)
+    except ObserverError as exc:
+        raise CliError(f"--observer: {exc}") from None
+    names = {s.name for s in study.sets}
+    unknown = [f"{f}:{lv}" for f, lv in spec.effects if f == "set" and lv not in names]
+    unknown += [f"{f}:{lv}" for f, lv in spec.effects
+                if f == "block" and lv not in {b.name for b in study.blocks}]
+    if unknown:
+        raise CliError(f"--observer: effect on {', '.join(unknown)}, which the study does not "
+                       "have")
+    try:
+        config = PilotConfig(args.participants, spec, args.runs, args.seed).validated()
+    except PilotError as exc:
+        raise CliError(f"--{exc}") from None
+    media = Path(cli_settings().media_dir)
+    catch_sources = {c.source for c in study.catch if c.kind == "generated"}
+    folders: dict[str, Path] = {}
+    for s in study.sets:
+        if s.set_id is not None:
+            folder = media / s.set_id
+            if not (folder / "manifest.json").is_file():
+                raise CliError(f"sets: {s.name}: no built set {s.set_id} in {media}")
+            folders[s.name] = folder
+            continue
+        request = with_size(s.request, size)
+        if s.name in catch_sources and not request.catch:
+            from dataclasses import replace
+
+            request = replace(request, catch=True)
+        print(f"set {s.name}: building (or reusing) it at {request.width}x{request.height}",
+              flush=True)
+        try:
+            folders[s.name] = build_set(request, media, workers=args.workers)
+        except PrecomputeError as exc:
+            raise CliError(f"sets: {s.name}: {exc}") from None
+    try:
+        report = run_pilot(study, folders, media, config,
+                           progress=lambda m: print(m, flush=True))
+    except PilotError as exc:
+        raise CliError(str(exc)) from None
+    report["size"] = f"{size[0]}x{size[1]}" if size else "as each set's request"
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(pilot_text(report))
+    return 0 if report["export_check"]["matches"] else 1

@@ -6,6 +6,7 @@ trial_stimuli, participant_orders), so a reload, a resume and an export all see 
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any
@@ -88,25 +89,48 @@ def plan_trials(plan: dict[str, Any], orders: dict[str, list[int]]) -> list[Plan
     return out
 
 
+def choose_orders(plan: dict[str, Any], token: str,
+                  loads: Callable[[str, int], list[int]]) -> dict[str, tuple[int, list[int]]]:
+    """Per block, (row, slot order): the least-filled row of its order table by `loads(block,
+    n_rows)` (ties to the lowest row), or for `random` (no table) a permutation seeded by the
+    token, row -1."""
+    out: dict[str, tuple[int, list[int]]] = {}
+    for block in plan["blocks"]:
+        rows: list[list[int]] = block["rows"]
+        if rows:
+            counts = loads(block["name"], len(rows))
+            row = min(range(len(rows)), key=lambda r: (counts[r], r))
+            out[block["name"]] = (row, list(rows[row]))
+        else:
+            out[block["name"]] = (-1, random_order(len(block["trials"]),
+                                                   token_rng(token, "order", block["name"])))
+    return out
+
+
+def catch_position_of(catch_kind: str | None, shown_is_catch: list[bool], token: str,
+                      index: int) -> int | None:
+    """The position a catch trial is about: an instructed one's asked video (drawn from the
+    token), a generated one's catch clip."""
+    if catch_kind == "instructed":
+        return int(token_rng(token, "catch", index).integers(len(shown_is_catch)))
+    if catch_kind == "generated":
+        return shown_is_catch.index(True)
+    return None
+
+
 def enroll_sequence(session: Session, experiment: Experiment, participant: Participant,
                     now: datetime) -> int:
     """Store the participant's counterbalancing rows and every trial with its shown videos;
     returns the number of trials. The caller holds the experiment's lock (least-filled rows)."""
     plan = experiment.study or {}
     token = participant.token
+    chosen = choose_orders(
+        plan, token, lambda block, n_rows: row_loads(session, experiment, block, n_rows, now))
     orders: dict[str, list[int]] = {}
-    for block in plan["blocks"]:
-        rows: list[list[int]] = block["rows"]
-        if rows:
-            loads = row_loads(session, experiment, block["name"], len(rows), now)
-            row = min(range(len(rows)), key=lambda r: (loads[r], r))
-            sequence = list(rows[row])
-        else:  # random: a permutation per participant
-            row = -1
-            sequence = random_order(len(block["trials"]), token_rng(token, "order", block["name"]))
-        orders[block["name"]] = sequence
+    for name, (row, sequence) in chosen.items():
+        orders[name] = sequence
         session.add(ParticipantOrder(participant_id=participant.id, experiment_id=experiment.id,
-                                     block=block["name"], row=row, sequence=sequence))
+                                     block=name, row=row, sequence=sequence))
     stimuli_of: dict[str, list[Stimulus]] = {}
     base = experiment.label_base
     planned = plan_trials(plan, orders)
@@ -119,11 +143,8 @@ def enroll_sequence(session: Session, experiment: Experiment, participant: Parti
         every = stimuli_of[p.set_id]
         stimuli = every if p.catch_kind == "generated" else [s for s in every if not s.is_catch]
         shown = shown_positions(len(stimuli), p.display_order, token, index)
-        catch_position = None
-        if p.catch_kind == "instructed":
-            catch_position = int(token_rng(token, "catch", index).integers(len(stimuli)))
-        elif p.catch_kind == "generated":
-            catch_position = next(pos for pos, k in enumerate(shown) if stimuli[k].is_catch)
+        catch_position = catch_position_of(p.catch_kind, [stimuli[k].is_catch for k in shown],
+                                           token, index)
         trial = Trial(participant_id=participant.id, index=index, design="pick_one",
                       created_at=now, block=p.block, kind=p.kind, slot=p.slot,
                       set_name=p.set_name, catch_kind=p.catch_kind,

@@ -1,0 +1,52 @@
+"""Plain-text rendering of a pilot's report."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def _f(x: Any, digits: int = 3) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def pilot_text(rep: dict[str, Any]) -> str:
+    check = rep["export_check"]
+    lines = [
+        f"pilot of study {rep['study']}: {rep['participants']} observers x {rep['runs']} run(s),"
+        f" seed {rep['seed']}; observer {rep['observer']}",
+        f"sets ({rep.get('size', '')}): " + ", ".join(
+            f"{name} {s['set_id']} ({s['levels']} levels)" for name, s in rep["sets"].items()),
+        f"run 1 through HTTP ({check['wall_s']} s): {check['answers']} answers, "
+        f"{check['rows']} exported rows, export "
+        + ("equals the simulated answers" if check["matches"] else
+           f"DIFFERS from the simulated answers, e.g. {check['mismatches'][:2]}"),
+        f"runs 2..{rep['runs']} by direct calls: {rep['direct_runs_wall_s']} s"
+        if rep["runs"] > 1 else "no direct runs (--runs 1)",
+    ]
+    if rep.get("outcome_note"):
+        lines.append(f"note: {rep['outcome_note']}")
+    lines += ["", f"planned model (fixed {' + '.join(rep['fixed'])}, random intercept per "
+              "participant), over the runs fitted "
+              f"({rep['runs_fitted']} of {rep['runs']}):",
+              f"  {'term':<22} {'true':>6} {'run 1':>7} {'run 1 95% CI':<18} {'mean':>7} "
+              f"{'CI covers':>9} {'p < 0.05':>9}"]
+    for e in rep["effects"]:
+        first = e["first_run"]
+        lines.append(
+            f"  {e['term'][:22]:<22} {e['true']:>6.2f} {first['estimate']:>7.3f} "
+            f"[{first['ci'][0]:.3f}, {first['ci'][1]:.3f}]".ljust(60)
+            + f" {e['mean_estimate']:>7.3f} {e['ci_covers_truth']:>4}/{e['runs']:<4} "
+            f"{e['share_significant']:>8.1%}  ({e['kind']})")
+    for err in rep.get("failed_fits", []):
+        lines.append(f"  a run's fit failed: {err}")
+    pp = rep.get("paired_power")
+    if pp:
+        lo, hi = pp["binomial_95_interval"]
+        hits = f"{pp['simulated_paired_t_hits']}/{rep['runs']}"
+        lines += ["", f"paired t-test of {pp['a']} and {pp['b']} (n = {pp['n']}): simulated power "
+                  f"{pp['simulated_paired_t']:.1%} ({hits}); "
+                  f"analytic {pp['analytic']:.1%} (d_z {_f(pp['d_z'])}, rounding and clipping "
+                  f"included; {pp['analytic_continuous']:.1%} without); 95% binomial interval "
+                  f"of the hits {lo}..{hi}: "
+                  + ("within" if pp["within_interval"] else "OUTSIDE")]
+    return "\n".join(lines)
