@@ -6,6 +6,7 @@ and the planned model's power); or print the study file's keys table (docs/studi
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from app.commands import CliError
@@ -200,14 +201,15 @@ def handle_simulate(args: argparse.Namespace) -> int:
 
             request = replace(request, catch=True)
         print(f"set {s.name}: building (or reusing) it at {request.width}x{request.height}",
-              flush=True)
+              file=sys.stderr, flush=True)
         try:
             folders[s.name] = build_set(request, media, workers=args.workers)
         except PrecomputeError as exc:
             raise CliError(f"sets: {s.name}: {exc}") from None
     try:
+        # Progress on stderr, so that --json's stdout is the report alone.
         report = run_pilot(study, folders, media, config,
-                           progress=lambda m: print(m, flush=True))
+                           progress=lambda m: print(m, file=sys.stderr, flush=True))
     except PilotError as exc:
         raise CliError(str(exc)) from None
     report["size"] = f"{size[0]}x{size[1]}" if size else "as each set's request"

@@ -96,7 +96,7 @@ class LocalServer:
         self.thread.join(timeout=10)
 
 
-def _levels_lookup(factory: Any) -> Callable[[str, int], ShownTrial]:
+def levels_lookup(factory: Any) -> Callable[[str, int], ShownTrial]:
     def levels_of(token: str, index: int) -> ShownTrial:
         with factory() as session:
             participant = session.scalar(select(Participant).where(Participant.token == token))
@@ -153,7 +153,7 @@ def http_run(study: Study, set_folders: Mapping[str, Path], media_dir: Path,
         raise PilotError(f"the study cannot be opened: {exc}") from None
     app = create_app(settings)
     answers: list[list[Any]] = []
-    levels_of = _levels_lookup(factory)
+    levels_of = levels_lookup(factory)
     started = time.perf_counter()
     with LocalServer(app) as server, httpx.Client(base_url=server.url, timeout=30) as client:
         for i in range(config.participants):
