@@ -48,5 +48,8 @@ def pilot_text(rep: dict[str, Any]) -> str:
                   f"analytic {pp['analytic']:.1%} (d_z {_f(pp['d_z'])}, rounding and clipping "
                   f"included; {pp['analytic_continuous']:.1%} without); 95% binomial interval "
                   f"of the hits {lo}..{hi}: "
-                  + ("within" if pp["within_interval"] else "OUTSIDE")]
+                  + ("within" if pp["within_interval"] else "OUTSIDE"),
+                  f"the latent effect on the observed levels (rounding and clipping): "
+                  f"E[D] = {pp['expected_difference']:.3f}; planned-model CIs covering it: "
+                  f"{pp['ci_covers_expected_difference']}/{rep['runs_fitted']}"]
     return "\n".join(lines)

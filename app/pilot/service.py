@@ -271,9 +271,15 @@ def summarise(runs: Sequence[Mapping[str, Any]], truth: Mapping[str, float],
         ps = [r["paired_p"].get(f"{a}|{b}", math.nan) for r in runs]
         hits = sum(p < ALPHA for p in ps if math.isfinite(p))
         lo, hi = binomial_interval(analytic.power, len(runs))
+        term = f"set[{b}]"
+        cis = [r["coefficients"][term]["ci"] for r in fitted if term in r["coefficients"]]
         out["paired_power"] = {
             "a": a, "b": b, "analytic": analytic.power, "analytic_continuous":
             analytic.continuous_power, "d_z": analytic.d_z, "n": analytic.n,
+            # Rounding and clipping shrink the latent effect on the observed 0..N-1 scale.
+            "expected_difference": analytic.mean_difference,
+            "ci_covers_expected_difference": sum(lo <= analytic.mean_difference <= hi
+                                                 for lo, hi in cis),
             "simulated_paired_t": hits / len(runs), "simulated_paired_t_hits": hits,
             "binomial_95_interval": [lo, hi], "within_interval": lo <= hits <= hi,
         }
