@@ -66,10 +66,44 @@ def fresh_pg(base: str) -> tuple[str, Callable[[], None]]:
 
 
 
-def open_study_database(backend: str, base_url: str, tmp: Path,
-                        tag: str) -> tuple[Settings, Callable[[], None] | None]:  # fmt: skip
+def _setup_multi_trial_study(settings: Settings, sets_root: Path) -> None:
+    """Migrate, import four real 10-level sets and open a study of 2 blocks x 4 trials (Williams
+    orders, a break between the blocks): 8 trials per participant."""
+    import tomli_w
+
+    from app.auth import create_admin
+    from app.db import session_scope
+    from app.experiments.studies import open_study
+    from app.experiments.study_file import parse_study
+    from app.migrate import upgrade
+    from app.stimuli.service import import_set
+    from tests.support.sets import build_set
+
+    engine = make_engine(settings)
+    upgrade(engine)
+    names = ("one", "two", "three", "four")
+    for session in session_scope(make_sessionmaker(engine)):
+        ids = {n: import_set(session, build_set(sets_root / n, n_levels=10, n_frames=15,
+                                                width=160, height=120, tag=n),
+                             settings.media_dir).set_id for n in names}
+        admin = create_admin(session, "admin-study", "a-long-test-password-1")
+        text = tomli_w.dumps({
+            "slug": SLUG, "title": "study", "texts": {"consent": "Consent.", "break": "Rest."},
+            "recruitment": {"target_participants": 100_000},
+            "sets": [{"name": n, "set": ids[n]} for n in names],
+            "blocks": [{"name": "a", "trials": list(names), "order": "williams",
+                        "break_after": True},
+                       {"name": "b", "trials": list(reversed(names)), "order": "williams"}],
+        })
+        open_study(session, admin, parse_study(text), ids)
+    engine.dispose()
+
+
+def open_study_database(backend: str, base_url: str, tmp: Path, tag: str,
+                        multi_trial: bool = False) -> tuple[Settings, Callable[[], None] | None]:
     """A fresh database (a SQLite file, or a new PostgreSQL database) migrated, with a small real
-    set imported and a study open over it: its settings, and how to drop it (PostgreSQL)."""
+    set imported and an experiment open over it (`multi_trial`: four sets and a study of 8
+    trials): its settings, and how to drop it (PostgreSQL)."""
     from app.config import load_settings
     from tests.support.server import setup_open_study
 
@@ -80,5 +114,8 @@ def open_study_database(backend: str, base_url: str, tmp: Path,
         url = f"sqlite:///{tmp / f'{tag}.db'}"
     settings = load_settings(env="test", database_url=url, media_dir=tmp / f"{backend}-{tag}-media",
                              var_dir=tmp / "var", secret_key="bench-" + "k" * 40)  # fmt: skip
-    setup_open_study(settings, tmp / f"{backend}-{tag}-sets", slug=SLUG)
+    if multi_trial:
+        _setup_multi_trial_study(settings, tmp / f"{backend}-{tag}-sets")
+    else:
+        setup_open_study(settings, tmp / f"{backend}-{tag}-sets", slug=SLUG)
     return settings, drop

@@ -1,11 +1,17 @@
 """Load benchmark: a real server process on loopback, scripted participants over HTTP.
 
-Per backend (SQLite and, when reachable, PostgreSQL), the latency workload: P participants
-arriving over A seconds, each doing the whole flow with human think times (pages, the first
-64 KiB of each video by Range, batched view events, the choice); prints p50 and p99 per endpoint,
-errors, and choices stored against choices acknowledged. Goal: p99 under 250 ms on the API calls,
-no errors, stored = acknowledged. Throughput under saturation is bench/saturation.py's (wrk,
-which outruns the server).
+Per backend (SQLite and, when reachable, PostgreSQL), two latency workloads, each with human
+think times and prints of p50 and p99 per endpoint, errors, and choices stored against choices
+acknowledged:
+
+- `single`: P participants (default 500) arriving over A seconds, each doing the single-trial
+  flow (pages, the first 64 KiB of each video by Range, batched view events, the choice);
+- `study`: 200 participants over 300 s, each taking a study of 8 trials (2 blocks x 4 sets of 10
+  levels, Williams orders, a break page between the blocks): per trial the page, the state, a
+  Range request per video, two event batches and the choice.
+
+Goal for both: p99 under 250 ms on every API call, no errors, stored = acknowledged. Throughput
+under saturation is bench/saturation.py's (wrk, which outruns the server).
 
 Only loopback addresses are used; every loop is bounded in count and time.
 """
@@ -14,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import re
 import sys
 import tempfile
 import time
@@ -36,6 +43,7 @@ from tests.support.participants import client_id, event_batch  # noqa: E402
 from tests.support.server import ServerProcess  # noqa: E402
 
 API_ENDPOINTS = ("state", "events", "choice")
+STUDY_TRIALS = 8
 CONSENT_RE = r'name="consent_version" value="(\d+)"'
 HARD_LIMIT_S = 1800
 
@@ -60,7 +68,6 @@ class Recorder:
 
 
 async def _enroll(http: httpx.AsyncClient, base: str, pid: str, rec: Recorder) -> str | None:
-    import re
 
     page = await rec.call(
         "consent_page", http.get(f"{base}/e/{SLUG}", params={"PROLIFIC_PID": pid})
@@ -117,6 +124,55 @@ async def _participant(
         await rec.call("done", http.get(f"{base}/p/{token}/done"))
 
 
+async def _study_participant(
+    base: str,
+    index: int,
+    start_s: float,
+    rng: np.random.Generator,
+    rec: Recorder,
+    think_scale: float,
+) -> None:
+    """One participant through the whole study: trial after trial until the end page."""
+    await asyncio.sleep(start_s)
+    async with httpx.AsyncClient(timeout=30.0, follow_redirects=False) as http:
+        token = await _enroll(http, base, f"study{index:06d}", rec)
+        if token is None:
+            return
+        api = f"{base}/api/v1/participants/{token}"
+        for _step in range(3 * STUDY_TRIALS):
+            page = await rec.call("trial_page", http.get(f"{base}/p/{token}"))
+            if page is None:
+                return
+            if page.status_code == 303 and page.headers["location"].endswith("/done"):
+                break
+            if "/continue" in page.text:
+                await asyncio.sleep(float(rng.uniform(1.0, 3.0)) * think_scale)
+                block = re.search(r'name="block" value="([^"]*)"', page.text)
+                await rec.call("break_continue", http.post(
+                    f"{base}/p/{token}/continue", data={"block": block.group(1) if block else ""}))
+                continue
+            state = await rec.call("state", http.get(api))
+            if state is None or state.status_code != 200:
+                return
+            body = state.json()
+            stimuli = body["stimuli"]
+            for stim in stimuli:
+                await rec.call("video_range", http.get(
+                    f"{base}{stim['video_url']}", headers={"Range": "bytes=0-65535"}))
+            for round_ in range(2):
+                await asyncio.sleep(float(rng.uniform(0.5, 2.0)) * think_scale)
+                batch = event_batch(8, round_ % len(stimuli))
+                batch["trial_index"] = body["trial_index"]
+                await rec.call("events", http.post(f"{api}/events", json=batch))
+            await asyncio.sleep(float(rng.uniform(0.5, 2.0)) * think_scale)
+            choice = {"id": client_id(), "position": int(rng.integers(len(stimuli))),
+                      "trial_index": body["trial_index"]}
+            resp = await rec.call("choice", http.post(f"{api}/choice", json=choice))
+            if resp is not None and resp.status_code in (200, 201):
+                rec.acknowledged += 1
+        await rec.call("done", http.get(f"{base}/p/{token}/done"))
+
+
 def _percentiles(values: list[float]) -> tuple[float, float]:
     if not values:
         return float("nan"), float("nan")
@@ -125,12 +181,14 @@ def _percentiles(values: list[float]) -> tuple[float, float]:
 
 
 def latency(
-    settings: Settings, participants: int, arrival_s: float, seed: int, think_scale: float
+    settings: Settings, participants: int, arrival_s: float, seed: int, think_scale: float,
+    workload: str = "single",
 ) -> bool:
     server = ServerProcess(settings)
     server.start()
     rec = Recorder()
     rng = np.random.default_rng(seed)
+    flow = _study_participant if workload == "study" else _participant
     starts = np.sort(rng.uniform(0, arrival_s, size=participants))
     children = rng.spawn(participants)
 
@@ -138,7 +196,7 @@ def latency(
         await asyncio.wait_for(
             asyncio.gather(
                 *(
-                    _participant(server.url, i, float(s), children[i], rec, think_scale)
+                    flow(server.url, i, float(s), children[i], rec, think_scale)
                     for i, s in enumerate(starts)
                 )
             ),
@@ -153,7 +211,7 @@ def latency(
     wall = time.perf_counter() - t0
     stored = stored_choices(settings)
     print(
-        f"  latency workload: {participants} participants over {arrival_s:.0f} s "
+        f"  {workload} workload: {participants} participants over {arrival_s:.0f} s "
         f"(wall {wall:.0f} s)"
     )
     worst_api_p99 = 0.0
@@ -178,25 +236,33 @@ def latency(
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--backend", choices=("sqlite", "postgresql", "both"), default="both")
-    parser.add_argument("--participants", type=int, default=500)
+    parser.add_argument("--workload", choices=("single", "study", "both"), default="both")
+    parser.add_argument("--participants", type=int, default=500,
+                        help="single workload's participants (the study workload's: 200)")
+    parser.add_argument("--study-participants", type=int, default=200)
     parser.add_argument("--arrival-s", type=float, default=300.0)
     parser.add_argument("--think-scale", type=float, default=1.0)
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
-    if args.participants < 1 or args.arrival_s <= 0:
-        parser.error("--participants and --arrival-s must be positive")
+    if args.participants < 1 or args.study_participants < 1 or args.arrival_s <= 0:
+        parser.error("--participants, --study-participants and --arrival-s must be positive")
+    workloads = ("single", "study") if args.workload == "both" else (args.workload,)
     ok = True
     with tempfile.TemporaryDirectory(prefix="stridelab-load-") as tmp_name:
         tmp = Path(tmp_name)
         for backend, base_url in backend_urls(args.backend, tmp):
-            settings, drop = open_study_database(backend, base_url, tmp, "latency")
-            print(f"{backend}:")
-            try:
-                ok &= latency(settings, args.participants, args.arrival_s, args.seed,
-                              args.think_scale)  # fmt: skip
-            finally:
-                if drop:
-                    drop()
+            for workload in workloads:
+                study = workload == "study"
+                settings, drop = open_study_database(backend, base_url, tmp,
+                                                     f"latency-{workload}", multi_trial=study)
+                print(f"{backend}:")
+                n = args.study_participants if study else args.participants
+                try:
+                    ok &= latency(settings, n, args.arrival_s, args.seed, args.think_scale,
+                                  workload)
+                finally:
+                    if drop:
+                        drop()
     print(f"load: {'all goals met' if ok else 'some goals missed'}")
     return 0
 
