@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import AsyncIterator, Iterator
+from contextlib import asynccontextmanager
 from weakref import WeakKeyDictionary
 
 import anyio
@@ -50,11 +51,12 @@ def database_slots(app: FastAPI) -> anyio.Semaphore:
     return slots
 
 
-async def database_slot(request: Request) -> AsyncIterator[None]:
-    """Hold one of the app's database slots for the request; waiting longer than the pool
-    timeout for one is a database fault (503 with Retry-After, `app.faults`)."""
-    slots = database_slots(request.app)
-    timeout_s = request.app.state.settings.db_pool_timeout_s
+@asynccontextmanager
+async def held_database_slot(app: FastAPI) -> AsyncIterator[None]:
+    """Hold one of the app's database slots; waiting longer than the pool timeout for one is a
+    database fault (503 with Retry-After, `app.faults`)."""
+    slots = database_slots(app)
+    timeout_s = app.state.settings.db_pool_timeout_s
     try:
         with anyio.fail_after(timeout_s):
             await slots.acquire()
@@ -66,6 +68,12 @@ async def database_slot(request: Request) -> AsyncIterator[None]:
         yield
     finally:
         slots.release()
+
+
+async def database_slot(request: Request) -> AsyncIterator[None]:
+    """Hold one of the app's database slots for the request."""
+    async with held_database_slot(request.app):
+        yield
 
 
 def get_session(

@@ -37,8 +37,8 @@ def breakdown(raw: Path, roots: list[str], top: int = 8) -> list[str]:
     samples and its callees' shares of its own."""
     stacks = []
     for line in raw.read_text().splitlines():
-        if line.strip():
-            stack, n = line.rsplit(" ", 1)
+        stack, _sep, n = line.strip().rpartition(" ")
+        if stack and n.isdigit():  # py-spy can leave a torn last line when stopped
             stacks.append(([_name(f) for f in stack.split(";")], int(n)))
     total = sum(n for _, n in stacks) or 1
     out = []

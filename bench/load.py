@@ -182,9 +182,9 @@ def _percentiles(values: list[float]) -> tuple[float, float]:
 
 def latency(
     settings: Settings, participants: int, arrival_s: float, seed: int, think_scale: float,
-    workload: str = "single",
+    workload: str = "single", server_workers: int = 1,
 ) -> bool:
-    server = ServerProcess(settings)
+    server = ServerProcess(settings, workers=server_workers)
     server.start()
     rec = Recorder()
     rng = np.random.default_rng(seed)
@@ -211,8 +211,8 @@ def latency(
     wall = time.perf_counter() - t0
     stored = stored_choices(settings)
     print(
-        f"  {workload} workload: {participants} participants over {arrival_s:.0f} s "
-        f"(wall {wall:.0f} s)"
+        f"  {workload} workload: {participants} participants over {arrival_s:.0f} s, "
+        f"{server_workers} server worker(s) (wall {wall:.0f} s)"
     )
     worst_api_p99 = 0.0
     for name in sorted(rec.latencies_s):
@@ -243,6 +243,9 @@ def main() -> int:
     parser.add_argument("--arrival-s", type=float, default=300.0)
     parser.add_argument("--think-scale", type=float, default=1.0)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--server-workers", type=int, nargs="+", default=[1],
+                        help="uvicorn worker processes, each count in turn (default 1; "
+                        "docker-compose.yml runs 2)")
     args = parser.parse_args()
     if args.participants < 1 or args.study_participants < 1 or args.arrival_s <= 0:
         parser.error("--participants, --study-participants and --arrival-s must be positive")
@@ -252,17 +255,20 @@ def main() -> int:
         tmp = Path(tmp_name)
         for backend, base_url in backend_urls(args.backend, tmp):
             for workload in workloads:
-                study = workload == "study"
-                settings, drop = open_study_database(backend, base_url, tmp,
-                                                     f"latency-{workload}", multi_trial=study)
-                print(f"{backend}:")
-                n = args.study_participants if study else args.participants
-                try:
-                    ok &= latency(settings, n, args.arrival_s, args.seed, args.think_scale,
-                                  workload)
-                finally:
-                    if drop:
-                        drop()
+                for workers in args.server_workers:
+                    # A fresh database per run: the participants of a run arrive as new people.
+                    study = workload == "study"
+                    settings, drop = open_study_database(
+                        backend, base_url, tmp, f"latency-{workload}-{workers}",
+                        multi_trial=study)
+                    print(f"{backend}:")
+                    n = args.study_participants if study else args.participants
+                    try:
+                        ok &= latency(settings, n, args.arrival_s, args.seed, args.think_scale,
+                                      workload, workers)
+                    finally:
+                        if drop:
+                            drop()
     print(f"load: {'all goals met' if ok else 'some goals missed'}")
     return 0
 

@@ -11,17 +11,19 @@ is the credential, >= 128 bits):
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Response
+from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from app.config import Settings
-from app.deps import SESSION, get_settings_dep
+from app.deps import SESSION, get_settings_dep, held_database_slot
 from app.models import Participant
 from app.participation import trials
 from app.participation.errors import ParticipationError
+from app.participation.file_cache import TrialFiles
 from app.participation.schemas import (
     ChoiceIn,
     ChoiceOut,
@@ -63,10 +65,11 @@ def _participant(session: Session, token: str) -> Participant:
 
 @router.get("/{token}", response_model=ParticipantStateOut, responses=ERRORS)
 def participant_state(
-    token: str, session: Session = SESSION
+    request: Request, token: str, session: Session = SESSION
 ) -> ParticipantStateOut:
     participant = _participant(session, token)
     view = trials.trial_view(session, participant)
+    request.app.state.trial_files.put(token, view.index, trials.files_of(view))
     choice = trials.stored_choice(session, view.trial_id)
     base = f"/api/v1/participants/{token}"
     query = f"?trial={view.index}" if view.count > 1 else ""
@@ -156,20 +159,39 @@ def post_choice(
     )
 
 
-def _file(
-    token: str, position: int, kind: str, session: Session, settings: Settings,
-    trial: int | None = None,
-) -> FileResponse:
-    participant = _participant(session, token)
-    try:
-        view = trials.trial_view(session, participant, trial)
-    except ParticipationError as exc:
-        raise HTTPException(status_code=404, detail=str(exc)) from None
-    try:
-        offered = trials.offered_at(view, position)
-    except ParticipationError as exc:
-        raise HTTPException(status_code=404, detail=str(exc)) from None
+def _lookup_files(app: Any, token: str, trial: int | None, position: int
+                  ) -> tuple[int, dict[int, trials.OfferedFile]]:
+    """(trial index, its files) from the database; a named trial's files are cached."""
+    with app.state.session_factory() as session:  # reads only
+        if trial is None:
+            view = trials.trial_view(session, trials.participant_by_token(session, token))
+            trials.offered_at(view, position)
+            return view.index, trials.files_of(view)
+        files = trials.trial_files(session, token, trial)
+    app.state.trial_files.put(token, trial, files)
+    return trial, files
+
+
+async def _file(request: Request, token: str, position: int, kind: str,
+                trial: int | None) -> FileResponse:
+    """A shown video or poster. A named trial's files usually come from the cache the state
+    request primed (no database round trip, no thread); otherwise from the database, holding a
+    slot like every other request."""
+    cache: TrialFiles = request.app.state.trial_files
+    files = cache.get(token, trial) if trial is not None else None
+    if files is None:
+        try:
+            async with held_database_slot(request.app):
+                trial, files = await run_in_threadpool(
+                    _lookup_files, request.app, token, trial, position)
+        except ParticipationError as exc:
+            raise HTTPException(status_code=404, detail=str(exc)) from None
+    offered = files.get(position)
+    if offered is None:
+        raise HTTPException(status_code=404, detail=(
+            f"position {position} is not one of the {len(files)} videos shown"))
     relative = offered.video if kind == "video" else offered.poster
+    settings: Settings = request.app.state.settings
     path = resolve_media(settings.media_dir, offered.set_id, relative)
     if path is None:
         raise HTTPException(
@@ -185,25 +207,23 @@ def _file(
 
 @router.get("/{token}/videos/{position}", response_class=FileResponse, responses=ERRORS)
 @router.head("/{token}/videos/{position}", include_in_schema=False)
-def video(
+async def video(
+    request: Request,
     token: str,
     position: int,
     trial: Annotated[int | None, Query(ge=0, le=10_000, description="the trial (default: the "
                                        "current one); a study's pages name it")] = None,
-    session: Session = SESSION,
-    settings: Settings = Depends(get_settings_dep),
 ) -> FileResponse:
-    return _file(token, position, "video", session, settings, trial)
+    return await _file(request, token, position, "video", trial)
 
 
 @router.get("/{token}/posters/{position}", response_class=FileResponse, responses=ERRORS)
 @router.head("/{token}/posters/{position}", include_in_schema=False)
-def poster(
+async def poster(
+    request: Request,
     token: str,
     position: int,
     trial: Annotated[int | None, Query(ge=0, le=10_000, description="the trial (default: the "
                                        "current one); a study's pages name it")] = None,
-    session: Session = SESSION,
-    settings: Settings = Depends(get_settings_dep),
 ) -> FileResponse:
-    return _file(token, position, "poster", session, settings, trial)
+    return await _file(request, token, position, "poster", trial)

@@ -32,6 +32,7 @@ from app.participation.errors import (
     ParticipantNotFoundError,
     TimeLimitError,
 )
+from app.participation.file_cache import OfferedFile
 from app.participation.schemas import ChoiceIn, EventBatchIn
 
 
@@ -151,6 +152,31 @@ def trial_view(session: Session, participant: Participant, index: int | None = N
                      count=trial_count(session, participant), block=trial.block,
                      kind=trial.kind, catch_kind=trial.catch_kind,
                      catch_position=trial.catch_position)
+
+
+def trial_files(session: Session, token: str, index: int) -> dict[int, OfferedFile]:
+    """Position -> the files trial `index` shows there, in one query (the participant API's
+    most frequent call: a trial's page fetches each of its videos and posters). Its errors are
+    trial_view's."""
+    if not token_looks_valid(token):
+        raise ParticipantNotFoundError("unknown participant token")
+    rows = session.execute(
+        select(TrialStimulus.position, Stimulus.set_id, Stimulus.video, Stimulus.poster)
+        .join(Stimulus, Stimulus.id == TrialStimulus.stimulus_id)
+        .join(Trial, Trial.id == TrialStimulus.trial_id)
+        .join(Participant, Participant.id == Trial.participant_id)
+        .where(Participant.token == token, Trial.index == index)
+    ).all()
+    if rows:
+        return {int(pos): OfferedFile(set_id, video, poster)
+                for pos, set_id, video, poster in rows}
+    # Say which part is wrong, as trial_view would.
+    trial_view(session, participant_by_token(session, token), index)
+    raise ParticipantNotFoundError(f"no trial {index}")  # a trial always shows its videos
+
+
+def files_of(view: TrialView) -> dict[int, OfferedFile]:
+    return {o.position: OfferedFile(o.set_id, o.video, o.poster) for o in view.offered}
 
 
 def offered_at(view: TrialView, position: int) -> OfferedStimulus:
