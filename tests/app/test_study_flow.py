@@ -366,3 +366,32 @@ def test_a_single_trial_experiment_exports_as_a_study_file_of_one_between_block(
         assert len(trials) == 4, "one trial per participant"
         assert Counter(t.set_name for t in trials) == {"set-1": 2, "set-2": 2}
     assert client.get(f"/api/v1/participants/{tokens[0]}").json()["trial_count"] == 1
+
+
+def test_a_named_trials_files_from_the_cache_and_from_the_database(app, client, session_factory,
+                                                                   make_stimulus_set):
+    set_ids = [make_stimulus_set(n_levels=4) for _ in range(3)]
+    slug = _open(session_factory, set_ids)
+    token = _enroll(client, slug, "files1")
+    api = f"/api/v1/participants/{token}"
+    # A file of a later trial before any state request: from the database (then cached).
+    assert len(app.state.trial_files) == 0
+    later = client.get(f"{api}/videos/2?trial=3", headers={"Range": "bytes=0-99"})
+    assert later.status_code == 206 and len(later.content) == 100
+    assert app.state.trial_files.get(token, 3) is not None
+    state = client.get(api).json()  # primes trial 0
+    cached = app.state.trial_files.get(token, 0)
+    assert sorted(cached) == [s["position"] for s in state["stimuli"]]
+    for s in state["stimuli"]:
+        from_cache = client.get(s["video_url"])
+        assert from_cache.status_code == 200
+        assert from_cache.headers["cache-control"] == "private, max-age=86400"
+        assert client.get(s["poster_url"]).status_code == 200
+    # The same bytes as the uncached path (no trial named: the current trial).
+    assert client.get(f"{api}/videos/1").content == client.get(f"{api}/videos/1?trial=0").content
+    missing = client.get(f"{api}/videos/9?trial=0")
+    assert missing.status_code == 404 and "not one of the 4 videos" in missing.json()["detail"]
+    beyond = client.get(f"{api}/videos/0?trial=99")
+    assert beyond.status_code == 404 and "no trial 99" in beyond.json()["detail"]
+    unknown = client.get("/api/v1/participants/not-a-real-token-000000000/videos/0?trial=0")
+    assert unknown.status_code == 404 and "participant" in unknown.json()["detail"]

@@ -1,0 +1,91 @@
+"""Pair schedules for two-alternative (`ab`) trials over a set's N levels, per participant.
+
+- `all_pairs`: every unordered pair of levels once, N(N-1)/2 trials, in a shuffled order;
+- `balanced_incomplete`: k pairs per participant, drawn so that within the participant every
+  level appears equally often (2k appearances over N levels: the counts differ by at most one)
+  and no pair repeats (k <= N(N-1)/2).
+
+In both, which level is shown on the left alternates across participants: participant number m
+(in enrolment order) shows its pair {i, j} with the lower level on the left when (m + i + j) is
+even, so any two consecutive participants who share a pair see it in both orders, and over the
+participants every pair is shown in both orders equally often. All randomness comes from the
+Generator the caller passes in (the participant's own, seeded from its token); the schedule is
+stored with the participant's trials, so a reload never changes it.
+"""
+
+from __future__ import annotations
+
+from itertools import combinations
+
+import numpy as np
+
+SCHEDULES = ("all_pairs", "balanced_incomplete")
+
+
+class ScheduleError(ValueError):
+    """A schedule that cannot be made; the message names the key."""
+
+
+def n_pairs(n_levels: int) -> int:
+    return n_levels * (n_levels - 1) // 2
+
+
+def orient(pair: tuple[int, int], participant_number: int) -> tuple[int, int]:
+    """(left, right) for this participant: the lower level left when m + i + j is even."""
+    lo, hi = sorted(pair)
+    return (lo, hi) if (participant_number + lo + hi) % 2 == 0 else (hi, lo)
+
+
+def _balanced_pairs(n_levels: int, k: int, rng: np.random.Generator) -> list[tuple[int, int]]:
+    """k distinct pairs in which every level appears r or r + 1 times (2k = r N + extra): the
+    degree sequence is drawn (which levels get the extra one, at random), then realised as a
+    simple graph by Havel and Hakimi's construction (repeatedly join the level with the most
+    pairs still due to the levels with the next most; ties broken at random). A near-regular
+    sequence with an even sum is always graphical, so this never fails."""
+    base, extra = divmod(2 * k, n_levels)
+    due = np.full(n_levels, base)
+    due[rng.permutation(n_levels)[:extra]] += 1
+    tiebreak = rng.random(n_levels)
+    pairs: list[tuple[int, int]] = []
+    while due.max() > 0:
+        order = sorted(range(n_levels), key=lambda v: (-due[v], tiebreak[v]))
+        v = order[0]
+        partners = [u for u in order[1:] if due[u] > 0][: due[v]]
+        if len(partners) < due[v]:
+            raise ScheduleError(f"pairs_per_participant: {k} pairs of {n_levels} levels cannot "
+                                "be balanced")  # unreachable for near-regular sequences
+        for u in partners:
+            pairs.append((min(u, v), max(u, v)))
+            due[u] -= 1
+        due[v] = 0
+        tiebreak = rng.random(n_levels)
+    return pairs
+
+
+def pair_schedule(schedule: str, n_levels: int, *, participant_number: int,
+                  rng: np.random.Generator, pairs_per_participant: int | None = None
+                  ) -> list[tuple[int, int]]:
+    """The participant's (left, right) level pairs, in trial order."""
+    if n_levels < 2:
+        raise ScheduleError(f"levels: a pair needs a set of at least 2 levels, got {n_levels}")
+    if schedule == "all_pairs":
+        pairs = list(combinations(range(n_levels), 2))
+    elif schedule == "balanced_incomplete":
+        k = pairs_per_participant
+        if k is None or isinstance(k, bool) or not 1 <= k <= n_pairs(n_levels):
+            raise ScheduleError(
+                f"pairs_per_participant: from 1 to {n_pairs(n_levels)} (the distinct pairs of "
+                f"{n_levels} levels), got {k!r}")
+        pairs = _balanced_pairs(n_levels, k, rng)
+    else:
+        raise ScheduleError(f"schedule: one of {', '.join(SCHEDULES)}, got {schedule!r}")
+    order = rng.permutation(len(pairs))
+    return [orient(pairs[int(i)], participant_number) for i in order]
+
+
+def level_counts(pairs: list[tuple[int, int]], n_levels: int) -> np.ndarray:
+    counts = np.zeros(n_levels, dtype=int)
+    for a, b in pairs:
+        counts[a] += 1
+        counts[b] += 1
+    return counts
