@@ -196,3 +196,14 @@ def live_server(app) -> Iterator[LiveServer]:  # noqa: ANN001
     server.start()
     yield server
     server.stop()
+
+
+@pytest.fixture
+def cli_env(settings: Settings, monkeypatch: pytest.MonkeyPatch) -> Settings:
+    """The environment an in-process `stridelab` command reads: the test's database and folders."""
+    monkeypatch.setenv("STRIDELAB_DATABASE_URL", settings.database_url)
+    monkeypatch.setenv("STRIDELAB_ENV", "test")
+    monkeypatch.setenv("STRIDELAB_SECRET_KEY", settings.secret_key)
+    monkeypatch.setenv("STRIDELAB_VAR_DIR", str(settings.var_dir))
+    monkeypatch.setenv("STRIDELAB_MEDIA_DIR", str(settings.media_dir))
+    return settings

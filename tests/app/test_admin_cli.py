@@ -22,16 +22,6 @@ from tests.app.test_admin_support import (
 )
 
 
-@pytest.fixture
-def cli_env(settings, monkeypatch):  # noqa: ANN001, ANN201
-    monkeypatch.setenv("STRIDELAB_DATABASE_URL", settings.database_url)
-    monkeypatch.setenv("STRIDELAB_ENV", "test")
-    monkeypatch.setenv("STRIDELAB_SECRET_KEY", settings.secret_key)
-    monkeypatch.setenv("STRIDELAB_VAR_DIR", str(settings.var_dir))
-    monkeypatch.setenv("STRIDELAB_MEDIA_DIR", str(settings.media_dir))
-    return settings
-
-
 def test_admin_create(cli_env, session_factory, monkeypatch, capsys) -> None:  # noqa: ANN001
     monkeypatch.setenv("STRIDELAB_ADMIN_PASSWORD", "a long enough password")
     assert main(["admin", "create", "carol"]) == 0

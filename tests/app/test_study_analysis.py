@@ -80,16 +80,6 @@ def _api_token(session_factory) -> str:  # noqa: ANN001
     return token
 
 
-@pytest.fixture
-def cli_env(settings, monkeypatch):  # noqa: ANN001, ANN201
-    monkeypatch.setenv("STRIDELAB_DATABASE_URL", settings.database_url)
-    monkeypatch.setenv("STRIDELAB_ENV", "test")
-    monkeypatch.setenv("STRIDELAB_SECRET_KEY", settings.secret_key)
-    monkeypatch.setenv("STRIDELAB_VAR_DIR", str(settings.var_dir))
-    monkeypatch.setenv("STRIDELAB_MEDIA_DIR", str(settings.media_dir))
-    return settings
-
-
 def test_api_cli_and_page_agree(taken_study, client, session_factory, cli_env, capsys) -> None:  # noqa: ANN001
     token = _api_token(session_factory)
     response = client.get("/api/v1/experiments/three-sets/study-analysis",
