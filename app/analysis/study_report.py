@@ -176,7 +176,6 @@ def analyse_rows(rows: Sequence[Mapping[str, Any]], plan: Mapping[str, Any]) -> 
     column = _outcome_column(outcome)
     everyone = {r["participant"] for r in rows}
     excluded = {r["participant"] for r in rows if r["excluded"]}
-    model_order = order
     return clean({
         "analysis": {"outcome": outcome, "fixed": fixed,
                      "random_intercept": analysis["random_intercept"]},
@@ -188,8 +187,8 @@ def analyse_rows(rows: Sequence[Mapping[str, Any]], plan: Mapping[str, Any]) -> 
         "paired": paired_rows(used, order["set"], column),
         "friedman": friedman_rows(used, plan, column),
         "consistency": consistency_rows(used, order["set"]),
-        "mixed_model": _fit(planned_model.fit_mixed, used, outcome, fixed, model_order),
-        "ordinal_model": _fit(planned_model.fit_ordinal, used, fixed, model_order),
+        "mixed_model": _fit(planned_model.fit_mixed, used, outcome, fixed, order),
+        "ordinal_model": _fit(planned_model.fit_ordinal, used, fixed, order),
         "confidence": 0.95,
     })
 
