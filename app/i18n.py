@@ -68,6 +68,17 @@ JS_MESSAGES: dict[str, str] = {
     "not_saved": N_("Your choice could not be saved:"),
     "error": N_("error"),
     "offline": N_("Could not reach the server; trying again…"),
+    "play_together": N_("Play together"),
+    "pause_together": N_("Pause"),
+    "pick_first_ab": N_("Select the video that looks more natural first."),
+    "rank_first": N_("Give each video a different rank first."),
+    "rate_first": N_("Rate every video first."),
+    "ranked": N_("Ranked: videos"),
+    "rated": N_("Rated: all videos."),
+    "saving_answer": N_("Saving your answer…"),
+    "stored_answer": N_("Your answer is stored."),
+    "stored_answer_before": N_("An answer was already stored for you; the first one stands."),
+    "answer_not_saved": N_("Your answer could not be saved:"),
 }
 
 

@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session
 
 from app import experiments as svc
 from app.admin.rendering import MAX_ID, page_admin, render, see_other
-from app.analysis import plots, queries, report, selection, stats, study_report
+from app.analysis import plots, queries, report, selection, stats, study_report, task_scales
 from app.api import exports
 from app.auth import require_admin, require_csrf
 from app.deps import SESSION
@@ -406,3 +406,29 @@ def export_download(
     if fmt not in ("csv", "json", "zip"):
         raise HTTPException(status_code=404, detail="format must be csv, json or zip")
     return exports.export_response(request.app, session, experiment, fmt, exports.Filters())
+
+
+@guarded.get("/experiments/{slug}/scales", response_class=HTMLResponse)
+def scales_page(
+    request: Request,
+    slug: str,
+    admin: AdminUser = Depends(page_admin),
+    session: Session = SESSION,
+) -> HTMLResponse:
+    experiment = _experiment_or_404(session, slug)
+    try:
+        rep = task_scales.task_scales(session, experiment)
+    except task_scales.NotAStudyError as exc:
+        raise HTTPException(status_code=422, detail=str(exc)) from None
+    charts: dict[str, str] = {}
+    for s in rep["sets"]:
+        for sc in s["scales"]:
+            if "scores" in sc:
+                charts[f"{s['set']}:{sc['design']}"] = plots.scale_svg(
+                    s["amplitudes_rad_p2p"], sc["scores"], sc["scores_ci"],
+                    title=f"{s['set']}: {sc['design']} scale", best_level=sc["best_level"])
+        if s["pick_one_counts"] and sum(s["pick_one_counts"]):
+            charts[f"{s['set']}:histogram"] = plots.histogram_svg(
+                s["pick_one_counts"], title=f"{s['set']}: pick_one choices")
+    return render(request, "admin/scales.html",
+                  {"experiment": experiment, "rep": rep, "charts": charts})

@@ -28,8 +28,10 @@ import pandas as pd
 
 from app.analysis.stats import StatsError
 
-OUTCOME_COLUMNS = {"chosen_level": "chosen_level", "amplitude_rad": "amplitude_rad_p2p"}
-FACTORS = ("set", "block")
+OUTCOME_COLUMNS = {"chosen_level": "chosen_level", "amplitude_rad": "amplitude_rad_p2p",
+                   "rating": "value"}
+# `level` is the rating model's factor (a rating per level); study files name set and block.
+FACTORS = ("set", "block", "level")
 NUMERIC = ("trial_index",)
 CONFIDENCE = 0.95
 

@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from html import escape
 from typing import Any
 
+import numpy as np
 from pydantic import ValidationError
 
 from app.models import StimulusSet
@@ -266,3 +267,63 @@ def set_survival_curve(sset: StimulusSet) -> tuple[str | None, str | None]:
     if stability.limit_rad_p2p is not None:
         return None, "no survival curve: this set's manifest predates the curve fields"
     return None, f"no survival curve: the maximum came from {how or 'an unstated rule'}"
+
+
+def scale_svg(amplitudes_rad: Sequence[float], scores: Sequence[float],
+              scores_ci: Sequence[Sequence[float]], *, title: str,
+              best_level: float | None = None) -> str:
+    """A naturalness scale: the score of each level (log-strength, centred) against its
+    amplitude (rad p2p on the reference DOF), its bootstrap CI as whiskers, the best level as a
+    vertical line. Colours are SVG presentation attributes (the CSP forbids inline styles)."""
+    n = len(scores)
+    if n == 0 or len(amplitudes_rad) != n or len(scores_ci) != n:
+        raise ValueError("amplitudes_rad, scores and scores_ci need one entry per level")
+    lows = [float(c[0]) for c in scores_ci]
+    highs = [float(c[1]) for c in scores_ci]
+    y_lo, y_hi = min(lows + list(scores)), max(highs + list(scores))
+    if y_hi - y_lo < 1e-9:
+        y_lo, y_hi = y_lo - 1.0, y_hi + 1.0
+    x_top = max(max(amplitudes_rad), 1e-9)
+    plot_w = SURV_W - S_PAD_L - S_PAD_R
+    plot_h = SURV_H - S_PAD_T - S_PAD_B
+    x0, y0 = S_PAD_L, S_PAD_T + plot_h
+
+    def x_of(rad: float) -> float:
+        return x0 + plot_w * rad / x_top
+
+    def y_of(v: float) -> float:
+        return y0 - plot_h * (v - y_lo) / (y_hi - y_lo)
+
+    parts = [
+        f'<svg xmlns="http://www.w3.org/2000/svg" class="scale" viewBox="0 0 {SURV_W} {SURV_H}"'
+        f' role="img" aria-label="{escape(title)}">', f"<title>{escape(title)}</title>",
+        f'<line x1="{x0}" y1="{y0}" x2="{x0 + plot_w}" y2="{y0}" stroke="#444"/>',
+        f'<line x1="{x0}" y1="{S_PAD_T}" x2="{x0}" y2="{y0}" stroke="#444"/>',
+        f'<text x="{x0 + plot_w / 2:.1f}" y="{SURV_H - 6}" text-anchor="middle" font-size="11"'
+        ' fill="#222">amplitude on the reference DOF (rad peak-to-peak)</text>',
+        f'<text x="12" y="{S_PAD_T + plot_h / 2:.1f}" text-anchor="middle" font-size="11"'
+        f' fill="#222" transform="rotate(-90 12 {S_PAD_T + plot_h / 2:.1f})">score'
+        ' (log-strength)</text>',
+    ]
+    for rad in _nice_ticks(x_top):
+        parts.append(f'<text x="{x_of(rad):.1f}" y="{y0 + 14}" text-anchor="middle"'
+                     f' font-size="10" fill="#333">{rad:g}</text>')
+    for v in (y_lo, (y_lo + y_hi) / 2, y_hi):
+        parts.append(f'<text x="{x0 - 4}" y="{y_of(v) + 4:.1f}" text-anchor="end"'
+                     f' font-size="10" fill="#333">{v:.2f}</text>')
+    points = " ".join(f"{x_of(a):.1f},{y_of(s):.1f}" for a, s in zip(amplitudes_rad, scores,
+                                                                       strict=True))
+    parts.append(f'<polyline points="{points}" fill="none" stroke="#1f5fa8" stroke-width="2"/>')
+    for k, (a, s, lo, hi) in enumerate(zip(amplitudes_rad, scores, lows, highs, strict=True)):
+        x = x_of(a)
+        parts.append(f'<line x1="{x:.1f}" y1="{y_of(lo):.1f}" x2="{x:.1f}" y2="{y_of(hi):.1f}"'
+                     ' stroke="#1f5fa8" stroke-width="1"/>')
+        parts.append(f'<circle cx="{x:.1f}" cy="{y_of(s):.1f}" r="3" fill="#1f5fa8">'
+                     f'<title>level {k}: {s:.3f} [{lo:.3f}, {hi:.3f}]</title></circle>')
+    if best_level is not None and n > 1:
+        a = float(np.interp(best_level, range(n), amplitudes_rad))
+        parts.append(f'<line x1="{x_of(a):.1f}" y1="{S_PAD_T}" x2="{x_of(a):.1f}" y2="{y0}"'
+                     ' stroke="#b5462d" stroke-dasharray="4 3"><title>best level '
+                     f'{best_level:.2f}</title></line>')
+    parts.append("</svg>")
+    return "".join(parts)

@@ -14,11 +14,13 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.analysis import queries
+from app.analysis.responses import drift_flagged, sync_drift
 from app.db import as_utc
 from app.models import (
     Choice,
     Experiment,
     Participant,
+    Response,
     Stimulus,
     Trial,
     TrialStimulus,
@@ -35,9 +37,11 @@ TRIAL_FIELDS: tuple[tuple[str, str, str], ...] = (
     ("slot", "integer", "a main trial's slot in its block (a repeated set has its own slot)"),
     ("set", "string", "the set's name in the study file"),
     ("set_id", "string", "the stimulus set's id (its manifest is in manifests/)"),
-    ("task", "string", "what the trial asked (pick_one)"),
+    ("task", "string", "what the trial asked: pick_one, ab, abc or rate (a catch trial is "
+     "pick_one)"),
     ("offered_levels", "string", "the levels offered, in display order, separated by spaces"),
-    ("chosen_level", "integer", "the level picked (empty when not answered; a set's catch clip "
+    ("chosen_level", "integer", "pick_one: the level picked (empty when not answered, and for "
+     "the other tasks, whose answers are in `answer` and responses.csv; a set's catch clip "
      "counts as level N)"),
     ("chosen_position", "integer", "the screen position picked, from 0"),
     ("chosen_label", "string", "the label the participant saw on the picked video"),
@@ -51,6 +55,11 @@ TRIAL_FIELDS: tuple[tuple[str, str, str], ...] = (
     ("catch_target_level", "integer", "an instructed catch trial: the level it asked for"),
     ("catch_passed", "boolean", "a catch trial: instructed, whether the asked video was picked; "
      "generated, whether the catch clip (level N) was not"),
+    ("answer", "string", "the answer in levels: pick_one and picks the level picked; a "
+     "ranking its levels, most natural first; ratings level:rating per video"),
+    ("sync_drift_s", "number", "videos played together: the largest gap between their clocks "
+     "(s); empty when they never played together"),
+    ("drift_flagged", "boolean", "sync_drift_s above the study's exclusions.max_sync_drift_s"),
     ("answered_at", "datetime", "UTC time the answer was stored"),
     ("excluded", "boolean", "whether the study's exclusion rules exclude the participant"),
 )
@@ -102,6 +111,12 @@ def trial_rows(session: Session, experiment: Experiment) -> Iterator[dict[str, A
         offered[ts.trial_id].append((ts, stim))
     choices = {c.trial_id: c for c in session.scalars(
         select(Choice).where(Choice.participant_id.in_(ids)))}
+    answers: dict[int, list[Response]] = defaultdict(list)
+    for r in session.scalars(select(Response).where(Response.participant_id.in_(ids))
+                             .order_by(Response.trial_id, Response.item)):
+        answers[r.trial_id].append(r)
+    drift = sync_drift(session, ids)
+    max_drift = (experiment.study or {}).get("max_sync_drift_s")
     trials_of: dict[int, list[Trial]] = defaultdict(list)
     for trial in session.scalars(select(Trial).where(Trial.participant_id.in_(ids))
                                  .order_by(Trial.participant_id, Trial.index)):
@@ -113,9 +128,10 @@ def trial_rows(session: Session, experiment: Experiment) -> Iterator[dict[str, A
             by_position = {ts.position: stim for ts, stim in shown}
             choice = choices.get(trial.id)
             start = first_event.get(trial.id) or previous
+            answered = choice.chosen_at if choice is not None else trial.answered_at
             rt = None
-            if choice is not None and start is not None:
-                rt = round((as_utc(choice.chosen_at) - as_utc(start)).total_seconds(), 3)
+            if answered is not None and start is not None:
+                rt = round((as_utc(answered) - as_utc(start)).total_seconds(), 3)
             target = None
             if trial.catch_kind == "instructed" and trial.catch_position is not None:
                 target = by_position.get(trial.catch_position)
@@ -147,8 +163,21 @@ def trial_rows(session: Session, experiment: Experiment) -> Iterator[dict[str, A
                 "catch_kind": trial.catch_kind,
                 "catch_target_level": target.level if target is not None else None,
                 "catch_passed": passed,
-                "answered_at": as_utc(choice.chosen_at).isoformat() if choice else None,
+                "answer": _answer(choice, answers.get(trial.id, [])),
+                "sync_drift_s": drift.get(trial.id),
+                "drift_flagged": drift_flagged(drift.get(trial.id), max_drift),
+                "answered_at": as_utc(answered).isoformat() if answered else None,
                 "excluded": participant.id in excluded,
             }
-            if choice is not None:
-                previous = choice.chosen_at
+            if answered is not None:
+                previous = answered
+
+
+def _answer(choice: Choice | None, responses: list[Response]) -> str | None:
+    if choice is not None:
+        return str(choice.level)
+    if not responses:
+        return None
+    if responses[0].kind == "rating":
+        return " ".join(f"{r.levels[0]}:{r.value:g}" for r in responses if r.value is not None)
+    return " ".join(str(k) for k in responses[0].levels)

@@ -26,6 +26,7 @@ from sqlalchemy.orm import Session
 
 from app import __version__
 from app.analysis import queries, report
+from app.analysis import responses as responses_table
 from app.analysis import trials as trials_table
 from app.api import trial_export
 from app.db import as_utc
@@ -311,6 +312,12 @@ def export_response(
             return event_rows(s, e, filters)
 
         columns = EVENT_COLUMNS
+    elif kind == "responses":
+
+        def make(s: Session, e: Experiment) -> Iterator[dict]:
+            return responses_table.response_rows(s, e)
+
+        columns = responses_table.RESPONSE_COLUMNS
     else:
 
         def make(s: Session, e: Experiment) -> Iterator[dict]:
@@ -330,13 +337,16 @@ def codebook() -> dict[str, Any]:
         "choices": CHOICE_CODEBOOK,
         "events": EVENT_CODEBOOK,
         "trials": {name: meaning for name, _type, meaning in trials_table.TRIAL_FIELDS},
+        "responses": {name: meaning for name, _type, meaning in responses_table.RESPONSE_FIELDS},
         "notes": [
             "One row per participant in choices; preview participants are never exported.",
             "The publication bundle (zip) is pseudonymous: its choices.csv leaves out "
             "prolific_pid, study_id and session_id, which the researcher-only exports keep.",
             "A study's bundle adds trials.csv (one row per trial, participants under "
-            "pseudonymous ids), study.toml (its file as it ran), orders.json (its order tables "
-            "and each participant's rows) and datapackage.json (Frictionless).",
+            "pseudonymous ids), responses.csv (one row per pick, ranking or rating of its "
+            "comparison and rating trials, with the stimuli offered), study.toml (its file as "
+            "it ran), orders.json (its order tables and each participant's rows) and "
+            "datapackage.json (Frictionless).",
             "Times are UTC, ISO 8601. Levels are 0-based; shown_label is what was on screen.",
             "Exclusions: the experiment's stated rules (experiment.json), applied exactly as in "
             "the dashboard and the analysis API.",
@@ -347,8 +357,9 @@ def codebook() -> dict[str, Any]:
 def codebook_markdown() -> str:
     lines = ["# stridelab export codebook", ""]
     trials = {name: meaning for name, _type, meaning in trials_table.TRIAL_FIELDS}
+    answers = {name: meaning for name, _type, meaning in responses_table.RESPONSE_FIELDS}
     for table, book in (("choices.csv", CHOICE_CODEBOOK), ("events.csv", EVENT_CODEBOOK),
-                        ("trials.csv (studies)", trials)):
+                        ("trials.csv (studies)", trials), ("responses.csv (studies)", answers)):
         lines += [f"## {table}", "", "| column | meaning |", "|---|---|"]
         lines += [f"| `{k}` | {v.replace('|', '/')} |" for k, v in book.items()]
         lines.append("")
@@ -391,11 +402,17 @@ def _write_study_files(zf: zipfile.ZipFile, session: Session, experiment: Experi
         for row in trials_table.trial_rows(session, experiment)
     )
     zf.writestr("trials.csv", "".join(csv_stream(rows, trials_table.TRIAL_COLUMNS)))
+    answers = (
+        {k: trial_export.csv_cell(v) for k, v in row.items()}
+        for row in responses_table.response_rows(session, experiment)
+    )
+    zf.writestr("responses.csv", "".join(csv_stream(answers, responses_table.RESPONSE_COLUMNS)))
     zf.writestr("study.toml", experiment.study_text or "")
     zf.writestr("orders.json", json.dumps(trial_export.order_tables(session, experiment),
                                           indent=2))
     zf.writestr("datapackage.json", json.dumps(trial_export.datapackage(
-        experiment.slug, {"trials.csv": trials_table.TRIAL_FIELDS}), indent=2))
+        experiment.slug, {"trials.csv": trials_table.TRIAL_FIELDS,
+                          "responses.csv": responses_table.RESPONSE_FIELDS}), indent=2))
 
 
 def bundle_bytes(session: Session, experiment: Experiment, settings: Any = None) -> bytes:

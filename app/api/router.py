@@ -14,7 +14,7 @@ from pydantic import BaseModel, Field
 from sqlalchemy.orm import Session
 
 from app import experiments as svc
-from app.analysis import report, selection, stats, study_report
+from app.analysis import report, selection, stats, study_report, task_scales
 from app.api import exports
 from app.auth import require_api_user
 from app.db import as_utc
@@ -236,6 +236,23 @@ def events(
     )
 
 
+@router.get("/experiments/{slug}/responses", responses=ERRORS)
+def responses(
+    request: Request,
+    slug: str,
+    format: Format = "json",  # noqa: A002
+    session: Session = SESSION,
+) -> Response:
+    """A study's comparison and rating answers, one row per pick, ranking or rating, with the
+    stimuli offered and the trial's clock drift (see /codebook)."""
+    experiment = _experiment(session, slug)
+    if experiment.study is None:
+        raise HTTPException(status_code=422, detail=(
+            f"experiment {slug} was not opened from a study file: it has choices, not responses"))
+    return exports.export_response(
+        request.app, session, experiment, format, exports.Filters(), kind="responses")
+
+
 @router.get("/experiments/{slug}/bundle", responses=ERRORS, response_class=Response)
 def bundle(request: Request, slug: str, session: Session = SESSION) -> Response:
     """The publication bundle (zip): choices, events, manifests, experiment versions, analysis,
@@ -299,6 +316,26 @@ def study_analysis(slug: str, session: Session = SESSION) -> dict[str, Any]:
     try:
         return study_report.study_report(session, experiment)
     except report.AnalysisError as exc:
+        raise HTTPException(status_code=422, detail=str(exc)) from None
+
+
+@router.get("/experiments/{slug}/scales", responses=ERRORS)
+def scales(
+    slug: str,
+    resamples: int = Query(task_scales.BOOTSTRAP_RESAMPLES, ge=100, le=10_000,
+                           description="bootstrap resamples over participants"),
+    seed: int = Query(task_scales.DEFAULT_SEED, ge=0, le=2**63 - 1,
+                      description="the bootstrap's seed"),
+    session: Session = SESSION,
+) -> dict[str, Any]:
+    """A study's naturalness scale per set and design: Bradley-Terry (ab), Luce top-1 (abc
+    picks, pick_one), Plackett-Luce (abc ranks), each with bootstrap CIs, the best level and its
+    amplitude; the designs' agreement (Spearman); ratings per level with the mixed model. 422
+    for an experiment not opened from a study file."""
+    experiment = _experiment(session, slug)
+    try:
+        return task_scales.task_scales(session, experiment, seed=seed, resamples=resamples)
+    except task_scales.NotAStudyError as exc:
         raise HTTPException(status_code=422, detail=str(exc)) from None
 
 

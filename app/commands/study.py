@@ -39,7 +39,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     pilot.add_argument("--participants", type=int, required=True, metavar="N")
     pilot.add_argument("--observer", default="mean=3,between_sd=1.5,within_sd=2",
                        metavar="SPEC", help="mean=3,between_sd=1.5,within_sd=2,effect=set:NAME="
-                       "AMOUNT[,effect=block:NAME=AMOUNT][,catch_fail=SHARE] (levels)")
+                       "AMOUNT[,effect=block:NAME=AMOUNT][,catch_fail=SHARE] (levels); or, for "
+                       "comparison and rating tasks, latent:mean=3,between_sd=1,width=3"
+                       "[,within_sd=1] (a latent naturalness curve per observer)")
+    pilot.add_argument("--resamples", type=int, default=1000,
+                       help="latent observers: bootstrap resamples per scale (default 1000)")
     pilot.add_argument("--runs", type=int, default=1, metavar="R",
                        help="simulated studies; the first through HTTP (default 1)")
     pilot.add_argument("--size", default=None, metavar="WxH",
@@ -162,18 +166,28 @@ def handle_simulate(args: argparse.Namespace) -> int:
     import json
 
     from app.commands.session import cli_settings
+    from app.pilot.latent import parse_latent
     from app.pilot.observers import ObserverError, parse_observer
-    from app.pilot.report import pilot_text
+    from app.pilot.report import latent_pilot_text, pilot_text
     from app.pilot.service import PilotConfig, PilotError, run_pilot, with_size
     from simulation.core.request import PrecomputeError
     from simulation.pipeline.build import build_set
 
     study = read_study(args.file)
     size = _size(args.size)
+    latent = None
     try:
-        spec = parse_observer(args.observer)
-    except ObserverError as exc:
+        if args.observer.startswith("latent:"):
+            latent = parse_latent(args.observer.removeprefix("latent:"))
+            spec = parse_observer("")
+        else:
+            spec = parse_observer(args.observer)
+    except (ObserverError, ValueError) as exc:
         raise CliError(f"--observer: {exc}") from None
+    tasks = sorted({b.task for b in study.blocks if b.task != "pick_one"})
+    if tasks and latent is None:
+        raise CliError(f"--observer: the study has {', '.join(tasks)} blocks, which only latent "
+                       "observers answer: give --observer latent:mean=3,between_sd=1,width=3")
     names = {s.name for s in study.sets}
     unknown = [f"{f}:{lv}" for f, lv in spec.effects if f == "set" and lv not in names]
     unknown += [f"{f}:{lv}" for f, lv in spec.effects
@@ -182,7 +196,8 @@ def handle_simulate(args: argparse.Namespace) -> int:
         raise CliError(f"--observer: effect on {', '.join(unknown)}, which the study does not "
                        "have")
     try:
-        config = PilotConfig(args.participants, spec, args.runs, args.seed).validated()
+        config = PilotConfig(args.participants, spec, args.runs, args.seed, latent=latent,
+                             resamples=args.resamples).validated()
     except PilotError as exc:
         raise CliError(f"--{exc}") from None
     media = Path(cli_settings().media_dir)
@@ -216,5 +231,5 @@ def handle_simulate(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report, indent=2))
     else:
-        print(pilot_text(report))
+        print(latent_pilot_text(report) if latent is not None else pilot_text(report))
     return 0 if report["export_check"]["matches"] else 1

@@ -56,6 +56,13 @@ def study_plan(study: Study, set_ids: dict[str, str],
                          else design(b.order, len(b.trials))),
                 "display_order": b.display_order,
                 "break_after": b.break_after,
+                # The task's own keys (docs/tasks.md); pick_one ignores them.
+                "schedule": b.schedule,
+                "pairs_per_participant": b.pairs_per_participant,
+                "rank": b.rank,
+                "scale_points": b.scale_points,
+                "labels": list(b.labels),
+                "per_screen": b.per_screen,
             }
             for b in study.blocks
         ],
@@ -64,6 +71,7 @@ def study_plan(study: Study, set_ids: dict[str, str],
         "time_limit_min": int(study.recruitment["time_limit_min"]),
         "target_participants": int(study.recruitment["target_participants"]),
         "max_failed_catch": study.max_failed_catch,
+        "max_sync_drift_s": study.max_sync_drift_s,
         "texts": {"break": study.texts["break"], "end": study.texts["end"]},
         "analysis": dict(study.analysis),
     }

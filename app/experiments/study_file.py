@@ -26,7 +26,18 @@ from simulation.core.request import PrecomputeError, SetRequest
 SLUG = re.compile(r"^[a-z0-9](?:[a-z0-9-]{0,78}[a-z0-9])?$")
 NAME = re.compile(r"^[a-z0-9][a-z0-9_-]{0,62}$")
 SET_ID = re.compile(r"^[0-9a-f]{16}$")
-TASKS = ("pick_one",)
+TASKS = ("pick_one", "ab", "abc", "rate")
+SCHEDULES = ("all_pairs", "balanced_incomplete")
+# Which block keys belong to which task (a key given for another task is an error).
+TASK_KEYS: dict[str, tuple[str, ...]] = {
+    "schedule": ("ab", "abc"),
+    "pairs_per_participant": ("ab", "abc"),
+    "rank": ("abc",),
+    "scale_points": ("rate",),
+    "labels": ("rate",),
+    "per_screen": ("rate",),
+}
+DEFAULT_LABELS = ("very unnatural", "very natural")
 DISPLAY_ORDERS = ("increasing", "shuffled")
 CATCH_KINDS = ("instructed", "generated")
 OUTCOMES = ("chosen_level", "amplitude_rad")
@@ -133,6 +144,24 @@ def _list_of(options: tuple[str, ...]) -> Callable[[Any], str | None]:
     return check
 
 
+def _labels(v: Any) -> str | None:
+    if not isinstance(v, list) or not all(isinstance(x, str) and 0 < len(x) <= 60 for x in v):
+        return f"must be a list of labels (1-60 characters each), got {v!r}"
+    if len(v) < 2:
+        return f"needs at least the two end labels, got {len(v)}"
+    return None
+
+
+def _seconds(lo: float, hi: float) -> Callable[[Any], str | None]:
+    def check(v: Any) -> str | None:
+        if v is None:
+            return None
+        if not _is_number(v) or not lo <= v <= hi:
+            return f"must be a number of seconds from {lo:g} to {hi:g}, got {v!r}"
+        return None
+    return check
+
+
 def _trial_names(v: Any) -> str | None:
     if not isinstance(v, list) or not v or not all(isinstance(x, str) for x in v):
         return f"must be a non-empty list of set names, got {v!r}"
@@ -177,8 +206,26 @@ KEYS: tuple[Key, ...] = (
         _table),
     Key("blocks[].name", "string [a-z0-9_-]", REQUIRED, "the block's name (unique)", '"main"',
         _str(NAME, "lowercase letters, digits, _ or - (1-63)")),
-    Key("blocks[].task", "string", "pick_one", "what each trial asks", '"pick_one"',
-        _choice(TASKS)),
+    Key("blocks[].task", "string", "pick_one",
+        "what each trial asks: pick_one (the most natural of all levels), ab (the more natural of "
+        "two), abc (the most natural of three, or a ranking), rate (each video on a scale)",
+        '"ab"', _choice(TASKS)),
+    Key("blocks[].schedule", "string", "all_pairs",
+        "ab and abc: which comparisons of a named set's levels a participant gets: all_pairs "
+        "(every pair, for abc every triple) or balanced_incomplete (pairs_per_participant of "
+        "them, each level equally often)", '"balanced_incomplete"', _choice(SCHEDULES)),
+    Key("blocks[].pairs_per_participant", "integer 1-10000", None,
+        "ab and abc with balanced_incomplete: comparisons (pairs, or triples for abc) per "
+        "participant per named set", "30", _int(1, 10_000)),
+    Key("blocks[].rank", "boolean", False,
+        "abc: rank all three videos instead of picking the most natural", "true", _bool),
+    Key("blocks[].scale_points", "integer 2-11", 7, "rate: points of the rating scale", "7",
+        _int(2, 11)),
+    Key("blocks[].labels", "list of strings", list(DEFAULT_LABELS),
+        "rate: the scale's labels: its two ends, or one per point", '["unnatural", "natural"]',
+        _labels),
+    Key("blocks[].per_screen", "integer 1-12", 1,
+        "rate: videos rated on one screen (they play together)", "2", _int(1, 12)),
     Key("blocks[].trials", "list of set names", REQUIRED,
         "one main trial per named set, in the file's order; a name may repeat",
         '["sine", "white", "clip", "sine"]', _trial_names),
@@ -210,6 +257,9 @@ KEYS: tuple[Key, ...] = (
         "exclude when the tab was hidden while a video played", "true", _bool),
     Key("exclusions.exclude_small_display", "boolean", False,
         "exclude when a video was displayed smaller than its size", "true", _bool),
+    Key("exclusions.max_sync_drift_s", "number 0-10", None,
+        "exclude a trial whose videos, played together, drifted apart by more than this",
+        "0.1", _seconds(0.0, 10.0)),
     Key("exclusions.max_failed_catch", "integer 0-1000", None,
         "exclude a participant who failed more catch trials than this", "0", _int(0, 1000)),
     Key("analysis.outcome", "string", "chosen_level", "the planned model's outcome",
@@ -249,6 +299,12 @@ class Block:
     display_order: str
     break_after: bool
     between: bool = False
+    schedule: str = "all_pairs"
+    pairs_per_participant: int | None = None
+    rank: bool = False
+    scale_points: int = 7
+    labels: tuple[str, ...] = DEFAULT_LABELS
+    per_screen: int = 1
 
 
 @dataclass(frozen=True)
@@ -272,6 +328,8 @@ class Study:
     max_failed_catch: int | None
     analysis: dict[str, Any]
     text: str  # the file as it was given: stored with the experiment, exported with the data
+    # A trial whose videos played together drifted apart by more than this (s) is left out.
+    max_sync_drift_s: float | None = None
 
     def set_named(self, name: str) -> StudySet:
         return next(s for s in self.sets if s.name == name)
@@ -394,7 +452,7 @@ def parse_study(text: str, source: str = "study file") -> Study:
     for i, entry in enumerate(raw_blocks):
         at = f"blocks[{i}]"
         unknown(entry, f"{at}.", {"name", "task", "trials", "order", "display_order",
-                                  "break_after", "between"})
+                                  "break_after", "between", *TASK_KEYS})
         name = value(entry, f"{at}.name", "name")
         if name in block_names:
             problem(f"{at}.name", f"names the block {name!r} twice")
@@ -407,9 +465,10 @@ def parse_study(text: str, source: str = "study file") -> Study:
         if fields_["between"] and entry.get("order", "fixed") != "fixed":
             problem(f"{at}.order", "a between block gives each participant one trial: its order "
                     "is fixed")
-        if name is not None and None not in fields_.values():
+        task_fields = _task_fields(entry, at, fields_["task"], value, problem)
+        if name is not None and None not in fields_.values() and task_fields is not None:
             block_names.add(name)
-            blocks.append(Block(name=name, trials=tuple(trials), **fields_))
+            blocks.append(Block(name=name, trials=tuple(trials), **fields_, **task_fields))
 
     catch: list[Catch] = []
     for i, entry in enumerate(array("catch")):
@@ -431,12 +490,47 @@ def parse_study(text: str, source: str = "study file") -> Study:
         raise StudyFileError(problems)
     exclusions = dict(sections["exclusions"])
     max_failed = exclusions.pop("max_failed_catch")
+    max_drift = exclusions.pop("max_sync_drift_s")
     return Study(
         slug=slug, title=title, language=language, texts=sections["texts"],
         recruitment=sections["recruitment"], sets=tuple(sets), blocks=tuple(blocks),
         catch=tuple(catch), exclusions=ExclusionRules(**exclusions), max_failed_catch=max_failed,
-        analysis=sections["analysis"], text=text,
+        max_sync_drift_s=max_drift, analysis=sections["analysis"], text=text,
     )
+
+
+def _task_fields(entry: dict[str, Any], at: str, task: str | None,
+                 value: Callable[[dict[str, Any], str, str], Any],
+                 problem: Callable[[str, str], None]) -> dict[str, Any] | None:
+    """A block's task keys, each checked against its task; None when one is wrong."""
+    ok = True
+    for key, tasks in TASK_KEYS.items():
+        if key in entry and task is not None and task not in tasks:
+            problem(f"{at}.{key}", f"is for task {' or '.join(tasks)} only (this block's task is "
+                    f"{task})")
+            ok = False
+    out = {key: value(entry, f"{at}.{key}", key) for key in TASK_KEYS}
+    if any(out[k] is None for k in TASK_KEYS if k != "pairs_per_participant"):
+        return None
+    if task in ("ab", "abc") and out["schedule"] == "balanced_incomplete" \
+            and out["pairs_per_participant"] is None:
+        problem(f"{at}.pairs_per_participant", "is required with schedule "
+                "\"balanced_incomplete\"")
+        ok = False
+    if "pairs_per_participant" in entry and out["schedule"] == "all_pairs":
+        problem(f"{at}.pairs_per_participant", "is for schedule \"balanced_incomplete\" only "
+                "(all_pairs gives every comparison)")
+        ok = False
+    labels = out["labels"]
+    if len(labels) not in (2, out["scale_points"]):
+        problem(f"{at}.labels", f"give the two end labels or one per point "
+                f"({out['scale_points']}), got {len(labels)}")
+        ok = False
+    if entry.get("between") and task not in (None, "pick_one"):
+        problem(f"{at}.between", "a between block's one trial is a pick_one trial")
+        ok = False
+    out["labels"] = tuple(labels)
+    return out if ok else None
 
 
 def _request(raw: dict[str, Any], at: str, problem: Callable[[str, str], None]

@@ -12,7 +12,7 @@ from sqlalchemy.orm import Mapped, mapped_column, relationship
 from app.db import Base, utcnow
 from app.models.types import JSONType, UTCDateTime
 
-DESIGNS = ("pick_one", "ab", "abc")
+DESIGNS = ("pick_one", "ab", "abc", "rate")
 DISPLAY_ORDERS = ("increasing", "shuffled")
 STATUSES = ("draft", "open", "closed")
 

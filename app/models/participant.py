@@ -1,5 +1,6 @@
-"""Participants and what they did: trials (an ordered list of offered stimuli), view events, and
-the one choice per trial."""
+"""Participants and what they did: trials (an ordered list of offered stimuli), view events, the
+one choice of a `pick_one` trial, and the responses (picks, ranks, ratings) of the comparison and
+rating tasks."""
 
 from __future__ import annotations
 
@@ -122,8 +123,8 @@ class ParticipantOrder(Base):
 
 
 class Trial(Base):
-    """One decision offered to a participant: `pick_one` offers the N stimuli of a set; the A/B and
-    A/B/C designs offer 2 or 3."""
+    """One screen offered to a participant: `pick_one` offers the N stimuli of a set; `ab` and
+    `abc` offer 2 or 3 of its levels; `rate` the levels of one screen of ratings."""
 
     __tablename__ = "trials"
     __table_args__ = (UniqueConstraint("participant_id", "index"),)
@@ -144,6 +145,9 @@ class Trial(Base):
     set_name: Mapped[str] = mapped_column(String(63), default="")
     catch_kind: Mapped[str | None] = mapped_column(String(20), nullable=True)
     catch_position: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    # When the trial's answer was stored whole (its choice, or every response its task asks
+    # for); None while it is open. The participant's current trial is the first still open.
+    answered_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
 
     participant: Mapped[Participant] = relationship(back_populates="trials", lazy="raise")
     stimuli: Mapped[list[TrialStimulus]] = relationship(
@@ -209,3 +213,36 @@ class Choice(Base):
     client_choice_id: Mapped[str] = mapped_column(String(64))
     client_ts_ms: Mapped[float | None] = mapped_column(Float, nullable=True)
     chosen_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+
+RESPONSE_KINDS = ("pick", "rank", "rating")
+
+
+class Response(Base):
+    """One answer of a comparison or rating trial: a pick (`ab`, `abc`), a ranking of every
+    offered video (`abc` with `rank`), or one video's rating (`rate`, one row per rated video).
+    A trial's answer arrives in one request, whose client id makes a retry idempotent."""
+
+    __tablename__ = "responses"
+    __table_args__ = (
+        UniqueConstraint("participant_id", "client_response_id"),
+        # One pick or ranking per trial (item 0), one rating per rated position.
+        UniqueConstraint("trial_id", "kind", "item"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    trial_id: Mapped[int] = mapped_column(ForeignKey("trials.id", ondelete="CASCADE"), index=True)
+    participant_id: Mapped[int] = mapped_column(
+        ForeignKey("participants.id", ondelete="CASCADE"), index=True
+    )
+    kind: Mapped[str] = mapped_column(String(20))
+    # rating: the rated position; pick and rank: 0.
+    item: Mapped[int] = mapped_column(Integer, default=0)
+    # Shown positions: a pick's [chosen]; a ranking's every position, most natural first; a
+    # rating's [rated]. `levels` are the set levels at those positions, in the same order.
+    positions: Mapped[list[int]] = mapped_column(JSONType, default=list)
+    levels: Mapped[list[int]] = mapped_column(JSONType, default=list)
+    value: Mapped[float | None] = mapped_column(Float, nullable=True)  # a rating, 1..points
+    client_response_id: Mapped[str] = mapped_column(String(80))
+    client_ts_ms: Mapped[float | None] = mapped_column(Float, nullable=True)
+    server_ts: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)

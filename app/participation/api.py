@@ -3,8 +3,10 @@ is the credential, >= 128 bits):
 
 - `GET  /api/v1/participants/{token}`: what the page shows (positions, labels, sizes) and state;
 - `POST /api/v1/participants/{token}/events`: a batch of view events, idempotent per event id;
-- `POST /api/v1/participants/{token}/choice`: the one choice; 201 stored, 200 a retry of the same
-  choice, 409 any other second choice (the first stands);
+- `POST /api/v1/participants/{token}/choice`: the one choice of a pick_one trial; 201 stored,
+  200 a retry of the same choice, 409 any other second choice (the first stands);
+- `POST /api/v1/participants/{token}/responses`: a comparison or rating trial's whole answer (a
+  pick, a ranking, or a rating per video), with the same 201 / 200 / 409;
 - `GET  /api/v1/participants/{token}/videos/{position}` and `/posters/{position}`: the files by
   shown position, so neither the URL nor the file name reveals the noise level.
 """
@@ -21,7 +23,7 @@ from starlette.concurrency import run_in_threadpool
 from app.config import Settings
 from app.deps import SESSION, get_settings_dep, held_database_slot
 from app.models import Participant
-from app.participation import trials
+from app.participation import responses, trials
 from app.participation.errors import ParticipationError
 from app.participation.file_cache import TrialFiles
 from app.participation.schemas import (
@@ -30,7 +32,10 @@ from app.participation.schemas import (
     EventBatchIn,
     EventBatchOut,
     ParticipantStateOut,
+    ResponseIn,
+    ResponseOut,
     StimulusOut,
+    TaskOut,
 )
 from app.stimuli.responses import MediaFileResponse
 from app.stimuli.router import resolve_media
@@ -73,6 +78,8 @@ def participant_state(
     choice = trials.stored_choice(session, view.trial_id)
     base = f"/api/v1/participants/{token}"
     query = f"?trial={view.index}" if view.count > 1 else ""
+    task = (None if view.design == "pick_one" else
+            responses.task_options(trials.experiment_of(session, participant), view))
     return ParticipantStateOut(
         status=participant.status,
         design=view.design,
@@ -95,6 +102,11 @@ def participant_state(
         block=view.block,
         kind=view.kind,
         catch_label=view.catch_label if view.catch_kind == "instructed" else None,
+        task=None if task is None else TaskOut(
+            name=task.name, answer=task.answer,
+            scale_points=task.scale_points if task.name == "rate" else None,
+            labels=list(task.labels) if task.name == "rate" else None,
+            responses_url=f"{base}/responses"),
     )
 
 
@@ -154,6 +166,46 @@ def post_choice(
         position=result.choice.position,
         label=result.choice.shown_label,
         done_url=done_url,
+        trial_index=result.trial_index,
+        next_url=done_url if finished else f"/p/{token}",
+    )
+
+
+@router.post(
+    "/{token}/responses",
+    response_model=ResponseOut,
+    status_code=201,
+    responses={
+        **ERRORS,
+        200: {"description": "a retry of the stored answer", "model": ResponseOut},
+        409: {"description": "a different answer is already stored; the first stands"},
+        410: {"description": "the study's time limit has passed"},
+        422: {"description": "an answer that does not fit the trial (the message names it)"},
+    },
+)
+def post_response(
+    token: str,
+    body: ResponseIn,
+    response: Response,
+    session: Session = SESSION,
+) -> ResponseOut:
+    participant = _participant(session, token)
+    try:
+        result = responses.record_response(
+            session, participant, trials.experiment_of(session, participant), body)
+    except ParticipationError as exc:
+        raise _http(exc) from None
+    if not result.newly_stored:
+        response.status_code = 200
+    done_url = f"/p/{token}/done"
+    finished = participant.status == "completed"
+    first = result.rows[0]
+    ratings = [int(r.value) for r in result.rows if r.value is not None]
+    return ResponseOut(
+        stored=True, kind=first.kind,
+        positions=[int(r.positions[0]) for r in result.rows] if first.kind == "rating"
+        else list(first.positions),
+        values=ratings if first.kind == "rating" else None,
         trial_index=result.trial_index,
         next_url=done_url if finished else f"/p/{token}",
     )

@@ -22,7 +22,7 @@ from app.config import Settings
 from app.deps import SESSION, get_settings_dep
 from app.i18n import DEFAULT_LANGUAGE, N_, gettext_for, js_strings
 from app.models import Experiment, Participant
-from app.participation import assignment, errors, trials
+from app.participation import assignment, errors, responses, trials
 from app.participation.assignment import Identity
 from app.participation.errors import ParticipationError
 
@@ -328,10 +328,14 @@ def choice_page(
         following = trials.trial_view(session, participant, view.index + 1)
         upcoming = [f"{api_base}/videos/{o.position}?trial={following.index}"
                     for o in following.offered]
+    task = responses.task_options(experiment, view)
     return _page(
         request,
         "participation/choice.html",
         {
+            "task": task,
+            # Videos judged side by side play on one clock, so gait phase is never a cue.
+            "together": task is not None and len(view.offered) > 1,
             "title": experiment.title,
             "experiment": experiment,
             "participant": participant,

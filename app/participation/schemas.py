@@ -27,6 +27,9 @@ EVENT_TYPES = (
     "ratechange",
     "visibilitychange",
     "select",
+    # Videos played together (ab, abc, a rating screen): details.drift_s is the largest gap
+    # between their clocks since the last sync event, details.loop the loop it closes.
+    "sync",
 )
 EventType = Literal[
     "page_load",
@@ -40,6 +43,7 @@ EventType = Literal[
     "ratechange",
     "visibilitychange",
     "select",
+    "sync",
 ]
 
 CLIENT_ID_PATTERN = r"^[A-Za-z0-9_-]{8,64}$"
@@ -153,6 +157,39 @@ class ChoiceIn(BaseModel):
         return _finite(value, "client_ts_ms")
 
 
+class ResponseIn(BaseModel):
+    """A comparison or rating trial's whole answer: a pick (`ab`, `abc`), a ranking of every
+    shown position, most natural first (`abc` with ranks), or a rating of every video on the
+    screen (`rate`: `values[i]` rates `positions[i]`)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    id: str = Field(pattern=CLIENT_ID_PATTERN, description="client-made id; a retry reuses it")
+    kind: Literal["pick", "rank", "rating"]
+    positions: list[int] = Field(min_length=1, max_length=12,
+                                 description="shown positions (see the kinds above)")
+    values: list[int] | None = Field(default=None, max_length=12,
+                                     description="ratings, one per position (rate only)")
+    trial_index: int | None = Field(
+        default=None, ge=0, le=10_000,
+        description="the trial answered (default: the current trial); a retry names its trial")
+    client_ts_ms: float | None = None
+
+    @field_validator("client_ts_ms")
+    @classmethod
+    def _client_ts(cls, value: float | None) -> float | None:
+        return _finite(value, "client_ts_ms")
+
+
+class ResponseOut(BaseModel):
+    stored: bool
+    kind: str
+    positions: list[int]
+    values: list[int] | None
+    trial_index: int
+    next_url: str = Field(description="where the page goes next: the next trial or the end")
+
+
 class ChoiceOut(BaseModel):
     stored: bool
     position: int
@@ -172,6 +209,14 @@ class StimulusOut(BaseModel):
     poster_url: str
 
 
+class TaskOut(BaseModel):
+    name: str = Field(description="ab, abc or rate")
+    answer: str = Field(description="the response kind the trial takes: pick, rank or rating")
+    scale_points: int | None = None
+    labels: list[str] | None = None
+    responses_url: str
+
+
 class ParticipantStateOut(BaseModel):
     status: str
     design: str
@@ -184,3 +229,6 @@ class ParticipantStateOut(BaseModel):
     kind: str = "main"
     catch_label: str | None = Field(
         default=None, description="an instructed catch trial: the label the page asks for")
+    task: TaskOut | None = Field(
+        default=None, description="a comparison or rating trial: what it asks (pick_one: null)")
+

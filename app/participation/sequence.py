@@ -16,6 +16,7 @@ from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session
 
 from app.experiments.orders import random_order
+from app.experiments.pair_schedules import screens
 from app.models import Experiment, Participant, ParticipantOrder, Stimulus, Trial, TrialStimulus
 
 
@@ -42,6 +43,28 @@ class PlannedTrial:
     set_id: str
     display_order: str
     catch_kind: str | None = None
+    design: str = "pick_one"
+    # A comparison or rating screen's levels (indices into the set's level-sorted stimuli) in
+    # the order shown; None: every level, in the display order.
+    levels: tuple[int, ...] | None = None
+
+
+# (block plan, its slot, the slot's place in the participant's order) -> the slot's screens.
+ScreensOf = Callable[[dict[str, Any], int, int], list[tuple[int, ...]]]
+
+
+def block_screens(n_levels_of: Callable[[str], int], token: str, participant_number: int
+                  ) -> ScreensOf:
+    """The screens of a comparison or rating block's slot: its task's schedule over the slot's
+    set, drawn from the participant's token (so it is recomputable, and stored)."""
+    def of(block: dict[str, Any], slot: int, place: int) -> list[tuple[int, ...]]:
+        return screens(
+            block.get("task", "pick_one"), n_levels_of(block["set_ids"][slot]),
+            schedule=block.get("schedule", "all_pairs"),
+            pairs_per_participant=block.get("pairs_per_participant"),
+            per_screen=int(block.get("per_screen", 1)), participant_number=participant_number,
+            rng=token_rng(token, "screens", block["name"], place))
+    return of
 
 
 def row_loads(session: Session, experiment: Experiment, block: str, n_rows: int, now: datetime
@@ -63,29 +86,48 @@ def row_loads(session: Session, experiment: Experiment, block: str, n_rows: int,
     return [int(counts.get(r, 0)) for r in range(n_rows)]
 
 
-def plan_trials(plan: dict[str, Any], orders: dict[str, list[int]]) -> list[PlannedTrial]:
-    """The whole sequence from the study plan and each block's slot order: after every
+def plan_trials(plan: dict[str, Any], orders: dict[str, list[int]],
+                screens_of: ScreensOf | None = None) -> list[PlannedTrial]:
+    """The whole sequence from the study plan and each block's slot order: a pick_one slot is
+    one trial; a comparison or rating slot is one trial per screen of `screens_of`. After every
     `every`-th main trial (counted over the study) the catch trials due there. An instructed
     catch trial shows the set of the main trial just before it; a generated one shows its source
-    set's levels with the set's catch clip among them."""
+    set's levels with the set's catch clip among them (both pick_one)."""
     out: list[PlannedTrial] = []
     done = 0
     for block in plan["blocks"]:
-        for slot in orders[block["name"]]:
-            main = PlannedTrial(block["name"], "main", slot, block["trials"][slot],
-                                block["set_ids"][slot], block["display_order"])
-            out.append(main)
-            done += 1
-            for c in plan["catch"]:
-                if done % int(c["every"]) != 0:
-                    continue
-                if c["kind"] == "generated":
-                    name = str(c["source"])
-                    out.append(PlannedTrial(block["name"], "catch", None, name,
-                                            plan["sets"][name], "shuffled", "generated"))
-                else:
-                    out.append(PlannedTrial(block["name"], "catch", None, main.set_name,
-                                            main.set_id, block["display_order"], c["kind"]))
+        task = block.get("task", "pick_one")
+        for place, slot in enumerate(orders[block["name"]]):
+            if task == "pick_one" or screens_of is None:
+                shown: list[tuple[int, ...] | None] = [None]
+            else:
+                shown = list(screens_of(block, slot, place))
+            for levels in shown:
+                main = PlannedTrial(block["name"], "main", slot, block["trials"][slot],
+                                    block["set_ids"][slot], block["display_order"],
+                                    design=task if levels is not None else "pick_one",
+                                    levels=levels)
+                out.append(main)
+                done += 1
+                out += _catch_due(plan, done, main)
+    return out
+
+
+def _catch_due(plan: dict[str, Any], done: int, main: PlannedTrial) -> list[PlannedTrial]:
+    """The catch trials due after the `done`-th main trial (`main`)."""
+    out: list[PlannedTrial] = []
+    for c in plan["catch"]:
+        if done % int(c["every"]) != 0:
+            continue
+        if c["kind"] == "generated":
+            name = str(c["source"])
+            out.append(PlannedTrial(main.block, "catch", None, name, plan["sets"][name],
+                                    "shuffled", "generated"))
+        else:
+            # An instructed catch asks for one video among a whole set's levels.
+            display = main.display_order
+            out.append(PlannedTrial(main.block, "catch", None, main.set_name, main.set_id,
+                                    display, c["kind"]))
     return out
 
 
@@ -132,30 +174,55 @@ def enroll_sequence(session: Session, experiment: Experiment, participant: Parti
         session.add(ParticipantOrder(participant_id=participant.id, experiment_id=experiment.id,
                                      block=name, row=row, sequence=sequence))
     stimuli_of: dict[str, list[Stimulus]] = {}
-    base = experiment.label_base
-    planned = plan_trials(plan, orders)
-    for index, p in enumerate(planned):
-        if p.set_id not in stimuli_of:
+
+    def levels_of(set_id: str) -> list[Stimulus]:
+        if set_id not in stimuli_of:
             # The levels in order, then the set's catch clip if it has one.
-            stimuli_of[p.set_id] = list(session.scalars(
-                select(Stimulus).where(Stimulus.set_id == p.set_id)
+            stimuli_of[set_id] = list(session.scalars(
+                select(Stimulus).where(Stimulus.set_id == set_id)
                 .order_by(Stimulus.is_catch, Stimulus.level)))
-        every = stimuli_of[p.set_id]
+        return stimuli_of[set_id]
+
+    base = experiment.label_base
+    number = participant_number(session, experiment, participant)
+    planned = plan_trials(plan, orders, block_screens(
+        lambda set_id: sum(1 for s in levels_of(set_id) if not s.is_catch), token, number))
+    trials: list[tuple[Trial, list[Stimulus]]] = []
+    for index, p in enumerate(planned):
+        every = levels_of(p.set_id)
         stimuli = every if p.catch_kind == "generated" else [s for s in every if not s.is_catch]
-        shown = shown_positions(len(stimuli), p.display_order, token, index)
-        catch_position = catch_position_of(p.catch_kind, [stimuli[k].is_catch for k in shown],
+        if p.levels is not None:
+            shown_stimuli = [stimuli[k] for k in p.levels]
+        else:
+            shown_stimuli = [stimuli[k] for k in
+                             shown_positions(len(stimuli), p.display_order, token, index)]
+        catch_position = catch_position_of(p.catch_kind, [s.is_catch for s in shown_stimuli],
                                            token, index)
-        trial = Trial(participant_id=participant.id, index=index, design="pick_one",
+        trial = Trial(participant_id=participant.id, index=index, design=p.design,
                       created_at=now, block=p.block, kind=p.kind, slot=p.slot,
                       set_name=p.set_name, catch_kind=p.catch_kind,
                       catch_position=catch_position)
-        session.add(trial)
-        session.flush()
-        for position, k in enumerate(shown):
-            session.add(TrialStimulus(trial_id=trial.id, position=position,
-                                      stimulus_id=stimuli[k].id, label=str(position + base)))
+        trials.append((trial, shown_stimuli))
+    # One flush for the trials (their ids), one for what they show: a comparison block has
+    # dozens of trials per participant.
+    session.add_all([t for t, _ in trials])
+    session.flush()
+    session.add_all([
+        TrialStimulus(trial_id=trial.id, position=position, stimulus_id=s.id,
+                      label=str(position + base))
+        for trial, shown in trials for position, s in enumerate(shown)])
     session.flush()
     return len(planned)
+
+
+def participant_number(session: Session, experiment: Experiment, participant: Participant
+                       ) -> int:
+    """The participant's place in enrolment order (0 first; previews not counted): the
+    comparison schedules alternate the sides of a pair by it."""
+    return int(session.scalar(
+        select(func.count(Participant.id)).where(
+            Participant.experiment_id == experiment.id, Participant.is_preview.is_(False),
+            Participant.id < participant.id)) or 0)
 
 
 def study_taken(session: Session, experiment: Experiment, now: datetime) -> int:

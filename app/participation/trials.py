@@ -36,7 +36,7 @@ from app.participation.file_cache import OfferedFile
 from app.participation.schemas import ChoiceIn, EventBatchIn
 
 
-def _lock_participant(session: Session, participant_id: int) -> None:
+def lock_participant(session: Session, participant_id: int) -> None:
     session.execute(
         update(Participant)
         .where(Participant.id == participant_id)
@@ -103,11 +103,10 @@ def trial_count(session: Session, participant: Participant) -> int:
 
 
 def current_index(session: Session, participant: Participant) -> int | None:
-    """The index of the participant's first trial without a choice; None when all are answered."""
+    """The index of the participant's first trial not yet answered; None when all are."""
     return session.scalar(
         select(func.min(Trial.index))
-        .outerjoin(Choice, Choice.trial_id == Trial.id)
-        .where(Trial.participant_id == participant.id, Choice.id.is_(None))
+        .where(Trial.participant_id == participant.id, Trial.answered_at.is_(None))
     )
 
 
@@ -288,7 +287,7 @@ def record_choice(
     the stored choice; any other second choice of a trial is a ChoiceConflictError and the first
     stands. A study's time limit refuses answers after it (TimeLimitError)."""
     now = now or utcnow()
-    _lock_participant(session, participant.id)
+    lock_participant(session, participant.id)
     session.refresh(participant)
     current = current_index(session, participant)
     index = body.trial_index
@@ -307,6 +306,10 @@ def record_choice(
             f"a choice is already stored for this participant (label {existing.shown_label}); "
             "the first choice stands"
         )
+    if view.design != "pick_one":
+        raise InvalidInputError(
+            f"trial {view.index} is a {view.design} trial: post its answer to "
+            "/api/v1/participants/<token>/responses")
     deadline = participant.deadline_at
     if deadline is not None and now > as_utc(deadline):
         raise TimeLimitError(TIME_UP)
@@ -324,12 +327,20 @@ def record_choice(
         chosen_at=now,
     )
     session.add(choice)
+    mark_answered(session, participant, view.trial_id, now)
+    return ChoiceResult(choice, newly_stored=True, trial_index=view.index)
+
+
+def mark_answered(session: Session, participant: Participant, trial_id: int, now: datetime
+                  ) -> None:
+    """The trial's answer is stored whole: it is no longer current, and after the last trial
+    the participant is complete."""
+    session.get_one(Trial, trial_id).answered_at = now  # in the identity map: no query
     session.flush()
     if current_index(session, participant) is None:
         participant.status = "completed"
         participant.completed_at = now
         session.flush()
-    return ChoiceResult(choice, newly_stored=True, trial_index=view.index)
 
 
 TIME_UP = N_("The time for this study has run out, so no more answers can be stored. Thank "

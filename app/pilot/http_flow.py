@@ -14,7 +14,9 @@ from dataclasses import dataclass
 import httpx
 import numpy as np
 
+from app.pilot.latent import LatentObserver
 from app.pilot.observers import Observer, answer_position
+from app.pilot.tasks import answer
 
 _CONSENT_VERSION = re.compile(r'name="consent_version" value="(\d+)"')
 _BREAK_BLOCK = re.compile(r'name="block" value="([^"]*)"')
@@ -37,6 +39,7 @@ class ShownTrial:
     is_catch: list[bool]
     catch_position: int | None
     n_levels: int
+    design: str = "pick_one"
 
 
 @dataclass(frozen=True)
@@ -69,7 +72,8 @@ def enrol(client: httpx.Client, slug: str, pid: str) -> str:
     return response.headers["location"].rsplit("/", 1)[-1]
 
 
-def run_participant(client: httpx.Client, slug: str, pid: str, observer: Observer,
+def run_participant(client: httpx.Client, slug: str, pid: str,
+                    observer: Observer | LatentObserver,
                     rng: np.random.Generator,
                     levels_of: Callable[[str, int], ShownTrial]) -> list[Answer]:
     """One participant from arrival to the end; the answers given, in trial order."""
@@ -100,10 +104,29 @@ def run_participant(client: httpx.Client, slug: str, pid: str, observer: Observe
             "client": {"user_agent": "stridelab-pilot", "screen_w": 1920, "screen_h": 1080}}),
             "events", 200)
         shown = levels_of(token, index)
-        position = answer_position(
-            observer, kind=shown.kind, catch_kind=shown.catch_kind, levels=shown.levels,
-            is_catch=shown.is_catch, catch_position=shown.catch_position,
-            set_name=shown.set_name, block=shown.block, n_levels=shown.n_levels, rng=rng)
+        if isinstance(observer, LatentObserver):
+            task = state.get("task") or {}
+            given = answer(
+                observer, design=shown.design, answer_kind=task.get("answer", "choice"),
+                kind=shown.kind, catch_kind=shown.catch_kind,
+                catch_position=shown.catch_position, levels=shown.levels,
+                is_catch=shown.is_catch, n_levels=shown.n_levels,
+                scale_points=int(task.get("scale_points") or 7), rng=rng)
+            if given.kind != "choice":
+                body = {"id": _client_id(), "kind": given.kind, "positions": given.positions,
+                        "trial_index": index}
+                if given.values is not None:
+                    body["values"] = given.values
+                _check(client.post(task["responses_url"], json=body), "response", 201)
+                answers.append(Answer(index, given.positions[0],
+                                      shown.levels[given.positions[0]]))
+                continue
+            position = given.positions[0]
+        else:
+            position = answer_position(
+                observer, kind=shown.kind, catch_kind=shown.catch_kind, levels=shown.levels,
+                is_catch=shown.is_catch, catch_position=shown.catch_position,
+                set_name=shown.set_name, block=shown.block, n_levels=shown.n_levels, rng=rng)
         _check(client.post(f"{api}/choice", json={"id": _client_id(), "position": position,
                                                   "trial_index": index}), "choice", 201)
         answers.append(Answer(index, position, shown.levels[position]))

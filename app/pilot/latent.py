@@ -78,3 +78,29 @@ class LatentObserver:
 
 def draw_latent(spec: LatentSpec, rng: np.random.Generator) -> LatentObserver:
     return LatentObserver(spec, spec.mean + float(rng.normal(0.0, spec.between_sd)))
+
+
+LATENT_KEYS = ("mean", "between_sd", "width", "within_sd")
+
+
+def parse_latent(text: str) -> LatentSpec:
+    """`mean=3,between_sd=1,width=3[,within_sd=1]` (levels; within_sd for ratings only);
+    keys left out keep their defaults. ValueError names a bad key."""
+    values: dict[str, float] = {}
+    for item in [p.strip() for p in text.split(",") if p.strip()]:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep:
+            raise ValueError(f"expected key=value, got {item!r}")
+        if key not in LATENT_KEYS:
+            raise ValueError(f"unknown key {key!r}; keys: {', '.join(LATENT_KEYS)}")
+        if key in values:
+            raise ValueError(f"{key}: given twice")
+        try:
+            value = float(raw)
+        except ValueError:
+            raise ValueError(f"{key}: expected a number, got {raw!r}") from None
+        if not np.isfinite(value):
+            raise ValueError(f"{key}: expected a finite number, got {raw!r}")
+        values[key] = value
+    return LatentSpec(**values)

@@ -53,3 +53,36 @@ def pilot_text(rep: dict[str, Any]) -> str:
                   f"E[D] = {pp['expected_difference']:.3f}; planned-model CIs covering it: "
                   f"{pp['ci_covers_expected_difference']}/{rep['runs_fitted']}"]
     return "\n".join(lines)
+
+
+def latent_pilot_text(rep: dict[str, Any]) -> str:
+    """The comparison-task pilot: run 1's scales through HTTP against the observers' true mean
+    curve, then the direct runs' Spearman and best-level CI coverage."""
+    check = rep["export_check"]
+    lines = [
+        f"pilot of study {rep['study']}: {rep['participants']} observers x {rep['runs']} run(s),"
+        f" seed {rep['seed']}; observer {rep['observer']}",
+        f"run 1 through HTTP ({check['wall_s']} s): {check['answers']} answers, "
+        f"{check['rows']} exported trial rows, export "
+        + ("equals the simulated answers" if check["matches"] else
+           f"DIFFERS from the simulated answers, e.g. {check['mismatches'][:2]}"),
+        "", "run 1 scales (Spearman with the true mean curve; best level with its 95% CI):",
+    ]
+    for s in rep["http_run"]["scales"]:
+        lo, hi = s["best_level_ci"]
+        lines.append(f"  {s['set']} {s['design']:9s} Spearman {_f(s['spearman_truth'])}, best "
+                     f"level {_f(s['best_level'], 2)} [{_f(lo, 2)}, {_f(hi, 2)}]"
+                     f"{'' if s['covers'] else ' (misses the true best level)'}")
+    for a in rep["http_run"]["agreement"]:
+        lines.append(f"  {a['set']}: {a['a']} vs {a['b']} Spearman {_f(a['spearman'])}")
+    direct = rep.get("direct_runs")
+    if direct:
+        lines += ["", f"runs 2..{rep['runs']} by direct calls ({rep['direct_runs_wall_s']} s):"]
+        for s in direct["scales"]:
+            lines.append(f"  {s['set']} {s['design']:9s} Spearman median "
+                         f"{_f(s['spearman_truth_median'])} (min {_f(s['spearman_truth_min'])}),"
+                         f" best-level CI covers the truth in {s['covered']} of {s['of']}")
+        for a in direct["agreement"]:
+            lines.append(f"  {a['set']}: {a['a']} vs {a['b']} Spearman median "
+                         f"{_f(a['spearman_median'])} (min {_f(a['spearman_min'])})")
+    return "\n".join(lines)

@@ -24,8 +24,10 @@ import numpy as np
 from sqlalchemy import select
 
 from app.analysis import planned_model, within
+from app.analysis.responses import response_rows
 from app.analysis.stats import StatsError
 from app.analysis.study_report import factor_order, presentations, usable_rows
+from app.analysis.task_scales import task_scales
 from app.analysis.trials import trial_rows
 from app.auth import create_admin
 from app.config import Settings, load_settings
@@ -37,8 +39,10 @@ from app.migrate import upgrade
 from app.models import Participant, Stimulus, Trial, TrialStimulus
 from app.pilot.direct import SetInfo, participant_rng, simulate_run
 from app.pilot.http_flow import ShownTrial, run_participant
-from app.pilot.observers import ObserverSpec, draw_observer
+from app.pilot.latent import LatentObserver, LatentSpec, draw_latent
+from app.pilot.observers import Observer, ObserverSpec, draw_observer
 from app.pilot.power import binomial_interval, paired_power
+from app.pilot.tasks import score_run, task_pilot
 from app.stimuli.service import SetImportError, import_set
 
 ALPHA = 0.05
@@ -55,6 +59,10 @@ class PilotConfig:
     observer: ObserverSpec
     runs: int = 1
     seed: int = 0
+    # Latent-curve observers (comparison and rating tasks): when set, they take the study and
+    # the pilot scores the naturalness scales instead of the planned model.
+    latent: LatentSpec | None = None
+    resamples: int = 1000
 
     def validated(self) -> PilotConfig:
         if isinstance(self.participants, bool) or not 2 <= self.participants <= 100_000:
@@ -63,6 +71,8 @@ class PilotConfig:
             raise PilotError(f"runs: from 1 to 100000, got {self.runs!r}")
         if isinstance(self.seed, bool) or self.seed < 0:
             raise PilotError(f"seed: an integer >= 0, got {self.seed!r}")
+        if not 100 <= self.resamples <= 10_000:
+            raise PilotError(f"resamples: from 100 to 10000, got {self.resamples!r}")
         return self
 
 
@@ -112,7 +122,8 @@ def levels_lookup(factory: Any) -> Callable[[str, int], ShownTrial]:
                               set_name=trial.set_name or "", block=trial.block or "",
                               levels=[int(lv) for _p, lv, _c in shown],
                               is_catch=[bool(c) for _p, _lv, c in shown],
-                              catch_position=trial.catch_position, n_levels=n_levels)
+                              catch_position=trial.catch_position, n_levels=n_levels,
+                              design=trial.design)
     return levels_of
 
 
@@ -159,24 +170,44 @@ def http_run(study: Study, set_folders: Mapping[str, Path], media_dir: Path,
         for i in range(config.participants):
             client.cookies.clear()
             rng = participant_rng(config.seed, 0, i)
-            observer = draw_observer(config.observer, rng)
+            observer: Observer | LatentObserver = (
+                draw_latent(config.latent, rng) if config.latent is not None
+                else draw_observer(config.observer, rng))
             answers.append(run_participant(client, study.slug, f"pilot{i + 1:05d}", observer,
                                            rng, levels_of))
             if (i + 1) % max(1, config.participants // 10) == 0:
                 progress(f"  HTTP run: {i + 1}/{config.participants} participants")
     wall_s = time.perf_counter() - started
     with factory() as session:
-        rows = list(trial_rows(session, get_experiment(session, study.slug)))
+        experiment = get_experiment(session, study.slug)
+        rows = list(trial_rows(session, experiment))
+        answered = {(r["participant"], r["trial_index"]): r
+                    for r in response_rows(session, experiment)}
+        scales = (task_scales(session, experiment, seed=config.seed,
+                              resamples=config.resamples)
+                  if config.latent is not None else None)
     app.state.engine.dispose()
     engine.dispose()
     given = [(f"P{i + 1:04d}", a.trial_index, a.position, a.level)
              for i, per in enumerate(answers) for a in per]
-    exported = [(r["participant"], r["trial_index"], r["chosen_position"], r["chosen_level"])
-                for r in rows]
+
+    def exported_answer(r: Mapping[str, Any]) -> tuple[Any, ...]:
+        if r["chosen_position"] is not None:
+            return (r["participant"], r["trial_index"], r["chosen_position"], r["chosen_level"])
+        # A comparison or rating trial: its (first) response's position and level.
+        resp = answered.get((r["participant"], r["trial_index"]))
+        if resp is None:
+            return (r["participant"], r["trial_index"], None, None)
+        return (r["participant"], r["trial_index"], int(resp["positions"].split()[0]),
+                int(resp["levels"].split()[0]))
+
+    exported = [exported_answer(r) for r in rows]
     check = {"rows": len(rows), "answers": len(given), "matches": given == exported,
              "mismatches": [list(map(list, pair)) for pair in zip(given, exported, strict=False)
                             if pair[0] != pair[1]][:5],
              "wall_s": round(wall_s, 2)}
+    if scales is not None:
+        check["scales"] = scales
     return plan, infos, rows, check
 
 
@@ -297,6 +328,8 @@ def run_pilot(study: Study, set_folders: Mapping[str, Path], media_dir: Path,
     with tempfile.TemporaryDirectory(prefix="stridelab-pilot-") as tmp:
         plan, infos, rows, check = http_run(study, set_folders, media_dir, config, Path(tmp),
                                             progress)
+    if config.latent is not None:
+        return _latent_pilot(study, config, plan, infos, check, progress)
     truth = true_contrasts(plan, config.observer, fixed)
     runs = [analyse_run(rows, plan, fixed)]
     started = time.perf_counter()
@@ -317,6 +350,37 @@ def run_pilot(study: Study, set_folders: Mapping[str, Path], media_dir: Path,
         "export_check": check,
         "direct_runs_wall_s": round(time.perf_counter() - started, 2),
         **summarise(runs, truth, plan, config.observer, infos),
+    }
+
+
+def _latent_pilot(study: Study, config: PilotConfig, plan: Mapping[str, Any],
+                  infos: Mapping[str, SetInfo], check: dict[str, Any], progress: Progress
+                  ) -> dict[str, Any]:
+    """Run 0's scales (through HTTP) scored against the observers' true curve; then the direct
+    runs' Spearman and best-level coverage."""
+    assert config.latent is not None
+    scales = check.pop("scales")
+    n_levels = {sid: info.n_levels for sid, info in infos.items()}
+    sets = {name: {"set_id": sid, "n_levels": infos[sid].n_levels,
+                   "amplitudes_rad_p2p": list(infos[sid].amplitudes_rad)}
+            for name, sid in plan["sets"].items()}
+    started = time.perf_counter()
+    direct = (task_pilot(plan, n_levels, config.latent, config.participants,
+                         runs=config.runs - 1, seed=config.seed, resamples=config.resamples,
+                         sets=sets) if config.runs > 1 else None)
+    progress(f"  direct runs: {config.runs - 1} in {time.perf_counter() - started:.0f} s")
+    spec = config.latent
+    return {
+        "study": study.slug, "observer": (f"latent:mean={spec.mean:g},between_sd="
+                                          f"{spec.between_sd:g},width={spec.width:g},"
+                                          f"within_sd={spec.within_sd:g}"),
+        "participants": config.participants, "runs": config.runs, "seed": config.seed,
+        "export_check": check,
+        "http_run": {"scales": score_run(scales, spec),
+                     "agreement": [{"set": s["set"], **a} for s in scales["sets"]
+                                   for a in s["agreement"]]},
+        "direct_runs": direct,
+        "direct_runs_wall_s": round(time.perf_counter() - started, 2),
     }
 
 

@@ -233,7 +233,9 @@
     this.progress = card.querySelector(".load-progress");
     this.loadText = card.querySelector(".load-text");
     this.playButton = card.querySelector("button.play");
-    this.radio = card.querySelector("input[type=radio]");
+    this.radio = card.querySelector("input[name=choice]");
+    this.rankSelect = card.querySelector("select.rank");
+    this.ratingInputs = Array.prototype.slice.call(card.querySelectorAll("input.rating-input"));
     this.ready = false;
     this.lastTimeS = 0;
     this.pauseCause = null;
@@ -271,7 +273,7 @@
     v.defaultPlaybackRate = 1;
     v.addEventListener("play", function () {
       self.page.pauseOthers(self);
-      self.record("play");
+      self.record("play", self.page.clock ? { together: true } : null);
       self.playButton.textContent = t("pause", "Pause");
     });
     v.addEventListener("pause", function () {
@@ -325,9 +327,121 @@
         v.pause();
       }
     });
-    this.radio.addEventListener("change", function () {
-      if (self.radio.checked) self.page.selected(self);
+    if (this.radio) {
+      this.radio.addEventListener("change", function () {
+        if (self.radio.checked) self.page.selected(self);
+      });
+    }
+    if (this.rankSelect) {
+      this.rankSelect.addEventListener("change", function () {
+        self.page.answered(self, "rank", self.rankSelect.value ? parseInt(self.rankSelect.value, 10) : null);
+      });
+    }
+    this.ratingInputs.forEach(function (input) {
+      input.addEventListener("change", function () {
+        if (input.checked) self.page.answered(self, "rating", parseInt(input.value, 10));
+      });
     });
+  };
+
+  /* ---------------------------------------------------------------------------------------- */
+  /* One clock for videos judged side by side: they start together, and when one ends all are   */
+  /* restarted together, so neither a head start nor a loop seam can reveal the gait phase.     */
+  /* Their largest clock gap is measured on every animation frame and reported per loop.        */
+
+  var RESTART_WAIT_MS = 250;
+
+  function SyncClock(page, button) {
+    this.page = page;
+    this.button = button;
+    this.cards = page.cards;
+    this.playing = false;
+    this.loop = 0;
+    this.maxDriftS = 0;
+    this.startDriftS = null;
+    this.restartTimer = null;
+    var self = this;
+    button.addEventListener("click", function () {
+      if (self.playing) self.pause(); else self.start();
+    });
+    this.cards.forEach(function (card) {
+      card.video.addEventListener("ended", function () { self.onEnded(); });
+    });
+  }
+
+  SyncClock.prototype.enableWhenReady = function () {
+    var ready = this.cards.every(function (c) { return c.ready; });
+    this.button.disabled = !ready;
+  };
+
+  SyncClock.prototype.drift = function () {
+    var times = this.cards.map(function (c) { return c.video.currentTime; });
+    return Math.max.apply(null, times) - Math.min.apply(null, times);
+  };
+
+  SyncClock.prototype.sample = function () {
+    if (!this.playing) return;
+    var d = this.drift();
+    if (this.startDriftS === null) this.startDriftS = d;
+    if (d > this.maxDriftS) this.maxDriftS = d;
+    var self = this;
+    window.requestAnimationFrame(function () { self.sample(); });
+  };
+
+  SyncClock.prototype.report = function (why) {
+    this.page.queue.push("sync", null, null, {
+      drift_s: Math.round(this.maxDriftS * 10000) / 10000,
+      start_drift_s: this.startDriftS === null ? null : Math.round(this.startDriftS * 10000) / 10000,
+      loop: this.loop, videos: this.cards.length, cause: why
+    });
+    this.maxDriftS = 0;
+  };
+
+  SyncClock.prototype.start = function (fromZero) {
+    var self = this;
+    clearTimeout(this.restartTimer);
+    var atEnd = this.cards.some(function (c) { return c.video.ended; });
+    if (fromZero || atEnd) {
+      this.cards.forEach(function (c) { c.video.currentTime = 0; });
+      this.startDriftS = null;
+    }
+    this.playing = true;
+    this.button.textContent = t("pause_together", "Pause");
+    // Every play() in the same task, so the browser starts the videos in one frame.
+    var started = this.cards.map(function (c) {
+      var p = c.video.play();
+      return p && p.catch ? p.catch(function () { /* reported by events */ }) : p;
+    });
+    Promise.all(started).then(function () {
+      window.requestAnimationFrame(function () { self.sample(); });
+    });
+  };
+
+  SyncClock.prototype.pause = function () {
+    clearTimeout(this.restartTimer);
+    this.playing = false;
+    this.cards.forEach(function (c) {
+      if (!c.video.paused) { c.pauseCause = "paused_together"; c.video.pause(); }
+    });
+    this.button.textContent = t("play_together", "Play together");
+    this.report("pause");
+  };
+
+  SyncClock.prototype.onEnded = function () {
+    if (!this.playing) return;
+    var self = this;
+    var allEnded = this.cards.every(function (c) { return c.video.ended; });
+    var restart = function () {
+      self.report("loop");
+      self.loop += 1;
+      self.cards.forEach(function (c) {
+        if (!c.video.paused) { c.pauseCause = "loop"; c.video.pause(); }
+      });
+      self.start(true);
+    };
+    clearTimeout(this.restartTimer);
+    // Equal durations end within a frame of each other; a straggler is not waited for long.
+    if (allEnded) restart(); else this.restartTimer = window.setTimeout(restart, RESTART_WAIT_MS);
   };
 
   VideoCard.prototype.setStatus = function (text, percent) {
@@ -409,8 +523,10 @@
       function onReady() {
         v.removeEventListener("loadeddata", onReady);
         self.ready = true;
-        v.controls = true;
+        // Videos on one clock have no controls of their own: one button drives them all.
+        v.controls = !self.page.clock;
         self.playButton.disabled = false;
+        if (self.page.clock) self.page.clock.enableWhenReady();
         self.card.classList.add("ready");
         self.setStatus(t("ready", "Ready"), 100);
         resolve();
@@ -434,10 +550,13 @@
     this.trialCount = parseInt(root.getAttribute("data-trial-count") || "1", 10);
     this.study = this.trialCount > 1;
     this.upcoming = (root.getAttribute("data-upcoming") || "").split(" ").filter(Boolean);
+    this.task = root.getAttribute("data-task") || "pick_one";
+    this.answer = root.getAttribute("data-answer") || "choice";
     this.stateKey = "stridelab:" + this.token +
       (this.study ? ":trial:" + this.trialIndex : "") + ":state";
     this.state = load(this.stateKey, { position: null, comment: "", choice_id: null,
-                                       choice_position: null });
+                                       choice_position: null, marks: {} });
+    if (!this.state.marks) this.state.marks = {};
     this.queue = new EventQueue(this.api, this.token, this.study ? this.trialIndex : null);
     this.form = document.getElementById("choice-form");
     this.comment = document.getElementById("comment");
@@ -446,9 +565,14 @@
     this.note = document.getElementById("selected-note");
     this.submitting = false;
     var self = this;
+    this.clock = null;
     this.cards = Array.prototype.map.call(
       root.querySelectorAll(".video-card"), function (card) { return new VideoCard(card, self); }
     );
+    var together = document.getElementById("play-together");
+    if (root.getAttribute("data-together") === "true" && together) {
+      this.clock = new SyncClock(this, together);
+    }
   }
 
   ChoicePage.prototype.start = function () {
@@ -473,10 +597,13 @@
       else self.queue.schedule(0);
     });
     window.addEventListener("pagehide", function () { self.queue.beacon(); });
-    this.comment.addEventListener("input", function () {
-      self.state.comment = self.comment.value;
-      save(self.stateKey, self.state);
-    });
+    if (this.comment) {
+      this.comment.addEventListener("input", function () {
+        self.state.comment = self.comment.value;
+        save(self.stateKey, self.state);
+      });
+    }
+    document.addEventListener("keydown", function (event) { self.onKey(event); });
     this.form.addEventListener("submit", function (event) {
       event.preventDefault();
       self.submit();
@@ -501,7 +628,17 @@
   };
 
   ChoicePage.prototype.restore = function () {
-    this.comment.value = this.state.comment || "";
+    if (this.comment) this.comment.value = this.state.comment || "";
+    var marks = this.state.marks || {};
+    this.cards.forEach(function (card) {
+      var mark = marks[card.position];
+      if (mark === undefined || mark === null) return;
+      if (card.rankSelect) card.rankSelect.value = String(mark);
+      card.ratingInputs.forEach(function (input) {
+        input.checked = parseInt(input.value, 10) === mark;
+      });
+    });
+    if (this.answer === "rank" || this.answer === "rating") this.showMarks();
     var position = this.state.position;
     if (position === null || position === undefined) return;
     for (var i = 0; i < this.cards.length; i++) {
@@ -521,6 +658,7 @@
   };
 
   ChoicePage.prototype.pauseOthers = function (playing) {
+    if (this.clock) return;  // videos on one clock play together
     this.cards.forEach(function (card) {
       if (card !== playing && !card.video.paused) {
         card.pauseCause = "another_video_played";
@@ -542,12 +680,107 @@
     this.showSelection(card);
   };
 
+  // Number keys pick the video with that label (pick tasks); space plays videos on one clock.
+  ChoicePage.prototype.onKey = function (event) {
+    var target = event.target;
+    if (target && /^(TEXTAREA|SELECT|INPUT)$/.test(target.tagName) && target.type !== "radio") return;
+    if (event.altKey || event.ctrlKey || event.metaKey) return;
+    if (event.key === " " && this.clock && !this.clock.button.disabled) {
+      event.preventDefault();
+      this.clock.button.click();
+      return;
+    }
+    if (this.answer !== "choice" && this.answer !== "pick") return;
+    for (var i = 0; i < this.cards.length; i++) {
+      if (this.cards[i].label === event.key && this.cards[i].radio) {
+        this.cards[i].radio.checked = true;
+        this.selected(this.cards[i]);
+        return;
+      }
+    }
+  };
+
+  // A rank or a rating of one video changed.
+  ChoicePage.prototype.answered = function (card, kind, value) {
+    if (value === null) delete this.state.marks[card.position];
+    else this.state.marks[card.position] = value;
+    save(this.stateKey, this.state);
+    var details = {};
+    details[kind] = value;
+    this.queue.push("select", card.position, null, details);
+    this.showMarks();
+  };
+
+  // Whether every video has its rank (all different) or its rating.
+  ChoicePage.prototype.marksComplete = function () {
+    var marks = this.state.marks;
+    var values = this.cards.map(function (c) { return marks[c.position]; });
+    if (values.some(function (v) { return v === undefined || v === null; })) return false;
+    if (this.answer !== "rank") return true;
+    return values.slice().sort().every(function (v, i, all) { return i === 0 || v !== all[i - 1]; });
+  };
+
+  ChoicePage.prototype.showMarks = function () {
+    var complete = this.marksComplete();
+    this.confirm.disabled = !complete;
+    if (!complete) {
+      this.note.textContent = this.answer === "rank" ? t("rank_first", "Give each video a different rank first.")
+                                                      : t("rate_first", "Rate every video first.");
+      return;
+    }
+    if (this.answer === "rating") {
+      this.note.textContent = t("rated", "Rated: all videos.");
+      return;
+    }
+    var marks = this.state.marks;
+    var ordered = this.cards.slice().sort(function (a, b) { return marks[a.position] - marks[b.position]; });
+    this.note.textContent = t("ranked", "Ranked: videos") + " " +
+      ordered.map(function (c) { return c.label; }).join(", ") + ".";
+  };
+
   ChoicePage.prototype.showError = function (text) {
     this.error.textContent = text;
     this.error.hidden = !text;
   };
 
+  ChoicePage.prototype.submitAnswer = function () {
+    if (this.submitting) return;
+    var marks = this.state.marks;
+    var body = { kind: this.answer, trial_index: this.trialIndex, client_ts_ms: Date.now() };
+    var signature;
+    if (this.answer === "pick") {
+      if (this.state.position === null || this.state.position === undefined) {
+        this.showError(this.task === "ab" ? t("pick_first_ab", "Select the video that looks more natural first.")
+                                          : t("select_first", "Select the video that looks the most natural first."));
+        return;
+      }
+      body.positions = [this.state.position];
+    } else {
+      if (!this.marksComplete()) { this.showMarks(); return; }
+      var ordered = this.cards.slice();
+      if (this.answer === "rank") {
+        ordered.sort(function (a, b) { return marks[a.position] - marks[b.position]; });
+      }
+      body.positions = ordered.map(function (c) { return c.position; });
+      if (this.answer === "rating") body.values = ordered.map(function (c) { return marks[c.position]; });
+    }
+    // A retry (even after a reload) of the same answer reuses its id, so it is stored once.
+    signature = JSON.stringify([body.positions, body.values || null]);
+    if (this.state.choice_id === null || this.state.choice_position !== signature) {
+      this.state.choice_id = newId();
+      this.state.choice_position = signature;
+      save(this.stateKey, this.state);
+    }
+    body.id = this.state.choice_id;
+    this.submitting = true;
+    this.confirm.disabled = true;
+    this.showError("");
+    this.note.textContent = t("saving_answer", "Saving your answer…");
+    this.send(body, 1000);
+  };
+
   ChoicePage.prototype.submit = function () {
+    if (this.answer !== "choice") { this.submitAnswer(); return; }
     if (this.submitting) return;
     var position = this.state.position;
     if (position === null || position === undefined) {
@@ -567,7 +800,7 @@
     var body = {
       id: this.state.choice_id,
       position: position,
-      comment: this.comment.value,
+      comment: this.comment ? this.comment.value : "",
       client_ts_ms: Date.now()
     };
     if (this.study) body.trial_index = this.trialIndex;
@@ -576,7 +809,8 @@
 
   ChoicePage.prototype.send = function (body, retryMs) {
     var self = this;
-    fetch(this.api + "/choice", {
+    var answer = this.answer !== "choice";
+    fetch(this.api + (answer ? "/responses" : "/choice"), {
       method: "POST",
       headers: { "Content-Type": "application/json", "Accept": "application/json" },
       body: JSON.stringify(body),
@@ -585,9 +819,15 @@
       if (response.ok || response.status === 409) {
         // Stored now, or a choice was stored before (the first stands): either way the server
         // holds this trial's choice, and only now may the page move on.
-        self.note.textContent = response.ok
-          ? t("stored", "Your choice is stored.")
-          : t("stored_before", "A choice was already stored for you; the first one stands.");
+        if (answer) {
+          self.note.textContent = response.ok
+            ? t("stored_answer", "Your answer is stored.")
+            : t("stored_answer_before", "An answer was already stored for you; the first one stands.");
+        } else {
+          self.note.textContent = response.ok
+            ? t("stored", "Your choice is stored.")
+            : t("stored_before", "A choice was already stored for you; the first one stands.");
+        }
         if (!response.ok) {
           self.finish(self.study ? "/p/" + self.token : self.doneUrl);
           return;
@@ -601,7 +841,8 @@
           self.submitting = false;
           self.confirm.disabled = false;
           self.note.textContent = "";
-          self.showError(t("not_saved", "Your choice could not be saved:") + " " +
+          self.showError((answer ? t("answer_not_saved", "Your answer could not be saved:")
+                                 : t("not_saved", "Your choice could not be saved:")) + " " +
                          (data && data.detail ? data.detail : t("error", "error") + " " + response.status));
         });
       }
@@ -621,6 +862,7 @@
 
   ChoicePage.prototype.finish = function (nextUrl) {
     var self = this;
+    if (this.clock && this.clock.playing) this.clock.pause();
     this.cards.forEach(function (card) {
       if (!card.video.paused) card.video.pause();
     });

@@ -84,8 +84,11 @@ def open_page(browser, request: pytest.FixtureRequest) -> Iterator[Callable[...,
     'browser' to stridelab) and page; closed after the test."""
     contexts = []
 
-    def make(*, phone: bool = False) -> PageRecord:
-        context = browser.new_context(**(PHONE if phone else DESKTOP))
+    def make(*, phone: bool = False, viewport: dict[str, int] | None = None) -> PageRecord:
+        options = dict(PHONE if phone else DESKTOP)
+        if viewport is not None:
+            options["viewport"] = viewport
+        context = browser.new_context(**options)
         context.set_default_timeout(15_000)
         contexts.append(context)
         page = context.new_page()

@@ -1,0 +1,151 @@
+"""`make validate` (tasks): the comparison-task scales against simulated observers' true curve.
+
+A 10-level clip set (built at 64x48 and 2 s: the observers answer from the levels, not the
+pixels); observers with a latent naturalness curve (mean 3, between_sd 1, width 3; see
+app/pilot/latent.py). Two checks, written to docs/tasks.md:
+
+1. Through the HTTP flow: 40 observers, each 30 `ab` pairs (a balanced incomplete schedule) and
+   5 `pick_one` trials of the same set. The Bradley-Terry scores must correlate at least 0.95
+   (Spearman) with the true mean curve, and the pick-one (Luce top-1) and `ab` scales must
+   agree at least 0.9.
+2. By direct calls: 100 simulated studies of 40 observers x 30 pairs; the bootstrap 95% CI of
+   the best level must cover the true best level (3) in 90 to 99 of them.
+
+    python -m research.validate_tasks [--runs 100] [--participants 40] [--seed 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from collections.abc import Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+
+import tomli_w
+
+from app.experiments.study_file import parse_study
+from app.pilot.latent import LatentSpec
+from app.pilot.observers import parse_observer
+from app.pilot.service import PilotConfig, run_pilot, with_size
+from app.pilot.tasks import task_pilot
+from simulation.pipeline.build import build_set
+
+REPO = Path(__file__).resolve().parents[1]
+DOCS = REPO / "docs" / "tasks.md"
+MEDIA = REPO / "var" / "validate" / "media"
+SIZE = (64, 48)
+SPEC = LatentSpec(mean=3.0, between_sd=1.0, width=3.0)
+PAIRS = 30
+MEASURED_BEGIN = "<!-- measured:begin -->"
+MEASURED_END = "<!-- measured:end -->"
+
+
+def study_text(pick_one_trials: int = 5) -> str:
+    request = {"mocap": "09_01", "injection": "kinematic", "seed": 1, "levels": 10,
+               "duration_s": 2.0, "noise": "in_phase_sine"}
+    blocks = [{"name": "pairs", "task": "ab", "trials": ["sine"],
+               "schedule": "balanced_incomplete", "pairs_per_participant": PAIRS}]
+    if pick_one_trials:
+        blocks.append({"name": "pick", "trials": ["sine"] * pick_one_trials})
+    return tomli_w.dumps({
+        "slug": "task-scales",
+        "title": "Comparison task check",
+        "texts": {"consent": "Simulated observers only."},
+        "sets": [{"name": "sine", "request": request}],
+        "blocks": blocks,
+    })
+
+
+def measured_block(http: dict, direct: dict, participants: int, wall_s: float) -> str:
+    scales = {s["design"]: s for s in http["http_run"]["scales"]}
+    agree = {(a["a"], a["b"]): a["spearman"] for a in http["http_run"]["agreement"]}
+    ab_pick = agree.get(("ab", "pick_one"), agree.get(("pick_one", "ab")))
+    cover = next(s for s in direct["scales"] if s["design"] == "ab")
+    check = http["export_check"]
+    bt = scales["ab"]
+    lo, hi = bt["best_level_ci"]
+    lines = [
+        MEASURED_BEGIN,
+        f"Measured by `python -m research.validate_tasks` on {datetime.now(UTC):%Y-%m-%d %H:%M} "
+        f"UTC ({wall_s:.0f} s in all); observers `latent:mean={SPEC.mean:g},between_sd="
+        f"{SPEC.between_sd:g},width={SPEC.width:g}` on a 10-level set.",
+        "",
+        "| check | measured | target | |",
+        "|---|---|---|---|",
+        f"| HTTP flow, {participants} observers x {PAIRS} `ab` pairs: Bradley-Terry vs the true "
+        f"mean curve (Spearman) | {bt['spearman_truth']:.3f} | >= 0.95 | "
+        f"{'pass' if bt['spearman_truth'] >= 0.95 else '**FAIL**'} |",
+        f"| the same observers' 5 `pick_one` trials each: Luce top-1 vs the truth (Spearman) | "
+        f"{scales['pick_one']['spearman_truth']:.3f} | | |",
+        f"| `pick_one` and `ab` scales agree (Spearman) | {ab_pick:.3f} | >= 0.9 | "
+        f"{'pass' if ab_pick >= 0.9 else '**FAIL**'} |",
+        f"| HTTP run: best level (Bradley-Terry) with its 95% CI | {bt['best_level']:.2f} "
+        f"[{lo:.2f}, {hi:.2f}] | covers 3 | {'pass' if bt['covers'] else 'miss'} |",
+        f"| HTTP run: the export equals the simulated answers | {check['matches']} "
+        f"({check['answers']} answers) | true | {'pass' if check['matches'] else '**FAIL**'} |",
+        f"| {cover['of']} studies by direct calls ({participants} x {PAIRS} pairs): best-level "
+        f"95% CI covers 3 | {cover['covered']} of {cover['of']} | 90 to 99 | "
+        f"{'pass' if 90 <= cover['covered'] <= 99 else '**FAIL**'} |",
+        f"| the same studies: Bradley-Terry vs the truth (Spearman), median (min) | "
+        f"{cover['spearman_truth_median']:.3f} ({cover['spearman_truth_min']:.3f}) | | |",
+        MEASURED_END,
+    ]
+    return "\n".join(lines)
+
+
+def write_docs(block: str, path: Path) -> None:
+    text = path.read_text() if path.is_file() else ""
+    if MEASURED_BEGIN in text and MEASURED_END in text:
+        head, rest = text.split(MEASURED_BEGIN, 1)
+        tail = rest.split(MEASURED_END, 1)[1]
+        text = head + block + tail
+    else:
+        text = text.rstrip("\n") + "\n\n## Measured\n\n" + block + "\n"
+    path.write_text(text)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="validate_tasks")
+    parser.add_argument("--runs", type=int, default=100)
+    parser.add_argument("--participants", type=int, default=40)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--docs", type=Path, default=DOCS)
+    args = parser.parse_args(list(argv) if argv is not None else [])
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    started = time.perf_counter()
+    study = parse_study(study_text())
+    MEDIA.mkdir(parents=True, exist_ok=True)
+    folders = {s.name: build_set(with_size(s.request, SIZE), MEDIA) for s in study.sets}
+    http = run_pilot(study, folders, MEDIA,
+                     PilotConfig(args.participants, parse_observer(""), 1, args.seed,
+                                 latent=SPEC),
+                     progress=lambda m: print(m, flush=True))
+    # The direct studies: the ab block alone, on the same set.
+    from app.experiments.studies import study_plan
+    from simulation.core.manifest import read_manifest
+
+    ab_only = parse_study(study_text(pick_one_trials=0))
+    manifest = read_manifest(folders["sine"])
+    set_id = manifest.set_id
+    plan = study_plan(ab_only, {"sine": set_id})
+    amplitudes = [lv.amplitude_rad_p2p for lv in manifest.levels]
+    direct = task_pilot(plan, {set_id: len(amplitudes)}, SPEC, args.participants,
+                        runs=args.runs, seed=args.seed + 1, resamples=1000,
+                        sets={"sine": {"set_id": set_id, "n_levels": len(amplitudes),
+                                       "amplitudes_rad_p2p": amplitudes}})
+    wall_s = time.perf_counter() - started
+    write_docs(measured_block(http, direct, args.participants, wall_s), args.docs)
+    cover = next(s for s in direct["scales"] if s["design"] == "ab")
+    bt = next(s for s in http["http_run"]["scales"] if s["design"] == "ab")
+    print(f"HTTP: Bradley-Terry Spearman {bt['spearman_truth']:.3f}; direct: best-level CI "
+          f"covers the truth in {cover['covered']}/{cover['of']}; wrote {args.docs}")
+    ok = (bt["spearman_truth"] >= 0.95 and 90 <= cover["covered"] <= 99
+          and http["export_check"]["matches"])
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
