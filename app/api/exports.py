@@ -315,7 +315,11 @@ def export_response(
     elif kind == "responses":
 
         def make(s: Session, e: Experiment) -> Iterator[dict]:
-            return responses_table.response_rows(s, e)
+            # As in the bundle's responses.csv: booleans as true/false (Frictionless).
+            rows = responses_table.response_rows(s, e)
+            if fmt != "csv":
+                return rows
+            return ({k: trial_export.csv_cell(v) for k, v in r.items()} for r in rows)
 
         columns = responses_table.RESPONSE_COLUMNS
     else:

@@ -163,3 +163,72 @@ def test_task_keys_are_checked(block, message):
     with pytest.raises(StudyFileError) as caught:
         parse_study(tomli_w.dumps(doc))
     assert any(p.startswith(message) for p in caught.value.problems), caught.value.problems
+
+
+def test_answers_reach_the_scales_the_page_and_the_exports(
+        client, session_factory, make_stimulus_set) -> None:  # noqa: ANN001
+    import csv
+    import io
+    import zipfile
+
+    from app import auth
+    from app.models import AdminUser
+    from app.pilot.direct import participant_rng
+    from app.pilot.http_flow import run_participant
+    from app.pilot.latent import LatentSpec, draw_latent
+    from app.pilot.service import levels_lookup
+    from tests.app.test_admin_support import login
+
+    set_ids = [make_stimulus_set(n_levels=4) for _ in range(2)]
+    slug = open_task_study(session_factory, set_ids, blocks=[
+        {"name": "pairs", "task": "ab", "trials": ["a"]},
+        {"name": "ranks", "task": "abc", "trials": ["b"], "rank": True},
+        {"name": "picks", "task": "abc", "trials": ["b"]},
+        {"name": "ratings", "task": "rate", "trials": ["a"], "per_screen": 2},
+        {"name": "one", "trials": ["a"]},
+    ])
+    spec = LatentSpec(mean=1.0, between_sd=0.5, width=1.5)
+    levels_of = levels_lookup(session_factory)
+    for i in range(6):
+        client.cookies.clear()
+        rng = participant_rng(5, 0, i)
+        run_participant(client, slug, f"obs{i}", draw_latent(spec, rng), rng, levels_of)
+    with session_factory() as session:
+        _row, token = auth.create_api_token(session, session.scalar(select(AdminUser)), "t")
+        session.commit()
+    headers = {"Authorization": f"Bearer {token}"}
+    scales = client.get(f"/api/v1/experiments/{slug}/scales", params={"resamples": 200},
+                        headers=headers)
+    assert scales.status_code == 200, scales.text
+    by_set = {s["set"]: s for s in scales.json()["sets"]}
+    designs_a = {sc["design"] for sc in by_set["a"]["scales"]}
+    designs_b = {sc["design"] for sc in by_set["b"]["scales"]}
+    assert designs_a == {"ab", "pick_one"} and designs_b == {"abc_rank", "abc_pick"}
+    for sc in by_set["a"]["scales"] + by_set["b"]["scales"]:
+        assert "error" not in sc, sc
+        assert sc["n_participants"] == 6 and len(sc["scores"]) == 4
+        assert sc["best_level_ci"][0] <= sc["best_level"] <= sc["best_level_ci"][1]
+    ratings = by_set["a"]["ratings"]
+    assert ratings["n_ratings"] == 6 * 4 and "error" not in ratings["model"], ratings["model"]
+    assert [p["n"] for p in ratings["per_level"]] == [6, 6, 6, 6]
+    assert by_set["a"]["agreement"][0]["a"] in ("ab", "pick_one")
+    # The responses export: one row per pick, ranking and rating, with what was offered.
+    export = client.get(f"/api/v1/experiments/{slug}/responses", params={"format": "csv"},
+                        headers=headers)
+    assert export.status_code == 200
+    rows = list(csv.DictReader(io.StringIO(export.text)))
+    assert Counter(r["kind"] for r in rows) == {"pick": 6 * (6 + 4), "rank": 6 * 4, "rating": 24}
+    assert all(r["levels"].split()[0] in r["offered_levels"].split() for r in rows)
+    bundle = client.get(f"/api/v1/experiments/{slug}/bundle", headers=headers)
+    with zipfile.ZipFile(io.BytesIO(bundle.content)) as zf:
+        assert zf.read("responses.csv").decode() == export.text
+        trials = list(csv.DictReader(io.StringIO(zf.read("trials.csv").decode())))
+    assert all(t["answer"] for t in trials)
+    assert {t["task"] for t in trials} == {"ab", "abc", "rate", "pick_one"}
+    # The dashboard's page shows every scale.
+    assert login(client, "lead", "a-long-enough-password").status_code == 303
+    page = client.get(f"/admin/experiments/{slug}/scales")
+    assert page.status_code == 200, page.text
+    for sc in by_set["a"]["scales"]:
+        assert f"{sc['best_level']:.2f}" in page.text
+    assert page.text.count('class="scale"') == 4 and 'class="histogram"' in page.text
