@@ -226,7 +226,7 @@ def test_api_tokens_shown_once_hashed_revocable(client, session_factory) -> None
 
 
 def test_parallel_wrong_passwords_are_checked_no_more_than_the_limit(
-        app, session_factory, settings) -> None:  # noqa: ANN001
+        session_factory, settings) -> None:  # noqa: ANN001
     """30 wrong passwords at the same instant (each its own browser): the failures are counted
     without a lost update, and no more than `login_max_failures` passwords are checked before the
     account locks (the others are refused as locked, 429)."""
@@ -234,7 +234,12 @@ def test_parallel_wrong_passwords_are_checked_no_more_than_the_limit(
 
     from fastapi.testclient import TestClient
 
+    from app.main import create_app
+
     make_admin(session_factory)
+    # The logins take turns on the account's row: on a busy machine 30 of them can queue for
+    # longer than the default wait for a connection, which this test is not about.
+    app = create_app(settings.model_copy(update={"db_pool_timeout_s": 120.0}))
     n = 30
     barrier = threading.Barrier(n)
     statuses: list[int] = [0] * n
@@ -253,6 +258,7 @@ def test_parallel_wrong_passwords_are_checked_no_more_than_the_limit(
         thread.start()
     for thread in threads:
         thread.join(timeout=120)
+    app.state.engine.dispose()
     checked = statuses.count(401) + 1  # the failure that locks answers 429 too
     assert sorted(set(statuses)) == [401, 429], statuses
     assert checked == settings.login_max_failures, statuses

@@ -85,7 +85,9 @@ def test_latent_observers_through_http_follow_their_curve(settings) -> None:  # 
     check = rep["export_check"]
     assert check["matches"] and check["answers"] == 16 * (30 + 3)
     scales = {s["design"]: s for s in rep["http_run"]["scales"]}
-    assert scales["ab"]["spearman_truth"] >= 0.9
+    # 16 observers (the 40-observer check is make validate): the far levels, all nearly never
+    # preferred, are ordered by chance, which caps the rank correlation.
+    assert scales["ab"]["spearman_truth"] >= 0.85
     agreement = rep["http_run"]["agreement"][0]
     assert {agreement["a"], agreement["b"]} == {"ab", "pick_one"}
     assert agreement["spearman"] >= 0.7
