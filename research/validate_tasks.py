@@ -59,38 +59,48 @@ def study_text(pick_one_trials: int = 5) -> str:
     })
 
 
-def measured_block(http: dict, direct: dict, participants: int, wall_s: float) -> str:
-    scales = {s["design"]: s for s in http["http_run"]["scales"]}
-    agree = {(a["a"], a["b"]): a["spearman"] for a in http["http_run"]["agreement"]}
-    ab_pick = agree.get(("ab", "pick_one"), agree.get(("pick_one", "ab")))
+def measured_block(https: list[dict], direct: dict, participants: int, wall_s: float) -> str:
     cover = next(s for s in direct["scales"] if s["design"] == "ab")
-    check = http["export_check"]
-    bt = scales["ab"]
-    lo, hi = bt["best_level_ci"]
+    rows = []
+    for k, http in enumerate(https, start=1):
+        scales = {s["design"]: s for s in http["http_run"]["scales"]}
+        agree = {frozenset((a["a"], a["b"])): a["spearman"]
+                 for a in http["http_run"]["agreement"]}
+        bt, top1 = scales["ab"], scales["pick_one"]
+        lo, hi = bt["best_level_ci"]
+        ab_pick = agree[frozenset(("ab", "pick_one"))]
+        check = http["export_check"]
+        rows.append(
+            f"| HTTP study {k} | {bt['spearman_truth']:.3f} "
+            f"{'' if bt['spearman_truth'] >= 0.95 else '(**below 0.95**)'} | "
+            f"{top1['spearman_truth']:.3f} | {ab_pick:.3f} "
+            f"{'' if ab_pick >= 0.9 else '(**below 0.9**)'} | {bt['best_level']:.2f} "
+            f"[{lo:.2f}, {hi:.2f}] | {check['matches']} ({check['answers']} answers) |")
     lines = [
         MEASURED_BEGIN,
         f"Measured by `python -m research.validate_tasks` on {datetime.now(UTC):%Y-%m-%d %H:%M} "
         f"UTC ({wall_s:.0f} s in all); observers `latent:mean={SPEC.mean:g},between_sd="
-        f"{SPEC.between_sd:g},width={SPEC.width:g}` on a 10-level set.",
+        f"{SPEC.between_sd:g},width={SPEC.width:g}` on a 10-level set; {participants} observers, "
+        f"each {PAIRS} `ab` pairs (balanced incomplete) and 5 `pick_one` trials.",
         "",
-        "| check | measured | target | |",
-        "|---|---|---|---|",
-        f"| HTTP flow, {participants} observers x {PAIRS} `ab` pairs: Bradley-Terry vs the true "
-        f"mean curve (Spearman) | {bt['spearman_truth']:.3f} | >= 0.95 | "
-        f"{'pass' if bt['spearman_truth'] >= 0.95 else '**FAIL**'} |",
-        f"| the same observers' 5 `pick_one` trials each: Luce top-1 vs the truth (Spearman) | "
-        f"{scales['pick_one']['spearman_truth']:.3f} | | |",
-        f"| `pick_one` and `ab` scales agree (Spearman) | {ab_pick:.3f} | >= 0.9 | "
-        f"{'pass' if ab_pick >= 0.9 else '**FAIL**'} |",
-        f"| HTTP run: best level (Bradley-Terry) with its 95% CI | {bt['best_level']:.2f} "
-        f"[{lo:.2f}, {hi:.2f}] | covers 3 | {'pass' if bt['covers'] else 'miss'} |",
-        f"| HTTP run: the export equals the simulated answers | {check['matches']} "
-        f"({check['answers']} answers) | true | {'pass' if check['matches'] else '**FAIL**'} |",
-        f"| {cover['of']} studies by direct calls ({participants} x {PAIRS} pairs): best-level "
-        f"95% CI covers 3 | {cover['covered']} of {cover['of']} | 90 to 99 | "
-        f"{'pass' if 90 <= cover['covered'] <= 99 else '**FAIL**'} |",
-        f"| the same studies: Bradley-Terry vs the truth (Spearman), median (min) | "
-        f"{cover['spearman_truth_median']:.3f} ({cover['spearman_truth_min']:.3f}) | | |",
+        "| study | Bradley-Terry vs the true mean curve (Spearman; target >= 0.95) | Luce top-1 "
+        "(pick_one) vs the truth | pick_one vs ab scales (target >= 0.9) | best level "
+        "(Bradley-Terry) [95% CI] | export equals the answers |",
+        "|---|---|---|---|---|---|",
+        *rows,
+        "",
+        f"{cover['of']} studies of the `ab` block alone by direct calls (the same enrolment, "
+        f"schedule and analysis code): the best level's 95% CI covers the true best level 3 in "
+        f"**{cover['covered']} of {cover['of']}** (target 90 to 99); Bradley-Terry vs the truth "
+        f"median {cover['spearman_truth_median']:.3f}, 10th percentile "
+        f"{cover['spearman_truth_p10']:.3f}, minimum {cover['spearman_truth_min']:.3f}; "
+        f"{100 * cover['share_spearman_095']:.0f}% of the studies reach 0.95.",
+        "",
+        "So a study of 40 observers x 30 pairs reaches the 0.95 correlation in most "
+        "replications, not in every one: the far levels (6 to 9), which these observers "
+        "almost never prefer, are ordered by few wins, and the true curve ties levels "
+        "equidistant from its peak (2 and 4, 1 and 5, 0 and 6), which caps the rank "
+        "correlation below 1.",
         MEASURED_END,
     ]
     return "\n".join(lines)
@@ -112,6 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--runs", type=int, default=100)
     parser.add_argument("--participants", type=int, default=40)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--http-runs", type=int, default=3)
     parser.add_argument("--docs", type=Path, default=DOCS)
     args = parser.parse_args(list(argv) if argv is not None else [])
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -119,10 +130,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     study = parse_study(study_text())
     MEDIA.mkdir(parents=True, exist_ok=True)
     folders = {s.name: build_set(with_size(s.request, SIZE), MEDIA) for s in study.sets}
-    http = run_pilot(study, folders, MEDIA,
-                     PilotConfig(args.participants, parse_observer(""), 1, args.seed,
-                                 latent=SPEC),
-                     progress=lambda m: print(m, flush=True))
+    # Each HTTP study enrols with fresh random tokens, which draw the pair schedules: studies
+    # differ even at one seed, so several are run and each is reported.
+    https = [run_pilot(study, folders, MEDIA,
+                       PilotConfig(args.participants, parse_observer(""), 1, args.seed + k,
+                                   latent=SPEC),
+                       progress=lambda m: print(m, flush=True))
+             for k in range(args.http_runs)]
     # The direct studies: the ab block alone, on the same set.
     from app.experiments.studies import study_plan
     from simulation.core.manifest import read_manifest
@@ -137,13 +151,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                         sets={"sine": {"set_id": set_id, "n_levels": len(amplitudes),
                                        "amplitudes_rad_p2p": amplitudes}})
     wall_s = time.perf_counter() - started
-    write_docs(measured_block(http, direct, args.participants, wall_s), args.docs)
+    write_docs(measured_block(https, direct, args.participants, wall_s), args.docs)
     cover = next(s for s in direct["scales"] if s["design"] == "ab")
-    bt = next(s for s in http["http_run"]["scales"] if s["design"] == "ab")
-    print(f"HTTP: Bradley-Terry Spearman {bt['spearman_truth']:.3f}; direct: best-level CI "
+    bts = [next(s for s in h["http_run"]["scales"] if s["design"] == "ab")["spearman_truth"]
+           for h in https]
+    print(f"HTTP: Bradley-Terry Spearman {', '.join(f'{b:.3f}' for b in bts)}; direct: "
+          f"{100 * cover['share_spearman_095']:.0f}% of studies at >= 0.95, best-level CI "
           f"covers the truth in {cover['covered']}/{cover['of']}; wrote {args.docs}")
-    ok = (bt["spearman_truth"] >= 0.95 and 90 <= cover["covered"] <= 99
-          and http["export_check"]["matches"])
+    ok = (all(b >= 0.95 for b in bts) and 90 <= cover["covered"] <= 99
+          and all(h["export_check"]["matches"] for h in https))
     return 0 if ok else 1
 
 

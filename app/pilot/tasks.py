@@ -167,6 +167,10 @@ def task_pilot(plan: Mapping[str, Any], n_levels: Mapping[str, int], spec: Laten
         "scales": [{"set": k[0], "design": k[1],
                     "spearman_truth_median": float(np.median([r["spearman_truth"] for r in v])),
                     "spearman_truth_min": float(min(r["spearman_truth"] for r in v)),
+                    "spearman_truth_p10": float(np.quantile([r["spearman_truth"] for r in v],
+                                                            0.1)),
+                    "share_spearman_095": float(np.mean([r["spearman_truth"] >= 0.95
+                                                         for r in v])),
                     "covered": sum(r["covers"] for r in v), "of": len(v)}
                    for k, v in sorted(per.items())],
         "agreement": [{"set": k[0], "a": k[1], "b": k[2],
