@@ -160,7 +160,7 @@ def post_choice(
     if not result.newly_stored:
         response.status_code = 200
     done_url = f"/p/{token}/done"
-    finished = trials.current_index(session, participant) is None
+    finished = participant.status == "completed"  # record_choice refreshed and updated it
     return ChoiceOut(
         stored=True,
         position=result.choice.position,
