@@ -5,10 +5,12 @@ tables, the expected time and what the videos weigh where the sets are already b
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 from app.experiments.orders import design
+from app.experiments.pair_schedules import screens_per_set
 from app.experiments.study_file import Block, Catch, Study
 from simulation.core.manifest import MANIFEST_NAME
 
@@ -26,6 +28,7 @@ class PlannedTrial:
     set_name: str | None  # the main trial's set, or a generated catch trial's source set
     slot: int | None  # the main trial's slot in its block (a repeat has its own slot)
     catch_kind: str | None = None
+    videos: int | None = None  # a comparison or rating screen's videos (None: the whole set)
 
 
 @dataclass(frozen=True)
@@ -33,17 +36,37 @@ class BlockPlan:
     block: Block
     rows: list[list[int]]  # the order table: one row per counterbalancing sequence
 
-    def sequence(self, row: list[int], catch: tuple[Catch, ...], done_before: int = 0
-                 ) -> list[PlannedTrial]:
-        """One participant's trials of this block: main slots in the row's order; after every
-        `every`-th main trial of the study (counted over the blocks, `done_before` in earlier
-        ones) the catch trials due there, in the file's order."""
+    def screens(self, n_levels: int | None) -> list[int | None]:
+        """Per screen of one named set, its videos: one screen of the whole set for pick_one;
+        the schedule's pairs, triples or rating screens otherwise (one screen while the set's
+        levels are unknown)."""
+        b = self.block
+        if b.task == "pick_one" or n_levels is None:
+            return [None]
+        count = screens_per_set(b.task, n_levels, b.schedule, b.pairs_per_participant,
+                                b.per_screen)
+        if b.task == "rate":
+            full, rest = divmod(n_levels, b.per_screen)
+            return [b.per_screen] * full + ([rest] if rest else [])
+        return [2 if b.task == "ab" else 3] * count
+
+    def sequence(self, row: list[int], catch: tuple[Catch, ...], done_before: int = 0,
+                 levels: Mapping[str, int | None] | None = None) -> list[PlannedTrial]:
+        """One participant's trials of this block: main slots in the row's order, each slot
+        one trial per screen of its set (`levels`: levels per set name); after every `every`-th
+        main trial of the study (counted over the blocks, `done_before` in earlier ones) the
+        catch trials due there, in the file's order."""
         out: list[PlannedTrial] = []
-        for done, slot in enumerate(row, start=done_before + 1):
-            out.append(PlannedTrial(self.block.name, "main", self.block.trials[slot], slot))
-            for c in catch:
-                if done % c.every == 0:
-                    out.append(PlannedTrial(self.block.name, "catch", c.source, None, c.kind))
+        done = done_before
+        for slot in row:
+            name = self.block.trials[slot]
+            for videos in self.screens((levels or {}).get(name)):
+                out.append(PlannedTrial(self.block.name, "main", name, slot, videos=videos))
+                done += 1
+                for c in catch:
+                    if done % c.every == 0:
+                        out.append(PlannedTrial(self.block.name, "catch", c.source, None,
+                                                c.kind))
         return out
 
 
@@ -64,10 +87,12 @@ class StudyPlan:
     def first_sequence(self) -> list[PlannedTrial]:
         out: list[PlannedTrial] = []
         done = 0
+        levels = {name: info.levels for name, info in self.sets.items()}
         for plan in self.blocks:
             row = plan.rows[0] if plan.rows else list(range(len(plan.block.trials)))
-            out += plan.sequence(row, self.study.catch, done)
-            done += len(row)
+            trials = plan.sequence(row, self.study.catch, done, levels)
+            out += trials
+            done += sum(1 for t in trials if t.kind == "main")
         return out
 
     @property
@@ -88,7 +113,9 @@ class StudyPlan:
                 info = self.sets.get(block.block.trials[0])
             if info is None or info.levels is None or info.duration_s is None:
                 return None
-            total += info.levels * info.duration_s + ANSWER_S
+            # Videos shown together play together: a screen lasts one video.
+            watched = info.levels if trial.videos is None else 1
+            total += watched * info.duration_s + ANSWER_S
         return total
 
     def download_bytes(self) -> int | None:
@@ -135,6 +162,14 @@ def format_plan(plan: StudyPlan) -> str:
         block = b.block
         lines.append(f"block {block.name}: task {block.task}, order {block.order}, "
                      f"display {block.display_order}{', break after' if block.break_after else ''}")
+        if block.task != "pick_one":
+            what = {"ab": "pairs", "abc": "triples", "rate": "rating screens"}[block.task]
+            each = ", ".join(f"{name} {len(b.screens(plan.sets[name].levels))} {what}"
+                             for name in dict.fromkeys(block.trials)
+                             if plan.sets.get(name) and plan.sets[name].levels is not None)
+            lines.append(f"  {block.task}: {block.schedule if block.task != 'rate' else ''}"
+                         f"{'' if block.task == 'rate' else ', '}per named set: "
+                         f"{each or 'unknown until the sets are built'}")
         if block.order == "random":
             lines.append("  order table: a seeded random permutation per participant")
         else:

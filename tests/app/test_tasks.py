@@ -56,14 +56,19 @@ def enroll(client, slug: str, pid: str) -> str:
     return token_of(response.headers["location"])
 
 
-def test_each_task_runs_through_the_api(client, session_factory, make_stimulus_set):
+def test_each_task_runs_through_the_api(client, session_factory, make_stimulus_set, settings):
+    from app.experiments.study_plan import format_plan, plan_study
+
     set_ids = [make_stimulus_set(n_levels=4) for _ in range(2)]
     slug = open_task_study(session_factory, set_ids)
     token = enroll(client, slug, "p1")
     api = f"/api/v1/participants/{token}"
     state = client.get(api).json()
-    # 6 pairs of 4 levels, 2 triples, 2 rating screens of 2.
+    # 6 pairs of 4 levels, 2 triples, 2 rating screens of 2; `study check`'s plan says so.
     assert state["trial_count"] == 10
+    plan = plan_study(parse_study(tomli_w.dumps(_study(set_ids))), settings.media_dir)
+    assert plan.trials_per_participant == (10, 0)
+    assert "a 6 pairs" in format_plan(plan) and "b 2 triples" in format_plan(plan)
     seen = Counter()
     for index in range(10):
         state = client.get(api).json()
