@@ -237,3 +237,49 @@ def test_answers_reach_the_scales_the_page_and_the_exports(
     for sc in by_set["a"]["scales"]:
         assert f"{sc['best_level']:.2f}" in page.text
     assert page.text.count('class="scale"') == 4 and 'class="histogram"' in page.text
+
+
+def test_a_trial_whose_videos_drifted_apart_is_flagged_and_left_out(
+        client, session_factory, make_stimulus_set) -> None:  # noqa: ANN001
+    from app.analysis.responses import response_rows
+    from app.analysis.task_scales import collect
+    from app.analysis.trials import trial_rows
+    from app.experiments import get_experiment
+
+    set_ids = [make_stimulus_set(n_levels=3) for _ in range(2)]
+    slug = open_task_study(session_factory, set_ids,
+                           blocks=[{"name": "pairs", "task": "ab", "trials": ["a"]}],
+                           exclusions={"max_sync_drift_s": 0.1})
+    token = enroll(client, slug, "drift")
+    api = f"/api/v1/participants/{token}"
+    picked: list[list[int]] = []
+    for index in range(3):
+        state = client.get(api).json()
+        drift = 0.25 if index == 1 else 0.01
+        events = {"trial_index": index, "events": [
+            {"id": f"sync-{index:04d}a", "type": "sync",
+             "details": {"drift_s": drift, "start_drift_s": 0.0, "loop": 0}},
+            {"id": f"sync-{index:04d}b", "type": "sync",
+             "details": {"drift_s": drift / 2, "start_drift_s": 0.0, "loop": 1}}]}
+        assert client.post(f"{api}/events", json=events).status_code == 200
+        body = {"id": f"answer-{index:04d}", "kind": "pick", "trial_index": index,
+                "positions": [state["stimuli"][0]["position"]]}
+        assert client.post(f"{api}/responses", json=body).status_code == 201
+        picked.append(body["positions"])
+    # A retry that names no trial is known by its id, though its trial is long past.
+    first = client.get(api).json()
+    retry = {"id": "answer-0000", "kind": "pick", "positions": picked[0]}
+    again = client.post(f"{api}/responses", json=retry)
+    assert first["status"] == "completed" and again.status_code == 200, again.text
+    assert again.json()["trial_index"] == 0
+    other = {**retry, "positions": [1 - picked[0][0]]}
+    assert client.post(f"{api}/responses", json=other).status_code == 409
+    with session_factory() as session:
+        experiment = get_experiment(session, slug)
+        responses = list(response_rows(session, experiment))
+        trials = list(trial_rows(session, experiment))
+    assert [r["sync_drift_s"] for r in responses] == [0.01, 0.25, 0.01]
+    assert [r["drift_flagged"] for r in responses] == [False, True, False]
+    assert [t["drift_flagged"] for t in trials] == [False, True, False]
+    answers, _ratings = collect(responses, trials)
+    assert len(answers["a"]["ab"]["P0001"]) == 2  # the drifted trial is left out
