@@ -78,3 +78,22 @@ def test_the_adjustment_mean_covers_the_observers_mean() -> None:
         _m, (lo, hi) = adjust_study(30, 41, 17.3, 4.0, 2.0, rng)
         covered += lo <= 17.3 <= hi
     assert covered >= 17
+
+
+def test_the_fit_agrees_with_psignifit() -> None:
+    """psignifit 4.3 (Bayesian, its own priors) as an outside check of the ML fit: the same
+    2AFC data, cumulative-normal family, threshold at the core's midpoint."""
+    import psignifit
+
+    rng = np.random.default_rng(3)
+    levels = np.linspace(0.02, 0.8, 12)
+    x = np.repeat(levels, 50)
+    k = rng.random(x.size) < psi(x, 0.3, 12.0, lapse=0.02, family="norm_cdf")
+    data = np.array([[lv, int(k[x == lv].sum()), int((x == lv).sum())] for lv in levels])
+    res = psignifit.psignifit(data, sigmoid="norm", experiment_type="2AFC", thresh_PC=0.5,
+                              verbose=False)
+    ours = fit_psychometric(x, k, family="norm_cdf")
+    theirs = float(res.parameter_estimate["threshold"])
+    assert abs(ours.threshold - theirs) < 0.01
+    lo, hi = res.confidence_intervals["threshold"]["0.95"]
+    assert lo <= ours.threshold <= hi and ours.threshold_ci[0] <= theirs <= ours.threshold_ci[1]
