@@ -160,10 +160,20 @@ def test_detached_worker_outlives_its_caller_and_stops_cleanly(settings, session
     job_id = _in_session(session_factory, lambda s: jobs.enqueue(s, {**SMALL, "levels": 4}).id)
     pid = jobs.start_detached_worker(settings)
     assert pid is not None
+    log = Path(settings.var_dir) / jobs.LOG_NAME
+
+    def log_tail() -> str:
+        return log.read_text(errors="replace")[-3000:] if log.is_file() else "(no log)"
+
+    reaped = None
     try:
         deadline = time.monotonic() + 120
         while not jobs.worker_running(settings):
-            assert time.monotonic() < deadline, "the detached worker did not start"
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                reaped = status
+            assert not done, f"the worker exited ({status}) before taking its lock: {log_tail()}"
+            assert time.monotonic() < deadline, f"the worker did not start: {log_tail()}"
             time.sleep(0.1)
         assert jobs.start_detached_worker(settings) is None
         assert os.getsid(pid) == pid, "it leads its own session, so it survives the web process"
@@ -171,9 +181,10 @@ def test_detached_worker_outlives_its_caller_and_stops_cleanly(settings, session
             assert time.monotonic() < deadline, "the job never started rendering"
             time.sleep(0.1)
     finally:
-        os.kill(pid, signal.SIGTERM)
-        _, status = os.waitpid(pid, 0)
-    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+        if reaped is None:
+            os.kill(pid, signal.SIGTERM)
+            _, status = os.waitpid(pid, 0)
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0, log_tail()
     row = _state(session_factory, job_id)
     assert row.state == "failed" and "stopped" in row.error
     media = Path(settings.media_dir)
