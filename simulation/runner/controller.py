@@ -17,6 +17,8 @@ after every take-off). A foot that leaves the ground after thrust returns to SWI
 - Arms swing along a phase-indexed trajectory in opposition to the legs, sinusoids blended with
   the CMU clips' mean cycle (`arm_reference`); `arm_targets_rad` is where the noise enters
   (sensor noise shifts the servo's reference, torque noise its torque).
+- The knee targets can be blended with the clips' knee cycle (`knee_reference_*`), the state
+  machine's rules keeping placement, loading and push.
 - Gait phase `cycle_u`: integer part counts right-foot touch-downs, fractional part the elapsed
   fraction of the last measured cycle (capped below 1), 0 at right-foot touch-down.
 
@@ -157,6 +159,16 @@ class ControllerParams:
     arm_ref_gain_elbow: float = 1.0
     arm_ref_offset_shoulder_y_rad: float = 0.0
     arm_ref_offset_elbow_rad: float = 0.0
+    # The knee's reference: the clips' mean knee cycle per side, desired angle = its mean +
+    # knee_ref_gain (curve(u + knee_lead_cycles) - mean) + knee_ref_offset_rad, blended into the
+    # state machine's knee target with weight knee_reference_swing in swing and
+    # knee_reference_stance in loading and thrust (the state machine keeps placement, loading
+    # and push; the clips give the curve's timing). 0: the state machine's targets only.
+    knee_reference_swing: float = 0.0
+    knee_reference_stance: float = 0.0
+    knee_lead_cycles: float = 0.0
+    knee_ref_gain: float = 1.0
+    knee_ref_offset_rad: float = 0.0
 
     @classmethod
     def from_dict(cls, values: dict[str, float]) -> ControllerParams:
@@ -323,6 +335,13 @@ class Controller:
                  ref.curves_rad[dof], ref.mean(dof), gain, offset)
                 for dof, (gain, offset) in _arm_reference_terms(params)
             )  # fmt: skip
+        # Knee reference mode: per side (curve, mean), empty when both weights are 0.
+        self._knee_refs: dict[str, tuple[tuple[float, ...], float]] = {}
+        if params.knee_reference_swing > 0.0 or params.knee_reference_stance > 0.0:
+            ref = load_reference()
+            self._knee_refs = {
+                s: (ref.curves_rad[f"knee_{s}_y"], ref.mean(f"knee_{s}_y")) for s in SIDES
+            }
         self._lean_cos_sin = (math.cos(params.lean_rad), math.sin(params.lean_rad))
         self.reset()
 
@@ -558,6 +577,18 @@ class Controller:
                     if need_gains:
                         kp[kn] = p.thrust_knee_kp
                         kp[ay] = p.thrust_ankle_kp
+            # The phase is defined from the first right touchdown on (before it, no blend).
+            if self._knee_refs and self.cycle_count >= 0:
+                w_knee = p.knee_reference_swing if st == SWING else p.knee_reference_stance
+                if w_knee > 0.0:
+                    curve, mean = self._knee_refs[side]
+                    n = len(curve)
+                    x_ref = ((self.cycle_u + p.knee_lead_cycles) % 1.0) * n
+                    k_ref = int(x_ref)
+                    f_ref = x_ref - k_ref
+                    value = curve[k_ref % n] * (1.0 - f_ref) + curve[(k_ref + 1) % n] * f_ref
+                    target = mean + p.knee_ref_gain * (value - mean) + p.knee_ref_offset_rad
+                    ctrl[kn] = (1.0 - w_knee) * ctrl[kn] + w_knee * target
 
         torque_mode = self.torque_mode
         torque_mode["l"] = torque_mode["r"] = False

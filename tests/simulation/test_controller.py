@@ -373,3 +373,47 @@ def test_the_controllers_inlined_arm_targets_match_arm_targets_rad():
         want = arm_targets_rad(p, float(tr.cycle_u[k]) % 1.0)
         got = dict(zip(ARM_DESIRED_DOFS, tr.arm_desired_rad[k], strict=True))
         assert all(got[d] == pytest.approx(want[d], abs=1e-12) for d in ARM_DESIRED_DOFS), k
+
+
+def _knee_targets(p: ControllerParams, phase_known: bool) -> dict[str, float]:
+    """The knee targets one control step writes from the same initial state (both legs in
+    flight), with the gait phase defined (2.3 cycles) or not yet (before a right touchdown)."""
+    import mujoco
+
+    from simulation.bodies.humanoid import Contact, build_spec
+    from simulation.runner.controller import Controller
+    from simulation.runner.simulate import initial_state
+
+    model = build_spec("male", Contact()).compile()
+    data = mujoco.MjData(model)
+    initial_state(model, data, p, p.speed_m_s, np.random.default_rng(0))
+    mujoco.mj_forward(model, data)
+    ctl = Controller("male", model, p)
+    if phase_known:
+        ctl.started = True
+        ctl.takeoff_at_s = {"l": -0.1, "r": -0.4}
+        ctl.cycle_count, ctl.last_right_td_s, ctl.cycle_s = 2, -0.21, 0.7
+    ctl.step(model, data, 0.0)
+    return {s: float(data.ctrl[ctl.act[f"knee_{s}_y"]]) for s in "lr"}
+
+
+def test_knee_reference_blends_the_clips_knee_cycle_into_the_swing_target():
+    from simulation.runner.reference import load_reference
+
+    ref = load_reference()
+    base = ControllerParams()
+    full = replace(base, knee_reference_swing=1.0, knee_lead_cycles=0.05, knee_ref_gain=0.8,
+                   knee_ref_offset_rad=0.1)  # fmt: skip
+    half = replace(full, knee_reference_swing=0.5)
+    u = 2.0 + 0.21 / 0.7
+    rule, got, blended = (_knee_targets(p, True) for p in (base, full, half))
+    for s in "lr":
+        mean = ref.mean(f"knee_{s}_y")
+        want = mean + 0.8 * (ref.value(f"knee_{s}_y", u + 0.05) - mean) + 0.1
+        assert got[s] == pytest.approx(want)
+        assert blended[s] == pytest.approx(0.5 * (rule[s] + want))
+        assert abs(got[s] - rule[s]) > 0.05  # the reference does change the target
+    # Both legs are in swing: the stance weight changes nothing; nor does any weight before
+    # the phase is defined.
+    assert _knee_targets(replace(base, knee_reference_stance=1.0), True) == rule
+    assert _knee_targets(full, False) == _knee_targets(base, False)
