@@ -79,6 +79,14 @@ JS_MESSAGES: dict[str, str] = {
     "stored_answer": N_("Your answer is stored."),
     "stored_answer_before": N_("An answer was already stored for you; the first one stands."),
     "answer_not_saved": N_("Your answer could not be saved:"),
+    "pick_first_detect": N_("Select the video that has noise added first."),
+    "adjust_ready": N_("Confirm when the runner looks the most natural."),
+    "adjust_wait": N_("Watch and adjust; you can confirm in a moment."),
+    "adjust_loaded": N_("Settings loaded:"),
+    "adjust_order": N_("The settings nearest the start load first; the others follow while you "
+                       "watch."),
+    "adjust_all_loaded": N_("All settings are loaded."),
+    "adjust_loading": N_("Loading this setting…"),
 }
 
 

@@ -92,6 +92,22 @@ class QuestRun:
         self.qp = _quest(self.spec)
         self.trials = 0
 
+    @classmethod
+    def resumed(cls, spec: QuestSpec, posterior: Sequence[float], trials: int) -> QuestRun:
+        """The run whose posterior (`posterior_values`, flattened) was stored after `trials`
+        answers: one update per answer instead of a replay of the whole history."""
+        run = cls(spec)
+        values = np.asarray(posterior, dtype=float)
+        if values.size != run.qp.posterior.size:
+            raise AdaptiveError(f"posterior: {values.size} values for a grid of "
+                                f"{run.qp.posterior.size}")
+        run.qp.posterior = run.qp.posterior.copy(data=values.reshape(run.qp.posterior.shape))
+        run.trials = int(trials)
+        return run
+
+    def posterior_values(self) -> list[float]:
+        return [float(v) for v in np.asarray(self.qp.posterior.values).ravel()]
+
     def update(self, index: int, correct: bool) -> None:
         if not 0 <= index < self.ladder.size:
             raise AdaptiveError(f"history: ladder index {index} outside 0..{self.ladder.size - 1}")

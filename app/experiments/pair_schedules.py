@@ -14,6 +14,11 @@ so across participants every level takes every position equally often.
 
 Ratings (`rate`): every level once, shuffled, in screens of `per_screen` videos.
 
+Adjustment (`adjust`): one screen of every level in increasing order (position = level), one
+shown at a time. Detection (`detect`): `trials_per_run` screens whose two levels are chosen when
+the screen's turn comes, from the answers before it (`app.participation.detection`): here each
+is the empty tuple.
+
 In both, which level is shown on the left alternates across participants: participant number m
 (in enrolment order) shows its pair {i, j} with the lower level on the left when (m + i + j) is
 even, so any two consecutive participants who share a pair see it in both orders, and over the
@@ -165,10 +170,13 @@ def rating_screens(n_levels: int, per_screen: int, rng: np.random.Generator
     return [tuple(order[i:i + per_screen]) for i in range(0, n_levels, per_screen)]
 
 
+PENDING: tuple[int, ...] = ()  # a detection screen whose levels are chosen when it comes
+
+
 def screens(task: str, n_levels: int, *, schedule: str = "all_pairs",
             pairs_per_participant: int | None = None, per_screen: int = 1,
-            participant_number: int = 0, rng: np.random.Generator
-            ) -> list[tuple[int, ...]]:
+            participant_number: int = 0, rng: np.random.Generator,
+            trials_per_run: int = 40) -> list[tuple[int, ...]]:
     """A comparison or rating block's screens for one named set: per screen the level indices
     (0..N-1) in the order shown. pick_one has a single screen of every level (its own display
     order applies)."""
@@ -180,11 +188,14 @@ def screens(task: str, n_levels: int, *, schedule: str = "all_pairs",
                                     rng=rng, triples_per_participant=pairs_per_participant))
     if task == "rate":
         return rating_screens(n_levels, per_screen, rng)
+    if task == "detect":
+        return [PENDING] * trials_per_run
     return [tuple(range(n_levels))]
 
 
 def screens_per_set(task: str, n_levels: int, schedule: str = "all_pairs",
-                    pairs_per_participant: int | None = None, per_screen: int = 1) -> int:
+                    pairs_per_participant: int | None = None, per_screen: int = 1,
+                    trials_per_run: int = 40) -> int:
     """How many screens `screens` gives for one named set (the plan's trial count)."""
     if task in ("ab", "abc"):
         if schedule == "balanced_incomplete" and pairs_per_participant is not None:
@@ -192,4 +203,6 @@ def screens_per_set(task: str, n_levels: int, schedule: str = "all_pairs",
         return n_pairs(n_levels) if task == "ab" else n_triples(n_levels)
     if task == "rate":
         return -(-n_levels // max(per_screen, 1))
+    if task == "detect":
+        return trials_per_run
     return 1

@@ -63,6 +63,14 @@ def study_plan(study: Study, set_ids: dict[str, str],
                 "scale_points": b.scale_points,
                 "labels": list(b.labels),
                 "per_screen": b.per_screen,
+                "start": b.start,
+                "confirm_after_s": b.confirm_after_s,
+                "method": b.method,
+                "trials_per_run": b.trials_per_run,
+                "family": b.family,
+                "slope": b.slope,
+                "lapse": b.lapse,
+                "rule": b.rule,
             }
             for b in study.blocks
         ],
@@ -85,6 +93,7 @@ def open_study(session: Session, admin: AdminUser, study: Study, set_ids: dict[s
                   if (s := session.get(StimulusSet, sid)) is not None
                   and (s.manifest or {}).get("catch")}
     plan = study_plan(study, set_ids, with_catch)
+    _check_ladders(session, study, set_ids)
     if get_experiment(session, study.slug) is not None:
         raise ExperimentServiceError(f"slug: an experiment {study.slug!r} exists already")
     first = study.blocks[0]
@@ -114,6 +123,24 @@ def open_study(session: Session, admin: AdminUser, study: Study, set_ids: dict[s
     open_experiment(session, admin, experiment)
     session.flush()
     return experiment
+
+
+# The fewest levels a task's set needs: detect a ladder of at least 3 levels above level 0.
+MIN_LEVELS = {"adjust": 2, "detect": 4}
+
+
+def _check_ladders(session: Session, study: Study, set_ids: dict[str, str]) -> None:
+    for i, b in enumerate(study.blocks):
+        need = MIN_LEVELS.get(b.task)
+        if need is None:
+            continue
+        for name in b.trials:
+            n = len((session.get(StimulusSet, set_ids[name]).manifest or {})
+                     .get("levels", []))  # fmt: skip
+            if n < need:
+                raise ExperimentServiceError(
+                    f"blocks[{i}].trials: task {b.task} needs a set of at least {need} levels; "
+                    f"{name} has {n}")
 
 
 def study_set_ids(session: Session, study: Study) -> dict[str, str]:

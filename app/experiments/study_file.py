@@ -26,7 +26,7 @@ from simulation.core.request import PrecomputeError, SetRequest
 SLUG = re.compile(r"^[a-z0-9](?:[a-z0-9-]{0,78}[a-z0-9])?$")
 NAME = re.compile(r"^[a-z0-9][a-z0-9_-]{0,62}$")
 SET_ID = re.compile(r"^[0-9a-f]{16}$")
-TASKS = ("pick_one", "ab", "abc", "rate")
+TASKS = ("pick_one", "ab", "abc", "rate", "adjust", "detect")
 SCHEDULES = ("all_pairs", "balanced_incomplete")
 # Which block keys belong to which task (a key given for another task is an error).
 TASK_KEYS: dict[str, tuple[str, ...]] = {
@@ -36,7 +36,19 @@ TASK_KEYS: dict[str, tuple[str, ...]] = {
     "scale_points": ("rate",),
     "labels": ("rate",),
     "per_screen": ("rate",),
+    "start": ("adjust",),
+    "confirm_after_s": ("adjust",),
+    "method": ("detect",),
+    "trials_per_run": ("detect",),
+    "family": ("detect",),
+    "slope": ("detect",),
+    "lapse": ("detect",),
+    "rule": ("detect",),
 }
+ADJUST_STARTS = ("random", "low", "high")
+DETECT_METHODS = ("quest_plus", "staircase")
+FAMILIES = ("weibull", "norm_cdf")
+RULES = ("2down1up", "3down1up")
 DEFAULT_LABELS = ("very unnatural", "very natural")
 DISPLAY_ORDERS = ("increasing", "shuffled")
 CATCH_KINDS = ("instructed", "generated")
@@ -162,6 +174,14 @@ def _seconds(lo: float, hi: float) -> Callable[[Any], str | None]:
     return check
 
 
+def _number(lo: float, hi: float) -> Callable[[Any], str | None]:
+    def check(v: Any) -> str | None:
+        if not _is_number(v) or not lo <= v <= hi:
+            return f"must be a number from {lo:g} to {hi:g}, got {v!r}"
+        return None
+    return check
+
+
 def _trial_names(v: Any) -> str | None:
     if not isinstance(v, list) or not v or not all(isinstance(x, str) for x in v):
         return f"must be a non-empty list of set names, got {v!r}"
@@ -208,7 +228,9 @@ KEYS: tuple[Key, ...] = (
         _str(NAME, "lowercase letters, digits, _ or - (1-63)")),
     Key("blocks[].task", "string", "pick_one",
         "what each trial asks: pick_one (the most natural of all levels), ab (the more natural of "
-        "two), abc (the most natural of three, or a ranking), rate (each video on a scale)",
+        "two), abc (the most natural of three, or a ranking), rate (each video on a scale), "
+        "adjust (move one video's level until it looks most natural), detect (which of two has "
+        "noise added: a ladder level against level 0, chosen adaptively)",
         '"ab"', _choice(TASKS)),
     Key("blocks[].schedule", "string", "all_pairs",
         "ab and abc: which comparisons of a named set's levels a participant gets: all_pairs "
@@ -226,6 +248,29 @@ KEYS: tuple[Key, ...] = (
         _labels),
     Key("blocks[].per_screen", "integer 1-12", 1,
         "rate: videos rated on one screen (they play together)", "2", _int(1, 12)),
+    Key("blocks[].start", "string", "random",
+        "adjust: the level a trial starts at: random (drawn per trial and stored), low (level 0) "
+        "or high (the top level)", '"random"', _choice(ADJUST_STARTS)),
+    Key("blocks[].confirm_after_s", "number 0-600", 0.0,
+        "adjust: seconds from the trial's start before its final level can be confirmed", "5",
+        _seconds(0.0, 600.0)),
+    Key("blocks[].method", "string", "quest_plus",
+        "detect: how the next level is chosen from the stored answers: quest_plus (QUEST+) or "
+        "staircase (transformed up-down)", '"staircase"', _choice(DETECT_METHODS)),
+    Key("blocks[].trials_per_run", "integer 5-500", 40,
+        "detect: the 2AFC trials of one run (per named set)", "40", _int(5, 500)),
+    Key("blocks[].family", "string", "weibull",
+        "detect: the psychometric family on amplitude QUEST+ and the fits assume: weibull or "
+        "norm_cdf (cumulative normal)", '"weibull"', _choice(FAMILIES)),
+    Key("blocks[].slope", "number 0.5-20", 3.0,
+        "detect: the stated slope (Weibull beta; norm_cdf: 1/sd in 1/rad); QUEST+ spans 0.4 to 2 "
+        "times it", "3.5", _number(0.5, 20.0)),
+    Key("blocks[].lapse", "number 0-0.2", 0.02,
+        "detect: the stated lapse rate; QUEST+ spans 0.5 to 3 times it", "0.02",
+        _number(0.0, 0.2)),
+    Key("blocks[].rule", "string", "2down1up",
+        "detect with staircase: 2down1up (70.7% correct) or 3down1up (79.4%)", '"3down1up"',
+        _choice(RULES)),
     Key("blocks[].trials", "list of set names", REQUIRED,
         "one main trial per named set, in the file's order; a name may repeat",
         '["sine", "white", "clip", "sine"]', _trial_names),
@@ -305,6 +350,14 @@ class Block:
     scale_points: int = 7
     labels: tuple[str, ...] = DEFAULT_LABELS
     per_screen: int = 1
+    start: str = "random"
+    confirm_after_s: float = 0.0
+    method: str = "quest_plus"
+    trials_per_run: int = 40
+    family: str = "weibull"
+    slope: float = 3.0
+    lapse: float = 0.02
+    rule: str = "2down1up"
 
 
 @dataclass(frozen=True)
@@ -525,6 +578,9 @@ def _task_fields(entry: dict[str, Any], at: str, task: str | None,
     if len(labels) not in (2, out["scale_points"]):
         problem(f"{at}.labels", f"give the two end labels or one per point "
                 f"({out['scale_points']}), got {len(labels)}")
+        ok = False
+    if "rule" in entry and out["method"] != "staircase":
+        problem(f"{at}.rule", "is for method \"staircase\" only")
         ok = False
     if entry.get("between") and task not in (None, "pick_one"):
         problem(f"{at}.between", "a between block's one trial is a pick_one trial")

@@ -44,7 +44,11 @@ class BlockPlan:
         if b.task == "pick_one" or n_levels is None:
             return [None]
         count = screens_per_set(b.task, n_levels, b.schedule, b.pairs_per_participant,
-                                b.per_screen)
+                                b.per_screen, b.trials_per_run)
+        if b.task == "adjust":
+            return [n_levels]
+        if b.task == "detect":
+            return [2] * count
         if b.task == "rate":
             full, rest = divmod(n_levels, b.per_screen)
             return [b.per_screen] * full + ([rest] if rest else [])

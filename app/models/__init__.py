@@ -6,6 +6,7 @@ from app.models.jobs import PrecomputeJob
 from app.models.participant import (
     Arrival,
     Choice,
+    DetectionRun,
     Participant,
     ParticipantOrder,
     Response,
@@ -22,6 +23,7 @@ __all__ = [
     "AuditLog",
     "Choice",
     "Condition",
+    "DetectionRun",
     "Experiment",
     "ExperimentVersion",
     "Participant",

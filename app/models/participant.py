@@ -148,6 +148,8 @@ class Trial(Base):
     # When the trial's answer was stored whole (its choice, or every response its task asks
     # for); None while it is open. The participant's current trial is the first still open.
     answered_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    # An adjustment trial's start: the shown position (= level) its video starts at.
+    start_position: Mapped[int | None] = mapped_column(Integer, nullable=True)
 
     participant: Mapped[Participant] = relationship(back_populates="trials", lazy="raise")
     stimuli: Mapped[list[TrialStimulus]] = relationship(
@@ -246,3 +248,27 @@ class Response(Base):
     client_response_id: Mapped[str] = mapped_column(String(80))
     client_ts_ms: Mapped[float | None] = mapped_column(Float, nullable=True)
     server_ts: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+
+class DetectionRun(Base):
+    """One detection run of a participant (a `detect` block's slot): the adaptive method's state
+    after the answers so far (QUEST+'s posterior, or the staircase's answers), the level its
+    next trial shows, and the threshold estimate with its 95% interval (rad)."""
+
+    __tablename__ = "detection_runs"
+    __table_args__ = (UniqueConstraint("participant_id", "block", "slot"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    participant_id: Mapped[int] = mapped_column(
+        ForeignKey("participants.id", ondelete="CASCADE"))
+    block: Mapped[str] = mapped_column(String(63))
+    slot: Mapped[int] = mapped_column(Integer)
+    set_name: Mapped[str] = mapped_column(String(63))
+    method: Mapped[str] = mapped_column(String(20))
+    trials: Mapped[int] = mapped_column(Integer, default=0)  # answers so far
+    next_level: Mapped[int] = mapped_column(Integer)
+    threshold_rad: Mapped[float | None] = mapped_column(Float, nullable=True)
+    ci_low_rad: Mapped[float | None] = mapped_column(Float, nullable=True)
+    ci_high_rad: Mapped[float | None] = mapped_column(Float, nullable=True)
+    state: Mapped[dict[str, Any]] = mapped_column(JSONType, default=dict)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)

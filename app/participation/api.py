@@ -35,6 +35,7 @@ from app.participation.schemas import (
     ResponseIn,
     ResponseOut,
     StimulusOut,
+    SwitchOut,
     TaskOut,
 )
 from app.stimuli.responses import MediaFileResponse
@@ -80,6 +81,11 @@ def participant_state(
     query = f"?trial={view.index}" if view.count > 1 else ""
     task = (None if view.design == "pick_one" else
             responses.task_options(trials.experiment_of(session, participant), view))
+    setup = (responses.adjust_setup(session, request.app.state.settings.media_dir, view)
+             if task is not None and task.name == "adjust" else None)
+    start = None if setup is None else setup.start_position
+    switch = None if setup is None else [SwitchOut(position=p, cycle_times_s=times)
+                                         for p, times in setup.cycle_times_s.items()]
     return ParticipantStateOut(
         status=participant.status,
         design=view.design,
@@ -106,6 +112,8 @@ def participant_state(
             name=task.name, answer=task.answer,
             scale_points=task.scale_points if task.name == "rate" else None,
             labels=list(task.labels) if task.name == "rate" else None,
+            start_position=start, switch=switch,
+            confirm_after_s=task.confirm_after_s if task.name == "adjust" else None,
             responses_url=f"{base}/responses"),
     )
 

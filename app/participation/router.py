@@ -329,13 +329,22 @@ def choice_page(
         upcoming = [f"{api_base}/videos/{o.position}?trial={following.index}"
                     for o in following.offered]
     task = responses.task_options(experiment, view)
+    adjust = None
+    if task is not None and task.name == "adjust":
+        setup = responses.adjust_setup(session, request.app.state.settings.media_dir, view)
+        query = f"?trial={view.index}" if view.count > 1 else ""
+        adjust = {"start": setup.start_position, "fps": setup.fps, "data": [
+            {"position": o.position, "url": f"{api_base}/videos/{o.position}{query}",
+             "cycle_times_s": setup.cycle_times_s.get(o.position, [])} for o in view.offered]}
+        upcoming = upcoming[:3]
     return _page(
         request,
         "participation/choice.html",
         {
             "task": task,
+            "adjust": adjust,
             # Videos judged side by side play on one clock, so gait phase is never a cue.
-            "together": task is not None and len(view.offered) > 1,
+            "together": task is not None and task.name != "adjust" and len(view.offered) > 1,
             "title": experiment.title,
             "experiment": experiment,
             "participant": participant,

@@ -30,6 +30,9 @@ EVENT_TYPES = (
     # Videos played together (ab, abc, a rating screen): details.drift_s is the largest gap
     # between their clocks since the last sync event, details.loop the loop it closes.
     "sync",
+    # An adjust trial's video switched level (position = the level now shown, media time where
+    # it continues; details.from and from_time_s: the level and time it left).
+    "switch",
 )
 EventType = Literal[
     "page_load",
@@ -44,6 +47,7 @@ EventType = Literal[
     "visibilitychange",
     "select",
     "sync",
+    "switch",
 ]
 
 CLIENT_ID_PATTERN = r"^[A-Za-z0-9_-]{8,64}$"
@@ -158,14 +162,15 @@ class ChoiceIn(BaseModel):
 
 
 class ResponseIn(BaseModel):
-    """A comparison or rating trial's whole answer: a pick (`ab`, `abc`), a ranking of every
-    shown position, most natural first (`abc` with ranks), or a rating of every video on the
-    screen (`rate`: `values[i]` rates `positions[i]`)."""
+    """A comparison or rating trial's whole answer: a pick (`ab`, `abc`, `detect`), a ranking of
+    every shown position, most natural first (`abc` with ranks), or a rating of every video on
+    the screen (`rate`: `values[i]` rates `positions[i]`). An `adjust` trial takes any number of
+    moves (`move`: the position = level switched to) and then its final level (`adjust`)."""
 
     model_config = ConfigDict(extra="forbid")
 
     id: str = Field(pattern=CLIENT_ID_PATTERN, description="client-made id; a retry reuses it")
-    kind: Literal["pick", "rank", "rating"]
+    kind: Literal["pick", "rank", "rating", "move", "adjust"]
     positions: list[int] = Field(min_length=1, max_length=12,
                                  description="shown positions (see the kinds above)")
     values: list[int] | None = Field(default=None, max_length=12,
@@ -209,11 +214,26 @@ class StimulusOut(BaseModel):
     poster_url: str
 
 
+class SwitchOut(BaseModel):
+    """Per shown position (= level) of an adjust trial, the video times (s) at which its gait
+    phase passes each whole cycle: the page maps a switch's time to the same gait phase in the
+    new level (identical lists on clip sets: the same frame index)."""
+    position: int
+    cycle_times_s: list[float]
+
+
 class TaskOut(BaseModel):
-    name: str = Field(description="ab, abc or rate")
-    answer: str = Field(description="the response kind the trial takes: pick, rank or rating")
+    name: str = Field(description="ab, abc, rate, adjust or detect")
+    answer: str = Field(description="the response kind the trial takes: pick, rank, rating or "
+                        "adjust (after any number of moves)")
     scale_points: int | None = None
     labels: list[str] | None = None
+    start_position: int | None = Field(default=None, description="adjust: the level shown first")
+    confirm_after_s: float | None = Field(
+        default=None, description="adjust: seconds from the trial's start before it can be "
+        "confirmed")
+    switch: list[SwitchOut] | None = Field(
+        default=None, description="adjust: per level its whole-cycle times (the switch rule)")
     responses_url: str
 
 

@@ -5,26 +5,19 @@ trial_stimuli, participant_orders), so a reload, a resume and an export all see 
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any
 
-import numpy as np
 from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session
 
 from app.experiments.orders import random_order
 from app.experiments.pair_schedules import screens
 from app.models import Experiment, Participant, ParticipantOrder, Stimulus, Trial, TrialStimulus
-
-
-def token_rng(token: str, *purpose: object) -> np.random.Generator:
-    """A Generator seeded from the participant's token and what it is drawn for, so every draw
-    of a participant can be recomputed (and is also stored)."""
-    digest = hashlib.sha256("\x1f".join([token, *map(str, purpose)]).encode()).digest()
-    return np.random.default_rng(np.random.SeedSequence(int.from_bytes(digest, "big")))
+from app.participation.detection import start_runs
+from app.participation.draws import token_rng
 
 
 def shown_positions(n: int, display_order: str, token: str, trial_index: int) -> list[int]:
@@ -63,7 +56,8 @@ def block_screens(n_levels_of: Callable[[str], int], token: str, participant_num
             schedule=block.get("schedule", "all_pairs"),
             pairs_per_participant=block.get("pairs_per_participant"),
             per_screen=int(block.get("per_screen", 1)), participant_number=participant_number,
-            rng=token_rng(token, "screens", block["name"], place))
+            rng=token_rng(token, "screens", block["name"], place),
+            trials_per_run=int(block.get("trials_per_run", 40)))
     return of
 
 
@@ -188,6 +182,7 @@ def enroll_sequence(session: Session, experiment: Experiment, participant: Parti
     planned = plan_trials(plan, orders, block_screens(
         lambda set_id: sum(1 for s in levels_of(set_id) if not s.is_catch), token, number))
     trials: list[tuple[Trial, list[Stimulus]]] = []
+    blocks = {b["name"]: b for b in plan.get("blocks", [])}
     for index, p in enumerate(planned):
         every = levels_of(p.set_id)
         stimuli = every if p.catch_kind == "generated" else [s for s in every if not s.is_catch]
@@ -201,7 +196,9 @@ def enroll_sequence(session: Session, experiment: Experiment, participant: Parti
         trial = Trial(participant_id=participant.id, index=index, design=p.design,
                       created_at=now, block=p.block, kind=p.kind, slot=p.slot,
                       set_name=p.set_name, catch_kind=p.catch_kind,
-                      catch_position=catch_position)
+                      catch_position=catch_position,
+                      start_position=start_position(blocks[p.block], len(shown_stimuli), token,
+                                                    index) if p.design == "adjust" else None)
         trials.append((trial, shown_stimuli))
     # One flush for the trials (their ids), one for what they show: a comparison block has
     # dozens of trials per participant.
@@ -211,8 +208,21 @@ def enroll_sequence(session: Session, experiment: Experiment, participant: Parti
         TrialStimulus(trial_id=trial.id, position=position, stimulus_id=s.id,
                       label=str(position + base))
         for trial, shown in trials for position, s in enumerate(shown)])
+    if any(t.design == "detect" for t, _ in trials):
+        start_runs(session, participant, plan, [t for t, _ in trials], base, now)
     session.flush()
     return len(planned)
+
+
+def start_position(block: dict[str, Any], n_levels: int, token: str, trial_index: int) -> int:
+    """The level an adjustment trial starts at: drawn from the token (`random`), 0 (`low`) or
+    the top level (`high`)."""
+    start = block.get("start", "random")
+    if start == "low":
+        return 0
+    if start == "high":
+        return n_levels - 1
+    return int(token_rng(token, "start", trial_index).integers(n_levels))
 
 
 def participant_number(session: Session, experiment: Experiment, participant: Participant

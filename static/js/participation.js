@@ -538,6 +538,297 @@
     });
   };
 
+
+  /* ---------------------------------------------------------------------------------------- */
+  /* The method of adjustment: one video whose level the participant moves                     */
+
+  // The time in the target level at the same gait cycle and fraction as `t` in the source
+  // (app/participation/switching.py's rule); without whole-cycle times, the time itself.
+  function mappedTime(t, source, target) {
+    var n = Math.min(source.length, target.length);
+    if (n === 0) return t;
+    if (t < source[0]) return target[0] - (source[0] - t);
+    for (var c = 0; c < n - 1; c++) {
+      if (source[c] <= t && t < source[c + 1]) {
+        var f = (t - source[c]) / (source[c + 1] - source[c]);
+        return target[c] + f * (target[c + 1] - target[c]);
+      }
+    }
+    return target[n - 1] + (t - source[n - 1]);
+  }
+
+  function Adjuster(page, root) {
+    this.page = page;
+    this.root = root;
+    var node = document.getElementById("adjust-data");
+    this.levels = node ? JSON.parse(node.textContent) : [];
+    this.n = this.levels.length;
+    this.fps = parseFloat(root.getAttribute("data-fps")) || 30;
+    this.start = parseInt(root.getAttribute("data-start") || "0", 10);
+    this.confirmAfterMs = 1000 * (parseFloat(root.getAttribute("data-confirm-after-s")) || 0);
+    this.videos = [document.getElementById("adjust-a"), document.getElementById("adjust-b")];
+    this.shown = 0;          // which of the two video elements is visible
+    this.displayed = null;   // the level the visible element shows
+    this.urls = {};          // level -> blob URL, as they load
+    this.loaded = 0;
+    var saved = page.state.position;
+    this.current = saved === null || saved === undefined ? this.start : saved;
+    this.switchToken = 0;
+    this.slider = document.getElementById("adjust-slider");
+    this.playButton = document.getElementById("adjust-play");
+    this.up = document.getElementById("adjust-up");
+    this.down = document.getElementById("adjust-down");
+    this.loadNote = document.getElementById("adjust-load");
+    this.movesKey = page.stateKey + ":moves";
+    this.moves = load(this.movesKey, []);
+    this.sendingMoves = false;
+    this.movesIdle = [];
+    this.openedAt = performance.now();
+  }
+
+  Adjuster.prototype.cycles = function (level) {
+    var entry = this.levels[level];
+    return entry && entry.cycle_times_s ? entry.cycle_times_s : [];
+  };
+
+  Adjuster.prototype.start_ = function () {
+    var self = this;
+    this.slider.value = String(this.current);
+    this.slider.addEventListener("input", function () {
+      self.show(parseInt(self.slider.value, 10));
+    });
+    this.slider.addEventListener("change", function () {
+      self.setLevel(parseInt(self.slider.value, 10));
+    });
+    this.up.addEventListener("click", function () { self.setLevel(self.current + 1); });
+    this.down.addEventListener("click", function () { self.setLevel(self.current - 1); });
+    this.playButton.addEventListener("click", function () { self.togglePlay(); });
+    this.videos.forEach(function (v) {
+      v.addEventListener("play", function () {
+        if (v === self.videos[self.shown]) {
+          self.page.queue.push("play", self.displayed, v.currentTime, {});
+          self.playButton.textContent = t("pause", "Pause");
+        }
+      });
+      v.addEventListener("pause", function () {
+        if (v === self.videos[self.shown]) {
+          self.page.queue.push("pause", self.displayed, v.currentTime, {});
+          self.playButton.textContent = t("play", "Play");
+        }
+      });
+    });
+    this.sendMoves();
+    // The levels nearest the start first, so the first moves are ready soonest.
+    var order = this.levels.map(function (_e, k) { return k; });
+    var from = this.current;
+    order.sort(function (a, b) { return Math.abs(a - from) - Math.abs(b - from) || a - b; });
+    var chain = Promise.resolve();
+    order.forEach(function (level) {
+      chain = chain.then(function () { return self.fetchLevel(level); });
+    });
+    var wait = Math.max(0, this.confirmAfterMs - (performance.now() - this.openedAt));
+    window.setTimeout(function () { self.confirmable = true; self.updateConfirm(); }, wait);
+  };
+
+  Adjuster.prototype.updateConfirm = function () {
+    var ready = this.confirmable && this.displayed !== null;
+    this.page.confirm.disabled = !ready || this.page.submitting;
+    this.page.note.textContent = ready
+      ? t("adjust_ready", "Confirm when the runner looks the most natural.")
+      : t("adjust_wait", "Watch and adjust; you can confirm in a moment.");
+  };
+
+  Adjuster.prototype.fetchLevel = function (level) {
+    var self = this;
+    var entry = this.levels[level];
+    var attempt = 0;
+    var started = performance.now();
+    function once() {
+      attempt += 1;
+      return fetch(entry.url, { credentials: "same-origin" }).then(function (response) {
+        if (!response.ok) throw new Error("HTTP " + response.status);
+        return response.blob();
+      }).then(function (blob) {
+        self.urls[level] = URL.createObjectURL(blob);
+        self.loaded += 1;
+        self.page.queue.push("video_loaded", level, null, {
+          bytes: blob.size, fetch_ms: Math.round(performance.now() - started), attempts: attempt });
+        self.loadNote.textContent = self.loaded < self.n
+          ? t("adjust_loaded", "Settings loaded:") + " " + self.loaded + " / " + self.n + ". " +
+            t("adjust_order", "The settings nearest the start load first; the others follow while you watch.")
+          : t("adjust_all_loaded", "All settings are loaded.");
+        if (self.displayed === null && level === self.current) self.first(level);
+        else if (self.wanted === level) self.show(level);
+      }, function (error) {
+        if (attempt < LOAD_TRIES) {
+          return new Promise(function (resolve) {
+            window.setTimeout(resolve, 500 * Math.pow(2, attempt));
+          }).then(once);
+        }
+        self.page.queue.push("video_load_failed", level, null, {
+          error: String(error && error.message ? error.message : error).slice(0, 200),
+          attempts: attempt });
+        self.loadNote.textContent = t("load_failed", "Could not load this video. Please reload the page.");
+        return null;
+      });
+    }
+    return once();
+  };
+
+  // The first level is ready: show it and enable the controls.
+  Adjuster.prototype.first = function (level) {
+    var self = this;
+    var v = this.videos[this.shown];
+    v.addEventListener("loadeddata", function onReady() {
+      v.removeEventListener("loadeddata", onReady);
+      self.displayed = level;
+      [self.slider, self.playButton, self.up, self.down].forEach(function (el) { el.disabled = false; });
+      self.updateConfirm();
+    });
+    v.preload = "auto";
+    v.dataset.level = String(level);
+    v.src = this.urls[level];
+    v.load();
+  };
+
+  Adjuster.prototype.togglePlay = function () {
+    var v = this.videos[this.shown];
+    if (v.paused) v.play().catch(function () { /* a refused play leaves it paused */ });
+    else v.pause();
+  };
+
+  // A move the participant made (a key, a button, the slider released): shown and stored.
+  Adjuster.prototype.setLevel = function (level) {
+    if (this.displayed === null) return;
+    level = Math.max(0, Math.min(this.n - 1, level));
+    this.slider.value = String(level);
+    this.show(level);
+    if (level === this.current) return;
+    this.current = level;
+    this.page.state.position = level;
+    save(this.page.stateKey, this.page.state);
+    this.moves.push({ id: newId(), kind: "move", positions: [level],
+                      trial_index: this.page.trialIndex, client_ts_ms: Date.now() });
+    save(this.movesKey, this.moves);
+    this.sendMoves();
+  };
+
+  // Show `level` at the same gait phase as the frame on screen (a loaded level at once, a
+  // level still loading as soon as it arrives).
+  Adjuster.prototype.show = function (level) {
+    if (this.displayed === null) return;
+    this.wanted = level;
+    if (level === this.displayed) return;
+    if (!this.urls[level]) {
+      this.loadNote.textContent = t("adjust_loading", "Loading this setting…");
+      return;
+    }
+    var self = this;
+    var token = ++this.switchToken;
+    var from = this.videos[this.shown];
+    var to = this.videos[1 - this.shown];
+    var fromLevel = this.displayed;
+    var playing = !from.paused;
+    function seek() {
+      if (token !== self.switchToken) return;
+      var t0 = from.currentTime;
+      var duration = isFinite(to.duration) && to.duration > 0 ? to.duration : from.duration;
+      var t1 = mappedTime(t0, self.cycles(fromLevel), self.cycles(level));
+      // Into the loop, and onto the middle of a frame so the decoder shows that frame.
+      t1 = ((t1 % duration) + duration) % duration;
+      t1 = (Math.floor(t1 * self.fps) + 0.5) / self.fps;
+      to.addEventListener("seeked", function onSeeked() {
+        to.removeEventListener("seeked", onSeeked);
+        if (token !== self.switchToken) return;
+        function swap() {
+          if (token !== self.switchToken) return;
+          to.hidden = false;
+          from.hidden = true;
+          if (!from.paused) from.pause();
+          self.shown = 1 - self.shown;
+          self.displayed = level;
+          self.root.setAttribute("data-displayed", String(level));
+          self.page.queue.push("switch", level, t1, { from: fromLevel, from_time_s: t0 });
+        }
+        if (playing) to.play().then(swap, swap); else swap();
+      });
+      to.currentTime = Math.min(t1, duration - 0.5 / self.fps);
+    }
+    if (to.dataset.level !== String(level)) {
+      to.addEventListener("loadeddata", function onLoaded() {
+        to.removeEventListener("loadeddata", onLoaded);
+        seek();
+      });
+      to.preload = "auto";
+      to.dataset.level = String(level);
+      to.src = this.urls[level];
+      to.load();
+    } else {
+      seek();
+    }
+  };
+
+  // Moves are sent one at a time, in order, each retried with its own id until stored.
+  Adjuster.prototype.sendMoves = function (retryMs) {
+    var self = this;
+    if (this.sendingMoves) return;
+    if (this.moves.length === 0) {
+      var waiters = this.movesIdle;
+      this.movesIdle = [];
+      waiters.forEach(function (resolve) { resolve(); });
+      return;
+    }
+    this.sendingMoves = true;
+    var move = this.moves[0];
+    fetch(this.page.api + "/responses", {
+      method: "POST",
+      headers: { "Content-Type": "application/json", "Accept": "application/json" },
+      body: JSON.stringify(move),
+      credentials: "same-origin"
+    }).then(function (response) {
+      self.sendingMoves = false;
+      if (response.ok || (response.status >= 400 && response.status < 500 && response.status !== 429)) {
+        // Stored, or refused for good (the trial already answered): either way not resent.
+        self.moves.shift();
+        save(self.movesKey, self.moves);
+        self.sendMoves(1000);
+        return;
+      }
+      throw new Error("HTTP " + response.status);
+    }).catch(function () {
+      self.sendingMoves = false;
+      var wait = retryMs || 1000;
+      window.setTimeout(function () { self.sendMoves(Math.min(wait * 2, RETRY_MAX_MS)); }, wait);
+    });
+  };
+
+  Adjuster.prototype.movesSent = function () {
+    var self = this;
+    if (this.moves.length === 0 && !this.sendingMoves) return Promise.resolve();
+    return new Promise(function (resolve) { self.movesIdle.push(resolve); });
+  };
+
+  Adjuster.prototype.onKey = function (event) {
+    if (event.target === this.slider) return false;  // the slider moves itself
+    if (event.key === "ArrowLeft" || event.key === "ArrowDown") {
+      this.setLevel(this.current - 1);
+      return true;
+    }
+    if (event.key === "ArrowRight" || event.key === "ArrowUp") {
+      this.setLevel(this.current + 1);
+      return true;
+    }
+    if (event.key === " " && this.displayed !== null) {
+      this.togglePlay();
+      return true;
+    }
+    return false;
+  };
+
+  Adjuster.prototype.pauseAll = function () {
+    this.videos.forEach(function (v) { if (!v.paused) v.pause(); });
+  };
+
   /* ---------------------------------------------------------------------------------------- */
   /* The choice page                                                                            */
 
@@ -569,6 +860,9 @@
     this.cards = Array.prototype.map.call(
       root.querySelectorAll(".video-card"), function (card) { return new VideoCard(card, self); }
     );
+    this.adjuster = null;
+    var adjustRoot = document.getElementById("adjust");
+    if (this.task === "adjust" && adjustRoot) this.adjuster = new Adjuster(this, adjustRoot);
     var together = document.getElementById("play-together");
     if (root.getAttribute("data-together") === "true" && together) {
       this.clock = new SyncClock(this, together);
@@ -614,6 +908,7 @@
     }
     // One file at a time, in the order shown: the first videos become playable soonest; then
     // the next trial's videos, so they are in the browser's cache when it starts.
+    if (this.adjuster) this.adjuster.start_();
     var chain = Promise.resolve();
     this.cards.forEach(function (card) {
       chain = chain.then(function () { return card.load(); });
@@ -685,6 +980,10 @@
     var target = event.target;
     if (target && /^(TEXTAREA|SELECT|INPUT)$/.test(target.tagName) && target.type !== "radio") return;
     if (event.altKey || event.ctrlKey || event.metaKey) return;
+    if (this.adjuster) {
+      if (this.adjuster.onKey(event)) event.preventDefault();
+      return;
+    }
     if (event.key === " " && this.clock && !this.clock.button.disabled) {
       event.preventDefault();
       this.clock.button.click();
@@ -748,10 +1047,13 @@
     var marks = this.state.marks;
     var body = { kind: this.answer, trial_index: this.trialIndex, client_ts_ms: Date.now() };
     var signature;
-    if (this.answer === "pick") {
+    if (this.answer === "adjust") {
+      body.positions = [this.adjuster.current];
+    } else if (this.answer === "pick") {
       if (this.state.position === null || this.state.position === undefined) {
-        this.showError(this.task === "ab" ? t("pick_first_ab", "Select the video that looks more natural first.")
-                                          : t("select_first", "Select the video that looks the most natural first."));
+        this.showError(this.task === "detect" ? t("pick_first_detect", "Select the video that has noise added first.")
+                       : this.task === "ab" ? t("pick_first_ab", "Select the video that looks more natural first.")
+                       : t("select_first", "Select the video that looks the most natural first."));
         return;
       }
       body.positions = [this.state.position];
@@ -776,7 +1078,11 @@
     this.confirm.disabled = true;
     this.showError("");
     this.note.textContent = t("saving_answer", "Saving your answer…");
-    this.send(body, 1000);
+    var self = this;
+    // An adjustment's moves are stored before its final level.
+    (this.adjuster ? this.adjuster.movesSent() : Promise.resolve()).then(function () {
+      self.send(body, 1000);
+    });
   };
 
   ChoicePage.prototype.submit = function () {
@@ -863,6 +1169,7 @@
   ChoicePage.prototype.finish = function (nextUrl) {
     var self = this;
     if (this.clock && this.clock.playing) this.clock.pause();
+    if (this.adjuster) this.adjuster.pauseAll();
     this.cards.forEach(function (card) {
       if (!card.video.paused) card.video.pause();
     });
