@@ -82,7 +82,10 @@ def build_set(
         Image.fromarray(frames[0]).save(buf, format="JPEG")
         poster.write_bytes(buf.getvalue())
         traj = folder / f"level-{k:02d}.npz"
-        np.savez_compressed(traj, angles_rad=np.zeros((n_frames, 2)) + k)
+        # A clip set's levels share the clip's frames and gait phase (one cycle per 0.7 s).
+        times_s = np.arange(n_frames) / fps
+        np.savez_compressed(traj, angles_rad=np.zeros((n_frames, 2)) + k, times_s=times_s,
+                            cycle_u=times_s / 0.7)
         amp = maximum_rad * k / (n_levels - 1)
         levels.append(
             Level(
