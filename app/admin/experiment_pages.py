@@ -16,7 +16,16 @@ from sqlalchemy.orm import Session
 
 from app import experiments as svc
 from app.admin.rendering import MAX_ID, page_admin, render, see_other
-from app.analysis import plots, queries, report, selection, stats, study_report, task_scales
+from app.analysis import (
+    plots,
+    psychophysics,
+    queries,
+    report,
+    selection,
+    stats,
+    study_report,
+    task_scales,
+)
 from app.api import exports
 from app.auth import require_admin, require_csrf
 from app.deps import SESSION
@@ -431,4 +440,31 @@ def scales_page(
             charts[f"{s['set']}:histogram"] = plots.histogram_svg(
                 s["pick_one_counts"], title=f"{s['set']}: pick_one choices")
     return render(request, "admin/scales.html",
+                  {"experiment": experiment, "rep": rep, "charts": charts})
+
+
+@guarded.get("/experiments/{slug}/psychophysics", response_class=HTMLResponse)
+def psychophysics_page(
+    request: Request,
+    slug: str,
+    admin: AdminUser = Depends(page_admin),
+    session: Session = SESSION,
+) -> HTMLResponse:
+    experiment = _experiment_or_404(session, slug)
+    try:
+        rep = psychophysics.psychophysics(session, experiment)
+    except psychophysics.NotAStudyError as exc:
+        raise HTTPException(status_code=422, detail=str(exc)) from None
+    charts: dict[str, str] = {}
+    for a in rep["adjust"]:
+        if sum(a["histogram"]):
+            charts[f"adjust:{a['set']}"] = plots.histogram_svg(
+                a["histogram"], title=f"{a['set']}: final levels", highlight=a["modes"])
+    for d in rep["detect"]:
+        charts[f"detect:{d['block']}:{d['set']}"] = plots.psychometric_svg(
+            [(p["amplitude_rad_p2p"], p["proportion_correct"], p["n"]) for p in d["per_level"]],
+            psychophysics.pooled_curve(d), title=f"{d['set']}: proportion correct",
+            threshold=d["pooled"].get("threshold_rad_p2p"),
+            threshold_ci=d["pooled"].get("threshold_ci_rad_p2p"))
+    return render(request, "admin/psychophysics.html",
                   {"experiment": experiment, "rep": rep, "charts": charts})

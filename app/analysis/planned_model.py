@@ -32,7 +32,7 @@ OUTCOME_COLUMNS = {"chosen_level": "chosen_level", "amplitude_rad": "amplitude_r
                    "rating": "value"}
 # `level` is the rating model's factor (a rating per level); study files name set and block.
 FACTORS = ("set", "block", "level")
-NUMERIC = ("trial_index",)
+NUMERIC = ("trial_index", "start_level")  # start_level: the adjustment model's covariate
 CONFIDENCE = 0.95
 
 

@@ -327,3 +327,60 @@ def scale_svg(amplitudes_rad: Sequence[float], scores: Sequence[float],
                      f'{best_level:.2f}</title></line>')
     parts.append("</svg>")
     return "".join(parts)
+
+
+def psychometric_svg(points: Sequence[tuple[float, float, int]],
+                     curve: Sequence[tuple[float, float]], *, title: str,
+                     threshold: float | None = None,
+                     threshold_ci: Sequence[float] | None = None) -> str:
+    """A detection task's proportion correct per amplitude (points (rad, proportion, n), the
+    dot's area growing with n) and a fitted psychometric curve (rad, P(correct)); the threshold
+    as a dashed line with its CI as a band."""
+    if not points and not curve:
+        raise ValueError("nothing to plot: no points and no curve")
+    x_top = max([p[0] for p in points] + [c[0] for c in curve] + [1e-9])
+    plot_w = SURV_W - S_PAD_L - S_PAD_R
+    plot_h = SURV_H - S_PAD_T - S_PAD_B
+    x0, y0 = S_PAD_L, S_PAD_T + plot_h
+
+    def x_of(rad: float) -> float:
+        return x0 + plot_w * min(max(rad, 0.0), x_top) / x_top
+
+    def y_of(p: float) -> float:
+        return y0 - plot_h * (p - 0.4) / 0.6  # 0.4 to 1: a 2AFC task's range, guess at 0.5
+
+    parts = [
+        f'<svg xmlns="http://www.w3.org/2000/svg" class="psychometric" viewBox="0 0 {SURV_W}'
+        f' {SURV_H}" role="img" aria-label="{escape(title)}">', f"<title>{escape(title)}</title>",
+        f'<line x1="{x0}" y1="{y0}" x2="{x0 + plot_w}" y2="{y0}" stroke="#444"/>',
+        f'<line x1="{x0}" y1="{S_PAD_T}" x2="{x0}" y2="{y0}" stroke="#444"/>',
+        f'<text x="{x0 + plot_w / 2:.1f}" y="{SURV_H - 6}" text-anchor="middle" font-size="11"'
+        ' fill="#222">amplitude on the reference DOF (rad peak-to-peak)</text>',
+        f'<text x="12" y="{S_PAD_T + plot_h / 2:.1f}" text-anchor="middle" font-size="11"'
+        f' fill="#222" transform="rotate(-90 12 {S_PAD_T + plot_h / 2:.1f})">proportion'
+        ' correct</text>',
+    ]
+    for rad in _nice_ticks(x_top):
+        parts.append(f'<text x="{x_of(rad):.1f}" y="{y0 + 14}" text-anchor="middle"'
+                     f' font-size="10" fill="#333">{rad:g}</text>')
+    for p in (0.5, 0.75, 1.0):
+        parts.append(f'<text x="{x0 - 4}" y="{y_of(p) + 4:.1f}" text-anchor="end"'
+                     f' font-size="10" fill="#333">{p:.2f}</text>')
+    if threshold_ci is not None and None not in threshold_ci:
+        lo, hi = x_of(float(threshold_ci[0])), x_of(float(threshold_ci[1]))
+        parts.append(f'<rect x="{lo:.1f}" y="{S_PAD_T}" width="{max(hi - lo, 1):.1f}"'
+                     f' height="{plot_h}" fill="#b5462d" fill-opacity="0.12"/>')
+    if threshold is not None:
+        parts.append(f'<line x1="{x_of(threshold):.1f}" y1="{S_PAD_T}" x2="{x_of(threshold):.1f}"'
+                     f' y2="{y0}" stroke="#b5462d" stroke-dasharray="4 3"><title>threshold '
+                     f'{threshold:.3f} rad</title></line>')
+    if curve:
+        line = " ".join(f"{x_of(a):.1f},{y_of(p):.1f}" for a, p in curve)
+        parts.append(f'<polyline points="{line}" fill="none" stroke="#1f5fa8" stroke-width="2"/>')
+    top_n = max([n for _a, _p, n in points] + [1])
+    for a, p, n in points:
+        r = 2.0 + 4.0 * (n / top_n) ** 0.5
+        parts.append(f'<circle cx="{x_of(a):.1f}" cy="{y_of(p):.1f}" r="{r:.1f}" fill="#1f5fa8"'
+                     f' fill-opacity="0.6"><title>{a:.3f} rad: {p:.2f} of {n}</title></circle>')
+    parts.append("</svg>")
+    return "".join(parts)

@@ -25,7 +25,7 @@ from sqlalchemy import case, distinct, func, select
 from sqlalchemy.orm import Session
 
 from app import __version__
-from app.analysis import queries, report
+from app.analysis import psychophysics, queries, report
 from app.analysis import responses as responses_table
 from app.analysis import trials as trials_table
 from app.api import trial_export
@@ -322,6 +322,16 @@ def export_response(
             return ({k: trial_export.csv_cell(v) for k, v in r.items()} for r in rows)
 
         columns = responses_table.RESPONSE_COLUMNS
+    elif kind in PSYCHOPHYSICS_TABLES:
+        fields, rows_of = PSYCHOPHYSICS_TABLES[kind]
+
+        def make(s: Session, e: Experiment) -> Iterator[dict]:
+            rows = rows_of(s, e)
+            if fmt != "csv":
+                return iter(rows)
+            return ({k: trial_export.csv_cell(v) for k, v in r.items()} for r in rows)
+
+        columns = tuple(name for name, _type, _meaning in fields)
     else:
 
         def make(s: Session, e: Experiment) -> Iterator[dict]:
@@ -336,12 +346,21 @@ def export_response(
     )
 
 
+# A study's adjustment and detection tables: export kind -> (fields, rows).
+PSYCHOPHYSICS_TABLES = {
+    "adjustments": (psychophysics.ADJUST_FIELDS, psychophysics.adjust_rows),
+    "detections": (psychophysics.DETECT_FIELDS, psychophysics.detect_rows),
+}
+
+
 def codebook() -> dict[str, Any]:
     return {
         "choices": CHOICE_CODEBOOK,
         "events": EVENT_CODEBOOK,
         "trials": {name: meaning for name, _type, meaning in trials_table.TRIAL_FIELDS},
         "responses": {name: meaning for name, _type, meaning in responses_table.RESPONSE_FIELDS},
+        **{kind: {name: meaning for name, _type, meaning in fields}
+           for kind, (fields, _rows) in PSYCHOPHYSICS_TABLES.items()},
         "notes": [
             "One row per participant in choices; preview participants are never exported.",
             "The publication bundle (zip) is pseudonymous: its choices.csv leaves out "
@@ -350,7 +369,9 @@ def codebook() -> dict[str, Any]:
             "pseudonymous ids), responses.csv (one row per pick, ranking or rating of its "
             "comparison and rating trials, with the stimuli offered), study.toml (its file as "
             "it ran), orders.json (its order tables and each participant's rows) and "
-            "datapackage.json (Frictionless).",
+            "datapackage.json (Frictionless); a study with adjust or detect blocks also "
+            "adjustments.csv (one row per adjustment trial: start and final level) and "
+            "detections.csv (one row per 2AFC detection trial).",
             "Times are UTC, ISO 8601. Levels are 0-based; shown_label is what was on screen.",
             "Exclusions: the experiment's stated rules (experiment.json), applied exactly as in "
             "the dashboard and the analysis API.",
@@ -362,8 +383,11 @@ def codebook_markdown() -> str:
     lines = ["# stridelab export codebook", ""]
     trials = {name: meaning for name, _type, meaning in trials_table.TRIAL_FIELDS}
     answers = {name: meaning for name, _type, meaning in responses_table.RESPONSE_FIELDS}
-    for table, book in (("choices.csv", CHOICE_CODEBOOK), ("events.csv", EVENT_CODEBOOK),
-                        ("trials.csv (studies)", trials), ("responses.csv (studies)", answers)):
+    tables = [("choices.csv", CHOICE_CODEBOOK), ("events.csv", EVENT_CODEBOOK),
+              ("trials.csv (studies)", trials), ("responses.csv (studies)", answers)]
+    tables += [(f"{kind}.csv (studies)", {name: meaning for name, _type, meaning in fields})
+               for kind, (fields, _rows) in PSYCHOPHYSICS_TABLES.items()]
+    for table, book in tables:
         lines += [f"## {table}", "", "| column | meaning |", "|---|---|"]
         lines += [f"| `{k}` | {v.replace('|', '/')} |" for k, v in book.items()]
         lines.append("")
@@ -411,12 +435,20 @@ def _write_study_files(zf: zipfile.ZipFile, session: Session, experiment: Experi
         for row in responses_table.response_rows(session, experiment)
     )
     zf.writestr("responses.csv", "".join(csv_stream(answers, responses_table.RESPONSE_COLUMNS)))
+    described = {"trials.csv": trials_table.TRIAL_FIELDS,
+                 "responses.csv": responses_table.RESPONSE_FIELDS}
+    for kind, (fields, rows_of) in PSYCHOPHYSICS_TABLES.items():
+        rows = rows_of(session, experiment)
+        if rows:
+            zf.writestr(f"{kind}.csv", "".join(csv_stream(
+                ({k: trial_export.csv_cell(v) for k, v in r.items()} for r in rows),
+                tuple(name for name, _type, _meaning in fields))))
+            described[f"{kind}.csv"] = fields
     zf.writestr("study.toml", experiment.study_text or "")
     zf.writestr("orders.json", json.dumps(trial_export.order_tables(session, experiment),
                                           indent=2))
     zf.writestr("datapackage.json", json.dumps(trial_export.datapackage(
-        experiment.slug, {"trials.csv": trials_table.TRIAL_FIELDS,
-                          "responses.csv": responses_table.RESPONSE_FIELDS}), indent=2))
+        experiment.slug, described), indent=2))
 
 
 def bundle_bytes(session: Session, experiment: Experiment, settings: Any = None) -> bytes:

@@ -14,7 +14,7 @@ from pydantic import BaseModel, Field
 from sqlalchemy.orm import Session
 
 from app import experiments as svc
-from app.analysis import report, selection, stats, study_report, task_scales
+from app.analysis import psychophysics, report, selection, stats, study_report, task_scales
 from app.api import exports
 from app.auth import require_api_user
 from app.db import as_utc
@@ -337,6 +337,43 @@ def scales(
         return task_scales.task_scales(session, experiment, seed=seed, resamples=resamples)
     except task_scales.NotAStudyError as exc:
         raise HTTPException(status_code=422, detail=str(exc)) from None
+
+
+@router.get("/experiments/{slug}/psychophysics", responses=ERRORS)
+def psychophysics_report(slug: str, session: Session = SESSION) -> dict[str, Any]:
+    """A study's method of adjustment (final levels, mean with t CI, the mixed model with the
+    start level as covariate) and detection thresholds (per participant and pooled ML fits in
+    rad and % of the reference range with CIs, beside each run's QUEST+ or staircase
+    estimate). 422 for an experiment not opened from a study file."""
+    experiment = _experiment(session, slug)
+    try:
+        return psychophysics.psychophysics(session, experiment)
+    except psychophysics.NotAStudyError as exc:
+        raise HTTPException(status_code=422, detail=str(exc)) from None
+
+
+@router.get("/experiments/{slug}/adjustments", responses=ERRORS)
+def adjustments(request: Request, slug: str, format: Format = "json",  # noqa: A002
+                session: Session = SESSION) -> Response:
+    """A study's adjustment trials, one row each: start and final level, amplitude, moves."""
+    return _study_table(request, session, slug, format, "adjustments")
+
+
+@router.get("/experiments/{slug}/detections", responses=ERRORS)
+def detections(request: Request, slug: str, format: Format = "json",  # noqa: A002
+               session: Session = SESSION) -> Response:
+    """A study's detection trials, one row each: the noisy level, its amplitude, correct."""
+    return _study_table(request, session, slug, format, "detections")
+
+
+def _study_table(request: Request, session: Session, slug: str, fmt: str, kind: str
+                 ) -> Response:
+    experiment = _experiment(session, slug)
+    if experiment.study is None:
+        raise HTTPException(status_code=422, detail=(
+            f"experiment {slug} was not opened from a study file: it has no {kind}"))
+    return exports.export_response(request.app, session, experiment, fmt, exports.Filters(),
+                                   kind=kind)
 
 
 @router.get("/analysis/compare", responses=ERRORS)

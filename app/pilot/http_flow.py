@@ -16,6 +16,7 @@ import numpy as np
 
 from app.pilot.latent import LatentObserver
 from app.pilot.observers import Observer, answer_position
+from app.pilot.psychophysics import LadderObserver
 from app.pilot.tasks import answer
 
 _CONSENT_VERSION = re.compile(r'name="consent_version" value="(\d+)"')
@@ -73,10 +74,13 @@ def enrol(client: httpx.Client, slug: str, pid: str) -> str:
 
 
 def run_participant(client: httpx.Client, slug: str, pid: str,
-                    observer: Observer | LatentObserver,
+                    observer: Observer | LatentObserver | LadderObserver,
                     rng: np.random.Generator,
-                    levels_of: Callable[[str, int], ShownTrial]) -> list[Answer]:
-    """One participant from arrival to the end; the answers given, in trial order."""
+                    levels_of: Callable[[str, int], ShownTrial],
+                    amplitudes_of: Callable[[str], list[float]] | None = None) -> list[Answer]:
+    """One participant from arrival to the end; the answers given, in trial order. A ladder
+    observer answers adjust and detect trials (`amplitudes_of(set_name)`: the set's amplitudes
+    by level, rad)."""
     token = enrol(client, slug, pid)
     api = f"/api/v1/participants/{token}"
     answers: list[Answer] = []
@@ -104,7 +108,17 @@ def run_participant(client: httpx.Client, slug: str, pid: str,
             "client": {"user_agent": "stridelab-pilot", "screen_w": 1920, "screen_h": 1080}}),
             "events", 200)
         shown = levels_of(token, index)
-        if isinstance(observer, LatentObserver):
+        if isinstance(observer, LadderObserver):
+            task = state.get("task") or {}
+            if task.get("name") in ("adjust", "detect"):
+                answers.append(_ladder_answer(client, task, index, shown, observer, rng,
+                                              amplitudes_of))
+                continue
+            if shown.kind != "catch" or shown.catch_position is None:
+                raise PilotFlowError(f"a ladder observer answers adjust and detect trials (and "
+                                     f"instructed catch trials), not {shown.design}")
+            position = shown.catch_position
+        elif isinstance(observer, LatentObserver):
             task = state.get("task") or {}
             given = answer(
                 observer, design=shown.design, answer_kind=task.get("answer", "choice"),
@@ -131,3 +145,32 @@ def run_participant(client: httpx.Client, slug: str, pid: str,
                                                   "trial_index": index}), "choice", 201)
         answers.append(Answer(index, position, shown.levels[position]))
     raise PilotFlowError(f"participant {pid} did not finish within {MAX_STEPS} steps")
+
+
+def _ladder_answer(client: httpx.Client, task: dict, index: int, shown: ShownTrial,
+                   observer: LadderObserver, rng: np.random.Generator,
+                   amplitudes_of: Callable[[str], list[float]] | None) -> Answer:
+    """An adjust trial's moves and final level, or a detect trial's pick."""
+    url = task["responses_url"]
+    if task["name"] == "adjust":
+        start = int(task["start_position"])
+        path = observer.adjust(start, shown.n_levels, rng)
+        for level in path:
+            if level != start:
+                _check(client.post(url, json={"id": _client_id(), "kind": "move",
+                                              "positions": [level], "trial_index": index}),
+                       "move", 201)
+        final = path[-1]
+        _check(client.post(url, json={"id": _client_id(), "kind": "adjust",
+                                      "positions": [final], "trial_index": index}),
+               "adjust", 201)
+        return Answer(index, final, final)
+    if amplitudes_of is None:
+        raise PilotFlowError("a detect trial needs the set's amplitudes (amplitudes_of)")
+    noisy = max(range(len(shown.levels)), key=lambda p: shown.levels[p])
+    level = shown.levels[noisy]
+    correct = observer.detect(amplitudes_of(shown.set_name)[level], rng)
+    position = noisy if correct else 1 - noisy
+    _check(client.post(url, json={"id": _client_id(), "kind": "pick", "positions": [position],
+                                  "trial_index": index}), "detect", 201)
+    return Answer(index, position, shown.levels[position])

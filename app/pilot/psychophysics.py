@@ -4,6 +4,9 @@ coverage checks of their estimates. All draws come from the Generator the caller
 - **Adjustment**: observer i prefers p_i = mean + u_i, u_i ~ N(0, between_sd^2) (levels); it
   stops at round(p_i + e), e ~ N(0, within_sd^2), clipped to the ladder's 0..N-1, wherever it
   started.
+- **Start pull** (optional, `start_pull` = g): the observer stops short of its preference by a
+  share of the distance from the start, at round(p_i + g (start - p_i) + e); g = 0 ignores the
+  start. It moves from the start to that level one level at a time (each step a move).
 - **Detection**: observer i answers a 2AFC trial at amplitude x correctly with probability
   psi(x) = 0.5 + (1 - 0.5 - lapse) F(x; threshold_i, slope) (app.analysis.psychometric), its
   threshold drawn log-normally around the population's: log threshold_i ~ N(log threshold,
@@ -44,6 +47,48 @@ def draw_detector(threshold_rad: float, slope: float, lapse: float, between_log_
 def adjust_final(preferred: float, n_levels: int, within_sd: float,
                  rng: np.random.Generator) -> int:
     return int(min(max(round(preferred + rng.normal(0.0, within_sd)), 0), n_levels - 1))
+
+
+@dataclass(frozen=True)
+class LadderSpec:
+    """A population of observers for the ladder tasks (levels for adjustment, rad for
+    detection)."""
+    mean_level: float = 20.0
+    between_sd: float = 4.0
+    within_sd: float = 2.0
+    start_pull: float = 0.0
+    threshold_rad: float = 0.3
+    slope: float = 3.0
+    lapse: float = 0.02
+    between_log_sd: float = 0.3
+    family: str = "weibull"
+
+
+@dataclass(frozen=True)
+class LadderObserver:
+    """One observer: its preferred level and its detection psychometric function."""
+    preferred_level: float
+    within_sd: float
+    start_pull: float
+    detector: Detector
+
+    def adjust(self, start: int, n_levels: int, rng: np.random.Generator) -> list[int]:
+        """The levels it moves through from `start`, one step at a time; the last is its
+        answer (the start itself when it does not move)."""
+        aim = self.preferred_level + self.start_pull * (start - self.preferred_level)
+        final = adjust_final(aim, n_levels, self.within_sd, rng)
+        step = 1 if final >= start else -1
+        return list(range(start + step, final + step, step)) or [start]
+
+    def detect(self, amplitude_rad: float, rng: np.random.Generator) -> bool:
+        return self.detector.correct(amplitude_rad, rng)
+
+
+def draw_ladder_observer(spec: LadderSpec, rng: np.random.Generator) -> LadderObserver:
+    preferred = float(spec.mean_level + rng.normal(0.0, spec.between_sd))
+    detector = draw_detector(spec.threshold_rad, spec.slope, spec.lapse, spec.between_log_sd,
+                             rng, spec.family)
+    return LadderObserver(preferred, spec.within_sd, spec.start_pull, detector)
 
 
 @dataclass(frozen=True)
