@@ -96,6 +96,8 @@ def quest_coverage(observers: int, seed: int, slope_factor: float, lapse_factor:
 
 def http_study(observers: int, seed: int, workdir: Path) -> dict[str, object]:
     """The study through a real server; the report and the stored thresholds' coverage."""
+    from sqlalchemy import select
+
     from app.analysis.psychophysics import psychophysics
     from app.auth import create_admin
     from app.config import load_settings
@@ -110,7 +112,6 @@ def http_study(observers: int, seed: int, workdir: Path) -> dict[str, object]:
     from app.pilot.service import LocalServer, levels_lookup, with_size
     from app.stimuli.service import import_set
     from simulation.pipeline.build import build_set
-    from sqlalchemy import select
 
     request = {"mocap": "09_01", "injection": "kinematic", "seed": 1, "levels": N_LEVELS,
                "duration_s": 2.0, "noise": "in_phase_sine"}
