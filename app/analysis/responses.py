@@ -25,8 +25,9 @@ RESPONSE_FIELDS: tuple[tuple[str, str, str], ...] = (
     ("trial_index", "integer", "the trial's position in the participant's sequence, from 0"),
     ("set", "string", "the set's name in the study file"),
     ("set_id", "string", "the stimulus set's id"),
-    ("task", "string", "ab, abc or rate"),
-    ("kind", "string", "pick, rank (every offered video, most natural first) or rating"),
+    ("task", "string", "ab, abc, rate, adjust or detect"),
+    ("kind", "string", "pick, rank (every offered video, most natural first), rating, move (an "
+     "adjustment's step to a level; numbered in arrival order) or adjust (its final level)"),
     ("offered_positions", "string", "the screen positions offered, from 0, separated by spaces"),
     ("offered_levels", "string", "the levels at those positions"),
     ("offered_amplitudes_rad_p2p", "string", "the offered levels' noise amplitudes, rad "
@@ -72,7 +73,7 @@ def _joined(values: list[Any]) -> str:
 
 def response_rows(session: Session, experiment: Experiment) -> Iterator[dict[str, Any]]:
     """One dict per response of every non-preview participant (RESPONSE_COLUMNS), in
-    participant, trial and item order."""
+    participant, trial and arrival order (a rating screen's rows by position)."""
     participants = list(session.scalars(
         select(Participant)
         .where(Participant.experiment_id == experiment.id, Participant.is_preview.is_(False))
@@ -99,7 +100,7 @@ def response_rows(session: Session, experiment: Experiment) -> Iterator[dict[str
     for response, trial in session.execute(
         select(Response, Trial).join(Trial, Trial.id == Response.trial_id)
         .where(Response.participant_id.in_(ids))
-        .order_by(Response.participant_id, Trial.index, Response.item)
+        .order_by(Response.participant_id, Trial.index, Response.server_ts, Response.item)
     ):
         shown = offered[trial.id]
         participant = by_id[response.participant_id]

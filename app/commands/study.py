@@ -41,7 +41,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        metavar="SPEC", help="mean=3,between_sd=1.5,within_sd=2,effect=set:NAME="
                        "AMOUNT[,effect=block:NAME=AMOUNT][,catch_fail=SHARE] (levels); or, for "
                        "comparison and rating tasks, latent:mean=3,between_sd=1,width=3"
-                       "[,within_sd=1] (a latent naturalness curve per observer)")
+                       "[,within_sd=1] (a latent naturalness curve per observer); for adjust "
+                       "and detect, ladder:mean=20,between_sd=4,within_sd=2[,start_pull=0.3]"
+                       "[,threshold=0.3,slope=3,lapse=0.02,between_log_sd=0.3]")
     pilot.add_argument("--resamples", type=int, default=1000,
                        help="latent observers: bootstrap resamples per scale (default 1000)")
     pilot.add_argument("--runs", type=int, default=1, metavar="R",
@@ -168,7 +170,8 @@ def handle_simulate(args: argparse.Namespace) -> int:
     from app.commands.session import cli_settings
     from app.pilot.latent import parse_latent
     from app.pilot.observers import ObserverError, parse_observer
-    from app.pilot.report import latent_pilot_text, pilot_text
+    from app.pilot.psychophysics import parse_ladder
+    from app.pilot.report import ladder_pilot_text, latent_pilot_text, pilot_text
     from app.pilot.service import PilotConfig, PilotError, run_pilot, with_size
     from simulation.core.request import PrecomputeError
     from simulation.pipeline.build import build_set
@@ -176,16 +179,32 @@ def handle_simulate(args: argparse.Namespace) -> int:
     study = read_study(args.file)
     size = _size(args.size)
     latent = None
+    ladder = None
     try:
         if args.observer.startswith("latent:"):
             latent = parse_latent(args.observer.removeprefix("latent:"))
+            spec = parse_observer("")
+        elif args.observer.startswith("ladder:"):
+            ladder = parse_ladder(args.observer.removeprefix("ladder:"))
             spec = parse_observer("")
         else:
             spec = parse_observer(args.observer)
     except (ObserverError, ValueError) as exc:
         raise CliError(f"--observer: {exc}") from None
     tasks = sorted({b.task for b in study.blocks if b.task != "pick_one"})
-    if tasks and latent is None:
+    ladder_tasks = [t for t in tasks if t in ("adjust", "detect")]
+    if ladder_tasks and len(ladder_tasks) < len(tasks):
+        raise CliError(f"--observer: the study mixes {', '.join(ladder_tasks)} with "
+                       f"{', '.join(t for t in tasks if t not in ladder_tasks)} blocks; no one "
+                       "observer answers both: simulate them as separate studies")
+    if ladder_tasks and ladder is None:
+        raise CliError(f"--observer: the study has {', '.join(ladder_tasks)} blocks, which "
+                       "ladder observers answer: give --observer ladder:mean=20,between_sd=4,"
+                       "within_sd=2,threshold=0.3")
+    if ladder is not None and not ladder_tasks:
+        raise CliError("--observer: ladder observers answer adjust and detect blocks; this "
+                       "study has none")
+    if tasks and not ladder_tasks and latent is None:
         raise CliError(f"--observer: the study has {', '.join(tasks)} blocks, which only latent "
                        "observers answer: give --observer latent:mean=3,between_sd=1,width=3")
     names = {s.name for s in study.sets}
@@ -197,7 +216,7 @@ def handle_simulate(args: argparse.Namespace) -> int:
                        "have")
     try:
         config = PilotConfig(args.participants, spec, args.runs, args.seed, latent=latent,
-                             resamples=args.resamples).validated()
+                             resamples=args.resamples, ladder=ladder).validated()
     except PilotError as exc:
         raise CliError(f"--{exc}") from None
     media = Path(cli_settings().media_dir)
@@ -231,5 +250,6 @@ def handle_simulate(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report, indent=2))
     else:
-        print(latent_pilot_text(report) if latent is not None else pilot_text(report))
+        print(latent_pilot_text(report) if latent is not None
+              else ladder_pilot_text(report) if ladder is not None else pilot_text(report))
     return 0 if report["export_check"]["matches"] else 1

@@ -48,7 +48,7 @@ class ObserverSpec:
         return ",".join(parts)
 
 
-def _number(key: str, raw: str) -> float:
+def parse_number(key: str, raw: str) -> float:
     try:
         value = float(raw)
     except ValueError:
@@ -81,11 +81,11 @@ def parse_observer(text: str) -> ObserverSpec:
                                     f" got {factor!r}")
             if (factor, level) in effects:
                 raise ObserverError(f"effect: {factor}:{level} given twice")
-            effects[(factor, level)] = _number("effect", amount)
+            effects[(factor, level)] = parse_number("effect", amount)
             continue
         if key in values:
             raise ObserverError(f"{key}: given twice")
-        values[key] = _number(key, raw)
+        values[key] = parse_number(key, raw)
     for key in ("between_sd", "within_sd"):
         if values.get(key, 0.0) < 0:
             raise ObserverError(f"{key}: must be >= 0, got {values[key]:g}")

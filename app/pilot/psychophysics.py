@@ -125,3 +125,44 @@ def adjust_study(n_observers: int, n_levels: int, mean: float, between_sd: float
 
 def coverage(outcomes: Sequence[QuestOutcome]) -> float:
     return sum(o.covered for o in outcomes) / max(len(outcomes), 1)
+
+
+LADDER_KEYS = ("mean", "between_sd", "within_sd", "start_pull", "threshold", "slope", "lapse",
+               "between_log_sd")
+
+
+def parse_ladder(text: str) -> LadderSpec:
+    """`mean=20,between_sd=4,within_sd=2[,start_pull=0.3][,threshold=0.3,slope=3,lapse=0.02,
+    between_log_sd=0.3]` (levels for adjustment; rad and the Weibull's slope for detection);
+    keys left out keep their defaults. ValueError names a bad key."""
+    from app.pilot.observers import parse_number
+
+    values: dict[str, float] = {}
+    for item in [p.strip() for p in text.split(",") if p.strip()]:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep:
+            raise ValueError(f"expected key=value, got {item!r}")
+        if key not in LADDER_KEYS:
+            raise ValueError(f"unknown key {key!r}; keys: {', '.join(LADDER_KEYS)}")
+        if key in values:
+            raise ValueError(f"{key}: given twice")
+        values[key] = parse_number(key, raw)
+    for key in ("between_sd", "within_sd", "between_log_sd"):
+        if values.get(key, 0.0) < 0:
+            raise ValueError(f"{key}: must be >= 0, got {values[key]:g}")
+    if not 0.0 <= values.get("start_pull", 0.0) < 1.0:
+        raise ValueError(f"start_pull: from 0 to below 1, got {values['start_pull']:g}")
+    if values.get("threshold", 1.0) <= 0 or values.get("slope", 1.0) <= 0:
+        raise ValueError("threshold and slope: must be > 0")
+    if not 0.0 <= values.get("lapse", 0.0) < 0.5:
+        raise ValueError(f"lapse: from 0 to below 0.5, got {values['lapse']:g}")
+    renamed = {("mean_level" if k == "mean" else "threshold_rad" if k == "threshold" else k): v
+               for k, v in values.items()}
+    return LadderSpec(**renamed)
+
+
+def ladder_text(spec: LadderSpec) -> str:
+    return (f"ladder:mean={spec.mean_level:g},between_sd={spec.between_sd:g},within_sd="
+            f"{spec.within_sd:g},start_pull={spec.start_pull:g},threshold={spec.threshold_rad:g},"
+            f"slope={spec.slope:g},lapse={spec.lapse:g},between_log_sd={spec.between_log_sd:g}")

@@ -86,3 +86,36 @@ def latent_pilot_text(rep: dict[str, Any]) -> str:
             lines.append(f"  {a['set']}: {a['a']} vs {a['b']} Spearman median "
                          f"{_f(a['spearman_median'])} (min {_f(a['spearman_min'])})")
     return "\n".join(lines)
+
+
+def ladder_pilot_text(rep: dict[str, Any]) -> str:
+    """The adjust and detect pilot: run 1 through HTTP against the observers' truth, then the
+    direct runs' coverage of the adjustment mean."""
+    check = rep["export_check"]
+    lines = [
+        f"pilot of study {rep['study']}: {rep['participants']} observers x {rep['runs']} run(s),"
+        f" seed {rep['seed']}; observer {rep['observer']}",
+        f"run 1 through HTTP ({check['wall_s']} s): {check['answers']} answers, export "
+        + ("equals the simulated answers" if check["matches"] else
+           f"DIFFERS from the simulated answers, e.g. {check['mismatches'][:2]}"),
+    ]
+    for a in rep["adjust"]:
+        lo, hi = a["ci"]
+        pull = a["start_pull"]
+        lines.append(
+            f"  adjust {a['set']}: mean final level {_f(a['mean_level'], 2)} [{_f(lo, 2)}, "
+            f"{_f(hi, 2)}] {'covers' if a['covers'] else 'MISSES'} the true mean; start_level "
+            + (f"slope {_f(pull['estimate'])} [{_f(pull['ci'][0])}, {_f(pull['ci'][1])}]"
+               if pull else "slope not fitted"))
+        if a["direct_runs"]:
+            lines.append(f"    runs 2..{rep['runs']} by direct calls: the mean's CI covers the "
+                         f"true mean in {a['direct_covered']} of {a['direct_runs']}")
+    for d in rep["detect"]:
+        pooled = d["pooled"]
+        lines.append(
+            f"  detect {d['block']}/{d['set']} ({d['method']}): the stored 95% intervals hold "
+            f"the true threshold for {d['covered']} of {d['with_interval']} observers"
+            + (f"; pooled threshold {_f(pooled['threshold_rad_p2p'])} rad "
+               f"[{_f(pooled['threshold_ci_rad_p2p'][0])}, {_f(pooled['threshold_ci_rad_p2p'][1])}]"
+               if "threshold_rad_p2p" in pooled else f"; pooled fit: {pooled.get('error')}"))
+    return "\n".join(lines)

@@ -24,6 +24,7 @@ import numpy as np
 from sqlalchemy import select
 
 from app.analysis import planned_model, within
+from app.analysis.psychophysics import psychophysics
 from app.analysis.responses import response_rows
 from app.analysis.stats import StatsError
 from app.analysis.study_report import factor_order, presentations, usable_rows
@@ -42,6 +43,13 @@ from app.pilot.http_flow import ShownTrial, run_participant
 from app.pilot.latent import LatentObserver, LatentSpec, draw_latent
 from app.pilot.observers import Observer, ObserverSpec, draw_observer
 from app.pilot.power import binomial_interval, paired_power
+from app.pilot.psychophysics import (
+    LadderObserver,
+    LadderSpec,
+    adjust_study,
+    draw_ladder_observer,
+    ladder_text,
+)
 from app.pilot.tasks import score_run, task_pilot
 from app.stimuli.service import SetImportError, import_set
 
@@ -63,6 +71,9 @@ class PilotConfig:
     # the pilot scores the naturalness scales instead of the planned model.
     latent: LatentSpec | None = None
     resamples: int = 1000
+    # Ladder observers (adjust and detect tasks): when set, they take the study and the pilot
+    # scores the adjustment mean and the detection thresholds against their truth.
+    ladder: LadderSpec | None = None
 
     def validated(self) -> PilotConfig:
         if isinstance(self.participants, bool) or not 2 <= self.participants <= 100_000:
@@ -165,27 +176,36 @@ def http_run(study: Study, set_folders: Mapping[str, Path], media_dir: Path,
     app = create_app(settings)
     answers: list[list[Any]] = []
     levels_of = levels_lookup(factory)
+    amplitudes = {name: list(infos[sid].amplitudes_rad) for name, sid in set_ids.items()}
+    thresholds: dict[str, float] = {}
     started = time.perf_counter()
     with LocalServer(app) as server, httpx.Client(base_url=server.url, timeout=30) as client:
         for i in range(config.participants):
             client.cookies.clear()
             rng = participant_rng(config.seed, 0, i)
-            observer: Observer | LatentObserver = (
-                draw_latent(config.latent, rng) if config.latent is not None
-                else draw_observer(config.observer, rng))
+            observer: Observer | LatentObserver | LadderObserver
+            if config.ladder is not None:
+                observer = draw_ladder_observer(config.ladder, rng)
+                thresholds[f"P{i + 1:04d}"] = observer.detector.threshold_rad
+            elif config.latent is not None:
+                observer = draw_latent(config.latent, rng)
+            else:
+                observer = draw_observer(config.observer, rng)
             answers.append(run_participant(client, study.slug, f"pilot{i + 1:05d}", observer,
-                                           rng, levels_of))
+                                           rng, levels_of, amplitudes.__getitem__))
             if (i + 1) % max(1, config.participants // 10) == 0:
                 progress(f"  HTTP run: {i + 1}/{config.participants} participants")
     wall_s = time.perf_counter() - started
     with factory() as session:
         experiment = get_experiment(session, study.slug)
         rows = list(trial_rows(session, experiment))
+        # A trial's answer row (an adjustment's moves come before it and are not answers).
         answered = {(r["participant"], r["trial_index"]): r
-                    for r in response_rows(session, experiment)}
+                    for r in response_rows(session, experiment) if r["kind"] != "move"}
         scales = (task_scales(session, experiment, seed=config.seed,
                               resamples=config.resamples)
                   if config.latent is not None else None)
+        ladders = psychophysics(session, experiment) if config.ladder is not None else None
     app.state.engine.dispose()
     engine.dispose()
     given = [(f"P{i + 1:04d}", a.trial_index, a.position, a.level)
@@ -208,6 +228,9 @@ def http_run(study: Study, set_folders: Mapping[str, Path], media_dir: Path,
              "wall_s": round(wall_s, 2)}
     if scales is not None:
         check["scales"] = scales
+    if ladders is not None:
+        check["psychophysics"] = ladders
+        check["true_thresholds_rad"] = thresholds
     return plan, infos, rows, check
 
 
@@ -330,6 +353,8 @@ def run_pilot(study: Study, set_folders: Mapping[str, Path], media_dir: Path,
                                             progress)
     if config.latent is not None:
         return _latent_pilot(study, config, plan, infos, check, progress)
+    if config.ladder is not None:
+        return _ladder_pilot(study, config, plan, infos, check)
     truth = true_contrasts(plan, config.observer, fixed)
     runs = [analyse_run(rows, plan, fixed)]
     started = time.perf_counter()
@@ -382,6 +407,43 @@ def _latent_pilot(study: Study, config: PilotConfig, plan: Mapping[str, Any],
         "direct_runs": direct,
         "direct_runs_wall_s": round(time.perf_counter() - started, 2),
     }
+
+
+def _ladder_pilot(study: Study, config: PilotConfig, plan: Mapping[str, Any],
+                  infos: Mapping[str, SetInfo], check: dict[str, Any]) -> dict[str, Any]:
+    """Run 1's adjustment means and detection thresholds (through HTTP) against the observers'
+    truth; runs 2..R of each adjust set by direct calls (the CI's coverage of the true mean)."""
+    spec = config.ladder
+    assert spec is not None
+    report = check.pop("psychophysics")
+    truth = check.pop("true_thresholds_rad")
+    adjust = []
+    for a in report["adjust"]:
+        lo, hi = a["mean_level_ci"]
+        n_levels = int(a["n_levels"])
+        covered = []
+        for run in range(1, config.runs):
+            rng = participant_rng(config.seed, run, 0)
+            _m, (rlo, rhi) = adjust_study(config.participants, n_levels, spec.mean_level,
+                                          spec.between_sd, spec.within_sd, rng)
+            covered.append(rlo <= spec.mean_level <= rhi)
+        pull = next((c for c in a["start_model"].get("coefficients", [])
+                     if c["name"] == "start_level"), None)
+        adjust.append({"set": a["set"], "mean_level": a["mean_level"], "ci": [lo, hi],
+                       "covers": lo <= spec.mean_level <= hi, "start_pull": pull,
+                       "direct_covered": sum(covered), "direct_runs": len(covered)})
+    detect = []
+    for d in report["detect"]:
+        stored = [(p["participant"], p["run"]) for p in d["participants"] if p["run"]]
+        with_ci = [(who, r) for who, r in stored if r["threshold_ci_rad_p2p"] is not None]
+        covered = sum(r["threshold_ci_rad_p2p"][0] <= truth[who] <= r["threshold_ci_rad_p2p"][1]
+                      for who, r in with_ci if who in truth)
+        detect.append({"block": d["block"], "set": d["set"], "method": d["method"],
+                       "runs": len(stored), "with_interval": len(with_ci), "covered": covered,
+                       "pooled": d["pooled"]})
+    return {"study": study.slug, "observer": ladder_text(spec),
+            "participants": config.participants, "runs": config.runs, "seed": config.seed,
+            "export_check": check, "adjust": adjust, "detect": detect}
 
 
 def with_size(request: Any, size: tuple[int, int] | None) -> Any:

@@ -130,3 +130,40 @@ def _page_and_exports(client, session_factory) -> None:  # noqa: ANN001
     with session_factory() as session:
         assert session.scalar(select(Participant).where(
             Participant.status != "completed")) is None
+
+
+def test_study_simulate_runs_ladder_observers(settings, monkeypatch, capsys, tmp_path) -> None:  # noqa: ANN001
+    import json
+
+    from app.cli import main
+    from app.pilot.psychophysics import LadderSpec, parse_ladder
+    from tests.support.sets import build_set
+
+    assert parse_ladder("mean=5,threshold=0.2") == LadderSpec(mean_level=5.0, threshold_rad=0.2)
+    for bad, message in (("lapse=0.6", "lapse"), ("depth=1", "unknown key"),
+                         ("start_pull=1", "start_pull")):
+        with pytest.raises(ValueError, match=message):
+            parse_ladder(bad)
+    folder = build_set(settings.media_dir, n_levels=8, n_frames=4, tag="ladder-cmd")
+    path = tmp_path / "study.toml"
+    path.write_text(tomli_w.dumps({
+        "slug": "ladder-pilot", "texts": {"consent": "Simulated."},
+        "sets": [{"name": "ladder", "set": folder.name}],
+        "blocks": [{"name": "a", "task": "adjust", "trials": ["ladder"]},
+                   {"name": "d", "task": "detect", "trials": ["ladder"], "trials_per_run": 8}]}))
+    monkeypatch.setenv("STRIDELAB_MEDIA_DIR", str(settings.media_dir))
+    monkeypatch.setenv("STRIDELAB_VAR_DIR", str(settings.var_dir))
+    assert main(["study", "simulate", str(path), "--participants", "4"]) == 2
+    assert "ladder:" in capsys.readouterr().err
+    assert main(["study", "simulate", str(path), "--participants", "6", "--runs", "3",
+                 "--observer", "ladder:mean=4,between_sd=1,within_sd=0.5,threshold=0.3",
+                 "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["export_check"]["matches"]
+    (adjust,) = rep["adjust"]
+    assert adjust["direct_runs"] == 2 and adjust["ci"][0] <= adjust["mean_level"]
+    (detect,) = rep["detect"]
+    assert detect["runs"] == 6 and detect["with_interval"] == 6
+    assert main(["study", "simulate", str(path), "--participants", "6", "--observer",
+                 "ladder:mean=4"]) == 0
+    assert "adjust ladder: mean final level" in capsys.readouterr().out
