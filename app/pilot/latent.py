@@ -86,16 +86,7 @@ LATENT_KEYS = ("mean", "between_sd", "width", "within_sd")
 def parse_latent(text: str) -> LatentSpec:
     """`mean=3,between_sd=1,width=3[,within_sd=1]` (levels; within_sd for ratings only);
     keys left out keep their defaults. ValueError names a bad key."""
-    from app.pilot.observers import parse_number  # the pick-one observers' number rule
-    values: dict[str, float] = {}
-    for item in [p.strip() for p in text.split(",") if p.strip()]:
-        key, sep, raw = item.partition("=")
-        key = key.strip()
-        if not sep:
-            raise ValueError(f"expected key=value, got {item!r}")
-        if key not in LATENT_KEYS:
-            raise ValueError(f"unknown key {key!r}; keys: {', '.join(LATENT_KEYS)}")
-        if key in values:
-            raise ValueError(f"{key}: given twice")
-        values[key] = parse_number(key, raw)
+    from app.pilot.observers import parse_numbers
+
+    values = parse_numbers(text, LATENT_KEYS)
     return LatentSpec(**values)

@@ -58,6 +58,23 @@ def parse_number(key: str, raw: str) -> float:
     return value
 
 
+def parse_numbers(text: str, keys: tuple[str, ...]) -> dict[str, float]:
+    """`key=value,key=value` with every key one of `keys`, each at most once, every value a
+    finite number (the latent and ladder observers' syntax); ValueError names the bad item."""
+    values: dict[str, float] = {}
+    for item in [p.strip() for p in text.split(",") if p.strip()]:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep:
+            raise ValueError(f"expected key=value, got {item!r}")
+        if key not in keys:
+            raise ValueError(f"unknown key {key!r}; keys: {', '.join(keys)}")
+        if key in values:
+            raise ValueError(f"{key}: given twice")
+        values[key] = parse_number(key, raw)
+    return values
+
+
 def parse_observer(text: str) -> ObserverSpec:
     """`mean=3,between_sd=1.5,within_sd=2,effect=set:white=1[,effect=block:second=0.5]
     [,catch_fail=0.1]`; keys left out keep their defaults."""

@@ -135,19 +135,9 @@ def parse_ladder(text: str) -> LadderSpec:
     """`mean=20,between_sd=4,within_sd=2[,start_pull=0.3][,threshold=0.3,slope=3,lapse=0.02,
     between_log_sd=0.3]` (levels for adjustment; rad and the Weibull's slope for detection);
     keys left out keep their defaults. ValueError names a bad key."""
-    from app.pilot.observers import parse_number
+    from app.pilot.observers import parse_numbers
 
-    values: dict[str, float] = {}
-    for item in [p.strip() for p in text.split(",") if p.strip()]:
-        key, sep, raw = item.partition("=")
-        key = key.strip()
-        if not sep:
-            raise ValueError(f"expected key=value, got {item!r}")
-        if key not in LADDER_KEYS:
-            raise ValueError(f"unknown key {key!r}; keys: {', '.join(LADDER_KEYS)}")
-        if key in values:
-            raise ValueError(f"{key}: given twice")
-        values[key] = parse_number(key, raw)
+    values = parse_numbers(text, LADDER_KEYS)
     for key in ("between_sd", "within_sd", "between_log_sd"):
         if values.get(key, 0.0) < 0:
             raise ValueError(f"{key}: must be >= 0, got {values[key]:g}")
