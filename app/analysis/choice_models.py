@@ -8,9 +8,20 @@ those strengths:
 - Luce's top-1 choice (`abc` picks, and `pick_one`, a top-1 choice among all N levels):
   P(k | offered S) = exp(theta_k) / sum_{j in S} exp(theta_j).
 
-Fitted by choix's iterative Luce spectral ranking (`ilsr_pairwise`, `ilsr_rankings`,
-`ilsr_top1`), with a small regularisation `alpha` so that a level never chosen still has a finite
-score. theta is identified up to a constant: scores are centred to mean 0. Intervals: the
+The levels of a set are an ordered ladder of noise amplitudes, so by default the fit carries a
+smoothness prior: the penalised log-likelihood
+
+    l(theta) - smoothing * sum_k (theta_{k+1} - 2 theta_k + theta_{k-1})^2 - alpha * |theta|^2
+
+(every answer as the top-1 choices it is made of: a pair is a choice from 2, a ranking its
+successive choices), maximised by scipy's L-BFGS with the analytic gradient. The prior says the
+second differences of theta are N(0, 1 / (2 smoothing)) a priori (smoothing 3: sd 0.41, against
+the 0.22 of a latent curve of width 3); it orders the levels few participants ever prefer by the
+trend of their neighbours instead of by chance, and leaves where the peak is to the data.
+`smoothing = 0` is the plain model, fitted by choix's iterative Luce spectral ranking
+(`ilsr_pairwise_dense`, `ilsr_rankings`, `ilsr_top1`), with a small regularisation `alpha` so
+that a level never chosen still has a finite score. theta is identified up to a constant:
+scores are centred to mean 0. Intervals: the
 percentile bootstrap over participants (all of a participant's answers resampled together, since
 they are not independent), from a Generator the caller seeds. The best level is the peak of the
 score curve: the argmax, refined by the vertex of the parabola through it and its two neighbours
@@ -28,6 +39,7 @@ import numpy as np
 
 MODELS = ("bradley_terry", "plackett_luce", "luce_top1")
 ALPHA = 0.01
+SMOOTHING = 3.0
 BOOTSTRAP_RESAMPLES = 1000
 CONFIDENCE = 0.95
 
@@ -49,15 +61,76 @@ def wins_matrix(n_levels: int, answers: Sequence[Answer]) -> np.ndarray:
     return w
 
 
-def fit_scores(model: str, n_levels: int, answers: Sequence[Answer], alpha: float = ALPHA
-               ) -> np.ndarray:
-    """Centred log-strengths theta_0..theta_{N-1}."""
+def top1_choices(model: str, answers: Sequence[Answer]) -> list[tuple[int, tuple[int, ...]]]:
+    """Every answer as the top-1 choices it is made of: (chosen, the others offered)."""
+    if model == "bradley_terry":
+        return [(int(w), (int(lo),)) for w, lo in answers]
+    if model == "luce_top1":
+        return [(int(w), tuple(int(x) for x in o)) for w, o in answers]
+    out = []
+    for ranking in answers:
+        r = [int(x) for x in ranking]
+        out += [(r[i], tuple(r[i + 1:])) for i in range(len(r) - 1)]
+    return out
+
+
+def _second_differences(n_levels: int) -> np.ndarray:
+    d = np.diff(np.eye(n_levels), n=2, axis=0)
+    return d.T @ d
+
+
+def smooth_scores(n_levels: int, choices: Sequence[tuple[int, tuple[int, ...]]],
+                  smoothing: float, alpha: float = ALPHA, weights: Sequence[float] | None = None
+                  ) -> np.ndarray:
+    """The penalised maximum-likelihood theta of top-1 choices (module docstring), centred.
+    `weights`: a count per choice (the bootstrap's resampling), 1 by default."""
+    from scipy import optimize
+    from scipy.special import logsumexp
+
+    if not choices:
+        raise ChoiceModelError("no answers to fit")
+    w_all = np.ones(len(choices)) if weights is None else np.asarray(weights, dtype=float)
+    groups: dict[int, tuple[list[list[int]], list[float]]] = {}
+    for (chosen, others), w in zip(choices, w_all, strict=True):
+        if w:
+            rows, ws = groups.setdefault(len(others) + 1, ([], []))
+            rows.append([chosen, *others])
+            ws.append(float(w))
+    sets = [(np.asarray(rows), np.asarray(ws)) for rows, ws in groups.values()]
+    penalty = 2.0 * smoothing * _second_differences(n_levels) + 2.0 * alpha * np.eye(n_levels)
+
+    def objective(theta: np.ndarray) -> tuple[float, np.ndarray]:
+        nll = 0.5 * float(theta @ penalty @ theta)
+        grad = penalty @ theta
+        for offered, ws in sets:
+            t = theta[offered]
+            lse = logsumexp(t, axis=1)
+            nll -= float(ws @ (t[:, 0] - lse))
+            p = np.exp(t - lse[:, None]) * ws[:, None]
+            grad += np.bincount(offered.ravel(), weights=p.ravel(), minlength=n_levels)
+            grad -= np.bincount(offered[:, 0], weights=ws, minlength=n_levels)
+        return nll, grad
+
+    res = optimize.minimize(objective, np.zeros(n_levels), jac=True, method="L-BFGS-B",
+                            options={"ftol": 1e-13, "gtol": 1e-8})
+    theta = np.asarray(res.x, dtype=float)
+    return theta - theta.mean()
+
+
+def fit_scores(model: str, n_levels: int, answers: Sequence[Answer], alpha: float = ALPHA,
+               smoothing: float = 0.0) -> np.ndarray:
+    """Centred log-strengths theta_0..theta_{N-1}: the smoothed fit when `smoothing` > 0, else
+    choix's."""
     import choix
 
     if model not in MODELS:
         raise ChoiceModelError(f"model: one of {', '.join(MODELS)}, got {model!r}")
     if not answers:
         raise ChoiceModelError("no answers to fit")
+    if smoothing < 0 or not math.isfinite(smoothing):
+        raise ChoiceModelError(f"smoothing: a number >= 0, got {smoothing!r}")
+    if smoothing > 0:
+        return smooth_scores(n_levels, top1_choices(model, answers), smoothing, alpha)
     if model == "bradley_terry":
         theta = choix.ilsr_pairwise_dense(wins_matrix(n_levels, answers), alpha=alpha)
     elif model == "plackett_luce":
@@ -95,11 +168,13 @@ class ScaleFit:
     argmax_level: int
     resamples: int
     alpha: float
+    smoothing: float = 0.0
 
 
 def fit_scale(model: str, n_levels: int, answers_by_participant: Mapping[str, Sequence[Answer]],
               rng: np.random.Generator, resamples: int = BOOTSTRAP_RESAMPLES,
-              confidence: float = CONFIDENCE, alpha: float = ALPHA) -> ScaleFit:
+              confidence: float = CONFIDENCE, alpha: float = ALPHA,
+              smoothing: float = SMOOTHING) -> ScaleFit:
     """Scores per level with bootstrap CIs over participants, and the best level with its CI."""
     people = sorted(p for p, a in answers_by_participant.items() if a)
     if len(people) < 2:
@@ -109,22 +184,29 @@ def fit_scale(model: str, n_levels: int, answers_by_participant: Mapping[str, Se
     import choix
 
     every = [a for p in people for a in answers_by_participant[p]]
-    scores = fit_scores(model, n_levels, every, alpha)
+    scores = fit_scores(model, n_levels, every, alpha, smoothing)
     boot_scores = np.empty((resamples, n_levels))
     boot_peaks = np.empty(resamples)
     # Bradley-Terry depends on the answers only through the wins matrix: resampling people is
-    # a weighted sum of their matrices, which keeps 1000 resamples to seconds.
+    # a weighted sum of their matrices, which keeps 1000 resamples to seconds. The smoothed
+    # fit weights each participant's choices by how often the resample draws them.
     mats = (np.stack([wins_matrix(n_levels, answers_by_participant[p]) for p in people])
-            if model == "bradley_terry" else None)
+            if model == "bradley_terry" and smoothing == 0 else None)
+    choices = [top1_choices(model, answers_by_participant[p]) for p in people]
+    flat = [c for per in choices for c in per]
+    owner = np.repeat(np.arange(len(people)), [len(per) for per in choices])
     for b in range(resamples):
         pick = rng.integers(len(people), size=len(people))
-        if mats is not None:
+        if smoothing > 0:
+            counts = np.bincount(pick, minlength=len(people)).astype(float)
+            boot_scores[b] = smooth_scores(n_levels, flat, smoothing, alpha, counts[owner])
+        elif mats is not None:
             weights = np.bincount(pick, minlength=len(people)).astype(float)
             theta = choix.ilsr_pairwise_dense(np.tensordot(weights, mats, axes=1), alpha=alpha)
             boot_scores[b] = theta - theta.mean()
         else:
             sample = [a for i in pick for a in answers_by_participant[people[int(i)]]]
-            boot_scores[b] = fit_scores(model, n_levels, sample, alpha)
+            boot_scores[b] = fit_scores(model, n_levels, sample, alpha, smoothing)
         boot_peaks[b] = peak(boot_scores[b])
     q = ((1.0 - confidence) / 2.0, 1.0 - (1.0 - confidence) / 2.0)
     lo, hi = np.quantile(boot_scores, q, axis=0)
@@ -135,6 +217,7 @@ def fit_scale(model: str, n_levels: int, answers_by_participant: Mapping[str, Se
         scores_ci=tuple((float(a), float(b)) for a, b in zip(lo, hi, strict=True)),
         best_level=peak(scores), best_level_ci=(float(plo), float(phi)),
         argmax_level=int(np.argmax(scores)), resamples=resamples, alpha=alpha,
+        smoothing=smoothing,
     )
 
 

@@ -28,6 +28,7 @@ from sqlalchemy.orm import Session
 
 from app.analysis.choice_models import (
     BOOTSTRAP_RESAMPLES,
+    SMOOTHING,
     ChoiceModelError,
     fit_scale,
     spearman,
@@ -121,7 +122,8 @@ def _rating_summary(rows: Sequence[Mapping[str, Any]], n_levels: int) -> dict[st
 def analyse_answers(answers: Mapping[str, Mapping[str, Mapping[str, Sequence[Any]]]],
                     ratings: Mapping[str, Sequence[Mapping[str, Any]]],
                     sets: Mapping[str, Mapping[str, Any]], *, seed: int = DEFAULT_SEED,
-                    resamples: int = BOOTSTRAP_RESAMPLES) -> dict[str, Any]:
+                    resamples: int = BOOTSTRAP_RESAMPLES, smoothing: float = SMOOTHING
+                    ) -> dict[str, Any]:
     """Per set (name -> {"set_id", "n_levels", "amplitudes_rad_p2p"}): a scale per design with
     bootstrap CIs, the best level and its amplitude, the designs' agreement, the ratings."""
     out = []
@@ -136,7 +138,8 @@ def analyse_answers(answers: Mapping[str, Mapping[str, Mapping[str, Sequence[Any
                 continue
             rng = np.random.default_rng(np.random.SeedSequence([seed, len(out), len(scales)]))
             try:
-                fit = fit_scale(model, n_levels, by_participant, rng, resamples=resamples)
+                fit = fit_scale(model, n_levels, by_participant, rng, resamples=resamples,
+                                smoothing=smoothing)
             except ChoiceModelError as exc:
                 scales.append({"design": design, "model": model, "error": str(exc),
                                "n_participants": len(by_participant)})
@@ -167,8 +170,11 @@ def analyse_answers(answers: Mapping[str, Mapping[str, Mapping[str, Sequence[Any
             "pick_one_counts": counts if pick_one else None,
             "ratings": _rating_summary(ratings[name], n_levels) if ratings.get(name) else None,
         })
-    return {"sets": out, "seed": seed, "resamples": resamples,
-            "method": "choix ilsr (alpha 0.01), percentile bootstrap over participants"}
+    method = (f"penalised maximum likelihood with a smoothness prior over the levels "
+              f"(smoothing {smoothing:g}, alpha 0.01)" if smoothing > 0
+              else "choix ilsr (alpha 0.01)")
+    return {"sets": out, "seed": seed, "resamples": resamples, "smoothing": smoothing,
+            "method": f"{method}, percentile bootstrap over participants"}
 
 
 def set_levels(session: Session, set_ids: Mapping[str, str]) -> dict[str, dict[str, Any]]:
@@ -188,12 +194,13 @@ class NotAStudyError(ValueError):
 
 
 def task_scales(session: Session, experiment: Experiment, *, seed: int = DEFAULT_SEED,
-                resamples: int = BOOTSTRAP_RESAMPLES) -> dict[str, Any]:
+                resamples: int = BOOTSTRAP_RESAMPLES, smoothing: float = SMOOTHING
+                ) -> dict[str, Any]:
     if experiment.study is None:
         raise NotAStudyError(f"experiment {experiment.slug} was not opened from a study file: "
                              "its analysis is the results page's")
     answers, ratings = collect(list(response_rows(session, experiment)),
                                list(trial_rows(session, experiment)))
     report = analyse_answers(answers, ratings, set_levels(session, experiment.study["sets"]),
-                             seed=seed, resamples=resamples)
+                             seed=seed, resamples=resamples, smoothing=smoothing)
     return {"experiment": experiment.slug, **report}

@@ -326,6 +326,9 @@ def scales(
                            description="bootstrap resamples over participants"),
     seed: int = Query(task_scales.DEFAULT_SEED, ge=0, le=2**63 - 1,
                       description="the bootstrap's seed"),
+    smoothing: float = Query(task_scales.SMOOTHING, ge=0.0, le=1000.0,
+                             description="the smoothness prior's weight over the levels (0: the "
+                             "plain models, fitted by choix)"),
     session: Session = SESSION,
 ) -> dict[str, Any]:
     """A study's naturalness scale per set and design: Bradley-Terry (ab), Luce top-1 (abc
@@ -334,7 +337,8 @@ def scales(
     for an experiment not opened from a study file."""
     experiment = _experiment(session, slug)
     try:
-        return task_scales.task_scales(session, experiment, seed=seed, resamples=resamples)
+        return task_scales.task_scales(session, experiment, seed=seed, resamples=resamples,
+                                       smoothing=smoothing)
     except task_scales.NotAStudyError as exc:
         raise HTTPException(status_code=422, detail=str(exc)) from None
 

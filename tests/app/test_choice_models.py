@@ -142,3 +142,53 @@ def test_latent_ratings_map_the_curve_onto_the_scale() -> None:
     assert obs.rate(3, 10, 7, rng) == 7  # the peak: the top of the scale
     assert obs.rate(9, 10, 7, rng) < obs.rate(6, 10, 7, rng) < 7
     assert all(1 <= obs.rate(k, 10, 7, rng) <= 7 for k in range(10))
+
+
+def test_the_smoothed_fit_is_the_penalised_likelihood_maximum() -> None:
+    from scipy import optimize
+    from scipy.special import logsumexp
+
+    from app.analysis.choice_models import smooth_scores, top1_choices
+
+    rng = np.random.default_rng(3)
+    truth = -((np.arange(8) - 3.0) / 2.0) ** 2
+    ranks = []
+    for _ in range(300):
+        offered = [int(x) for x in rng.choice(8, size=3, replace=False)]
+        left, ranking = list(offered), []
+        while left:
+            p = np.exp(truth[left] - logsumexp(truth[left]))
+            ranking.append(left.pop(int(rng.choice(len(left), p=p))))
+        ranks.append(tuple(ranking))
+    choices = top1_choices("plackett_luce", ranks)
+    assert len(choices) == 2 * len(ranks)
+    d2 = np.diff(np.eye(8), n=2, axis=0)
+    triples = np.array([[c, *o] for c, o in choices if len(o) == 2])
+    pairs = np.array([[c, *o] for c, o in choices if len(o) == 1])
+
+    def penalised(theta: np.ndarray, s: float) -> float:
+        ll = sum(float(np.sum(theta[g[:, 0]] - logsumexp(theta[g], axis=1)))
+                 for g in (triples, pairs))
+        return -(ll - s * np.sum((d2 @ theta) ** 2) - 0.01 * theta @ theta)
+
+    for s in (0.5, 3.0):
+        got = smooth_scores(8, choices, s)
+        # The maximum: the objective's numerical gradient vanishes there (theta is centred,
+        # and alpha makes the centred point the optimum), and no nearby point is better.
+        grad = optimize.approx_fprime(got, penalised, 1e-6, s)
+        assert np.abs(grad).max() < 1e-3, grad
+        nearby = got + 0.05 * rng.standard_normal((30, 8))
+        assert all(penalised(got, s) <= penalised(x, s) for x in nearby)
+        assert abs(got.mean()) < 1e-9
+    rough = np.sum((d2 @ smooth_scores(8, choices, 0.01)) ** 2)
+    smooth = np.sum((d2 @ smooth_scores(8, choices, 30.0)) ** 2)
+    assert smooth < rough
+    # A weight of 2 is the choice given twice; near 0 smoothing it is the plain MLE of choix.
+    twice = smooth_scores(8, choices + choices[:50], 3.0)
+    weighted = smooth_scores(8, choices, 3.0, weights=[2.0] * 50 + [1.0] * (len(choices) - 50))
+    np.testing.assert_allclose(twice, weighted, atol=1e-5)
+    plain = fit_scores("plackett_luce", 8, ranks, alpha=1e-4)
+    near = fit_scores("plackett_luce", 8, ranks, alpha=1e-4, smoothing=1e-6)
+    np.testing.assert_allclose(near, plain, atol=0.02)
+    with pytest.raises(ChoiceModelError, match="smoothing"):
+        fit_scores("plackett_luce", 8, ranks, smoothing=-1.0)
