@@ -4,14 +4,15 @@ ladder of noise amplitudes, and their maximum-likelihood fit.
 psi(x) = guess + (1 - guess - lapse) F(x), guess = 0.5 in 2AFC, with the core F:
 
 - `weibull`: F(x) = 1 - exp(-(x / threshold)^slope) (x >= 0 rad; F(threshold) = 1 - 1/e);
+- `logistic`: F(x) = 1 / (1 + exp(-slope (x - threshold))) (F(threshold) = 1/2);
 - `norm_cdf`: F(x) = Phi(slope (x - threshold)) (F(threshold) = 1/2).
 
-These are the families QUEST+ (`questplus`) computes with its `weibull` and `norm_cdf`
-functions (linear scale; norm_cdf's sd is 1 / slope), so the adaptive run and the fit share one
-model. The fit maximises the Bernoulli log-likelihood with scipy (L-BFGS-B, threshold and slope
-free, the lapse free in [0, lapse_max] or fixed); the threshold's 95% CI is the profile-
-likelihood interval, {t : 2 (l_max - l_profile(t)) <= chi2_1(0.95)}, on a grid. Pure: answers in,
-a frozen result out.
+These are the families QUEST+ runs with (`questplus`' `weibull` and `norm_cdf`, linear scale,
+norm_cdf's sd 1 / slope; the logistic on the same grid, `app.experiments.adaptive`), so the
+adaptive run and the fit share one model. The fit maximises the Bernoulli log-likelihood with
+scipy (L-BFGS-B, threshold and slope free, the lapse free in [0, lapse_max] or fixed); the
+threshold's 95% CI is the profile-likelihood interval, {t : 2 (l_max - l_profile(t)) <=
+chi2_1(0.95)}, on a grid. Pure: answers in, a frozen result out.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import numpy as np
 from scipy import optimize
 from scipy import stats as sps
 
-FAMILIES = ("weibull", "norm_cdf")
+FAMILIES = ("weibull", "logistic", "norm_cdf")
 GUESS_2AFC = 0.5
 CONFIDENCE = 0.95
 
@@ -37,6 +38,8 @@ def core(x: np.ndarray, threshold: float, slope: float, family: str) -> np.ndarr
     x = np.asarray(x, dtype=float)
     if family == "weibull":
         return 1.0 - np.exp(-np.power(np.clip(x, 0.0, None) / threshold, slope))
+    if family == "logistic":
+        return sps.logistic.cdf(slope * (x - threshold))
     if family == "norm_cdf":
         return sps.norm.cdf(slope * (x - threshold))
     raise PsychometricError(f"family: one of {', '.join(FAMILIES)}, got {family!r}")
@@ -90,7 +93,7 @@ def fit_psychometric(amplitudes_rad: Sequence[float], correct: Sequence[bool], *
     if top <= 0:
         raise PsychometricError("every trial was at amplitude 0: nothing to detect")
     t_lo, t_hi = top * 1e-3, top * 3.0
-    s_bounds = (0.3, 20.0) if family == "weibull" else (0.3 / top, 200.0 / top)
+    s_bounds = (0.3, 20.0) if family == "weibull" else (0.3 / top, 200.0 / top)  # 1/rad
     bounds = [(t_lo, t_hi), s_bounds] + ([] if lapse is not None else [(0.0, lapse_max)])
     best = None
     # A few starts: the likelihood of a 2AFC psychometric function has flat regions.

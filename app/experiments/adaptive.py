@@ -3,7 +3,8 @@ a ladder level against level 0), from the answers stored so far. Each function r
 whole history, so the next level is a function of the stored answers alone: a reload, a retry or
 a second server process always picks the same one.
 
-- **QUEST+** (Watson 2017, the `questplus` package): a posterior over (threshold, slope, lapse)
+- **QUEST+** (Watson 2017, the `questplus` package; the logistic family on questplus' grid with
+  its likelihoods computed here): a posterior over (threshold, slope, lapse)
   on a grid with a uniform prior, the guess rate 0.5; the next level minimises the expected
   entropy of the posterior. The estimate is the posterior mean of the threshold, and its 95%
   credible interval the 2.5% and 97.5% quantiles of the threshold's marginal posterior. The
@@ -46,8 +47,8 @@ class QuestSpec:
             raise AdaptiveError("ladder: at least 3 levels above 0 rad")
         if list(self.ladder_rad) != sorted(self.ladder_rad):
             raise AdaptiveError("ladder: amplitudes must increase")
-        if self.family not in ("weibull", "norm_cdf"):
-            raise AdaptiveError(f"family: weibull or norm_cdf, got {self.family!r}")
+        if self.family not in ("weibull", "logistic", "norm_cdf"):
+            raise AdaptiveError(f"family: weibull, logistic or norm_cdf, got {self.family!r}")
         if not 0.0 <= self.lapse < 0.5:
             raise AdaptiveError(f"lapse: from 0 to 0.5, got {self.lapse!r}")
         if not self.slope > 0:
@@ -63,6 +64,27 @@ class QuestState:
     trials: int
 
 
+def _logistic_quest():  # noqa: ANN202 - a questplus subclass, made on first use
+    """QUEST+ with the logistic core F(x) = 1 / (1 + exp(-(x - mean) / sd)), which questplus
+    does not offer: its norm_cdf grid and bookkeeping, the likelihoods recomputed."""
+    from questplus import QuestPlus
+
+    class LogisticQuestPlus(QuestPlus):
+        def _gen_likelihoods(self):  # noqa: ANN202
+            pf = super()._gen_likelihoods()
+            c = pf.coords
+            p = c["lower_asymptote"] + (1 - c["lower_asymptote"] - c["lapse_rate"]) / (
+                1 + np.exp(-(c["intensity"] - c["mean"]) / c["sd"]))
+            outcome = list(self.outcome_domain.keys())[0]
+            correct, incorrect = list(self.outcome_domain.values())[0]
+            inner = [d for d in pf.dims if d != outcome]
+            pf.loc[{outcome: correct}] = p.transpose(*inner).values
+            pf.loc[{outcome: incorrect}] = 1 - p.transpose(*inner).values
+            return pf
+
+    return LogisticQuestPlus
+
+
 def _quest(spec: QuestSpec):  # noqa: ANN202 - questplus' own type
     from questplus import QuestPlus
 
@@ -74,12 +96,15 @@ def _quest(spec: QuestSpec):  # noqa: ANN202 - questplus' own type
         params = {"threshold": thresholds, "slope": slopes, "lower_asymptote": spec.guess,
                   "lapse_rate": lapses}
     else:
-        # questplus' norm_cdf: mean and sd; F = Phi((x - mean) / sd), sd = 1 / slope.
+        # questplus' norm_cdf: mean and sd; F = Phi((x - mean) / sd), sd = 1 / slope (and the
+        # logistic on the same grid).
         params = {"mean": thresholds, "sd": 1.0 / slopes, "lower_asymptote": spec.guess,
                   "lapse_rate": lapses}
-    return QuestPlus(stim_domain={"intensity": ladder}, param_domain=params,
-                     outcome_domain={"response": ["Correct", "Incorrect"]},
-                     func=spec.family, stim_scale="linear")
+    kind = _logistic_quest() if spec.family == "logistic" else QuestPlus
+    return kind(stim_domain={"intensity": ladder}, param_domain=params,
+                outcome_domain={"response": ["Correct", "Incorrect"]},
+                func="norm_cdf" if spec.family == "logistic" else spec.family,
+                stim_scale="linear")
 
 
 class QuestRun:

@@ -47,7 +47,7 @@ TASK_KEYS: dict[str, tuple[str, ...]] = {
 }
 ADJUST_STARTS = ("random", "low", "high")
 DETECT_METHODS = ("quest_plus", "staircase")
-FAMILIES = ("weibull", "norm_cdf")
+FAMILIES = ("weibull", "logistic", "norm_cdf")
 RULES = ("2down1up", "3down1up")
 DEFAULT_LABELS = ("very unnatural", "very natural")
 DISPLAY_ORDERS = ("increasing", "shuffled")
@@ -260,11 +260,12 @@ KEYS: tuple[Key, ...] = (
     Key("blocks[].trials_per_run", "integer 5-500", 40,
         "detect: the 2AFC trials of one run (per named set)", "40", _int(5, 500)),
     Key("blocks[].family", "string", "weibull",
-        "detect: the psychometric family on amplitude QUEST+ and the fits assume: weibull or "
-        "norm_cdf (cumulative normal)", '"weibull"', _choice(FAMILIES)),
-    Key("blocks[].slope", "number 0.5-20", 3.0,
-        "detect: the stated slope (Weibull beta; norm_cdf: 1/sd in 1/rad); QUEST+ spans 0.4 to 2 "
-        "times it", "3.5", _number(0.5, 20.0)),
+        "detect: the psychometric family on amplitude QUEST+ and the fits assume: weibull, "
+        "logistic or norm_cdf (cumulative normal)", '"weibull"', _choice(FAMILIES)),
+    Key("blocks[].slope", "number 0.5-200", 3.0,
+        "detect: the stated slope (Weibull beta; logistic and norm_cdf: 1/scale in 1/rad); QUEST+ "
+        "spans 0.4 to 2 "
+        "times it", "3.5", _number(0.5, 200.0)),
     Key("blocks[].lapse", "number 0-0.2", 0.02,
         "detect: the stated lapse rate; QUEST+ spans 0.5 to 3 times it", "0.02",
         _number(0.0, 0.2)),

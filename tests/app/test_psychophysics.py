@@ -16,7 +16,7 @@ from app.pilot.psychophysics import adjust_study, coverage, draw_detector, quest
 LADDER = tuple(float(a) for a in np.linspace(0.02, 0.8, 40))
 
 
-@pytest.mark.parametrize("family", ["weibull", "norm_cdf"])
+@pytest.mark.parametrize("family", ["weibull", "logistic", "norm_cdf"])
 def test_the_fit_recovers_a_known_function(family: str) -> None:
     rng = np.random.default_rng(3)
     slope = 3.0 if family == "weibull" else 12.0
@@ -97,3 +97,23 @@ def test_the_fit_agrees_with_psignifit() -> None:
     assert abs(ours.threshold - theirs) < 0.01
     lo, hi = res.confidence_intervals["threshold"]["0.95"]
     assert lo <= ours.threshold <= hi and ours.threshold_ci[0] <= theirs <= ours.threshold_ci[1]
+
+
+@pytest.mark.parametrize("family", ["weibull", "logistic", "norm_cdf"])
+def test_quest_likelihoods_are_the_fits_psychometric_function(family: str) -> None:
+    from app.experiments.adaptive import _quest
+
+    slope = 3.0 if family == "weibull" else 12.0
+    qp = _quest(QuestSpec(LADDER, family=family, slope=slope, lapse=0.02))
+    name, scale = ("threshold", "slope") if family == "weibull" else ("mean", "sd")
+    lik = qp.likelihoods.sel(response="Correct")
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        x = float(rng.choice(lik.coords["intensity"].values))
+        t = float(rng.choice(lik.coords[name].values))
+        s = float(rng.choice(lik.coords[scale].values))
+        lam = float(rng.choice(lik.coords["lapse_rate"].values))
+        got = float(lik.sel(intensity=x, lapse_rate=lam, lower_asymptote=0.5,
+                            **{name: t, scale: s}))
+        want = psi([x], t, s if family == "weibull" else 1.0 / s, lapse=lam, family=family)[0]
+        assert got == pytest.approx(want, rel=1e-9), (x, t, s, lam)
