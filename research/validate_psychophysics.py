@@ -211,6 +211,12 @@ def measured_block(adjust: dict, quest: dict, misspecified: dict, http: dict,
         + (f"{pooled['threshold_rad_p2p']:.3f} rad [{pooled['threshold_ci_rad_p2p'][0]:.3f}, "
            f"{pooled['threshold_ci_rad_p2p'][1]:.3f}]" if "threshold_rad_p2p" in pooled
            else pooled.get("error", "")) + " | |",
+        "",
+        "The targets are binomial: 100 studies whose intervals cover at the nominal 95% land "
+        "between 90 and 99 covered 95% of the time. The pooled fit describes everyone's answers "
+        "together: with thresholds varying between observers its curve is shallower and its "
+        "threshold need not be the median observer's; the per-participant thresholds are the "
+        "measure of individual sensitivity.",
         END,
     ]
     return "\n".join(lines)
