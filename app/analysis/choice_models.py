@@ -79,24 +79,37 @@ def _second_differences(n_levels: int) -> np.ndarray:
     return d.T @ d
 
 
-def smooth_scores(n_levels: int, choices: Sequence[tuple[int, tuple[int, ...]]],
-                  smoothing: float, alpha: float = ALPHA, weights: Sequence[float] | None = None
-                  ) -> np.ndarray:
-    """The penalised maximum-likelihood theta of top-1 choices (module docstring), centred.
-    `weights`: a count per choice (the bootstrap's resampling), 1 by default."""
+ChoiceTable = list[tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+def choice_table(choices: Sequence[tuple[int, tuple[int, ...]]]) -> ChoiceTable:
+    """Top-1 choices grouped by the size of their choice set, identical ones merged: per size
+    (the distinct rows [chosen, *others] (M, k), each choice's index, each choice's row). A
+    set of N levels has few distinct choices (at most N(N-1) pairs), so a fit over them costs
+    the same however many participants answered."""
+    by_size: dict[int, tuple[list[list[int]], list[int]]] = {}
+    for i, (chosen, others) in enumerate(choices):
+        rows, index = by_size.setdefault(len(others) + 1, ([], []))
+        rows.append([int(chosen), *(int(o) for o in others)])
+        index.append(i)
+    out = []
+    for rows, index in by_size.values():
+        unique, inverse = np.unique(np.asarray(rows), axis=0, return_inverse=True)
+        out.append((unique, np.asarray(index), np.asarray(inverse).ravel()))
+    return out
+
+
+def penalised_fit(n_levels: int, table: ChoiceTable, weights: np.ndarray, smoothing: float,
+                  alpha: float = ALPHA) -> np.ndarray:
+    """The penalised maximum-likelihood theta (module docstring) of the table's choices, each
+    counted `weights[i]` times; centred."""
     from scipy import optimize
     from scipy.special import logsumexp
 
-    if not choices:
+    sets = [(unique, np.bincount(inverse, weights=weights[index], minlength=len(unique)))
+            for unique, index, inverse in table]
+    if not any(float(ws.sum()) > 0 for _u, ws in sets):
         raise ChoiceModelError("no answers to fit")
-    w_all = np.ones(len(choices)) if weights is None else np.asarray(weights, dtype=float)
-    groups: dict[int, tuple[list[list[int]], list[float]]] = {}
-    for (chosen, others), w in zip(choices, w_all, strict=True):
-        if w:
-            rows, ws = groups.setdefault(len(others) + 1, ([], []))
-            rows.append([chosen, *others])
-            ws.append(float(w))
-    sets = [(np.asarray(rows), np.asarray(ws)) for rows, ws in groups.values()]
     penalty = 2.0 * smoothing * _second_differences(n_levels) + 2.0 * alpha * np.eye(n_levels)
 
     def objective(theta: np.ndarray) -> tuple[float, np.ndarray]:
@@ -115,6 +128,17 @@ def smooth_scores(n_levels: int, choices: Sequence[tuple[int, tuple[int, ...]]],
                             options={"ftol": 1e-13, "gtol": 1e-8})
     theta = np.asarray(res.x, dtype=float)
     return theta - theta.mean()
+
+
+def smooth_scores(n_levels: int, choices: Sequence[tuple[int, tuple[int, ...]]],
+                  smoothing: float, alpha: float = ALPHA, weights: Sequence[float] | None = None
+                  ) -> np.ndarray:
+    """The penalised maximum-likelihood theta of top-1 choices (module docstring), centred.
+    `weights`: a count per choice (the bootstrap's resampling), 1 by default."""
+    if not choices:
+        raise ChoiceModelError("no answers to fit")
+    w = np.ones(len(choices)) if weights is None else np.asarray(weights, dtype=float)
+    return penalised_fit(n_levels, choice_table(choices), w, smoothing, alpha)
 
 
 def fit_scores(model: str, n_levels: int, answers: Sequence[Answer], alpha: float = ALPHA,
@@ -193,13 +217,13 @@ def fit_scale(model: str, n_levels: int, answers_by_participant: Mapping[str, Se
     mats = (np.stack([wins_matrix(n_levels, answers_by_participant[p]) for p in people])
             if model == "bradley_terry" and smoothing == 0 else None)
     choices = [top1_choices(model, answers_by_participant[p]) for p in people]
-    flat = [c for per in choices for c in per]
+    table = choice_table([c for per in choices for c in per]) if smoothing > 0 else []
     owner = np.repeat(np.arange(len(people)), [len(per) for per in choices])
     for b in range(resamples):
         pick = rng.integers(len(people), size=len(people))
         if smoothing > 0:
             counts = np.bincount(pick, minlength=len(people)).astype(float)
-            boot_scores[b] = smooth_scores(n_levels, flat, smoothing, alpha, counts[owner])
+            boot_scores[b] = penalised_fit(n_levels, table, counts[owner], smoothing, alpha)
         elif mats is not None:
             weights = np.bincount(pick, minlength=len(people)).astype(float)
             theta = choix.ilsr_pairwise_dense(np.tensordot(weights, mats, axes=1), alpha=alpha)
