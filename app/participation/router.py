@@ -67,7 +67,11 @@ def _page(request: Request, name: str, context: dict[str, Any], status_code: int
     language = _language(context)
     translate = gettext_for(language)
     full = {"_": translate, "language": language, "js_strings": js_strings(language), **context}
-    return templates.TemplateResponse(request, name, full, status_code=status_code)
+    response = templates.TemplateResponse(request, name, full, status_code=status_code)
+    # A participant page is the state of one moment (the current trial, the done page): Back
+    # must fetch it again, never show a stored copy of a trial already answered.
+    response.headers["Cache-Control"] = "no-store"
+    return response
 
 
 def _message(request: Request, title: str, message: str, status_code: int) -> Response:

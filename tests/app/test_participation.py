@@ -93,6 +93,9 @@ def test_enrolment_stores_consent_panel_ids_and_an_increasing_trial(
     assert "Pick the most natural run." in page.text
     assert "level-0" not in page.text  # file names would reveal the noise level
     assert "<script>" not in page.text and "style=" not in page.text
+    # Back after an answer must fetch the page again, not show the answered trial.
+    assert page.headers["cache-control"] == "no-store"
+    assert client.get(f"/e/{made.slug}").headers["cache-control"] == "no-store"
 
 
 def test_labels_from_one_and_shuffled_orders(client, make_stimulus_set, session_factory) -> None:  # noqa: ANN001
