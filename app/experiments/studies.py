@@ -130,17 +130,28 @@ MIN_LEVELS = {"adjust": 2, "detect": 4}
 
 
 def _check_ladders(session: Session, study: Study, set_ids: dict[str, str]) -> None:
+    """A study's adjust and detect sets have enough levels; a detect set's amplitudes rise from
+    0 (QUEST+ and the staircases need an ordered ladder above its level 0)."""
+    def levels_of(name: str) -> list[dict[str, Any]]:
+        manifest = session.get_one(StimulusSet, set_ids[name]).manifest or {}
+        return sorted(manifest.get("levels", []), key=lambda lv: int(lv["level"]))
+
     for i, b in enumerate(study.blocks):
         need = MIN_LEVELS.get(b.task)
         if need is None:
             continue
         for name in b.trials:
-            n = len((session.get(StimulusSet, set_ids[name]).manifest or {})
-                     .get("levels", []))  # fmt: skip
-            if n < need:
+            levels = levels_of(name)
+            if len(levels) < need:
                 raise ExperimentServiceError(
                     f"blocks[{i}].trials: task {b.task} needs a set of at least {need} levels; "
-                    f"{name} has {n}")
+                    f"{name} has {len(levels)}")
+            amplitudes = [float(lv["amplitude_rad_p2p"]) for lv in levels]
+            if b.task == "detect" and (amplitudes[0] != 0.0 or any(
+                    hi <= lo for lo, hi in zip(amplitudes, amplitudes[1:], strict=False))):
+                raise ExperimentServiceError(
+                    f"blocks[{i}].trials: detect needs level 0 at amplitude 0 and each level "
+                    f"above it larger; {name} has {amplitudes}")
 
 
 def study_set_ids(session: Session, study: Study) -> dict[str, str]:
