@@ -96,11 +96,13 @@ def measured_block(https: list[dict], direct: dict, participants: int, wall_s: f
         f"{cover['spearman_truth_p10']:.3f}, minimum {cover['spearman_truth_min']:.3f}; "
         f"{100 * cover['share_spearman_095']:.0f}% of the studies reach 0.95.",
         "",
-        "So a study of 40 observers x 30 pairs reaches the 0.95 correlation in most "
-        "replications, not in every one: the far levels (6 to 9), which these observers "
-        "almost never prefer, are ordered by few wins, and the true curve ties levels "
+        "The scales carry the smoothness prior (smoothing 3, docs above), which orders the far "
+        "levels (6 to 9), which these observers almost never prefer, by their neighbours' "
+        "trend. A study can still fall short of 0.95: the true curve ties the levels "
         "equidistant from its peak (2 and 4, 1 and 5, 0 and 6), which caps the rank "
-        "correlation below 1.",
+        "correlation at 0.991, and one swap of two levels next to the peak already costs "
+        "0.02; with 40 observers x 30 pairs that happens by sampling noise in a few studies "
+        "in a hundred.",
         MEASURED_END,
     ]
     return "\n".join(lines)
