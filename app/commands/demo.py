@@ -41,8 +41,10 @@ def handle(args: argparse.Namespace) -> int:
     if state.admin_password:
         print(f"admin password:   {state.admin_password}   <- shown only this once")
     else:
-        print("admin password:   set when the account was created (run `stridelab admin create`")
-        print("                  with another --username to make a new one)")
+        print("admin password:   set when the account was created (run `stridelab admin create "
+              "USERNAME`")
+        print("                  for a new account, `stridelab admin set-password admin` for a "
+              "new password)")
     print()
     if args.no_serve:
         return 0
