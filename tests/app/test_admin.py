@@ -408,3 +408,14 @@ def test_set_page_draws_the_survival_curve(
     page = admin_client.get(f"/admin/sets/{given}").text
     assert 'class="survival"' not in page
     assert "no survival curve: the maximum was given" in page
+
+
+@pytest.mark.parametrize("order", ["increasing", "shuffled"])
+def test_the_results_note_says_what_the_labels_are(admin_client, make_stimulus_set,
+                                                   session_factory, order) -> None:  # noqa: ANN001
+    make_experiment(session_factory, f"labels-{order}", [make_stimulus_set()],
+                    display_order=order)
+    page = admin_client.get(f"/admin/experiments/labels-{order}/results")
+    assert page.status_code == 200
+    assert ("shown label = level" in page.text) == (order == "increasing")
+    assert ("not its level" in page.text) == (order == "shuffled")
