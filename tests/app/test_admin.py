@@ -7,7 +7,7 @@ import pytest
 from sqlalchemy import func, select
 
 from app.analysis import stats
-from app.models import AuditLog, Choice, ExperimentVersion, Participant, ViewEvent
+from app.models import AuditLog, Choice, Condition, ExperimentVersion, Participant, ViewEvent
 from tests.app.test_admin_support import (
     add_choices,
     fast_argon2,  # noqa: F401 - autouse fixture
@@ -149,6 +149,12 @@ def test_results_page_table2_histogram_exclusions(
     )
     page = admin_client.get("/admin/experiments/exp/results")
     assert page.status_code == 200
+    # Plays per video name each condition by its label, not its id.
+    plays = page.text.split("Plays per video", 1)[1].split("</table>", 1)[0]
+    with session_factory() as session:
+        labels = [c.label for c in session.scalars(select(Condition))]
+    assert labels and all(labels) and all(f"<td>{lb}</td>" in plays for lb in labels), plays[:300]
+    assert "<td>condition " not in plays
     s = stats.describe(stats.counts_from_choices(PAPER_EXP1, 10))
     assert f"<td>{s.n}</td>" in page.text
     assert f"{s.mean:.2f}" in page.text and f"{s.sd:.2f}" in page.text
