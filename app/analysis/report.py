@@ -29,10 +29,11 @@ def _num(x: float | None) -> float | None:
     return float(x)
 
 
-def _bootstrap_rng(seed: int, key: str) -> np.random.Generator:
-    # One child stream per row, keyed by the row's name, so adding a condition does not change
-    # the others' intervals.
-    return np.random.default_rng(np.random.SeedSequence([seed, *[ord(ch) for ch in key]]))
+def _bootstrap_rng(seed: int, counts: np.ndarray) -> np.random.Generator:
+    # One stream per histogram, keyed by the data itself: the same choices get the same
+    # interval on every page (results, compare, pooled, the API), and adding a condition does
+    # not change the others' intervals.
+    return np.random.default_rng(np.random.SeedSequence([seed, *(int(c) for c in counts)]))
 
 
 def summary_row(
@@ -45,7 +46,7 @@ def summary_row(
     """One Table 2 row in levels, plus its amplitude translation when the row has one set."""
     s = stats.describe(counts)
     boot = stats.bootstrap_ci(
-        counts, _bootstrap_rng(bootstrap_seed, key), n_resamples=BOOTSTRAP_RESAMPLES
+        counts, _bootstrap_rng(bootstrap_seed, counts), n_resamples=BOOTSTRAP_RESAMPLES
     )
     row: dict[str, Any] = {
         "key": key,

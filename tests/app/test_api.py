@@ -162,6 +162,10 @@ def test_compare_and_pooled(api, study) -> None:  # noqa: ANN001
     assert r["tests"]["welch"]["p"] == pytest.approx(welch.pvalue)
     mw = sps.mannwhitneyu(LEVELS_A, LEVELS_B, method="asymptotic")
     assert r["tests"]["mann_whitney"]["p"] == pytest.approx(mw.pvalue)
+    # The same choices get the same bootstrap interval on every page: the experiment's own
+    # analysis and the comparison.
+    own = api.get("/api/v1/experiments/study/analysis").json()["conditions"][0]
+    assert r["a"]["ci_bootstrap"] == own["ci_bootstrap"] and r["a"]["n"] == own["n"]
     pooled = api.get("/api/v1/analysis/pooled?select=study&select=other").json()["pooled"]
     both = np.asarray(LEVELS_A + LEVELS_B, dtype=float)
     assert pooled["n"] == both.size and pooled["mean"] == pytest.approx(both.mean())
