@@ -64,5 +64,16 @@ def test_login_results_histogram_and_escaped_comment(
     assert page.evaluate("window.__pwned === undefined")
     screenshot(page, "participants")
 
+    # The slug's pattern compiles as the browser compiles it (the v flag, where an unescaped
+    # "-" in a class is an error and the pattern would be silently ignored), and it checks.
+    page.goto(f"{base}/admin/experiments/new")
+    slug = page.locator("input[name=slug]")
+    assert page.evaluate("p => { try { new RegExp(p, 'v'); return true } catch (e) "
+                         "{ return false } }", slug.get_attribute("pattern"))
+    slug.fill("a-good-slug")
+    assert slug.evaluate("el => el.validity.valid")
+    slug.fill("Not A Slug")
+    assert slug.evaluate("el => el.validity.patternMismatch")
+
     assert rec.console_errors == []
     assert rec.foreign_requests(base) == []
