@@ -3,8 +3,10 @@ them one at a time, writing its stage, fraction and a heartbeat to the `precompu
 
 The worker survives the web process restarting (it is a separate session leader, started with
 `start_detached_worker` or `stridelab worker`), holds a lock file so only one runs per var/ folder,
-and stops a job when its row says `cancel_requested`. A job whose heartbeat stops (its worker was
-killed) is marked failed by the next worker instead of staying "running" for ever.
+and stops a job when its row says `cancel_requested`. With STRIDELAB_WORKER_STOPS_WITH set to a
+process id (the demo's server sets its own), the worker stops when that process ends. A job
+whose heartbeat stops (its worker was killed) is marked failed by the next worker instead of
+staying "running" for ever.
 
 Services take a session and flush; the caller commits (the web request's session dependency, or
 the worker's own short units of work).
@@ -33,6 +35,9 @@ HEARTBEAT_S = 2.0
 # A running job whose heartbeat is older than this belongs to a worker that died.
 STALE_AFTER_S = 60.0
 LOCK_NAME = "precompute-worker.lock"
+# A process id whose end the worker follows (the demo's server sets it, so the worker it starts
+# stops with it instead of living on under PID 1); unset: the worker runs until stopped.
+STOPS_WITH_ENV = "STRIDELAB_WORKER_STOPS_WITH"
 LOG_NAME = "precompute-worker.log"
 # The request fields a job's args may carry (SetRequest's, JSON-friendly).
 ARG_FIELDS = ("mocap", "runner", "body", "noise", "injection", "seed", "levels", "duration_s",
@@ -251,3 +256,17 @@ def start_detached_worker(settings: Settings) -> int | None:
             stderr=subprocess.STDOUT, start_new_session=True, env=env,
         )
     return process.pid
+
+
+def watched_pid_gone(environ: dict[str, str] | None = None) -> bool:
+    """Whether the process named by STRIDELAB_WORKER_STOPS_WITH has ended (False when unset)."""
+    raw = (os.environ if environ is None else environ).get(STOPS_WITH_ENV, "")
+    if not raw.isdigit():
+        return False
+    try:
+        os.kill(int(raw), 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False  # alive, owned by someone else
+    return False

@@ -28,6 +28,7 @@ from app.jobs import (
     heartbeat,
     reap_stale,
     request_from_args,
+    watched_pid_gone,
 )
 from app.models.jobs import PrecomputeJob
 from app.stimuli.service import import_set
@@ -62,6 +63,11 @@ def run_job(factory: sessionmaker[Session], job: PrecomputeJob, settings: Settin
 
     def beat() -> None:
         while not stop.wait(heartbeat_s):
+            if watched_pid_gone():
+                # The process this worker stops with has ended: stop as `kill PID` would (the
+                # job marked failed, its temporary folder removed).
+                os.kill(os.getpid(), signal.SIGTERM)
+                return
             try:
                 asked = _unit_of_work(
                     factory, lambda s: heartbeat(s, job_id, progress.stage, progress.fraction))
@@ -133,6 +139,8 @@ def run_worker(settings: Settings, *, once: bool = False, poll_s: float = 2.0,
     try:
         while stop is None or not stop.is_set():
             _unit_of_work(factory, reap_stale)
+            if watched_pid_gone():
+                break
             job = _unit_of_work(factory, lambda s: claim_next(s, os.getpid()))
             if job is None:
                 if once:

@@ -48,10 +48,15 @@ def handle(args: argparse.Namespace) -> int:
     print()
     if args.no_serve:
         return 0
+    import os
+
     import uvicorn
 
+    from app.jobs import STOPS_WITH_ENV
     from app.main import create_app
 
+    # A precompute worker the demo's dashboard starts stops when this server does.
+    os.environ[STOPS_WITH_ENV] = str(os.getpid())
     uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="info")
     return 0
 

@@ -189,3 +189,32 @@ def test_detached_worker_outlives_its_caller_and_stops_cleanly(settings, session
     assert row.state == "failed" and "stopped" in row.error
     media = Path(settings.media_dir)
     assert not media.exists() or list(media.iterdir()) == [], "no half-built set is left"
+
+
+def test_a_worker_stops_with_the_process_it_follows(settings, monkeypatch) -> None:  # noqa: ANN001
+    import subprocess
+    import sys
+
+    assert not jobs.watched_pid_gone({})
+    assert not jobs.watched_pid_gone({jobs.STOPS_WITH_ENV: str(os.getpid())})
+    server = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(2)"])
+    monkeypatch.setenv(jobs.STOPS_WITH_ENV, str(server.pid))
+    pid = jobs.start_detached_worker(settings)
+    assert pid is not None
+    deadline = time.monotonic() + 60
+    while not jobs.worker_running(settings):
+        assert time.monotonic() < deadline, "the worker did not start"
+        time.sleep(0.1)
+    server.wait()  # the "server" ends (and is reaped, so its pid is gone)
+    assert jobs.watched_pid_gone({jobs.STOPS_WITH_ENV: str(server.pid)})
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            break
+        if time.monotonic() > deadline:
+            os.kill(pid, signal.SIGTERM)
+            os.waitpid(pid, 0)
+            raise AssertionError("the worker outlived the process it follows")
+        time.sleep(0.1)
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+    assert not jobs.worker_running(settings)
