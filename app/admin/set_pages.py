@@ -28,11 +28,7 @@ guarded = APIRouter(prefix="/admin", dependencies=[Depends(require_admin)])
 def sets_page(
     request: Request, admin: AdminUser = Depends(page_admin), session: Session = SESSION
 ) -> HTMLResponse:
-    return render(
-        request,
-        "admin/sets.html",
-        {"sets": list_sets(session, "newest"), "jobs": jobs.list_jobs(session, limit=20)},
-    )
+    return _sets_page(request, session)
 
 
 @guarded.get("/sets/{set_id}", response_class=HTMLResponse)
@@ -74,45 +70,97 @@ def job_status(
     return jobs.job_summary(job)
 
 
-# Dashboard form fields -> job args (the names of `stridelab precompute`'s SetRequest), with
-# the type each is parsed as; a value that does not parse is a 422 naming the field.
-JOB_FORM_FIELDS: dict[str, type] = {
-    "runner": str,
-    "mocap": str,
-    "noise": str,
-    "injection": str,
-    "levels": int,
-    "seed": int,
-    "limit": str,
-    "duration_s": float,
-    "title": str,
-}
+# The precompute form: which injections and limit rules fit which source (the precompute's own
+# rules, `stridelab precompute --help`); the page shows only the fitting ones.
+FORM_INJECTIONS = {"runner": ("sensor", "torque"), "clip": ("kinematic",)}
+FORM_LIMITS = {"runner": ("auto", "paper-ratio", "number"),
+               "clip": ("kinematic", "paper-ratio", "number")}
+FORM_NOISES = ("in_phase_sine", "in_phase_triangle", "white", "sinusoidal")
+FORM_DEFAULTS = {"source": "runner:male", "noise": "in_phase_sine", "injection": "sensor",
+                 "limit": "auto", "limit_rad": "", "levels": "10", "seed": "1",
+                 "duration_s": "10", "fps": "30", "size": "640x480", "title": ""}
 
 
-def _job_args(form: Any) -> dict[str, Any]:
-    args: dict[str, Any] = {}
-    for name, kind in JOB_FORM_FIELDS.items():
-        raw = form.get(name, "")
-        raw = raw.strip() if isinstance(raw, str) else ""
-        if not raw:
-            continue
+def _clips() -> list[str]:
+    from simulation.core.paths import mocap_dir
+
+    folder = mocap_dir()
+    return sorted(p.stem for p in folder.glob("*.bvh")) if folder.is_dir() else []
+
+
+def _job_args(form: Any) -> tuple[dict[str, Any], list[str], dict[str, str]]:
+    """(job args, problems, the form's values to show again). Every problem names its field."""
+    values = {k: (form.get(k, "") if isinstance(form.get(k, ""), str) else "").strip()
+              for k in FORM_DEFAULTS}
+    problems: list[str] = []
+    for name, raw in values.items():
         if "\x00" in raw:
-            raise HTTPException(status_code=422, detail=f"{name}: must not contain NUL")
-        try:
-            value = kind(raw)
-        except ValueError:
-            raise HTTPException(
-                status_code=422, detail=f"{name}: {raw!r} is not a {kind.__name__}"
-            ) from None
-        if name == "limit" and raw != "auto":
+            problems.append(f"{name}: must not contain NUL")
+    if problems:
+        return {}, problems, values
+    args: dict[str, Any] = {}
+    kind, _sep, name = values["source"].partition(":")
+    if kind == "runner" and name in ("male", "female"):
+        args["runner"] = name
+    elif kind == "clip" and name in _clips():
+        from simulation.core.paths import mocap_dir
+
+        args["mocap"] = str(mocap_dir() / f"{name}.bvh")
+    else:
+        problems.append(f"source: a runner (male, female) or a clip of the mocap folder, got "
+                        f"{values['source']!r}")
+        kind = ""
+    if values["noise"] not in FORM_NOISES:
+        problems.append(f"noise: one of {', '.join(FORM_NOISES)}, got {values['noise']!r}")
+    else:
+        args["noise"] = values["noise"]
+    if kind:
+        if values["injection"] not in FORM_INJECTIONS[kind]:
+            problems.append(f"injection: a {kind} takes {' or '.join(FORM_INJECTIONS[kind])}, "
+                            f"got {values['injection']!r}")
+        else:
+            args["injection"] = values["injection"]
+        limit = values["limit"]
+        if limit not in FORM_LIMITS[kind]:
+            problems.append(f"limit: a {kind} takes {', '.join(FORM_LIMITS[kind])}, got "
+                            f"{limit!r}")
+        elif limit == "number":
             try:
-                value = float(raw)
+                args["limit"] = float(values["limit_rad"])
             except ValueError:
-                raise HTTPException(
-                    status_code=422, detail="limit: give a number of rad or auto"
-                ) from None
-        args[name] = value
-    return args
+                problems.append(f"limit_rad: a number of rad peak to peak, got "
+                                f"{values['limit_rad']!r}")
+        else:
+            args["limit"] = limit
+    for field, kind_of in (("levels", int), ("seed", int), ("duration_s", float),
+                           ("fps", int)):
+        raw = values[field]
+        if raw:
+            try:
+                args[field] = kind_of(raw)
+            except ValueError:
+                problems.append(f"{field}: {raw!r} is not a {kind_of.__name__}")
+    if values["size"]:
+        w, sep, h = values["size"].partition("x")
+        if not (sep and w.isdigit() and h.isdigit()):
+            problems.append(f"size: WIDTHxHEIGHT in pixels (e.g. 640x480), got "
+                            f"{values['size']!r}")
+        else:
+            args["width"], args["height"] = int(w), int(h)
+    if values["title"]:
+        args["title"] = values["title"]
+    return args, problems, values
+
+
+def _sets_page(request: Request, session: Session, values: dict[str, str] | None = None,
+               problems: list[str] | None = None, status_code: int = 200) -> HTMLResponse:
+    return render(
+        request, "admin/sets.html",
+        {"sets": list_sets(session, "newest"), "jobs": jobs.list_jobs(session, limit=20),
+         "form": {**FORM_DEFAULTS, **(values or {})}, "form_errors": problems or [],
+         "clips": _clips(), "noises": FORM_NOISES, "injections": FORM_INJECTIONS,
+         "limits": FORM_LIMITS},
+        status_code=status_code)
 
 
 @guarded.post("/jobs", dependencies=[Depends(require_csrf)])
@@ -120,12 +168,16 @@ async def start_job(
     request: Request, admin: AdminUser = Depends(page_admin), session: Session = SESSION
 ) -> Response:
     """Queue a precompute job with the arguments of `stridelab precompute` and make sure the
-    detached worker runs (it outlives this process); the sets page shows live progress."""
-    args = _job_args(await request.form())
-    try:
-        job = jobs.enqueue(session, args)
-    except ValueError as exc:
-        raise HTTPException(status_code=422, detail=str(exc)) from None
+    detached worker runs (it outlives this process); the sets page shows live progress. A form
+    that does not fit comes back with its values and each problem named (422)."""
+    args, problems, values = _job_args(await request.form())
+    if not problems:
+        try:
+            job = jobs.enqueue(session, args)
+        except ValueError as exc:
+            problems = [str(exc)]
+    if problems:
+        return _sets_page(request, session, values, problems, status_code=422)
     auth.audit(session, admin.id, "job_enqueued", {"job_id": job.id, "args": args})
     session.commit()  # the worker must see the row
     jobs.start_detached_worker(request.app.state.settings)

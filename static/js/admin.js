@@ -3,6 +3,37 @@
 (function () {
   "use strict";
 
+
+  // The precompute form offers only the injections and limit rules that fit the chosen source
+  // (the server checks the same and names a misfit); the rad field only for a number.
+  function bindPrecomputeForm() {
+    var source = document.getElementById("job-source");
+    if (!source) return;
+    var injection = document.getElementById("job-injection");
+    var limit = document.getElementById("job-limit");
+    var rad = document.getElementById("job-limit-rad");
+    function fit(select, kind) {
+      var current = select.options[select.selectedIndex];
+      var first = null;
+      Array.prototype.forEach.call(select.options, function (o) {
+        var ok = (o.getAttribute("data-for") || "").split(" ").indexOf(kind) >= 0;
+        o.hidden = !ok;
+        o.disabled = !ok;
+        if (ok && first === null) first = o;
+      });
+      if (!current || current.disabled) select.value = first ? first.value : "";
+    }
+    function update() {
+      var kind = source.value.split(":")[0];
+      fit(injection, kind);
+      fit(limit, kind);
+      rad.hidden = limit.value !== "number";
+    }
+    source.addEventListener("change", update);
+    limit.addEventListener("change", update);
+    update();
+  }
+
   function bindCopy() {
     document.querySelectorAll("button.copy[data-copy]").forEach(function (button) {
       button.addEventListener("click", function () {
@@ -63,5 +94,6 @@
     bindCopy();
     bindJobs();
     bindLive();
+    bindPrecomputeForm();
   });
 })();

@@ -274,27 +274,50 @@ def test_precompute_job_start_progress_cancel(admin_client, session_factory, mon
     started = []
     monkeypatch.setattr(jobs, "start_detached_worker", lambda settings: started.append(1))
     c = admin_client
-    bad = _form(c, "/admin/jobs", {"runner": "male", "levels": "many"}, "/admin/sets")
-    assert bad.status_code == 422 and "levels" in bad.text
-    bad = _form(c, "/admin/jobs", {"noise": "white", "levels": "3"}, "/admin/sets")
-    assert bad.status_code == 422 and "source" in bad.text
+    page = c.get("/admin/sets")
+    # The form's defaults are a valid set (a runner with sensor noise and its stability limit),
+    # every clip of the mocap folder is offered, and each option says which source it fits.
+    assert 'value="runner:male" selected' in page.text and 'value="clip:09_01"' in page.text
+    assert 'value="kinematic" data-for="clip"' in page.text
+    assert 'value="auto" data-for="runner" selected' in page.text
+    defaults = {"source": "runner:male", "noise": "in_phase_sine", "injection": "sensor",
+                "limit": "auto", "levels": "10", "seed": "1", "duration_s": "10", "fps": "30",
+                "size": "640x480"}
+    for change, field in (({"levels": "many"}, "levels"), ({"source": "clip:nope"}, "source"),
+                          ({"source": "clip:09_01"}, "injection"),
+                          ({"source": "clip:09_01", "injection": "kinematic"}, "limit"),
+                          ({"limit": "number", "limit_rad": "lots"}, "limit_rad"),
+                          ({"size": "big"}, "size"), ({"levels": "1"}, "levels")):
+        bad = _form(c, "/admin/jobs", {**defaults, **change}, "/admin/sets")
+        assert bad.status_code == 422, (change, bad.text[:200])
+        # The errors are on the form, which keeps what was typed.
+        assert 'id="job-errors"' in bad.text and f"{field}:" in bad.text, change
+        assert 'id="precompute-form"' in bad.text
+    kept = _form(c, "/admin/jobs", {**defaults, "levels": "many", "title": "keep me"},
+                 "/admin/sets")
+    assert 'value="keep me"' in kept.text and 'value="many"' in kept.text
+    assert started == []
     ok = _form(
         c,
         "/admin/jobs",
-        {"runner": "male", "noise": "in_phase_sine", "levels": "3", "limit": "0.5", "seed": "2"},
+        {**defaults, "levels": "3", "limit": "number", "limit_rad": "0.5", "seed": "2",
+         "title": "three levels"},
         "/admin/sets",
     )
     assert ok.status_code == 303, ok.text
     assert started == [1]
+    clip = _form(c, "/admin/jobs", {**defaults, "source": "clip:09_01", "injection": "kinematic",
+                                    "limit": "paper-ratio"}, "/admin/sets")
+    assert clip.status_code == 303, clip.text
     with session_factory() as session:
-        job = session.scalar(select(PrecomputeJob))
+        job, clip_job = session.scalars(select(PrecomputeJob).order_by(PrecomputeJob.id))
         assert job.args == {
-            "runner": "male",
-            "noise": "in_phase_sine",
-            "levels": 3,
-            "limit": 0.5,
-            "seed": 2,
+            "runner": "male", "noise": "in_phase_sine", "injection": "sensor", "levels": 3,
+            "limit": 0.5, "seed": 2, "duration_s": 10.0, "fps": 30, "width": 640,
+            "height": 480, "title": "three levels",
         }
+        assert clip_job.args["mocap"].endswith("09_01.bvh")
+        assert clip_job.args["limit"] == "paper-ratio"
         job_id = job.id
     status = c.get(f"/admin/jobs/{job_id}.json").json()
     assert status["state"] == "queued" and status["fraction"] == 0.0

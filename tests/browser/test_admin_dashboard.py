@@ -75,5 +75,20 @@ def test_login_results_histogram_and_escaped_comment(
     slug.fill("Not A Slug")
     assert slug.evaluate("el => el.validity.patternMismatch")
 
+    # The precompute form offers only what fits the chosen source.
+    page.goto(f"{base}/admin/sets")
+    enabled = ("sel => Array.from(document.querySelector(sel).options)"
+               ".filter(o => !o.disabled).map(o => o.value)")
+    assert page.evaluate(enabled, "#job-injection") == ["sensor", "torque"]
+    assert page.evaluate(enabled, "#job-limit") == ["auto", "paper-ratio", "number"]
+    assert page.is_hidden("#job-limit-rad")
+    page.select_option("#job-source", "clip:09_01")
+    assert page.evaluate(enabled, "#job-injection") == ["kinematic"]
+    assert page.input_value("#job-injection") == "kinematic"
+    assert page.evaluate(enabled, "#job-limit") == ["kinematic", "paper-ratio", "number"]
+    page.select_option("#job-limit", "number")
+    assert page.is_visible("#job-limit-rad")
+    screenshot(page, "precompute-form")
+
     assert rec.console_errors == []
     assert rec.foreign_requests(base) == []
