@@ -6,7 +6,6 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 
-import swagger_ui_bundle
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, PlainTextResponse
@@ -24,12 +23,13 @@ from app.db import (
 from app.faults import FaultMiddleware
 from app.health import HEALTH_STATEMENT_TIMEOUT_MS
 from app.participation.file_cache import TrialFiles
-from app.security_headers import SecurityHeadersMiddleware
+from app.security_headers import CSP, SecurityHeadersMiddleware
 
 STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
 SWAGGER_UI_URL = "/static/vendor/swagger-ui"
-# Swagger UI from the swagger-ui-bundle package, started by a static script (the CSP allows no
-# inline script).
+# Swagger UI 5 (it reads the OpenAPI 3.1 document FastAPI writes), vendored from the npm
+# registry under static/vendor/swagger-ui, started by a static script (the CSP allows no inline
+# script).
 DOCS_PAGE = f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>stridelab API</title>
 <link rel="stylesheet" href="{SWAGGER_UI_URL}/swagger-ui.css"></head>
@@ -37,6 +37,7 @@ DOCS_PAGE = f"""<!doctype html>
 <script src="{SWAGGER_UI_URL}/swagger-ui-bundle.js"></script>
 <script src="/static/js/api-docs.js"></script></body></html>
 """
+DOCS_CSP = f"{CSP}; img-src 'self' data:"
 
 
 class NotMigratedError(RuntimeError):
@@ -109,9 +110,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(admin_router)
     app.include_router(api_router)
     app.include_router(studies_router)
-    app.mount(
-        SWAGGER_UI_URL, StaticFiles(directory=swagger_ui_bundle.swagger_ui_path), name="swagger"
-    )
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
 
     @app.get("/favicon.ico", include_in_schema=False)
@@ -121,7 +119,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.get("/docs", include_in_schema=False)
     def docs() -> HTMLResponse:
-        return HTMLResponse(DOCS_PAGE)
+        # Swagger UI draws its icons from data: SVG images; the page's policy adds only that.
+        return HTMLResponse(DOCS_PAGE, headers={"Content-Security-Policy": DOCS_CSP})
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_request: Request, exc: RequestValidationError) -> JSONResponse:

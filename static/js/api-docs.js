@@ -1,4 +1,4 @@
-// Starts Swagger UI on /docs (vendored from the swagger-ui-bundle package).
+// Starts Swagger UI on /docs (vendored under static/vendor/swagger-ui, see its SOURCE.md).
 window.addEventListener("load", function () {
   window.ui = window.SwaggerUIBundle({
     url: "/openapi.json",
