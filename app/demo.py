@@ -3,7 +3,9 @@ and an admin account, ready to serve. Each step reuses what a previous run left.
 
 from __future__ import annotations
 
+import os
 import secrets
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -79,6 +81,27 @@ def default_precompute_args(out_dir: Path) -> list[str]:
             "--limit", "paper-ratio", *common]
 
 
+# CPU seconds one 10-s 640x480 level costs (rendering, encoding and simulation summed over the
+# workers): bench/ladder.py's 41-level build, 1732 s over 41 levels.
+CPU_S_PER_LEVEL = 42.0
+
+
+def build_headline(args: list[str], cpus: int) -> str:
+    """What the demo is about to build and about how long it takes on this machine."""
+    def value(flag: str, default: str) -> str:
+        return args[args.index(flag) + 1] if flag in args else default
+
+    levels = int(value("--levels", "10"))
+    duration_s = float(value("--duration", "10"))
+    source = (f"the {value('--runner', '')} runner" if "--runner" in args
+              else f"clip {Path(value('--mocap', '')).stem}")
+    workers = max(1, min(cpus, levels))
+    minutes = CPU_S_PER_LEVEL * (duration_s / 10.0) * levels / workers / 60.0
+    return (f"building the default stimulus set ({levels} levels of {duration_s:g} s, "
+            f"{source}): about {max(1, round(minutes))} min on this machine ({cpus} cores); "
+            "it is built once and reused")
+
+
 def _male_runner_ready() -> bool:
     """The male runner is tuned and its in_phase_sine sensor limit was measured on these params."""
     params = params_path("male")
@@ -103,7 +126,9 @@ def prepare_demo(settings: Settings, build_set: Callable[[list[str]], int]) -> D
         upgrade(engine)
         if not _has_sets(settings.media_dir):
             settings.media_dir.mkdir(parents=True, exist_ok=True)
-            status = build_set(default_precompute_args(settings.media_dir))
+            args = default_precompute_args(settings.media_dir)
+            print(build_headline(args, os.cpu_count() or 1), file=sys.stderr, flush=True)
+            status = build_set(args)
             if status != 0 or not _has_sets(settings.media_dir):
                 raise DemoError("building the default stimulus set failed (see above)")
         factory = make_sessionmaker(engine)

@@ -39,6 +39,10 @@ LOCK_NAME = "precompute-worker.lock"
 # stops with it instead of living on under PID 1); unset: the worker runs until stopped.
 STOPS_WITH_ENV = "STRIDELAB_WORKER_STOPS_WITH"
 LOG_NAME = "precompute-worker.log"
+# Each pipeline stage's share of a set's whole build, as (start, end) fractions (rendering and
+# encoding run together level by level): the dashboard's and the command line's overall progress.
+STAGE_SPAN = {"limit search": (0.0, 0.1), "motion": (0.1, 0.15), "rendering": (0.15, 0.95),
+              "encoding": (0.15, 0.95)}
 # The request fields a job's args may carry (SetRequest's, JSON-friendly).
 ARG_FIELDS = ("mocap", "runner", "body", "noise", "injection", "seed", "levels", "duration_s",
               "fps", "width", "height", "limit", "view", "title", "workers")

@@ -21,6 +21,7 @@ from app.db import make_engine, make_sessionmaker, unit_of_work
 from app.jobs import (
     HEARTBEAT_S,
     LOCK_NAME,
+    STAGE_SPAN,
     JobCancelled,
     WorkerLock,
     claim_next,
@@ -42,10 +43,6 @@ class _Progress:
 
 
 # The stages' shares of a job's total time, for one overall fraction (rendering dominates).
-_STAGE_SPAN = {"limit search": (0.0, 0.1), "motion": (0.1, 0.15), "rendering": (0.15, 0.95),
-               "encoding": (0.15, 0.95)}
-
-
 def _unit_of_work(factory: sessionmaker[Session], action: Callable[[Session], Any]) -> Any:
     with unit_of_work(factory) as session:
         return action(session)
@@ -79,7 +76,7 @@ def run_job(factory: sessionmaker[Session], job: PrecomputeJob, settings: Settin
     def on_progress(stage: str, done: float, total: float) -> None:
         if cancelled.is_set():
             raise JobCancelled
-        lo, hi = _STAGE_SPAN.get(stage, (0.0, 1.0))
+        lo, hi = STAGE_SPAN.get(stage, (0.0, 1.0))
         share = done / total if total else 1.0
         progress.stage = stage
         progress.fraction = max(progress.fraction, lo + (hi - lo) * share)

@@ -54,7 +54,9 @@ def register(subparsers: Any) -> None:
 
 
 class ProgressBars:
-    """One bar per stage with its ETA, redrawn in place on a terminal, every 10% otherwise."""
+    """On a terminal, one bar per stage with its ETA, redrawn in place. Otherwise (a log, a pipe)
+    one overall line per 10% of the whole build, with the elapsed time and an ETA, the stages
+    weighted by their share of a build (`app.jobs.STAGE_SPAN`)."""
 
     WIDTH = 28
 
@@ -64,14 +66,17 @@ class ProgressBars:
         self.started: dict[str, float] = {}
         self.shown: dict[str, int] = {}
         self.current: str | None = None
+        self.began: float | None = None  # the overall line's clock (off a terminal)
+        self.overall = 0.0
 
     def __call__(self, stage: str, done: float, total: float) -> None:
         now = time.monotonic()
         self.started.setdefault(stage, now)
         fraction = min(done / total, 1.0) if total else 1.0
-        decile = int(fraction * 10)
-        if not self.tty and self.shown.get(stage) == decile:
+        if not self.tty:
+            self._overall(stage, fraction, now)
             return
+        decile = int(fraction * 10)
         self.shown[stage] = decile
         elapsed = now - self.started[stage]
         eta = elapsed * (1 - fraction) / fraction if fraction > 0 else float("nan")
@@ -80,17 +85,41 @@ class ProgressBars:
         eta_text = "  done" if fraction >= 1 else (
             f"ETA {eta:5.0f} s" if eta == eta else "ETA     ?")
         line = f"{stage:>12} [{bar}] {100 * fraction:5.1f}%  {elapsed:6.1f} s  {eta_text}"
-        if self.tty:
-            if self.current not in (None, stage):
-                self.stream.write("\n")
-            self.stream.write("\r" + line)
-            if fraction >= 1:
-                self.stream.write("\n")
-                self.current = None
-            else:
-                self.current = stage
+        if self.current not in (None, stage):
+            self.stream.write("\n")
+        self.stream.write("\r" + line)
+        if fraction >= 1:
+            self.stream.write("\n")
+            self.current = None
         else:
-            self.stream.write(line + "\n")
+            self.current = stage
+        self.stream.flush()
+
+    def finish(self) -> None:
+        """The build is complete: off a terminal, the overall line says so (the stages after
+        encoding report no progress of their own)."""
+        if not self.tty and self.began is not None:
+            self._overall("done", 1.0, time.monotonic())
+
+    def _overall(self, stage: str, fraction: float, now: float) -> None:
+        from app.jobs import STAGE_SPAN
+
+        lo, hi = STAGE_SPAN.get(stage, (0.0, 1.0))
+        self.overall = max(self.overall, lo + (hi - lo) * fraction)
+        if self.began is None:
+            self.began = now
+        decile = int(self.overall * 10)
+        if self.shown.get("overall") == decile:
+            return
+        self.shown["overall"] = decile
+        elapsed = now - self.began
+        eta = elapsed * (1 - self.overall) / self.overall if self.overall > 0 else float("nan")
+        filled = int(round(self.overall * self.WIDTH))
+        bar = "#" * filled + "-" * (self.WIDTH - filled)
+        eta_text = "done" if self.overall >= 1 else (
+            f"ETA {eta:.0f} s" if eta == eta else "ETA ?")
+        self.stream.write(f"precompute [{bar}] {100 * self.overall:3.0f}%  {elapsed:.0f} s  "
+                          f"{eta_text}  ({stage})\n")
         self.stream.flush()
 
 
@@ -148,6 +177,8 @@ def handle(args: argparse.Namespace) -> int:
             raise CliError(str(exc)) from None
         except OSError as exc:
             raise CliError(f"{exc.filename or args.out}: {exc.strerror or exc}") from None
+        if progress is not None:
+            progress.finish()
         if not args.quiet:
             print(folder)
     return 0

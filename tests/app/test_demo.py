@@ -39,7 +39,7 @@ def test_prepare_demo_reuses_sets_and_is_idempotent(tmp_path: Path) -> None:
     app.state.engine.dispose()
 
 
-def test_prepare_demo_builds_when_empty_and_reports_failure(tmp_path: Path) -> None:
+def test_prepare_demo_builds_when_empty_and_reports_failure(tmp_path: Path, capsys) -> None:  # noqa: ANN001
     settings = load_settings(
         env="development",
         database_url=f"sqlite:///{tmp_path / 'demo.db'}",
@@ -56,6 +56,20 @@ def test_prepare_demo_builds_when_empty_and_reports_failure(tmp_path: Path) -> N
         prepare_demo(settings, build_set=failing_build)
     assert calls and calls[0][0] == "precompute"
     assert "--out" in calls[0]
+    # Before the long build the demo says what it builds and about how long it takes.
+    err = capsys.readouterr().err
+    assert err.startswith("building the default stimulus set (10 levels of 10 s")
+    assert "min on this machine" in err
+
+
+def test_the_build_headline_scales_with_the_machine() -> None:
+    from app.demo import build_headline
+
+    args = ["precompute", "--runner", "male", "--levels", "10", "--duration", "10"]
+    one, four = build_headline(args, 1), build_headline(args, 4)
+    assert "the male runner" in one and "(1 cores)" in one
+    minutes = [int(h.split("about ")[1].split(" min")[0]) for h in (one, four)]
+    assert minutes == [7, 2]  # 10 levels x 42 CPU-s, on 1 and on 4 workers
 
 
 def test_default_set_arguments(tmp_path: Path) -> None:

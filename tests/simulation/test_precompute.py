@@ -353,7 +353,12 @@ def test_cli_builds_the_browser_suites_test_set(tmp_path, capsys):
     assert _status(argv) == 0
     captured = capsys.readouterr()
     folder = Path(captured.out.strip())
-    assert "rendering [" in captured.err and "ETA" in captured.err
+    # Off a terminal: one overall line per tenth of the build, each with its ETA, rising.
+    lines = [ln for ln in captured.err.splitlines() if ln.startswith("precompute [")]
+    assert lines and all("ETA" in ln or "done" in ln for ln in lines)
+    shares = [int(ln.split("]")[1].split("%")[0]) for ln in lines]
+    assert shares == sorted(shares) and len(shares) == len(set(shares)) and shares[-1] == 100
+    assert "rendering [" not in captured.err  # no stage bars interleaved
     manifest = verify_set(folder)
     assert manifest.source.kind == "mocap" and manifest.source.clip == "09_01"
     assert manifest.source.loop.cycle_s > 0 and manifest.levels[2].amplitude_rad_p2p == 0.5
