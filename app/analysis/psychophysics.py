@@ -31,6 +31,7 @@ from app.analysis import queries
 from app.analysis.planned_model import fit_mixed
 from app.analysis.psychometric import PsychometricError, fit_psychometric
 from app.analysis.stats import StatsError, describe
+from app.analysis.task_scales import NotAStudyError  # one error for every study-only report
 from app.models import DetectionRun, Experiment, Participant, Response, Stimulus, Trial
 
 ADJUST_FIELDS: tuple[tuple[str, str, str], ...] = (
@@ -284,10 +285,6 @@ def pooled_curve(detect: Mapping[str, Any], points: int = 60) -> list[tuple[floa
     y = psi(x, fit["threshold_rad_p2p"], fit["slope"], lapse=fit["lapse"],
             family=detect["family"])
     return [(float(a), float(b)) for a, b in zip(x, y, strict=True)]
-
-
-class NotAStudyError(ValueError):
-    """The experiment was not opened from a study file."""
 
 
 def run_rows(session: Session, experiment: Experiment) -> list[dict[str, Any]]:
