@@ -448,3 +448,21 @@ def require_api_user(request: Request, session: Session = SESSION) -> AdminUser:
         raise HTTPException(status_code=403, detail=(
             "this API token is read-only (exports and analysis): it may only GET"))
     return admin
+
+
+def require_researcher(request: Request, session: Session = SESSION) -> AdminUser:
+    """Dependency for researchers' files (/media): a dashboard session or an API token. A
+    participant has neither, and sees their videos only under opaque names (participation's
+    file_names)."""
+    admin = current_admin_optional(request, session)
+    if admin is not None:
+        return admin
+    if request.headers.get("authorization"):
+        return require_api_user(request, session)
+    raise HTTPException(
+        status_code=401,
+        detail=("the set files are for researchers: log in to the dashboard or send "
+                "Authorization: Bearer <token>; participants get their videos from their own "
+                "trial's URLs"),
+        headers={"WWW-Authenticate": "Bearer"},
+    )

@@ -23,6 +23,7 @@ from app.db import (
 from app.faults import FaultMiddleware
 from app.health import HEALTH_STATEMENT_TIMEOUT_MS
 from app.participation.file_cache import TrialFiles
+from app.participation.file_names import names_key
 from app.security_headers import CSP, SecurityHeadersMiddleware
 
 STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
@@ -90,6 +91,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.health_engine = health_engine
     app.state.session_factory = make_sessionmaker(engine)
     app.state.trial_files = TrialFiles()
+    app.state.file_key = names_key(settings.resolved_secret_key())
     # Innermost of the two: its 503 and 500 answers get the security headers too.
     app.add_middleware(FaultMiddleware)
     app.add_middleware(SecurityHeadersMiddleware, max_body_bytes=settings.max_body_bytes,

@@ -31,7 +31,6 @@ class PublicRoute:
 
 PUBLIC_ROUTES: tuple[PublicRoute, ...] = (
     PublicRoute("/health", "load-balancer health and liveness checks", subtree=True),
-    PublicRoute("/media/{set_id}/{file_path:path}", "stimulus videos (content-addressed)"),
     PublicRoute("/static", "CSS and JS, and the vendored Swagger UI", subtree=True),
     PublicRoute("/e/{slug}", "participant entry: consent, instructions", subtree=True),
     PublicRoute("/p/{token}", "participant choice page and done page", subtree=True),

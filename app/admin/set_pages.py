@@ -78,7 +78,8 @@ FORM_LIMITS = {"runner": ("auto", "paper-ratio", "number"),
 FORM_NOISES = ("in_phase_sine", "in_phase_triangle", "white", "sinusoidal")
 FORM_DEFAULTS = {"source": "runner:male", "noise": "in_phase_sine", "injection": "sensor",
                  "limit": "auto", "limit_rad": "", "levels": "10", "seed": "1",
-                 "duration_s": "10", "fps": "30", "size": "640x480", "title": ""}
+                 "duration_s": "10", "fps": "30", "size": "640x480", "title": "",
+                 "pad_to_same_size": ""}
 
 
 def _clips() -> list[str]:
@@ -149,6 +150,11 @@ def _job_args(form: Any) -> tuple[dict[str, Any], list[str], dict[str, str]]:
             args["width"], args["height"] = int(w), int(h)
     if values["title"]:
         args["title"] = values["title"]
+    if values["pad_to_same_size"] not in ("", "yes"):
+        problems.append(f"pad_to_same_size: a checkbox (yes or absent), got "
+                        f"{values['pad_to_same_size']!r}")
+    elif values["pad_to_same_size"]:
+        args["pad_to_same_size"] = True
     return args, problems, values
 
 

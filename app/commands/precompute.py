@@ -45,6 +45,10 @@ def register(subparsers: Any) -> None:
                         help="add a catch clip beside the levels: a known-unnatural motion (the "
                         "runner past its limit until it stumbles or falls; a clip's hand pushed "
                         "through the torso) for studies' generated catch trials")
+    parser.add_argument("--pad-to-same-size", action="store_true",
+                        help="pad every video (an MP4 free box) and poster (JPEG comments) of the "
+                        "set to one size, so a participant cannot rank the levels by download "
+                        "size; the manifest's hashes are of the padded files")
     parser.add_argument("--workers", type=int, default=None,
                         help="local worker processes (default: the number of cores)")
     parser.add_argument("--dask", metavar="ADDRESS", help="run the levels on this Dask scheduler")
@@ -145,7 +149,7 @@ def _requests(args: argparse.Namespace) -> list[Any]:
             mocap=args.mocap, runner=args.runner, body=args.body, noise=args.noise,
             injection=args.injection, seed=args.seed, levels=args.levels,
             duration_s=args.duration, fps=args.fps, width=width, height=height, limit=limit,
-            view=args.view, catch=args.catch,
+            view=args.view, catch=args.catch, pad_to_same_size=args.pad_to_same_size,
         )
         return [request.validated()]
     except (PrecomputeError, ValueError) as exc:

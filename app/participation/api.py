@@ -7,15 +7,16 @@ is the credential, >= 128 bits):
   200 a retry of the same choice, 409 any other second choice (the first stands);
 - `POST /api/v1/participants/{token}/responses`: a comparison or rating trial's whole answer (a
   pick, a ranking, or a rating per video), with the same 201 / 200 / 409;
-- `GET  /api/v1/participants/{token}/videos/{position}` and `/posters/{position}`: the files by
-  shown position, so neither the URL nor the file name reveals the noise level.
+- `GET  /api/v1/participants/{token}/files/{name}`: a shown video or poster under an opaque
+  per-trial name, with an ETag of its own (`file_names`), so neither the URL, the validators nor
+  a public URL reveals the noise level.
 """
 
 from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
+from fastapi import APIRouter, Depends, HTTPException, Path, Request, Response
 from fastapi.responses import FileResponse
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
@@ -23,7 +24,7 @@ from starlette.concurrency import run_in_threadpool
 from app.config import Settings
 from app.deps import SESSION, get_settings_dep, held_database_slot
 from app.models import Participant
-from app.participation import responses, trials
+from app.participation import file_names, responses, trials
 from app.participation.errors import ParticipationError
 from app.participation.file_cache import TrialFiles
 from app.participation.schemas import (
@@ -78,7 +79,7 @@ def participant_state(
     request.app.state.trial_files.put(token, view.index, trials.files_of(view))
     choice = trials.stored_choice(session, view.trial_id)
     base = f"/api/v1/participants/{token}"
-    query = f"?trial={view.index}" if view.count > 1 else ""
+    key: bytes = request.app.state.file_key
     task = (None if view.design == "pick_one" else
             responses.task_options(trials.experiment_of(session, participant), view))
     setup = (responses.adjust_setup(session, request.app.state.settings.media_dir, view)
@@ -96,8 +97,8 @@ def participant_state(
                 width=o.width,
                 height=o.height,
                 duration_s=o.duration_s,
-                video_url=f"{base}/videos/{o.position}{query}",
-                poster_url=f"{base}/posters/{o.position}{query}",
+                video_url=file_names.file_url(key, token, view.index, o.position, "video"),
+                poster_url=file_names.file_url(key, token, view.index, o.position, "poster"),
             )
             for o in view.offered
         ],
@@ -219,71 +220,68 @@ def post_response(
     )
 
 
-def _lookup_files(app: Any, token: str, trial: int | None, position: int
-                  ) -> tuple[int, dict[int, trials.OfferedFile]]:
-    """(trial index, its files) from the database; a named trial's files are cached."""
+def _lookup_files(app: Any, token: str, trial: int) -> dict[int, trials.OfferedFile]:
+    """A trial's files from the database, into the cache."""
     with app.state.session_factory() as session:  # reads only
-        if trial is None:
-            view = trials.trial_view(session, trials.participant_by_token(session, token))
-            trials.offered_at(view, position)
-            return view.index, trials.files_of(view)
         files = trials.trial_files(session, token, trial)
     app.state.trial_files.put(token, trial, files)
-    return trial, files
+    return files
 
 
-async def _file(request: Request, token: str, position: int, kind: str,
-                trial: int | None) -> FileResponse:
-    """A shown video or poster. A named trial's files usually come from the cache the state
-    request primed (no database round trip, no thread); otherwise from the database, holding a
-    slot like every other request."""
+_NOT_SHOWN = "no such file: the name is not one of this participant's trials' files"
+
+
+async def _file(request: Request, token: str, name: str) -> Response:
+    """A shown video or poster by its opaque name. The trial's files usually come from the cache
+    the page or the state request primed (no database round trip, no thread); otherwise from the
+    database, holding a slot like every other request."""
+    trial = file_names.trial_of(name)
+    if trial is None:
+        raise HTTPException(status_code=404, detail=_NOT_SHOWN)
     cache: TrialFiles = request.app.state.trial_files
-    files = cache.get(token, trial) if trial is not None else None
+    files = cache.get(token, trial)
     if files is None:
         try:
             async with held_database_slot(request.app):
-                trial, files = await run_in_threadpool(
-                    _lookup_files, request.app, token, trial, position)
+                files = await run_in_threadpool(_lookup_files, request.app, token, trial)
         except ParticipationError as exc:
             raise HTTPException(status_code=404, detail=str(exc)) from None
-    offered = files.get(position)
-    if offered is None:
-        raise HTTPException(status_code=404, detail=(
-            f"position {position} is not one of the {len(files)} videos shown"))
+    key: bytes = request.app.state.file_key
+    found = file_names.find(key, token, trial, name, sorted(files))
+    if found is None:
+        raise HTTPException(status_code=404, detail=_NOT_SHOWN)
+    position, kind = found
+    offered = files[position]
     relative = offered.video if kind == "video" else offered.poster
     settings: Settings = request.app.state.settings
     path = resolve_media(settings.media_dir, offered.set_id, relative)
     if path is None:
-        raise HTTPException(
-            status_code=404, detail=f"the {kind} file of position {position} is missing"
-        )
+        raise HTTPException(status_code=404, detail=f"the {kind} file of this trial is missing")
+    stat = path.stat()
+    etag = file_names.file_etag(key, token, trial, position, kind, stat)
+    headers = {"Cache-Control": FILE_CACHE_CONTROL, "ETag": etag,
+               "Last-Modified": file_names.FIXED_LAST_MODIFIED}
+    if etag in _etags(request.headers.get("if-none-match", "")):
+        return Response(status_code=304, headers=headers)
     return MediaFileResponse(
         path,
         media_type=_MEDIA_TYPES.get(path.suffix.lower(), "application/octet-stream"),
-        headers={"Cache-Control": FILE_CACHE_CONTROL},
-        stat_result=path.stat(),
+        headers=headers,
+        stat_result=stat,
     )
 
 
-@router.get("/{token}/videos/{position}", response_class=FileResponse, responses=ERRORS)
-@router.head("/{token}/videos/{position}", include_in_schema=False)
-async def video(
-    request: Request,
-    token: str,
-    position: int,
-    trial: Annotated[int | None, Query(ge=0, le=10_000, description="the trial (default: the "
-                                       "current one); a study's pages name it")] = None,
-) -> FileResponse:
-    return await _file(request, token, position, "video", trial)
+def _etags(header: str) -> set[str]:
+    return {tag.strip().removeprefix("W/") for tag in header.split(",") if tag.strip()}
 
 
-@router.get("/{token}/posters/{position}", response_class=FileResponse, responses=ERRORS)
-@router.head("/{token}/posters/{position}", include_in_schema=False)
-async def poster(
+@router.get("/{token}/files/{name}", response_class=FileResponse, responses={
+    404: {"description": "unknown participant token, or a name that is not one of its files"}})
+@router.head("/{token}/files/{name}", include_in_schema=False)
+async def shown_file(
     request: Request,
     token: str,
-    position: int,
-    trial: Annotated[int | None, Query(ge=0, le=10_000, description="the trial (default: the "
-                                       "current one); a study's pages name it")] = None,
-) -> FileResponse:
-    return await _file(request, token, position, "poster", trial)
+    name: Annotated[str, Path(max_length=40, description=(
+        "the file's opaque name, as the state's video_url and poster_url give it"))],
+) -> Response:
+    return await _file(request, token, name)

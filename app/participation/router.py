@@ -22,7 +22,7 @@ from app.config import Settings
 from app.deps import SESSION, get_settings_dep
 from app.i18n import DEFAULT_LANGUAGE, N_, gettext_for, js_strings
 from app.models import Experiment, Participant
-from app.participation import assignment, errors, responses, trials
+from app.participation import assignment, errors, file_names, responses, trials
 from app.participation.assignment import Identity
 from app.participation.errors import ParticipationError
 
@@ -327,18 +327,24 @@ def choice_page(
         })
     instructions = assignment.consent_texts(session, experiment).instructions_text
     api_base = f"/api/v1/participants/{token}"
+    key: bytes = request.app.state.file_key
+    cache = request.app.state.trial_files
+    cache.put(token, view.index, trials.files_of(view))
+    urls = {o.position: {kind: file_names.file_url(key, token, view.index, o.position, kind)
+                         for kind in file_names.KINDS} for o in view.offered}
     upcoming: list[str] = []
     if view.index + 1 < view.count:
         following = trials.trial_view(session, participant, view.index + 1)
-        upcoming = [f"{api_base}/videos/{o.position}?trial={following.index}"
+        cache.put(token, following.index, trials.files_of(following))
+        upcoming = [file_names.file_url(key, token, following.index, o.position, "video")
                     for o in following.offered]
     task = responses.task_options(experiment, view)
     adjust = None
     if task is not None and task.name == "adjust":
         setup = responses.adjust_setup(session, request.app.state.settings.media_dir, view)
-        query = f"?trial={view.index}" if view.count > 1 else ""
-        adjust = {"start": setup.start_position, "fps": setup.fps, "data": [
-            {"position": o.position, "url": f"{api_base}/videos/{o.position}{query}",
+        adjust = {"start": setup.start_position, "fps": setup.fps,
+                  "poster_url": urls[setup.start_position]["poster"], "data": [
+            {"position": o.position, "url": urls[o.position]["video"],
              "cycle_times_s": setup.cycle_times_s.get(o.position, [])} for o in view.offered]}
         upcoming = upcoming[:3]
     return _page(
@@ -355,7 +361,7 @@ def choice_page(
             "instructions": instructions or DEFAULT_INSTRUCTIONS,
             "offered": view.offered,
             "view": view,
-            "trial_query": f"?trial={view.index}" if view.count > 1 else "",
+            "urls": urls,
             "upcoming": upcoming,
             "api_base": api_base,
         },

@@ -1,5 +1,7 @@
-"""Media: `/media/{set_id}/{file}` through FileResponse (Range requests, ETag), cached immutably
-since a set's id is the hash of everything that made it."""
+"""Media: `/media/{set_id}/{file}` through FileResponse (Range requests, ETag), for researchers
+only (a dashboard session or an API token): the names say the level, so a participant who could
+fetch them could read their trials' levels off a byte-identical file. Cached privately and
+immutably, since a set's id is the hash of everything that made it."""
 
 from __future__ import annotations
 
@@ -9,13 +11,15 @@ from pathlib import Path
 from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import Response
 
+from app.auth import require_researcher
 from app.config import Settings
 from app.deps import get_settings_dep
+from app.models import AdminUser
 from app.stimuli.responses import MediaFileResponse
 
 router = APIRouter()
 
-CACHE_CONTROL = "public, max-age=31536000, immutable"
+CACHE_CONTROL = "private, max-age=31536000, immutable"
 
 _SET_ID = re.compile(r"^[0-9a-f]{16}$")
 _MEDIA_TYPES = {
@@ -51,6 +55,7 @@ def media(
     set_id: str,
     file_path: str,
     settings: Settings = Depends(get_settings_dep),
+    _researcher: AdminUser = Depends(require_researcher),
 ) -> Response:
     path = resolve_media(settings.media_dir, set_id, file_path)
     if path is None:

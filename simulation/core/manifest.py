@@ -202,6 +202,10 @@ class VideoInfo(_Strict):
     codec: str = "h264"
     crf: int = 20
     render: dict[str, Any] = Field(default_factory=dict)
+    # `--pad-to-same-size`: every video, and every poster, of the set is this many bytes, so a
+    # download's size does not rank the levels (`simulation.pipeline.padding`). None: unpadded.
+    padded_video_bytes: int | None = Field(default=None, gt=0)
+    padded_poster_bytes: int | None = Field(default=None, gt=0)
 
     @model_validator(mode="after")
     def _even(self) -> VideoInfo:
@@ -284,6 +288,9 @@ class Manifest(_Strict):
         data = self.model_dump(mode="json", by_alias=True)
         if data.get("catch") is None:
             data.pop("catch", None)  # a set without a catch clip reads as before the field
+        for key in ("padded_video_bytes", "padded_poster_bytes"):
+            if data["video"].get(key) is None:
+                data["video"].pop(key, None)  # likewise an unpadded set
         return json.dumps(data, indent=2, sort_keys=True) + "\n"
 
 

@@ -50,6 +50,8 @@ class SetRequest:
     view: str | None = None
     title: str = ""
     catch: bool = False  # add the catch clip (`simulation.pipeline.catch`) beside the levels
+    # Pad every video and poster to one size, so download sizes do not rank the levels.
+    pad_to_same_size: bool = False
 
     def validated(self) -> SetRequest:
         """The request with defaults filled in, or PrecomputeError naming the bad parameter."""
@@ -115,6 +117,9 @@ class SetRequest:
 
         if not isinstance(self.catch, bool):
             raise PrecomputeError(f"catch: must be true or false, got {self.catch!r}")
+        if not isinstance(self.pad_to_same_size, bool):
+            raise PrecomputeError(
+                f"pad_to_same_size: must be true or false, got {self.pad_to_same_size!r}")
         if self.view is not None and self.view not in VIEWS:
             raise PrecomputeError(f"view: must be one of {', '.join(VIEWS)}, got {self.view!r}")
         return replace(self, injection=injection, limit=limit,

@@ -55,6 +55,7 @@ from simulation.pipeline.maximum import (
     maximum_inputs,
     set_run_survives,
 )
+from simulation.pipeline.padding import pad_files
 from simulation.pipeline.render import load_render_settings
 from simulation.pipeline.sources import Source, resolve_source, source_id_inputs
 
@@ -113,6 +114,8 @@ def set_inputs(request: SetRequest, source_inputs: dict[str, Any], noise_spec: A
     }
     if request.catch:
         inputs["catch"] = True  # only then: the ids of sets without a catch clip stay as they were
+    if request.pad_to_same_size:
+        inputs["pad_to_same_size"] = True  # likewise
     return inputs
 
 
@@ -250,6 +253,10 @@ def _build_new(request: SetRequest, out: Path, set_id: str, inputs: dict[str, An
         for result in results:
             for name, data in result.payload.items():
                 (work / name).write_bytes(data)
+        padded: dict[str, int] = {}
+        if request.pad_to_same_size:
+            padded["padded_video_bytes"] = pad_files([work / r.files["video"] for r in results])
+            padded["padded_poster_bytes"] = pad_files([work / r.files["poster"] for r in results])
         # CPU-side seconds inside the level tasks, summed over the workers (levels_wall is the
         # wall time of them all together).
         for stage in ("motion", "rendering", "encoding"):
@@ -310,7 +317,7 @@ def _build_new(request: SetRequest, out: Path, set_id: str, inputs: dict[str, An
             catch=catch_clip,
             video={"fps": request.fps, "duration_s": float(request.duration_s),
                    "width": request.width, "height": request.height, "codec": "h264",
-                   "crf": int(settings.encode["crf"]), "render": render_manifest},
+                   "crf": int(settings.encode["crf"]), "render": render_manifest, **padded},
             figures=figures,
             versions=inputs["versions"],
             code_sha256=inputs["code_sha256"],

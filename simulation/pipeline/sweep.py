@@ -27,7 +27,7 @@ from typing import Any
 from simulation.core.request import PrecomputeError, SetRequest
 
 _LISTS = ("runners", "clips", "noise", "injections", "seeds")
-_SCALARS = ("levels", "duration_s", "fps", "size", "limit", "body", "view")
+_SCALARS = ("levels", "duration_s", "fps", "size", "limit", "body", "view", "pad_to_same_size")
 
 
 class SweepError(PrecomputeError):
@@ -84,6 +84,7 @@ def load_sweep(path: Path) -> list[SetRequest]:
         "width": width,
         "height": height,
         "view": table.get("view"),
+        "pad_to_same_size": table.get("pad_to_same_size", False),
     }
     limit = table.get("limit")
     requests: list[SetRequest] = []

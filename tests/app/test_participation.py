@@ -493,9 +493,11 @@ def test_files_by_position(client, make_stimulus_set, session_factory, settings:
         assert poster.status_code == 200 and poster.headers["content-type"].startswith("image/")
     part = client.get(state["stimuli"][0]["video_url"], headers={"Range": "bytes=0-9"})
     assert part.status_code == 206 and len(part.content) == 10
-    assert client.get(f"/api/v1/participants/{token}/videos/3").status_code == 404
-    assert client.get(f"/api/v1/participants/{token}/videos/x").status_code == 422
-    assert client.get("/api/v1/participants/" + "y" * 40 + "/videos/0").status_code == 404
+    name = state["stimuli"][0]["video_url"].rsplit("/", 1)[1]
+    assert client.get(f"/api/v1/participants/{token}/files/0-{'x' * 22}").status_code == 404
+    assert client.get(f"/api/v1/participants/{token}/files/x").status_code == 404
+    assert client.get(f"/api/v1/participants/{token}/files/{'x' * 41}").status_code == 422
+    assert client.get("/api/v1/participants/" + "y" * 40 + f"/files/{name}").status_code == 404
 
 
 def test_unsupported_design_is_refused(client, make_stimulus_set, session_factory) -> None:  # noqa: ANN001
@@ -618,7 +620,7 @@ def test_hostile_input_is_4xx_on_every_backend(client, make_stimulus_set, sessio
     infinite = b'{"id": "inf-choice-1", "position": 0, "client_ts_ms": 1e400}'
     response = client.post(choice, content=infinite, headers={"content-type": "application/json"})
     assert response.status_code == 422 and "finite" in response.text
-    assert client.get(f"/api/v1/participants/{token}/videos/{2**70}").status_code == 404
+    assert client.get(f"/api/v1/participants/{token}/files/{2**70}-{'a' * 22}").status_code == 422
     nan = b'{"events": [{"id": "nan-event-01", "type": "play", "media_time_s": NaN}]}'
     response = client.post(events, content=nan, headers={"content-type": "application/json"})
     assert response.status_code == 422

@@ -16,6 +16,7 @@ from app.experiments.orders import carryover_counts
 from app.experiments.studies import open_study
 from app.experiments.study_file import parse_study
 from app.models import Choice, Participant, ParticipantOrder, Trial
+from app.participation.file_names import file_url
 from tests.app.test_participation_support import consent_form, token_of
 
 
@@ -83,7 +84,7 @@ def test_a_two_block_study_runs_trial_by_trial(client, session_factory, make_sti
         assert f"Trial {index + 1} of 10" in page.text
         state = client.get(api).json()
         assert state["trial_index"] == index and state["status"] == "assigned"
-        assert all(s["video_url"].endswith(f"?trial={index}") for s in state["stimuli"])
+        assert all(f"/files/{index}-" in s["video_url"] for s in state["stimuli"])
         assert client.get(state["stimuli"][0]["video_url"]).status_code == 200
         position = 0
         if state["kind"] == "catch":
@@ -374,9 +375,10 @@ def test_a_named_trials_files_from_the_cache_and_from_the_database(app, client, 
     slug = _open(session_factory, set_ids)
     token = _enroll(client, slug, "files1")
     api = f"/api/v1/participants/{token}"
+    key = app.state.file_key
     # A file of a later trial before any state request: from the database (then cached).
     assert len(app.state.trial_files) == 0
-    later = client.get(f"{api}/videos/2?trial=3", headers={"Range": "bytes=0-99"})
+    later = client.get(file_url(key, token, 3, 2, "video"), headers={"Range": "bytes=0-99"})
     assert later.status_code == 206 and len(later.content) == 100
     assert app.state.trial_files.get(token, 3) is not None
     state = client.get(api).json()  # primes trial 0
@@ -387,11 +389,15 @@ def test_a_named_trials_files_from_the_cache_and_from_the_database(app, client, 
         assert from_cache.status_code == 200
         assert from_cache.headers["cache-control"] == "private, max-age=86400"
         assert client.get(s["poster_url"]).status_code == 200
-    # The same bytes as the uncached path (no trial named: the current trial).
-    assert client.get(f"{api}/videos/1").content == client.get(f"{api}/videos/1?trial=0").content
-    missing = client.get(f"{api}/videos/9?trial=0")
-    assert missing.status_code == 404 and "not one of the 4 videos" in missing.json()["detail"]
-    beyond = client.get(f"{api}/videos/0?trial=99")
+    # The same bytes as the uncached path.
+    app.state.trial_files = type(app.state.trial_files)()
+    url = file_url(key, token, 0, 1, "video")
+    assert client.get(url).content == next(
+        client.get(s["video_url"]).content for s in state["stimuli"] if s["position"] == 1)
+    assert app.state.trial_files.get(token, 0) is not None
+    missing = client.get(file_url(key, token, 0, 9, "video"))  # trial 0 shows 4 videos
+    assert missing.status_code == 404 and "not one of" in missing.json()["detail"]
+    beyond = client.get(file_url(key, token, 99, 0, "video"))
     assert beyond.status_code == 404 and "no trial 99" in beyond.json()["detail"]
-    unknown = client.get("/api/v1/participants/not-a-real-token-000000000/videos/0?trial=0")
+    unknown = client.get(file_url(key, "not-a-real-token-000000000", 0, 0, "video"))
     assert unknown.status_code == 404 and "participant" in unknown.json()["detail"]
