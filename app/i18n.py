@@ -93,3 +93,37 @@ JS_MESSAGES: dict[str, str] = {
 def js_strings(language: str | None) -> dict[str, str]:
     _ = gettext_for(language)
     return {key: _(message) for key, message in JS_MESSAGES.items()}
+
+
+def preferred_languages(accept_language: str) -> list[str]:
+    """The primary language tags of an Accept-Language header, most preferred first (by q, then
+    by order); q=0 and malformed entries are left out."""
+    ranked: list[tuple[float, int, str]] = []
+    for order, part in enumerate(accept_language.split(",")[:32]):
+        tag, _sep, params = part.strip().partition(";")
+        primary = tag.strip().split("-")[0].lower()
+        if not primary.isalpha() or len(primary) > 8:
+            continue
+        q = 1.0
+        for param in params.split(";"):
+            name, _eq, raw = param.strip().partition("=")
+            if name.strip().lower() == "q":
+                try:
+                    q = float(raw)
+                except ValueError:
+                    q = -1.0
+        if 0.0 < q <= 1.0:
+            ranked.append((-q, order, primary))
+    seen: list[str] = []
+    for _q, _order, primary in sorted(ranked):
+        if primary not in seen:
+            seen.append(primary)
+    return seen
+
+
+def negotiate(accept_language: str, offered: tuple[str, ...]) -> str | None:
+    """The browser's most preferred language among `offered`, or None."""
+    for language in preferred_languages(accept_language):
+        if language in offered:
+            return language
+    return None

@@ -54,6 +54,7 @@ def world(client, settings, session_factory, make_stimulus_set, tmp_path):  # no
 
     set_id = make_stimulus_set(n_levels=4)
     make_experiment(session_factory, [set_id], slug="study", targets=[100])
+    make_experiment(session_factory, [set_id], slug="gated", device_gate=True)
 
     def enrol(pid: str) -> str:
         client.cookies.clear()

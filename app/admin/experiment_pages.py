@@ -30,7 +30,9 @@ from app.api import exports
 from app.auth import require_admin, require_csrf
 from app.deps import SESSION
 from app.experiments.exclusions import ExclusionRules
-from app.models import AdminUser, Experiment
+from app.i18n import DEFAULT_LANGUAGE, available_languages
+from app.models import AdminUser, Experiment, StimulusSet
+from app.participation.gate import gate_minimum
 
 guarded = APIRouter(prefix="/admin", dependencies=[Depends(require_admin)])
 
@@ -43,6 +45,9 @@ def _experiment_or_404(session: Session, slug: str) -> Experiment:
 
 
 # --- experiments ---------------------------------------------------------------------------
+
+TRANSLATED_FIELDS = ("title", "consent_text", "instructions_text")
+LANGUAGE_NAMES = {"en": "English", "de": "German (Deutsch)"}
 
 
 def _form_input(form: Any) -> dict[str, Any]:
@@ -87,7 +92,25 @@ def _form_input(form: Any) -> dict[str, Any]:
             s.strip() for s in text("exclude_experiments").split(",") if s.strip()
         ],
         "exclusion_rules": rules,
+        "display_width_px": integer("display_width_px", 480),
+        "display_height_px": integer("display_height_px", 360),
+        "device_gate": text("device_gate") == "on",
+        "language": text("language") or DEFAULT_LANGUAGE,
+        "browser_language": text("browser_language") == "on",
+        "translations": _translations_of(form, text),
     }
+
+
+def _translations_of(form: Any, text: Any) -> dict[str, dict[str, str]]:
+    """The form's texts per extra language (`<field>__<language>`); a language whose three
+    fields are all empty is none."""
+    out: dict[str, dict[str, str]] = {}
+    for language in available_languages():
+        texts = {f: text(f"{f}__{language}") for f in TRANSLATED_FIELDS}
+        texts["title"] = texts["title"].strip()
+        if any(v.strip() for v in texts.values()):
+            out[language] = texts
+    return out
 
 
 def _edit_page(
@@ -100,7 +123,8 @@ def _edit_page(
     return render(
         request,
         "admin/experiment_form.html",
-        {"values": values, "errors": errors, "experiment": experiment},
+        {"values": values, "errors": errors, "experiment": experiment,
+         "languages": available_languages(), "language_names": LANGUAGE_NAMES},
         status_code=status_code,
     )
 
@@ -135,18 +159,23 @@ def experiment_page(
 ) -> HTMLResponse:
     experiment = _experiment_or_404(session, slug)
     settings = request.app.state.settings
+    conditions = svc.conditions_of(session, experiment)
     return render(
         request,
         "admin/experiment.html",
         {
             "experiment": experiment,
-            "conditions": svc.conditions_of(session, experiment),
+            "conditions": conditions,
+            "set_titles": {c.stimulus_set_id: getattr(session.get(StimulusSet, c.stimulus_set_id),
+                                                      "title", "") for c in conditions},
             "versions": svc.versions_of(session, experiment),
             "counts": svc.participant_counts(session, experiment),
             "link": svc.prolific_link(settings.base_url, experiment.slug),
             "sets": svc.sets_to_add(session, experiment),
             "rules": ExclusionRules.model_validate(experiment.exclusion_rules or {}).describe(),
             "error": error[:300],
+            "gate_minimum": gate_minimum(experiment.display_width_px,
+                                         experiment.display_height_px),
         },
     )
 

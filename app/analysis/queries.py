@@ -157,7 +157,9 @@ def participant_facts(session: Session, experiment_id: int) -> dict[int, Partici
     dropped = details["dropped_frames"].as_float()
     total = details["total_frames"].as_float()
     shown_w = details["displayed_w"].as_float()
-    native_w = details["native_w"].as_float()
+    # The size the page meant to show the video at: the experiment's display size where the page
+    # reports it, else (pages before the display size existed) the file's own width.
+    native_w = func.coalesce(details["intended_w"].as_float(), details["native_w"].as_float())
     is_ended = ViewEvent.type == "ended"
     rate_changed = and_(ViewEvent.type == "ratechange", or_(rate.is_(None), rate != 1.0))
     playing = details["playing"].as_boolean()

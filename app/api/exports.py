@@ -36,6 +36,7 @@ from app.models import (
     Choice,
     Condition,
     Experiment,
+    ExperimentVersion,
     Participant,
     Stimulus,
     StimulusSet,
@@ -72,6 +73,12 @@ CHOICE_CODEBOOK: dict[str, str] = {
     "n_videos_ended": "number of distinct videos watched to their end",
     "excluded": "1 when an exclusion rule of the experiment excludes this participant, else 0",
     "exclusion_reasons": "the reasons, separated by '; '",
+    "language": "the language of the pages the participant saw (en, de)",
+    "display_width_px": "the width every video was shown at (CSS px), fixed by the experiment "
+    "version the participant saw",
+    "display_height_px": "the height every video was shown at (CSS px)",
+    "refresh_hz": "the display's refresh rate the participant's browser measured (1/s; empty "
+    "when it could not)",
     "comment": "the participant's free-text comment (CSV: a leading = + - @ is prefixed with ' "
     "so spreadsheets do not run it)",
 }
@@ -155,6 +162,26 @@ def _view_counts(session: Session, experiment_id: int) -> dict[int, tuple[int, i
     return {int(pid): (int(plays or 0), int(n_end or 0)) for pid, plays, n_end in rows}
 
 
+def _display_sizes(session: Session, experiment: Experiment
+                   ) -> dict[int | None, tuple[int, int]]:
+    """Experiment version -> its display size (CSS px); None: the current settings (versions
+    frozen before the size was a setting showed the default 480 x 360)."""
+    out: dict[int | None, tuple[int, int]] = {
+        None: (experiment.display_width_px, experiment.display_height_px)}
+    for version, snap in session.execute(
+        select(ExperimentVersion.version, ExperimentVersion.snapshot)
+        .where(ExperimentVersion.experiment_id == experiment.id)
+    ):
+        out[int(version)] = (int((snap or {}).get("display_width_px", 480)),
+                             int((snap or {}).get("display_height_px", 360)))
+    return out
+
+
+def _refresh_hz(client_info: dict[str, Any] | None) -> float | None:
+    value = (client_info or {}).get("refresh_hz")
+    return float(value) if isinstance(value, int | float) and 0 < value < 1000 else None
+
+
 def choice_rows(
     session: Session,
     experiment: Experiment,
@@ -166,6 +193,7 @@ def choice_rows(
     same), so a streamed response can read them after the request's session has closed."""
     excluded = queries.exclusions(session, experiment)
     views = _view_counts(session, experiment.id)
+    displays = _display_sizes(session, experiment)
     slug = experiment.slug
     rows_session = session_for_rows or session
     result = rows_session.execute(
@@ -206,6 +234,10 @@ def choice_rows(
             "n_videos_ended": n_ended,
             "excluded": 1 if reasons else 0,
             "exclusion_reasons": "; ".join(reasons),
+            "language": p.language or experiment.language,
+            "display_width_px": displays.get(p.experiment_version, displays[None])[0],
+            "display_height_px": displays.get(p.experiment_version, displays[None])[1],
+            "refresh_hz": _refresh_hz(p.client_info),
             "comment": c.comment if c else None,
         }
 

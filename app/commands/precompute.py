@@ -45,6 +45,9 @@ def register(subparsers: Any) -> None:
                         help="add a catch clip beside the levels: a known-unnatural motion (the "
                         "runner past its limit until it stumbles or falls; a clip's hand pushed "
                         "through the torso) for studies' generated catch trials")
+    parser.add_argument("--title", default="",
+                        help="the set's readable name in the dashboard and the exports (default: "
+                        "its source, noise, injection, seed and levels)")
     parser.add_argument("--pad-to-same-size", action="store_true",
                         help="pad every video (an MP4 free box) and poster (JPEG comments) of the "
                         "set to one size, so a participant cannot rank the levels by download "
@@ -150,6 +153,7 @@ def _requests(args: argparse.Namespace) -> list[Any]:
             injection=args.injection, seed=args.seed, levels=args.levels,
             duration_s=args.duration, fps=args.fps, width=width, height=height, limit=limit,
             view=args.view, catch=args.catch, pad_to_same_size=args.pad_to_same_size,
+            title=args.title,
         )
         return [request.validated()]
     except (PrecomputeError, ValueError) as exc:

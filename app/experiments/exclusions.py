@@ -9,7 +9,8 @@ page's events, ViewEvent.type and ViewEvent.details):
   `visibilitychange` details.state="hidden"   -> the tab was hidden; counted as "while a video
       played" when details.playing is true, or when the page did not say (details.playing absent)
   any event details.dropped_frames, details.total_frames (cumulative, getVideoPlaybackQuality)
-  any event details.displayed_w against details.native_w (CSS px against the video's pixels)
+  any event details.displayed_w against details.intended_w (CSS px against the experiment's
+      display size), or details.native_w (the file's pixels) where a page did not report it
 """
 
 from __future__ import annotations
@@ -40,7 +41,8 @@ class ExclusionRules(BaseModel):
         default=False, description="exclude when the tab was hidden while a video played"
     )
     exclude_small_display: bool = Field(
-        default=False, description="exclude when a video was displayed smaller than its size"
+        default=False, description="exclude when a video was displayed smaller than the "
+        "experiment's display size"
     )
 
     @property
@@ -68,7 +70,7 @@ class ExclusionRules(BaseModel):
         if self.exclude_hidden_while_playing:
             out.append("tab never hidden while a video played")
         if self.exclude_small_display:
-            out.append("no video displayed smaller than its native size")
+            out.append("no video displayed smaller than the display size")
         return out or ["none (every completed participant counts)"]
 
 

@@ -6,9 +6,10 @@ from __future__ import annotations
 import re
 from typing import Any
 
-from pydantic import BaseModel, Field, ValidationError, field_validator
+from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
 
 from app.experiments.exclusions import ExclusionRules
+from app.i18n import DEFAULT_LANGUAGE, available_languages
 from app.models.experiment import DISPLAY_ORDERS
 
 SLUG_RE = re.compile(r"^[a-z0-9][a-z0-9-]{0,78}[a-z0-9]$|^[a-z0-9]$")
@@ -30,6 +31,12 @@ VERSIONED_FIELDS = (
     "redirect_url",
     "exclude_experiments",
     "exclusion_rules",
+    "display_width_px",
+    "display_height_px",
+    "device_gate",
+    "language",
+    "browser_language",
+    "translations",
 )
 
 
@@ -45,6 +52,22 @@ def _no_nul(value: Any, name: str) -> Any:
         for item in value:
             _no_nul(item, name)
     return value
+
+
+class TextsInput(BaseModel):
+    """An experiment's participant texts in one more language (empty: the built-in text of that
+    language's catalogue, as for the main language)."""
+
+    model_config = {"extra": "forbid"}
+
+    title: str = Field(default="", max_length=200)
+    consent_text: str = Field(default="", max_length=50_000)
+    instructions_text: str = Field(default="", max_length=50_000)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _text(cls, value: Any, info: Any) -> Any:
+        return _no_nul(value, info.field_name)
 
 
 class ExperimentInput(BaseModel):
@@ -64,6 +87,12 @@ class ExperimentInput(BaseModel):
     redirect_url: str = Field(default="", max_length=500)
     exclude_experiments: list[str] = Field(default_factory=list)
     exclusion_rules: ExclusionRules = Field(default_factory=ExclusionRules)
+    display_width_px: int = Field(default=480, ge=160, le=1920)
+    display_height_px: int = Field(default=360, ge=120, le=1440)
+    device_gate: bool = False
+    language: str = DEFAULT_LANGUAGE
+    browser_language: bool = False
+    translations: dict[str, TextsInput] = Field(default_factory=dict)
 
     @field_validator("*", mode="before")
     @classmethod
@@ -107,6 +136,29 @@ class ExperimentInput(BaseModel):
             if not SLUG_RE.match(slug):
                 raise ValueError(f"{slug!r} is not an experiment slug")
         return sorted(set(value))
+
+    @field_validator("language")
+    @classmethod
+    def _language(cls, value: str) -> str:
+        if value not in available_languages():
+            raise ValueError(f"must be one of {', '.join(available_languages())}")
+        return value
+
+    @field_validator("translations")
+    @classmethod
+    def _translations(cls, value: dict[str, TextsInput]) -> dict[str, TextsInput]:
+        for language in value:
+            if language not in available_languages():
+                raise ValueError(f"{language!r}: a language with a catalogue, one of "
+                                 f"{', '.join(available_languages())}")
+        return value
+
+    @model_validator(mode="after")
+    def _no_translation_of_the_main_language(self) -> ExperimentInput:
+        if self.language in self.translations:
+            raise ValueError(f"translations: {self.language!r} is the main language; its texts "
+                             "are the experiment's own")
+        return self
 
     @classmethod
     def blank_values(cls) -> dict[str, Any]:

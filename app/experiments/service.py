@@ -148,7 +148,6 @@ def create_experiment(session: Session, admin: AdminUser, data: ExperimentInput)
     if get_experiment(session, data.slug) is not None:
         raise ExperimentServiceError(f"slug: an experiment {data.slug!r} already exists")
     fields = data.model_dump()
-    fields["exclusion_rules"] = data.exclusion_rules.model_dump()
     experiment = Experiment(status="draft", current_version=1, **fields)
     session.add(experiment)
     session.flush()
@@ -165,7 +164,6 @@ def update_experiment(
     if data.slug != experiment.slug:
         raise ExperimentServiceError("slug: the slug of an existing experiment cannot change")
     new = data.model_dump()
-    new["exclusion_rules"] = data.exclusion_rules.model_dump()
     changed = {k: v for k, v in new.items() if k != "slug" and getattr(experiment, k) != v}
     if not changed:
         return False
@@ -185,10 +183,15 @@ def update_experiment(
 def add_condition(
     session: Session, admin: AdminUser, experiment: Experiment, data: ConditionInput
 ) -> Condition:
-    if session.get(StimulusSet, data.stimulus_set_id) is None:
+    stimulus_set = session.get(StimulusSet, data.stimulus_set_id)
+    if stimulus_set is None:
         raise ExperimentServiceError(
             f"stimulus_set_id: no imported stimulus set {data.stimulus_set_id!r}"
         )
+    if not data.label.strip():
+        data = data.model_copy(update={"label": default_condition_label(
+            stimulus_set, {c.label for c in conditions_of(session, experiment)
+                           if c.stimulus_set_id != data.stimulus_set_id})})
     existing = session.scalar(
         select(Condition).where(
             Condition.experiment_id == experiment.id,
@@ -220,6 +223,17 @@ def add_condition(
         {"slug": experiment.slug, "set_id": data.stimulus_set_id},
     )
     return condition
+
+
+def default_condition_label(stimulus_set: StimulusSet, taken: set[str]) -> str:
+    """A readable label for a condition the researcher did not label: the set's title (every
+    set has one, from its request or the precompute's description), unique in the experiment."""
+    base = (stimulus_set.title or f"{stimulus_set.source_name} {stimulus_set.noise_type} "
+            f"seed {stimulus_set.seed}").strip()[:110]
+    label, n = base, 2
+    while label in taken:
+        label, n = f"{base} ({n})", n + 1
+    return label
 
 
 def set_condition_active(

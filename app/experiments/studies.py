@@ -12,7 +12,12 @@ import tomli_w
 from sqlalchemy.orm import Session
 
 from app.experiments.orders import design
-from app.experiments.schemas import ConditionInput, ExperimentInput, ExperimentServiceError
+from app.experiments.schemas import (
+    ConditionInput,
+    ExperimentInput,
+    ExperimentServiceError,
+    TextsInput,
+)
 from app.experiments.service import (
     add_condition,
     conditions_of,
@@ -81,6 +86,8 @@ def study_plan(study: Study, set_ids: dict[str, str],
         "max_failed_catch": study.max_failed_catch,
         "max_sync_drift_s": study.max_sync_drift_s,
         "texts": {"break": study.texts["break"], "end": study.texts["end"]},
+        "translations": {lang: {"break": t["break"], "end": t["end"]}
+                         for lang, t in sorted(study.translations.items())},
         "analysis": dict(study.analysis),
     }
 
@@ -108,6 +115,14 @@ def open_study(session: Session, admin: AdminUser, study: Study, set_ids: dict[s
         completion_code=study.recruitment["completion_code"],
         redirect_url=study.recruitment["redirect_url"],
         exclusion_rules=study.exclusions,
+        display_width_px=int(study.display["width_px"]),
+        display_height_px=int(study.display["height_px"]),
+        device_gate=bool(study.display["device_gate"]),
+        language=study.language,
+        browser_language=bool(study.browser_language),
+        translations={lang: TextsInput(title=t["title"], consent_text=t["consent"],
+                                       instructions_text=t["instructions"])
+                      for lang, t in study.translations.items()},
     )
     experiment = create_experiment(session, admin, settings)
     experiment.study_text = study.text
@@ -192,8 +207,12 @@ def study_file_of(session: Session, experiment: Experiment) -> str:
     doc: dict[str, Any] = {
         "slug": experiment.slug,
         "title": experiment.title,
+        "language": experiment.language,
         "texts": {"consent": experiment.consent_text,
                   "instructions": experiment.instructions_text},
+        "display": {"width_px": experiment.display_width_px,
+                    "height_px": experiment.display_height_px,
+                    "device_gate": experiment.device_gate},
         "recruitment": {
             "target_participants": max(1, sum(c.target_n for c in conditions)),
             "completion_code": experiment.completion_code,
@@ -207,6 +226,13 @@ def study_file_of(session: Session, experiment: Experiment) -> str:
         "exclusions": {k: v for k, v in (experiment.exclusion_rules or {}).items()
                        if v is not None},
     }
+    if experiment.browser_language:
+        doc["browser_language"] = True
+    if experiment.translations:
+        doc["translations"] = {
+            lang: {"title": t.get("title", ""), "consent": t.get("consent_text", ""),
+                   "instructions": t.get("instructions_text", "")}
+            for lang, t in sorted(experiment.translations.items())}
     header = (f"# The single-trial experiment {experiment.slug!r} (version "
               f"{experiment.current_version}) as a study file of one between block.\n"
               f"# Its conditions' targets were {targets or 'none'}; a study balances them "

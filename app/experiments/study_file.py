@@ -200,6 +200,28 @@ KEYS: tuple[Key, ...] = (
     Key("language", "string", "en",
         "the language of the participant pages (one with a catalogue in app/locale)",
         '"en"', lambda v: _choice(available_languages())(v)),
+    Key("browser_language", "boolean", False,
+        "use the browser's preferred language instead when the study has texts in it "
+        "(`translations`)", "true", _bool),
+    Key("translations.<language>.title", "string", "", "the title in another language "
+        "(`de`: German); empty: the main title", '"Welcher Läufer wirkt am natürlichsten?"',
+        _str(max_len=200)),
+    Key("translations.<language>.consent", "Markdown", "", "the consent text in that language",
+        '"Sie sind eingeladen..."', _str()),
+    Key("translations.<language>.instructions", "Markdown", "",
+        "the instructions in that language", '"Sehen Sie sich die Videos an..."', _str()),
+    Key("translations.<language>.break", "Markdown", "", "the break text in that language",
+        '"Machen Sie eine kurze Pause."', _str()),
+    Key("translations.<language>.end", "Markdown", "", "the end text in that language",
+        '"Vielen Dank!"', _str()),
+    Key("display.width_px", "integer 160-1920", 480,
+        "every video is shown this wide, in CSS px, to every participant (the export says so)",
+        "480", _int(160, 1920)),
+    Key("display.height_px", "integer 120-1440", 360, "and this high, in CSS px", "360",
+        _int(120, 1440)),
+    Key("display.device_gate", "boolean", False,
+        "refuse phones and windows too small for the display size, before consent", "true",
+        _bool),
     Key("texts.consent", "Markdown", "", "the consent page's text", '"You are invited..."',
         _str()),
     Key("texts.instructions", "Markdown", "", "shown before the first trial",
@@ -302,7 +324,7 @@ KEYS: tuple[Key, ...] = (
     Key("exclusions.exclude_hidden_while_playing", "boolean", False,
         "exclude when the tab was hidden while a video played", "true", _bool),
     Key("exclusions.exclude_small_display", "boolean", False,
-        "exclude when a video was displayed smaller than its size", "true", _bool),
+        "exclude when a video was displayed smaller than the display size", "true", _bool),
     Key("exclusions.max_sync_drift_s", "number 0-10", None,
         "exclude a trial whose videos, played together, drifted apart by more than this",
         "0.1", _seconds(0.0, 10.0)),
@@ -317,7 +339,8 @@ KEYS: tuple[Key, ...] = (
 )
 
 KEY_BY_PATH = {k.path: k for k in KEYS}
-TABLES = ("texts", "recruitment", "exclusions", "analysis")
+TABLES = ("texts", "display", "recruitment", "exclusions", "analysis")
+TRANSLATED = ("title", "consent", "instructions", "break", "end")
 ARRAYS = ("sets", "blocks", "catch")
 
 
@@ -375,6 +398,7 @@ class Study:
     language: str
     texts: dict[str, str]
     recruitment: dict[str, Any]
+    display: dict[str, Any]
     sets: tuple[StudySet, ...]
     blocks: tuple[Block, ...]
     catch: tuple[Catch, ...]
@@ -384,6 +408,9 @@ class Study:
     text: str  # the file as it was given: stored with the experiment, exported with the data
     # A trial whose videos played together drifted apart by more than this (s) is left out.
     max_sync_drift_s: float | None = None
+    browser_language: bool = False
+    # Language -> the texts in it (title, consent, instructions, break, end; empty: built in).
+    translations: dict[str, dict[str, str]] = field(default_factory=dict)
 
     def set_named(self, name: str) -> StudySet:
         return next(s for s in self.sets if s.name == name)
@@ -459,6 +486,8 @@ def parse_study(text: str, source: str = "study file") -> Study:
     slug = value(raw, "slug", "slug")
     title = value(raw, "title", "title")
     language = value(raw, "language", "language")
+    browser_language = value(raw, "browser_language", "browser_language")
+    translations = _translations(raw.get("translations", {}), language, problem)
     sections: dict[str, dict[str, Any]] = {}
     for name in TABLES:
         table = raw.get(name, {})
@@ -547,10 +576,42 @@ def parse_study(text: str, source: str = "study file") -> Study:
     max_drift = exclusions.pop("max_sync_drift_s")
     return Study(
         slug=slug, title=title, language=language, texts=sections["texts"],
-        recruitment=sections["recruitment"], sets=tuple(sets), blocks=tuple(blocks),
+        display=sections["display"], browser_language=browser_language,
+        translations=translations, recruitment=sections["recruitment"], sets=tuple(sets),
+        blocks=tuple(blocks),
         catch=tuple(catch), exclusions=ExclusionRules(**exclusions), max_failed_catch=max_failed,
         max_sync_drift_s=max_drift, analysis=sections["analysis"], text=text,
     )
+
+
+def _translations(found: Any, language: str | None, problem: Callable[[str, str], None]
+                  ) -> dict[str, dict[str, str]]:
+    """The `[translations.<language>]` tables: each a language with a catalogue other than the
+    main one, each key one of TRANSLATED and a string."""
+    if not isinstance(found, dict):
+        problem("translations", "must be a table of languages ([translations.de])")
+        return {}
+    out: dict[str, dict[str, str]] = {}
+    for lang, texts in found.items():
+        at = f"translations.{lang}"
+        if lang not in available_languages():
+            problem(at, f"no catalogue for {lang!r}; languages: {', '.join(available_languages())}")
+            continue
+        if lang == language:
+            problem(at, f"{lang!r} is the main language: its texts are in [texts] and title")
+            continue
+        if not isinstance(texts, dict):
+            problem(at, f"must be a table ([{at}])")
+            continue
+        for key, text in texts.items():
+            if key not in TRANSLATED:
+                problem(f"{at}.{key}", f"unknown key; known here: {', '.join(TRANSLATED)}")
+            else:
+                error = KEY_BY_PATH[f"translations.<language>.{key}"].check(text)
+                if error:
+                    problem(f"{at}.{key}", error)
+        out[lang] = {key: str(texts.get(key, "")) for key in TRANSLATED}
+    return out
 
 
 def _task_fields(entry: dict[str, Any], at: str, task: str | None,

@@ -34,6 +34,16 @@ class Experiment(Base):
     exclusion_rules: Mapped[dict[str, Any]] = mapped_column(JSONType, default=dict)
     consent_text: Mapped[str] = mapped_column(Text, default="")
     instructions_text: Mapped[str] = mapped_column(Text, default="")
+    # Every participant sees every video at this size in CSS px (the export states it).
+    display_width_px: Mapped[int] = mapped_column(Integer, default=480)
+    display_height_px: Mapped[int] = mapped_column(Integer, default=360)
+    # Refuse phones and windows too small for that size before consent (`participation.gate`).
+    device_gate: Mapped[bool] = mapped_column(Boolean, default=False)
+    # The participant pages' language; with browser_language the browser's preferred language
+    # is used instead when the experiment has texts in it (`translations`: language -> texts).
+    language: Mapped[str] = mapped_column(String(16), default="en")
+    browser_language: Mapped[bool] = mapped_column(Boolean, default=False)
+    translations: Mapped[dict[str, Any]] = mapped_column(JSONType, default=dict)
     current_version: Mapped[int] = mapped_column(Integer, default=1)
     # A study opened from a study file: the file as written, and its resolved plan (blocks with
     # their sets' ids, order tables, catch trials, time limit). None for a single-trial experiment.

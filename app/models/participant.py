@@ -80,6 +80,8 @@ class Participant(Base):
     consent_version: Mapped[int | None] = mapped_column(Integer, nullable=True)
     user_agent: Mapped[str] = mapped_column(String(500), default="")
     client_info: Mapped[dict[str, Any]] = mapped_column(JSONType, default=dict)
+    # The language of the pages this participant was shown (fixed at enrolment).
+    language: Mapped[str | None] = mapped_column(String(16), nullable=True)
     # The browser's first view of the consent page (its Arrival), else the time of consent.
     arrived_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     consented_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)

@@ -47,6 +47,7 @@ from app.participation.errors import (
     StudyFullError,
     UnsupportedDesignError,
 )
+from app.participation.language import translated
 from app.participation.sequence import enroll_sequence, study_taken
 
 TOKEN_BYTES = 32  # 256 bits; the brief asks for at least 128
@@ -117,9 +118,11 @@ def experiment_by_slug(session: Session, slug: str, *, preview: bool = False) ->
     return experiment
 
 
-def consent_texts(session: Session, experiment: Experiment) -> ConsentTexts:
+def consent_texts(session: Session, experiment: Experiment,
+                  language: str | None = None) -> ConsentTexts:
     """The texts of the experiment's current version: the frozen ExperimentVersion row when the
-    experiment was opened (what every participant of that version saw), else the live texts."""
+    experiment was opened (what every participant of that version saw), else the live texts;
+    in `language` when the version has texts in it (`participation.language`)."""
     frozen = session.scalar(
         select(ExperimentVersion).where(
             ExperimentVersion.experiment_id == experiment.id,
@@ -127,9 +130,19 @@ def consent_texts(session: Session, experiment: Experiment) -> ConsentTexts:
         )
     )
     if frozen is not None:
-        return ConsentTexts(frozen.version, frozen.consent_text, frozen.instructions_text)
+        texts = ConsentTexts(frozen.version, frozen.consent_text, frozen.instructions_text)
+        translations = (frozen.snapshot or {}).get("translations")
+    else:
+        texts = ConsentTexts(
+            experiment.current_version, experiment.consent_text, experiment.instructions_text
+        )
+        translations = experiment.translations
+    if language is None or language == experiment.language:
+        return texts
     return ConsentTexts(
-        experiment.current_version, experiment.consent_text, experiment.instructions_text
+        texts.version,
+        translated(translations, language, "consent_text", texts.consent_text),
+        translated(translations, language, "instructions_text", texts.instructions_text),
     )
 
 

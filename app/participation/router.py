@@ -25,6 +25,9 @@ from app.models import Experiment, Participant
 from app.participation import assignment, errors, file_names, responses, trials
 from app.participation.assignment import Identity
 from app.participation.errors import ParticipationError
+from app.participation.gate import TITLE as GATE_TITLE
+from app.participation.gate import GateFacts, gate_facts, gate_minimum, refused_by_gate
+from app.participation.language import page_language, study_text_in, title_in
 
 TEMPLATES_DIR = Path(__file__).resolve().parent.parent / "templates"
 BROWSER_COOKIE = "stridelab_browser"
@@ -56,17 +59,25 @@ DEFAULT_INSTRUCTIONS = N_(
 )
 
 
-def _language(context: dict[str, Any]) -> str:
-    """The page's language: the study's, else the default."""
+def _language(request: Request, context: dict[str, Any]) -> str:
+    """The page's language: the participant's (fixed at enrolment), else the experiment's for
+    this browser (`participation.language`), else the default."""
     experiment = context.get("experiment")
-    study = getattr(experiment, "study", None) or {}
-    return str(study.get("language") or DEFAULT_LANGUAGE)
+    if experiment is None:
+        return DEFAULT_LANGUAGE
+    return page_language(experiment, request.headers.get("accept-language", ""),
+                         context.get("participant"))
 
 
 def _page(request: Request, name: str, context: dict[str, Any], status_code: int = 200) -> Response:
-    language = _language(context)
+    language = _language(request, context)
     translate = gettext_for(language)
-    full = {"_": translate, "language": language, "js_strings": js_strings(language), **context}
+    experiment = context.get("experiment")
+    full = {"_": translate, "language": language, "js_strings": js_strings(language),
+            "page_title": title_in(experiment, language) if experiment is not None else "",
+            **context}
+    if experiment is not None and context.get("title") == experiment.title:
+        full["title"] = full["page_title"]
     response = templates.TemplateResponse(request, name, full, status_code=status_code)
     # A participant page is the state of one moment (the current trial, the done page): Back
     # must fetch it again, never show a stored copy of a trial already answered.
@@ -162,7 +173,12 @@ def _consent_page(
     error: str = "",
     status_code: int = 200,
 ) -> Response:
-    texts = assignment.consent_texts(session, experiment)
+    language = _language(request, {"experiment": experiment})
+    texts = assignment.consent_texts(session, experiment, language)
+    gate = None
+    if experiment.device_gate:
+        min_w, min_h = gate_minimum(experiment.display_width_px, experiment.display_height_px)
+        gate = {"min_w": min_w, "min_h": min_h}
     return _page(
         request,
         "participation/consent.html",
@@ -172,9 +188,27 @@ def _consent_page(
             "texts": texts,
             "identity": identity,
             "error": error,
+            "gate": gate,
         },
         status_code=status_code,
     )
+
+
+def _gate_refusal(request: Request, experiment: Experiment, facts: GateFacts | None, *,
+                  need_facts: bool) -> Response | None:
+    """The gate's page when it refuses this visitor (403, nothing stored), else None."""
+    if not experiment.device_gate:
+        return None
+    refusal = refused_by_gate(experiment.display_width_px, experiment.display_height_px,
+                              request.headers.get("user-agent", ""), facts,
+                              need_facts=need_facts)
+    if refusal is None:
+        return None
+    translate = gettext_for(_language(request, {"experiment": experiment}))
+    return _page(request, "participation/message.html", {
+        "title": GATE_TITLE, "experiment": experiment,
+        "message": translate(refusal.message) % refusal.values if refusal.values
+        else refusal.message, "gate_refusal": True}, status_code=403)
 
 
 def _visitor(request: Request, session: Session, slug: str, *, preview: str | None,
@@ -216,8 +250,11 @@ def consent(
             study_id=STUDY_ID, session_id=SESSION_ID, pid=pid, browser_key=key,
         )
         existing = assignment.existing_participant(session, experiment, identity)
+        refused = _gate_refusal(request, experiment, None, need_facts=False)
         if existing is not None:
             response = RedirectResponse(f"/p/{existing.token}", status_code=303)
+        elif refused is not None:
+            response = refused
         else:
             assignment.check_exclusions(session, experiment, identity)
             if not identity.is_preview:
@@ -242,6 +279,9 @@ def give_consent(
     SESSION_ID: str | None = Form(None),
     pid: str | None = Form(None),
     preview: str | None = Form(None),
+    window_w: str | None = Form(None, max_length=8),
+    window_h: str | None = Form(None, max_length=8),
+    touch_only: str | None = Form(None, max_length=1),
     session: Session = SESSION,
     settings: Settings = Depends(get_settings_dep),
 ) -> Response:
@@ -252,7 +292,11 @@ def give_consent(
             request, session, slug, preview=preview, prolific_pid=PROLIFIC_PID,
             study_id=STUDY_ID, session_id=SESSION_ID, pid=pid, browser_key=key,
         )
-        if agree != "yes":
+        refused = _gate_refusal(request, experiment,
+                                gate_facts(window_w, window_h, touch_only), need_facts=True)
+        if refused is not None:
+            response = refused
+        elif agree != "yes":
             response = _consent_page(
                 request,
                 session,
@@ -265,6 +309,9 @@ def give_consent(
             enrolment = assignment.enroll(
                 session, experiment, identity, consent_version=consent_version
             )
+            if enrolment.participant.language is None:
+                # Every later page is in the language the consent page was in.
+                enrolment.participant.language = _language(request, {"experiment": experiment})
             response = RedirectResponse(f"/p/{enrolment.participant.token}", status_code=303)
     except ParticipationError as exc:
         response = _refusal(request, exc)
@@ -319,13 +366,15 @@ def choice_page(
     view = trials.trial_view(session, participant)
     pending = _break_pending(session, participant, view, experiment)
     if pending is not None:
-        text = str((experiment.study or {}).get("texts", {}).get("break") or "")
+        text = study_text_in(experiment, _language(request, {
+            "experiment": experiment, "participant": participant}), "break")
         return _page(request, "participation/break.html", {
             "title": experiment.title, "experiment": experiment, "participant": participant,
             "text": text or DEFAULT_BREAK, "block": pending, "done": view.index,
             "count": view.count,
         })
-    instructions = assignment.consent_texts(session, experiment).instructions_text
+    language = _language(request, {"experiment": experiment, "participant": participant})
+    instructions = assignment.consent_texts(session, experiment, language).instructions_text
     api_base = f"/api/v1/participants/{token}"
     key: bytes = request.app.state.file_key
     cache = request.app.state.trial_files
@@ -409,6 +458,8 @@ def done_page(
             "experiment": experiment,
             "participant": participant,
             "completion_code": trials.completion_code(experiment, participant),
+            "end_text": study_text_in(experiment, _language(request, {
+                "experiment": experiment, "participant": participant}), "end"),
             "redirect_url": _safe_redirect(experiment.redirect_url),
         },
     )

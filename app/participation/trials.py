@@ -266,7 +266,9 @@ def record_events(
         )
     stored = _insert_ignoring_duplicates(session, rows) if rows else 0
     if batch.client:
-        participant.client_info = {**(participant.client_info or {}), **batch.client}
+        # A fact measured once (the refresh rate) is not erased by a batch sent before it was.
+        known = {k: v for k, v in batch.client.items() if v is not None}
+        participant.client_info = {**(participant.client_info or {}), **known}
     session.flush()
     received = len(batch.events)
     return EventsResult(received, stored, received - stored)

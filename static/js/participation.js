@@ -58,8 +58,27 @@
     };
   }
 
+  // The display's refresh rate, from the median interval of 60 animation frames (a page in the
+  // background gets none; then it stays unmeasured).
+  var refreshHz = null;
+  function measureRefresh() {
+    if (!window.requestAnimationFrame) return;
+    var stamps = [];
+    function frame(ts) {
+      stamps.push(ts);
+      if (stamps.length <= 60) { window.requestAnimationFrame(frame); return; }
+      var gaps = [];
+      for (var i = 1; i < stamps.length; i++) gaps.push(stamps[i] - stamps[i - 1]);
+      gaps.sort(function (a, b) { return a - b; });
+      var median = gaps[Math.floor(gaps.length / 2)];
+      if (median > 0) refreshHz = Math.round(10000 / median) / 10;
+    }
+    window.requestAnimationFrame(frame);
+  }
+
   function clientInfo() {
     var info = environment();
+    info.refresh_hz = refreshHz;
     info.user_agent = String(navigator.userAgent || "").slice(0, 500);
     info.screen_w = window.screen ? window.screen.width : null;
     info.screen_h = window.screen ? window.screen.height : null;
@@ -253,6 +272,9 @@
     d.displayed_h = v.clientHeight;
     d.native_w = v.videoWidth || null;
     d.native_h = v.videoHeight || null;
+    // The size the experiment shows every video at (CSS px): what "displayed smaller" means.
+    d.intended_w = parseInt(v.getAttribute("width"), 10) || null;
+    d.intended_h = parseInt(v.getAttribute("height"), 10) || null;
     d.ready_state = v.readyState;
     d.playback_rate = v.playbackRate;
     var frames = frameCounts(v);
@@ -1226,8 +1248,41 @@
     Promise.all([drained, shown]).then(function () { window.location.assign(url); });
   }
 
+  /* ---------------------------------------------------------------------------------------- */
+  /* The device gate on the consent page (app/participation/gate.py checks the same again)      */
+
+  function deviceGate(form) {
+    var minW = parseInt(form.getAttribute("data-gate-min-w"), 10);
+    var minH = parseInt(form.getAttribute("data-gate-min-h"), 10);
+    var box = document.getElementById("gate-refusal");
+    var reason = document.getElementById("gate-reason");
+    function touchOnly() {
+      return !!(window.matchMedia && window.matchMedia("(pointer: coarse)").matches &&
+                !window.matchMedia("(any-pointer: fine)").matches);
+    }
+    function check() {
+      var w = window.innerWidth, h = window.innerHeight, touch = touchOnly();
+      document.getElementById("gate-window-w").value = String(w);
+      document.getElementById("gate-window-h").value = String(h);
+      document.getElementById("gate-touch-only").value = touch ? "1" : "0";
+      var text = null;
+      if (touch) text = box.getAttribute("data-phone");
+      else if (w < minW || h < minH) {
+        text = box.getAttribute("data-small").replace("%(w)s", minW).replace("%(h)s", minH)
+          .replace("%(got_w)s", w).replace("%(got_h)s", h);
+      }
+      box.hidden = text === null;
+      form.hidden = text !== null;
+      reason.textContent = text || "";
+    }
+    check();
+    window.addEventListener("resize", check);
+  }
+
+  var gated = document.getElementById("consent-form");
+  if (gated && gated.hasAttribute("data-gate-min-w")) deviceGate(gated);
   var root = document.getElementById("participation");
-  if (root) new ChoicePage(root).start();
+  if (root) { measureRefresh(); new ChoicePage(root).start(); }
   var done = document.getElementById("done");
   if (done) donePage(done);
 })();

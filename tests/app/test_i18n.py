@@ -3,8 +3,6 @@ template and in every language's catalogue, and a page renders in its study's la
 
 from __future__ import annotations
 
-import shutil
-
 from babel.messages.extract import extract_from_dir
 from babel.messages.pofile import read_po
 
@@ -36,32 +34,75 @@ def test_every_marked_string_is_in_every_catalogue():
     assert "en" in i18n.available_languages()
 
 
-def test_a_page_renders_in_its_studys_language(tmp_path, monkeypatch, client, session_factory,
-                                              make_stimulus_set):
-    from babel.messages.catalog import Catalog
-    from babel.messages.pofile import write_po
+def test_german_is_complete_with_the_same_placeholders():
+    """Every message has a German text, with exactly the English placeholders."""
+    import re
 
+    with open(i18n.LOCALE_DIR / "de" / "LC_MESSAGES" / "messages.po", "rb") as handle:
+        catalog = read_po(handle, locale="de")
+    messages = [m for m in catalog if m.id]
+    assert len(messages) == len(_extracted())
+    holders = re.compile(r"%\(\w+\)s")
+    for m in messages:
+        assert m.string and m.string.strip(), f"no German text for {m.id!r}"
+        assert sorted(holders.findall(m.id)) == sorted(holders.findall(m.string)), m.id
+        assert not m.fuzzy, m.id
+
+
+def test_accept_language_is_read_by_preference():
+    assert i18n.preferred_languages("de-CH, fr;q=0.9, en;q=0.8") == ["de", "fr", "en"]
+    assert i18n.preferred_languages("en;q=0.5, de;q=0.9") == ["de", "en"]
+    assert i18n.preferred_languages("de;q=0, en") == ["en"]
+    assert i18n.preferred_languages("*;q=0.1, 1234, de;q=abc, fr") == ["fr"]
+    assert i18n.preferred_languages("") == []
+    assert i18n.negotiate("fr, de;q=0.8", ("en", "de")) == "de"
+    assert i18n.negotiate("fr", ("en", "de")) is None
+
+
+def test_a_page_renders_in_its_studys_language(client, session_factory, make_stimulus_set):
     from tests.app.test_study_flow import _enroll, _open
 
-    locale = tmp_path / "locale"
-    shutil.copytree(i18n.LOCALE_DIR, locale)
-    catalog = Catalog(locale="de", domain="messages")
-    catalog.add("Confirm my choice", "Auswahl bestätigen")
-    catalog.add("Trial %(k)s of %(n)s", "Durchgang %(k)s von %(n)s")
-    catalog.add("Saving your choice…", "Ihre Auswahl wird gespeichert…")
-    (locale / "de" / "LC_MESSAGES").mkdir(parents=True)
-    with open(locale / "de" / "LC_MESSAGES" / "messages.po", "wb") as handle:
-        write_po(handle, catalog)
-    monkeypatch.setattr(i18n, "LOCALE_DIR", locale)
-    i18n.translations.cache_clear()
-    try:
-        set_ids = [make_stimulus_set(n_levels=3) for _ in range(3)]
-        slug = _open(session_factory, set_ids, language="de")
-        token = _enroll(client, slug, "sprache")
-        page = client.get(f"/p/{token}").text
-        assert '<html lang="de">' in page
-        assert "Auswahl bestätigen" in page and "Durchgang 1 von 10" in page
-        assert "Ihre Auswahl wird gespeichert" in page  # the script's strings
-        assert "Comment (optional)" in page  # untranslated: the English source text
-    finally:
-        i18n.translations.cache_clear()
+    set_ids = [make_stimulus_set(n_levels=3) for _ in range(3)]
+    slug = _open(session_factory, set_ids, language="de")
+    token = _enroll(client, slug, "sprache")
+    page = client.get(f"/p/{token}").text
+    assert '<html lang="de">' in page
+    assert "Meine Auswahl bestätigen" in page and "Durchgang 1 von 10" in page
+    assert "Ihre Auswahl wird gespeichert" in page  # the script's strings
+    assert "Kommentar (freiwillig)" in page and "Comment (optional)" not in page
+
+
+def test_the_browser_language_picks_among_the_studys_languages(client, session_factory,
+                                                               make_stimulus_set):
+    """With browser_language a browser preferring German gets the German texts (the
+    researcher's and the catalogue's) from the consent page on, and keeps them on every later
+    page whatever it sends then; others get the main language. An empty translated text falls
+    back to the main language's."""
+    from app.models import Participant
+    from tests.app.test_participation_support import consent_form, token_of
+    from tests.app.test_study_flow import _open
+
+    set_ids = [make_stimulus_set(n_levels=3) for _ in range(3)]
+    slug = _open(session_factory, set_ids, browser_language=True, translations={"de": {
+        "title": "Welcher Läufer wirkt am natürlichsten?",
+        "consent": "Sie sehen kurze Videos.", "instructions": "",
+        "break": "Ruhen Sie sich aus.", "end": "Danke schön."}})
+    german = {"Accept-Language": "de-DE,de;q=0.9,en;q=0.5"}
+    client.cookies.clear()
+    consent = client.get(f"/e/{slug}", headers=german)
+    assert '<html lang="de">' in consent.text and "Sie sehen kurze Videos." in consent.text
+    assert "Welcher Läufer wirkt am natürlichsten?" in consent.text
+    assert "<title>Welcher Läufer" in consent.text
+    assert "Einwilligung" in consent.text and "Consent</h2>" not in consent.text
+    enrolled = client.post(f"/e/{slug}", data=consent_form(PROLIFIC_PID="de-1"), headers=german,
+                           follow_redirects=False)
+    token = token_of(enrolled.headers["location"])
+    page = client.get(f"/p/{token}", headers={"Accept-Language": "en"}).text  # stays German
+    assert '<html lang="de">' in page and "Pick one." in page  # instructions: the main text
+    with session_factory() as session:
+        assert session.query(Participant).filter_by(token=token).one().language == "de"
+    client.cookies.clear()
+    other = client.get(f"/e/{slug}", headers={"Accept-Language": "fr, en;q=0.4"})
+    assert '<html lang="en">' in other.text and "You will watch short videos." in other.text
+
+

@@ -23,6 +23,11 @@ GOOD: dict[str, Any] = {
     "slug": "noise-types",
     "title": "Which runner looks most natural?",
     "language": "en",
+    "browser_language": True,
+    "translations": {"de": {"title": "Welcher Läufer?", "consent": "Sie sind eingeladen.",
+                            "instructions": "Sehen Sie alle an.", "break": "Pause.",
+                            "end": "Danke."}},
+    "display": {"width_px": 480, "height_px": 360, "device_gate": True},
     "texts": {"consent": "You are invited.", "instructions": "Watch them all.",
               "break": "Take a break.", "end": "Thank you."},
     "recruitment": {"target_participants": 48, "completion_code": "C1A2B3",
@@ -50,7 +55,11 @@ GOOD: dict[str, Any] = {
 
 # One malformed value per key of the table (every key must have one: a new key needs a case).
 BAD: dict[str, Any] = {
-    "slug": "Bad Slug!", "title": 12, "language": "xx",
+    "slug": "Bad Slug!", "title": 12, "language": "xx", "browser_language": "yes",
+    "translations.<language>.title": 3, "translations.<language>.consent": ["a"],
+    "translations.<language>.instructions": 1.5, "translations.<language>.break": True,
+    "translations.<language>.end": {"a": 1},
+    "display.width_px": 100, "display.height_px": 5000, "display.device_gate": "on",
     "texts.consent": 3, "texts.instructions": ["a"], "texts.break": 1.5, "texts.end": True,
     "recruitment.target_participants": 0, "recruitment.completion_code": "no spaces",
     "recruitment.redirect_url": "http://insecure.example", "recruitment.time_limit_min": 5000,
@@ -75,7 +84,7 @@ BAD: dict[str, Any] = {
 
 def _with(path: str, value: Any) -> dict[str, Any]:
     doc = copy.deepcopy(GOOD)
-    parts = path.replace("[]", "").split(".")
+    parts = path.replace("[]", "").replace("<language>", "de").split(".")
     target: Any = doc
     for part in parts[:-1]:
         target = target[part]
@@ -95,6 +104,25 @@ def test_the_good_file_parses():
     assert study.recruitment["time_limit_min"] == 30
 
 
+def test_translations_name_a_catalogue_language_other_than_the_main_one():
+    study = parse_study(tomli_w.dumps(GOOD))
+    assert study.translations["de"]["consent"] == "Sie sind eingeladen."
+    assert study.display == {"device_gate": True, "height_px": 360, "width_px": 480}
+    assert study.browser_language is True
+    for change, named, says in (
+        ({"fr": {"title": "Quel coureur ?"}}, "translations.fr", "no catalogue"),
+        ({"en": {"title": "Again"}}, "translations.en", "main language"),
+        ({"de": {"farewell": "Tschüss"}}, "translations.de.farewell", "unknown key"),
+        ({"de": "Hallo"}, "translations.de", "must be a table"),
+    ):
+        doc = copy.deepcopy(GOOD)
+        doc["translations"] = change
+        with pytest.raises(StudyFileError) as caught:
+            parse_study(tomli_w.dumps(doc))
+        assert any(p.startswith(named) and says in p for p in caught.value.problems), (
+            caught.value.problems)
+
+
 def test_every_key_has_a_malformed_case():
     assert set(BAD) == {k.path for k in KEYS}
 
@@ -104,7 +132,7 @@ def test_each_malformed_key_is_rejected_naming_it(path):
     text = tomli_w.dumps(_with(path, BAD[path]))
     with pytest.raises(StudyFileError) as caught:
         parse_study(text)
-    named = path.replace("[]", "[0]")
+    named = path.replace("[]", "[0]").replace("<language>", "de")
     assert any(p.startswith(named) for p in caught.value.problems), caught.value.problems
 
 

@@ -18,6 +18,7 @@ import tomli_w
 from sqlalchemy import select
 
 from app.models import DetectionRun, Participant, Response, Stimulus, Trial, ViewEvent
+from tests.browser.a11y import assert_accessible
 from tests.browser.test_participant_flow import wait_ready
 
 pytestmark = pytest.mark.browser
@@ -133,6 +134,7 @@ def test_adjust_moves_the_level_keeping_the_frame_index_on_a_clip_set(
     best, errors = _closest_frame(after, candidates)
     assert best == (1, k) and errors[best] < 2.0, errors
     screenshot(page, f"{device}-adjust")
+    assert_accessible(page, f"adjust page ({device})")
 
     # Play and move on: the buttons, the keys and the slider (released at a value).
     page.click("#adjust-play")
@@ -194,6 +196,7 @@ def test_detect_runs_in_the_browser_with_levels_from_the_server(
             ".every(v => !v.paused)")
         if index == 0:
             screenshot(page, "desktop-detect")
+            assert_accessible(page, "detect page")
         page.click("#play-together")
         with session_factory() as session:
             participant = session.scalar(select(Participant).where(Participant.token == token))

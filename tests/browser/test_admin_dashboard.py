@@ -14,6 +14,7 @@ from tests.app.test_admin_support import (
     make_admin,
     make_experiment,
 )
+from tests.browser.a11y import assert_accessible
 
 pytestmark = pytest.mark.browser
 
@@ -56,6 +57,11 @@ def test_login_results_histogram_and_escaped_comment(
     # The mode's bar is the tallest and styled as such.
     assert page.locator("svg.histogram rect.bar.mode").count() == len(s.modes)
     screenshot(page, "results")
+    assert_accessible(page, "results page")
+    for path in ("/admin", "/admin/experiments/male-1", "/admin/experiments/male-1/edit",
+                 "/admin/sets", "/admin/experiments/male-1/participants"):
+        page.goto(f"{base}{path}")
+        assert_accessible(page, path)
 
     page.goto(f"{base}/admin/experiments/male-1/participants")
     comment = page.locator("td.comment", has_text="window.__pwned")

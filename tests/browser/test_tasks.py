@@ -10,6 +10,7 @@ import tomli_w
 from sqlalchemy import select
 
 from app.models import Participant, Response, Trial, ViewEvent
+from tests.browser.a11y import assert_accessible
 from tests.browser.test_participant_flow import wait_ready
 
 pytestmark = pytest.mark.browser
@@ -82,6 +83,7 @@ def test_tasks_run_in_the_browser_on_one_clock(
         assert not started["controls"]  # no video can be played on its own
         if task not in shots:
             screenshot(page, f"{device}-{task}")
+            assert_accessible(page, f"{task} page ({device})")
             shots.add(task)
         page.click("#play-together")  # pause: the page reports the drift so far
         if task == "ab":
