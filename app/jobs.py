@@ -45,7 +45,8 @@ STAGE_SPAN = {"limit search": (0.0, 0.1), "motion": (0.1, 0.15), "rendering": (0
               "encoding": (0.15, 0.95)}
 # The request fields a job's args may carry (SetRequest's, JSON-friendly).
 ARG_FIELDS = ("mocap", "runner", "body", "noise", "injection", "seed", "levels", "duration_s",
-              "fps", "width", "height", "limit", "view", "title", "pad_to_same_size", "workers")
+              "fps", "width", "height", "limit", "view", "title", "pad_to_same_size", "style",
+              "control", "workers")
 
 
 class JobError(ValueError):

@@ -17,6 +17,7 @@ from app.auth import require_admin, require_csrf
 from app.deps import SESSION
 from app.models import AdminUser
 from app.stimuli.service import get_stimulus_set, list_sets
+from simulation.core.vocabulary import CONTROLS, STYLES, VIEWS
 
 guarded = APIRouter(prefix="/admin", dependencies=[Depends(require_admin)])
 
@@ -79,7 +80,8 @@ FORM_NOISES = ("in_phase_sine", "in_phase_triangle", "white", "sinusoidal")
 FORM_DEFAULTS = {"source": "runner:male", "noise": "in_phase_sine", "injection": "sensor",
                  "limit": "auto", "limit_rad": "", "levels": "10", "seed": "1",
                  "duration_s": "10", "fps": "30", "size": "640x480", "title": "",
-                 "pad_to_same_size": ""}
+                 "pad_to_same_size": "", "style": "capsule", "view": "", "control": ""}
+FORM_CHOICES = {"style": STYLES, "view": ("", *VIEWS), "control": ("", *CONTROLS)}
 
 
 def _clips() -> list[str]:
@@ -150,6 +152,12 @@ def _job_args(form: Any) -> tuple[dict[str, Any], list[str], dict[str, str]]:
             args["width"], args["height"] = int(w), int(h)
     if values["title"]:
         args["title"] = values["title"]
+    for field, allowed in FORM_CHOICES.items():
+        if values[field] not in allowed:
+            problems.append(f"{field}: one of {', '.join(a or '(none)' for a in allowed)}, got "
+                            f"{values[field]!r}")
+        elif values[field] and not (field == "style" and values[field] == "capsule"):
+            args[field] = values[field]
     if values["pad_to_same_size"] not in ("", "yes"):
         problems.append(f"pad_to_same_size: a checkbox (yes or absent), got "
                         f"{values['pad_to_same_size']!r}")
@@ -165,7 +173,7 @@ def _sets_page(request: Request, session: Session, values: dict[str, str] | None
         {"sets": list_sets(session, "newest"), "jobs": jobs.list_jobs(session, limit=20),
          "form": {**FORM_DEFAULTS, **(values or {})}, "form_errors": problems or [],
          "clips": _clips(), "noises": FORM_NOISES, "injections": FORM_INJECTIONS,
-         "limits": FORM_LIMITS},
+         "limits": FORM_LIMITS, "styles": STYLES, "views": VIEWS, "controls": CONTROLS},
         status_code=status_code)
 
 

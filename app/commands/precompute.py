@@ -40,7 +40,13 @@ def register(subparsers: Any) -> None:
                         "largest keeping the arm joints in range and the hands out of the torso; "
                         "paper-ratio (clips and runners): the paper's limit as a share of the "
                         "reference DOF's own range, so the levels are spaced as the paper's")
-    parser.add_argument("--view", help="camera: side | three_quarter (default: render.toml)")
+    parser.add_argument("--view", help="camera: side | three_quarter | front (these follow the "
+                        "runner) | fixed (one camera that sees the whole run); default: "
+                        "render.toml")
+    parser.add_argument("--style", help="how the body is drawn: capsule (default) | mannequin | "
+                        "stick | point_light; every style draws the same trajectory")
+    parser.add_argument("--control", help="a biological-motion control on every level: reversed "
+                        "(played backwards) | mirrored (left-right) | inverted (upside down)")
     parser.add_argument("--catch", action="store_true",
                         help="add a catch clip beside the levels: a known-unnatural motion (the "
                         "runner past its limit until it stumbles or falls; a clip's hand pushed "
@@ -153,6 +159,7 @@ def _requests(args: argparse.Namespace) -> list[Any]:
             injection=args.injection, seed=args.seed, levels=args.levels,
             duration_s=args.duration, fps=args.fps, width=width, height=height, limit=limit,
             view=args.view, catch=args.catch, pad_to_same_size=args.pad_to_same_size,
+            style=args.style, control=args.control,
             title=args.title,
         )
         return [request.validated()]

@@ -56,7 +56,7 @@ OUTCOMES = ("chosen_level", "amplitude_rad")
 FIXED_EFFECTS = ("set", "block", "trial_index")
 RANDOM_INTERCEPTS = ("participant",)
 REQUEST_KEYS = ("runner", "mocap", "body", "noise", "injection", "seed", "levels", "duration_s",
-                "fps", "size", "limit", "view", "catch", "pad_to_same_size")
+                "fps", "size", "limit", "view", "catch", "pad_to_same_size", "style", "control")
 
 
 @dataclass(frozen=True)
@@ -243,7 +243,8 @@ KEYS: tuple[Key, ...] = (
         '"d09fb517c285f710"', _str(SET_ID, "16 lowercase hex digits")),
     Key("sets[].request", "table", None,
         "the precompute request that makes the set (or `set`): runner or mocap, noise, "
-        "injection, seed, levels, duration_s, fps, size, limit, view, catch, pad_to_same_size",
+        "injection, seed, levels, duration_s, fps, size, limit, view, style, control, catch, "
+        "pad_to_same_size",
         '{ runner = "male", noise = "white", injection = "sensor", seed = 1, levels = 10 }',
         _table),
     Key("blocks[].name", "string [a-z0-9_-]", REQUIRED, "the block's name (unique)", '"main"',

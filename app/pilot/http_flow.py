@@ -67,8 +67,10 @@ def enrol(client: httpx.Client, slug: str, pid: str) -> str:
     match = _CONSENT_VERSION.search(page.text)
     if match is None:
         raise PilotFlowError(f"consent page for {pid} has no consent form")
+    # What the consent page's script measures on a desktop (a study's device gate checks it).
+    window = {"window_w": "1920", "window_h": "1080", "touch_only": "0"}
     response = _check(client.post(f"/e/{slug}", data={"consent_version": match.group(1),
-                                                        "agree": "yes", **ids},
+                                                        "agree": "yes", **ids, **window},
                                   follow_redirects=False), "consent", 303)
     return response.headers["location"].rsplit("/", 1)[-1]
 

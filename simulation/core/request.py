@@ -13,10 +13,12 @@ from pathlib import Path
 from simulation.core.vocabulary import (
     BODIES,
     CLIP_LIMIT_RULES,
+    CONTROLS,
     INJECTIONS,
     NOISE_TYPES,
     RUNNER_LIMIT_RULES,
     RUNNERS,
+    STYLES,
     VIDEO_FPS,
     VIEWS,
 )
@@ -52,6 +54,8 @@ class SetRequest:
     catch: bool = False  # add the catch clip (`simulation.pipeline.catch`) beside the levels
     # Pad every video and poster to one size, so download sizes do not rank the levels.
     pad_to_same_size: bool = False
+    style: str | None = None  # how the body is drawn (vocabulary.STYLES; default render.toml's)
+    control: str | None = None  # a biological-motion control (vocabulary.CONTROLS) or none
 
     def validated(self) -> SetRequest:
         """The request with defaults filled in, or PrecomputeError naming the bad parameter."""
@@ -122,6 +126,12 @@ class SetRequest:
                 f"pad_to_same_size: must be true or false, got {self.pad_to_same_size!r}")
         if self.view is not None and self.view not in VIEWS:
             raise PrecomputeError(f"view: must be one of {', '.join(VIEWS)}, got {self.view!r}")
+        if self.style is not None and self.style not in STYLES:
+            raise PrecomputeError(
+                f"style: must be one of {', '.join(STYLES)}, got {self.style!r}")
+        if self.control is not None and self.control not in CONTROLS:
+            raise PrecomputeError(
+                f"control: must be one of {', '.join(CONTROLS)}, got {self.control!r}")
         return replace(self, injection=injection, limit=limit,
                        mocap=None if self.mocap is None else Path(self.mocap),
                        body=self.body or ("clip" if self.mocap is not None else self.runner))

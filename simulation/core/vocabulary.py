@@ -20,8 +20,19 @@ RUNNER_INJECTIONS: Final[tuple[str, ...]] = ("sensor", "torque")
 """How noise reaches a simulated runner: its servos' sensed angle (Eq. 5) or their torque (Eq. 4).
 A clip has no servos: its noise is `kinematic`, added to the joint angles."""
 
-VIEWS: Final[tuple[str, ...]] = ("side", "three_quarter")
-"""The tracking cameras a set can be rendered from (`--view`; the default is in render.toml)."""
+VIEWS: Final[tuple[str, ...]] = ("side", "three_quarter", "front", "fixed")
+"""The cameras a set can be rendered from (`--view`; the default is in render.toml): three that
+follow the runner (from the side, three-quarter front, the front) and `fixed`, one camera that
+does not move and sees the whole run."""
+
+STYLES: Final[tuple[str, ...]] = ("capsule", "mannequin", "stick", "point_light")
+"""How the body is drawn (`--style`): the body's own geoms, a smoother human figure of visual-only
+geoms, lines between the joint centres with a head, or white dots at the joint centres on black
+(Johansson's point-light display). Every style draws the same trajectory."""
+
+CONTROLS: Final[tuple[str, ...]] = ("reversed", "mirrored", "inverted")
+"""Biological-motion controls applied to every level's frames (`--control`): played backwards,
+left-right mirrored, upside down."""
 
 CLIP_LIMIT_RULES: Final[tuple[str, ...]] = ("kinematic", "paper-ratio")
 """How a clip's maximum is found when no value is given (`--limit`)."""

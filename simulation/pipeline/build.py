@@ -56,7 +56,7 @@ from simulation.pipeline.maximum import (
     set_run_survives,
 )
 from simulation.pipeline.padding import pad_files
-from simulation.pipeline.render import load_render_settings
+from simulation.pipeline.render import fixed_camera, load_render_settings
 from simulation.pipeline.sources import Source, resolve_source, source_id_inputs
 
 
@@ -144,7 +144,8 @@ def build_set(request: SetRequest, out: Path, *, workers: int | None = None,
     _check_out_dir(out)
     timings: dict[str, float] = {}
     wall = time.perf_counter()
-    settings = load_render_settings(view=request.view)
+    settings = load_render_settings(view=request.view, style=request.style,
+                                    control=request.control)
     render_manifest = settings.to_manifest()
 
     inputs = set_inputs(request, source.id_inputs if source else source_id_inputs(request),
@@ -317,7 +318,9 @@ def _build_new(request: SetRequest, out: Path, set_id: str, inputs: dict[str, An
             catch=catch_clip,
             video={"fps": request.fps, "duration_s": float(request.duration_s),
                    "width": request.width, "height": request.height, "codec": "h264",
-                   "crf": int(settings.encode["crf"]), "render": render_manifest, **padded},
+                   "crf": int(settings.encode["crf"]),
+                   "render": _with_fixed_camera(render_manifest, settings, src.nominal, request),
+                   **padded},
             figures=figures,
             versions=inputs["versions"],
             code_sha256=inputs["code_sha256"],
@@ -330,6 +333,20 @@ def _build_new(request: SetRequest, out: Path, set_id: str, inputs: dict[str, An
     except BaseException:
         shutil.rmtree(work, ignore_errors=True)
         raise
+
+
+def _with_fixed_camera(render_manifest: dict[str, Any], settings: Any, nominal: Motion,
+                       request: SetRequest) -> dict[str, Any]:
+    """The manifest's render section; for the fixed view, with where its camera stood (every
+    level's, from the unperturbed motion)."""
+    if settings.view != "fixed":
+        return render_manifest
+    lookat, distance = fixed_camera(nominal.root_pos_m, settings, width=request.width,
+                                    height=request.height)
+    camera = {**render_manifest["camera"],
+              "fixed": {"lookat_m": [round(v, 4) for v in lookat],
+                        "distance_m": round(distance, 4)}}
+    return {**render_manifest, "camera": camera}
 
 
 def validated_prepared(request: SetRequest) -> SetRequest:

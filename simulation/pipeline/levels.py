@@ -23,8 +23,9 @@ from simulation.core.motion import Motion
 from simulation.core.request import PrecomputeError, Progress, SetRequest
 from simulation.noise.injection import NoisePerturbation, NoiseSetup, kinematic_motion
 from simulation.pipeline.encode import VideoWriter, write_poster
-from simulation.pipeline.render import MotionRenderer, RenderSettings, build_scene
+from simulation.pipeline.render import MotionRenderer, RenderSettings, build_scene, fixed_camera
 from simulation.pipeline.sources import simulate_runner, video_frames
+from simulation.pipeline.styles import control_frame
 
 
 @dataclass(frozen=True)
@@ -131,7 +132,9 @@ def run_level(task: LevelTask) -> LevelResult:
         timings["motion"] = time.perf_counter() - start
         report("motion", 1, 1)
 
-        settings = RenderSettings(raw=task.render_raw, view=task.render_raw["camera"]["view"])
+        settings = RenderSettings(raw=task.render_raw, view=task.render_raw["camera"]["view"],
+                                  style=task.render_raw["style"]["name"],
+                                  control=task.render_raw.get("control"))
         x = motion.root_pos_m[:, 0]
         model = build_scene(mujoco.MjSpec.from_string(task.body_xml), settings,
                             width=request.width, height=request.height,
@@ -141,14 +144,18 @@ def run_level(task: LevelTask) -> LevelResult:
         render_s = encode_s = 0.0
         n = motion.n_frames
         size = {"width": request.width, "height": request.height}
-        with MotionRenderer(model, settings, **size) as drawer, \
+        # The fixed camera stands where the set's unperturbed motion puts it, for every level.
+        fixed = (fixed_camera(task.nominal.root_pos_m, settings, **size)
+                 if settings.view == "fixed" else None)
+        with MotionRenderer(model, settings, fixed=fixed, **size) as drawer, \
                 VideoWriter(folder / names["video"], fps=request.fps, settings=settings.encode,
                             **size) as writer:
             checks = drawer.new_checks()
-            frames = drawer.frames(motion, float(request.fps), checks)
+            frames = drawer.frames(motion, float(request.fps), checks,
+                                   reverse=settings.control == "reversed")
             for i in range(n):
                 t0 = time.perf_counter()
-                frame = next(frames)
+                frame = control_frame(next(frames), settings.control)
                 t1 = time.perf_counter()
                 writer.write(frame)
                 encode_s += time.perf_counter() - t1

@@ -22,7 +22,8 @@ import numpy as np
 
 from simulation.core.motion import Motion
 from simulation.core.paths import RENDER_TOML
-from simulation.core.vocabulary import VIEWS
+from simulation.core.vocabulary import CONTROLS, STYLES, VIEWS
+from simulation.pipeline import styles as style_draw
 
 FLOOR_NAME = "stridelab_floor"
 # A geom more than this deep in the ground or in a body part it does not touch at rest counts as
@@ -41,6 +42,8 @@ class RenderSettings:
     """The contents of render.toml (see there for the meaning and units of each value)."""
     raw: dict[str, Any]
     view: str = "side"
+    style: str = "capsule"
+    control: str | None = None  # a biological-motion control (vocabulary.CONTROLS) or None
 
     @property
     def camera(self) -> dict[str, Any]:
@@ -67,6 +70,8 @@ class RenderSettings:
         chosen view and the check thresholds."""
         out = copy.deepcopy(self.raw)
         out["camera"]["view"] = self.view
+        out["style"]["name"] = self.style
+        out["control"] = self.control
         out["checks"] = {
             "penetration_tolerance_m": PENETRATION_TOLERANCE_M,
             "stance_gap_m": STANCE_GAP_M,
@@ -76,7 +81,8 @@ class RenderSettings:
 
 _REQUIRED = {
     "camera": ("azimuth_deg", "elevation_deg", "distance_m", "fovy_deg", "follow_window_s",
-               "lookat_height_m"),
+               "lookat_height_m", "fixed_margin_m"),
+    "style": ("name", "mannequin", "stick", "point_light"),
     "lighting": ("shadows", "shadow_map", "light_offset_m", "light_cutoff_deg", "diffuse",
                  "ambient", "headlight_diffuse", "fill_diffuse"),
     "ground": ("check_m", "rgb1", "rgb2", "margin_m"),
@@ -86,8 +92,11 @@ _REQUIRED = {
 }
 
 
-def load_render_settings(path: Path | None = None, *, view: str | None = None) -> RenderSettings:
-    """Read render.toml (the package's own unless `path` is given); `view` overrides its camera."""
+def load_render_settings(path: Path | None = None, *, view: str | None = None,
+                         style: str | None = None, control: str | None = None
+                         ) -> RenderSettings:
+    """Read render.toml (the package's own unless `path` is given); `view` and `style` override
+    its camera and style; `control` applies a biological-motion control."""
     path = RENDER_TOML if path is None else path
     try:
         raw = tomllib.loads(path.read_text())
@@ -104,7 +113,27 @@ def load_render_settings(path: Path | None = None, *, view: str | None = None) -
         raise RenderError(f"view must be one of {', '.join(VIEWS)}, got {chosen!r}")
     if int(raw["lighting"]["shadow_map"]) <= 0:
         raise RenderError("lighting.shadow_map must be positive")
-    return RenderSettings(raw=raw, view=chosen)
+    drawn = style or raw["style"]["name"]
+    if drawn not in STYLES:
+        raise RenderError(f"style must be one of {', '.join(STYLES)}, got {drawn!r}")
+    if control is not None and control not in CONTROLS:
+        raise RenderError(f"control must be one of {', '.join(CONTROLS)}, got {control!r}")
+    return RenderSettings(raw=raw, view=chosen, style=drawn, control=control)
+
+
+def fixed_camera(root_pos_m: np.ndarray, settings: RenderSettings, *, width: int, height: int
+                 ) -> tuple[tuple[float, float, float], float]:
+    """The fixed camera (lookat in m, distance in m) that sees the whole root path, with the
+    camera's margin at each end, across the frame's width at the camera's field of view."""
+    xy = np.asarray(root_pos_m, dtype=float)[:, :2]
+    cam = settings.camera
+    half_m = 0.5 * float(xy[:, 0].max() - xy[:, 0].min()) + float(cam["fixed_margin_m"])
+    half_fov = math.radians(float(cam["fovy_deg"])) / 2.0
+    half_hfov = math.atan(math.tan(half_fov) * width / height)
+    distance = max(half_m / math.tan(half_hfov), float(cam["distance_m"]))
+    lookat = (0.5 * float(xy[:, 0].max() + xy[:, 0].min()), float(xy[:, 1].mean()),
+              float(cam["lookat_height_m"]))
+    return lookat, distance
 
 
 def follow_lookat_m(root_pos_m: np.ndarray, fps: float, window_s: float) -> np.ndarray:
@@ -180,6 +209,7 @@ def build_scene(body_spec: Any, settings: RenderSettings, *, width: int, height:
     # The floor's margin makes "within STANCE_GAP_M of the ground" a contact (the skate check).
     floor.margin = STANCE_GAP_M
 
+    _style_scene(spec, floor, settings)
     root = _root_body(spec)
     light = root.add_light(
         name="stridelab_key", pos=list(lighting["light_offset_m"]),
@@ -198,9 +228,24 @@ def build_scene(body_spec: Any, settings: RenderSettings, *, width: int, height:
     spec.visual.global_.offheight = max(int(height), int(spec.visual.global_.offheight))
     spec.visual.map.zfar = max(float(spec.visual.map.zfar), 200.0)
     try:
+        if settings.style == "mannequin":
+            style_draw.add_mannequin(spec, spec.copy().compile(),
+                                     settings.raw["style"]["mannequin"])
         return spec.compile()
-    except ValueError as exc:
+    except (ValueError, style_draw.StyleError) as exc:
         raise RenderError(f"the scene does not compile: {exc}") from None
+
+
+def _style_scene(spec: Any, floor: Any, settings: RenderSettings) -> None:
+    """Every style but `capsule` hides the body's geoms from the camera (the checks still see
+    them); `point_light` hides the floor as well."""
+    if settings.style == "capsule":
+        return
+    for geom in spec.geoms:
+        if geom.name != FLOOR_NAME:
+            geom.group = style_draw.HIDDEN_GROUP
+    if settings.style == "point_light":
+        floor.group = style_draw.HIDDEN_GROUP
 
 
 def _unit(vector: list[float]) -> list[float]:
@@ -387,7 +432,12 @@ def _rest_pairs(model: Any, floor_id: int) -> frozenset[tuple[int, int]]:
 class MotionRenderer:
     """Draws a motion on a compiled scene, frame by frame, and checks every drawn pose."""
 
-    def __init__(self, model: Any, settings: RenderSettings, *, width: int, height: int) -> None:
+    def __init__(self, model: Any, settings: RenderSettings, *, width: int, height: int,
+                 fixed: tuple[tuple[float, float, float], float] | None = None,
+                 dot_rgb: dict[str, list[float]] | None = None) -> None:
+        """`fixed`: the fixed camera's lookat and distance (`fixed_camera`, from the set's
+        unperturbed motion, so every level has the same); `dot_rgb`: a colour per point-light
+        dot instead of the style's one (tests find each dot by it)."""
         self.model = model
         self.settings = settings
         self.width = int(width)
@@ -405,6 +455,11 @@ class MotionRenderer:
         self._options = mujoco.MjvOption()
         # Sites mark joints and sensors for the checks; participants see only the body.
         self._options.sitegroup[:] = 0
+        self._options.geomgroup[style_draw.HIDDEN_GROUP] = 0
+        if settings.view == "fixed" and fixed is None:
+            raise RenderError("the fixed view needs its camera (render.fixed_camera)")
+        self.fixed = fixed
+        self.dot_rgb = dot_rgb
         self._rest = _rest_pairs(model, self.floor_id)
         self._feet = _foot_bodies(model)
 
@@ -417,22 +472,59 @@ class MotionRenderer:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def frames(self, motion: Motion, fps: float, checks: FrameChecks | None = None
-               ) -> Iterator[np.ndarray]:
-        """Yield one RGB frame (height, width, 3) uint8 per motion frame."""
+    def frames(self, motion: Motion, fps: float, checks: FrameChecks | None = None, *,
+               reverse: bool = False) -> Iterator[np.ndarray]:
+        """Yield one RGB frame (height, width, 3) uint8 per motion frame; `reverse`: from the
+        last frame to the first (each frame is a function of its pose alone, so these are the
+        forward frames in reverse order)."""
         qmap = QposMap.build(self.model, motion.dof_names)
         qpos = qmap.qpos(self.model, motion)
         window_s = float(self.settings.camera["follow_window_s"])
         lookat = follow_lookat_m(motion.root_pos_m, fps, window_s)
         height_m = float(self.settings.camera["lookat_height_m"])
-        for t in range(motion.n_frames):
+        if self.fixed is not None:
+            self.camera.distance = self.fixed[1]
+        order = range(motion.n_frames - 1, -1, -1) if reverse else range(motion.n_frames)
+        for t in order:
             self.data.qpos[:] = qpos[t]
             mujoco.mj_forward(self.model, self.data)
             if checks is not None:
                 checks.observe(self.data)
-            self.camera.lookat[:] = (lookat[t, 0], lookat[t, 1], height_m)
+            if self.fixed is not None:
+                self.camera.lookat[:] = self.fixed[0]
+            else:
+                self.camera.lookat[:] = (lookat[t, 0], lookat[t, 1], height_m)
             self.renderer.update_scene(self.data, camera=self.camera, scene_option=self._options)
+            self._draw_style()
             yield self.renderer.render()
+
+    def _draw_style(self) -> None:
+        """The stick figure's or point-light display's geoms, on this frame's pose."""
+        style = self.settings.style
+        if style not in ("stick", "point_light"):
+            return
+        try:
+            self._draw_figure(style)
+        except style_draw.StyleError as exc:
+            raise RenderError(f"style {style}: {exc}") from None
+
+    def _draw_figure(self, style: str) -> None:
+        conf = self.settings.raw["style"][style]
+        scene = self.renderer.scene
+        if style == "stick":
+            points = style_draw.joint_points(self.model, self.data, feet=True)
+            style_draw.add_stick_figure(scene, points, float(conf["line_radius_m"]),
+                                        float(conf["head_radius_m"]), list(conf["rgb"]))
+            return
+        feet = bool(conf["feet"])
+        points = style_draw.joint_points(self.model, self.data, feet=feet)
+        style_draw.add_point_lights(scene, points, style_draw.dot_names(feet),
+                                    float(conf["dot_radius_m"]),
+                                    self.dot_rgb or list(conf["rgb"]))
+        scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
+        scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        # Unlit: each dot is exactly its colour, as a light on a dark suit is.
+        scene.nlight = 0
 
     def new_checks(self) -> FrameChecks:
         return FrameChecks(model=self.model, floor_id=self.floor_id, foot_bodies=self._feet,

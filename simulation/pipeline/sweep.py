@@ -27,7 +27,8 @@ from typing import Any
 from simulation.core.request import PrecomputeError, SetRequest
 
 _LISTS = ("runners", "clips", "noise", "injections", "seeds")
-_SCALARS = ("levels", "duration_s", "fps", "size", "limit", "body", "view", "pad_to_same_size")
+_SCALARS = ("levels", "duration_s", "fps", "size", "limit", "body", "view", "pad_to_same_size",
+            "style", "control")
 
 
 class SweepError(PrecomputeError):
@@ -85,6 +86,8 @@ def load_sweep(path: Path) -> list[SetRequest]:
         "height": height,
         "view": table.get("view"),
         "pad_to_same_size": table.get("pad_to_same_size", False),
+        "style": table.get("style"),
+        "control": table.get("control"),
     }
     limit = table.get("limit")
     requests: list[SetRequest] = []

@@ -241,24 +241,31 @@ def test_parallel_wrong_passwords_are_checked_no_more_than_the_limit(
     # longer than the default wait for a connection, which this test is not about.
     app = create_app(settings.model_copy(update={"db_pool_timeout_s": 120.0}))
     n = 30
-    barrier = threading.Barrier(n)
+    # A thread that fails before the barrier breaks it for all (never a hang), and says why.
+    barrier = threading.Barrier(n, timeout=120)
     statuses: list[int] = [0] * n
+    errors: list[str] = []
 
     def attempt(k: int) -> None:
-        with TestClient(app) as c:
-            page = c.get("/admin/login")
-            token = csrf_from(page.text)
-            barrier.wait()
-            statuses[k] = c.post("/admin/login", data={
-                "username": "alice", "password": "wrong password!", "csrf_token": token},
-                follow_redirects=False).status_code
+        try:
+            with TestClient(app) as c:
+                page = c.get("/admin/login")
+                token = csrf_from(page.text)
+                barrier.wait()
+                statuses[k] = c.post("/admin/login", data={
+                    "username": "alice", "password": "wrong password!", "csrf_token": token},
+                    follow_redirects=False).status_code
+        except Exception as exc:  # noqa: BLE001 - reported below
+            errors.append(f"{k}: {type(exc).__name__}: {exc}"[:300])
+            barrier.abort()
 
     threads = [threading.Thread(target=attempt, args=(k,)) for k in range(n)]
     for thread in threads:
         thread.start()
     for thread in threads:
-        thread.join(timeout=120)
+        thread.join(timeout=300)
     app.state.engine.dispose()
+    assert not errors, errors
     checked = statuses.count(401) + 1  # the failure that locks answers 429 too
     assert sorted(set(statuses)) == [401, 429], statuses
     assert checked == settings.login_max_failures, statuses

@@ -89,7 +89,7 @@ def test_enrolment_stores_consent_panel_ids_and_an_increasing_trial(
     assert page.text.count('class="video-card"') == 4
     assert 'controlslist="nodownload noplaybackrate nofullscreen"' in page.text
     assert "muted playsinline" in page.text
-    assert 'width="64" height="48"' in page.text  # native size from the set
+    assert 'width="480" height="360"' in page.text  # the experiment's display size
     assert "Pick the most natural run." in page.text
     assert "level-0" not in page.text  # file names would reveal the noise level
     assert "<script>" not in page.text and "style=" not in page.text

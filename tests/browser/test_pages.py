@@ -16,7 +16,7 @@ import app.i18n as i18n
 from app.models import Participant
 from tests.browser.a11y import assert_accessible
 from tests.browser.conftest import PHONE
-from tests.browser.test_participant_flow import _consent, _experiment, wait_ready
+from tests.browser.test_participant_flow import _consent, _experiment, _tab_to, wait_ready
 
 pytestmark = pytest.mark.browser
 DESKTOP_800 = {"width": 1280, "height": 800}
@@ -232,14 +232,6 @@ def test_a_german_participant_walks_a_whole_study(
     assert record.console_errors == []
 
 
-def _tab_to(page, selector: str, limit: int = 80) -> None:  # noqa: ANN001
-    for _ in range(limit):
-        page.keyboard.press("Tab")
-        if page.evaluate("s => document.activeElement.matches(s)", selector):
-            return
-    raise AssertionError(f"Tab never reached {selector}")
-
-
 def test_the_comparison_and_rating_tasks_work_from_the_keyboard(
     live_server, open_page, make_stimulus_set, session_factory,  # noqa: ANN001
 ) -> None:
@@ -259,7 +251,7 @@ def test_the_comparison_and_rating_tasks_work_from_the_keyboard(
     page.keyboard.press("Enter")
     page.wait_for_url(f"{base}/p/*")
     token = page.url.rsplit("/", 1)[-1]
-    for index in range(5):  # 3 pairs, 1 triple, 1 rating screen
+    for _trial in range(5):  # 3 pairs, 1 triple, 1 rating screen
         task = page.get_attribute("#participation", "data-task")
         wait_ready(page, 2 if task == "ab" else 3)
         _tab_to(page, "#play-together")
