@@ -21,27 +21,24 @@ depends_on = None
 
 
 def upgrade() -> None:
-    with op.batch_alter_table("experiments") as batch:
-        batch.add_column(sa.Column("display_width_px", sa.Integer(), nullable=False,
-                                   server_default="480"))
-        batch.add_column(sa.Column("display_height_px", sa.Integer(), nullable=False,
-                                   server_default="360"))
-        batch.add_column(sa.Column("device_gate", sa.Boolean(), nullable=False,
-                                   server_default=sa.false()))
-        batch.add_column(sa.Column("language", sa.String(length=16), nullable=False,
-                                   server_default="en"))
-        batch.add_column(sa.Column("browser_language", sa.Boolean(), nullable=False,
-                                   server_default=sa.false()))
-        batch.add_column(sa.Column("translations", app.models.types.JSONType(), nullable=False,
-                                   server_default="{}"))
-    with op.batch_alter_table("participants") as batch:
-        batch.add_column(sa.Column("language", sa.String(length=16), nullable=True))
+    # Added in place (ALTER TABLE ... ADD COLUMN): a batch copy of `experiments` on SQLite would
+    # drop the table its participants' rows cascade from.
+    for column in (
+        sa.Column("display_width_px", sa.Integer(), nullable=False, server_default="480"),
+        sa.Column("display_height_px", sa.Integer(), nullable=False, server_default="360"),
+        sa.Column("device_gate", sa.Boolean(), nullable=False, server_default=sa.false()),
+        sa.Column("language", sa.String(length=16), nullable=False, server_default="en"),
+        sa.Column("browser_language", sa.Boolean(), nullable=False, server_default=sa.false()),
+        sa.Column("translations", app.models.types.JSONType(), nullable=False,
+                  server_default="{}"),
+    ):
+        op.add_column("experiments", column)
+    op.add_column("participants", sa.Column("language", sa.String(length=16), nullable=True))
 
 
 def downgrade() -> None:
-    with op.batch_alter_table("participants") as batch:
-        batch.drop_column("language")
-    with op.batch_alter_table("experiments") as batch:
-        for name in ("translations", "browser_language", "language", "device_gate",
-                     "display_height_px", "display_width_px"):
-            batch.drop_column(name)
+    # In place as well (SQLite 3.35+ drops a column without copying the table).
+    op.drop_column("participants", "language")
+    for name in ("translations", "browser_language", "language", "device_gate",
+                 "display_height_px", "display_width_px"):
+        op.drop_column("experiments", name)
