@@ -119,8 +119,8 @@ def write_doc(path: Path, rows: list[dict[str, Any]]) -> None:
         "# Stimulus sets of every style, camera and control",
         "",
         f"Written by `python -m research.validate_styles` (`make validate`): clip {CLIP}, "
-        "10 levels of in-phase sine noise to the kinematic limit, 10 s at 30 fps, 640 x 480, seed 1, each "
-        "built in full and verified against its manifest. Rendering time is summed over the "
+        "10 levels of in-phase sine noise to the kinematic limit, 10 s at 30 fps, 640 x 480, "
+        "seed 1, each built in full and verified against its manifest. Rendering time is summed over the "
         "workers (encoding is apart); the trajectories column checks every level's "
         "`trajectory_sha256` against the default set's.",
         "",
