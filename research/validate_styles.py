@@ -120,8 +120,9 @@ def write_doc(path: Path, rows: list[dict[str, Any]]) -> None:
         "",
         f"Written by `python -m research.validate_styles` (`make validate`): clip {CLIP}, "
         "10 levels of in-phase sine noise to the kinematic limit, 10 s at 30 fps, 640 x 480, "
-        "seed 1, each built in full and verified against its manifest. Rendering time is summed over the "
-        "workers (encoding is apart); the trajectories column checks every level's "
+        "seed 1, each built in full and verified against its manifest. Rendering time is "
+        "summed over the workers (encoding is apart); the trajectories column checks every "
+        "level's "
         "`trajectory_sha256` against the default set's.",
         "",
         "| set | set id | build wall (s) | rendering (s) | vs default | size (MB) "
