@@ -88,12 +88,12 @@ def figures(out: Path) -> list[Path]:
     return paths
 
 
-def all_sets(out: Path, workers: int | None) -> list[dict[str, Any]]:
+def all_sets(out: Path, workers: int | None, controls: bool = True) -> list[dict[str, Any]]:
     base = SetRequest(mocap=mocap_dir() / f"{CLIP}.bvh", seed=1, levels=10, duration_s=10.0)
     variants: list[tuple[str, dict[str, Any]]] = [("capsule, side (the default)", {})]
     variants += [(f"{s}, side", {"style": s}) for s in STYLES if s != "capsule"]
     variants += [(f"capsule, {v}", {"view": v}) for v in VIEWS if v != "side"]
-    variants += [(f"capsule, side, {c}", {"control": c}) for c in CONTROLS]
+    variants += [(f"capsule, side, {c}", {"control": c}) for c in CONTROLS if controls]
     rows = []
     reference: list[str] | None = None
     for label, change in variants:
@@ -141,13 +141,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--figures-only", action="store_true")
     parser.add_argument("--out", type=Path, default=REPO_DIR / "var" / "validate" / "styles")
     parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--skip-controls", action="store_true",
+                        help="build the styles' and cameras' sets only")
     args = parser.parse_args(argv if argv is not None else sys.argv[1:] if __name__ == "__main__"
                              else [])
     for path in figures(REPO_DIR / "docs" / "figures"):
         print(f"wrote {path.relative_to(REPO_DIR)}")
     if args.figures_only:
         return 0
-    rows = all_sets(args.out, args.workers)
+    rows = all_sets(args.out, args.workers, controls=not args.skip_controls)
     write_doc(REPO_DIR / "docs" / "stimuli-sets.md", rows)
     return 0 if all(r["same_trajectories"] for r in rows) else 1
 
