@@ -23,12 +23,12 @@ from simulation.bodies.humanoid import build_spec
 from simulation.core.dofs import SIDES
 from simulation.core.paths import mocap_dir
 from simulation.core.vocabulary import (
-    NOISE_TYPES,
     PAPER_LIMIT_PCT,
     PAPER_LIMIT_RAD,
     PAPER_NOMINAL_RAD,
     PAPER_PREFERRED_PCT,
     PAPER_TABLE_1,
+    SYNTHETIC_NOISE_TYPES,
 )
 from simulation.mocap.clips import Clip, load_clips
 from simulation.mocap.contacts import CONTACT_HEIGHT_M, CONTACT_SPEED_M_S
@@ -232,7 +232,7 @@ def scale_section(loops: list[LoopedClip]) -> tuple[str, dict[str, float]]:
 
 def limits_section(clips: list[Clip], loops: list[LoopedClip]) -> str:
     rows = []
-    for noise_type in NOISE_TYPES:
+    for noise_type in SYNTHETIC_NOISE_TYPES:
         bounds, pcts, criteria = [], [], []
         for c, lp in zip(clips, loops, strict=True):
             table = scale_table(lp.motion)

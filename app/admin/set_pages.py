@@ -76,7 +76,7 @@ def job_status(
 FORM_INJECTIONS = {"runner": ("sensor", "torque"), "clip": ("kinematic",)}
 FORM_LIMITS = {"runner": ("auto", "paper-ratio", "number"),
                "clip": ("kinematic", "paper-ratio", "number")}
-FORM_NOISES = ("in_phase_sine", "in_phase_triangle", "white", "sinusoidal")
+FORM_NOISES = ("in_phase_sine", "in_phase_triangle", "white", "sinusoidal", "data_driven")
 FORM_DEFAULTS = {"source": "runner:male", "noise": "in_phase_sine", "injection": "sensor",
                  "limit": "auto", "limit_rad": "", "levels": "10", "seed": "1",
                  "duration_s": "10", "fps": "30", "size": "640x480", "title": "",

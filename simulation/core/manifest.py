@@ -19,7 +19,7 @@ SCHEMA = "stridelab.stimulus-set/1"
 MANIFEST_NAME = "manifest.json"
 MAX_MANIFEST_BYTES = 4 * 1024 * 1024
 
-NoiseType = Literal["white", "sinusoidal", "in_phase_sine", "in_phase_triangle"]
+NoiseType = Literal["white", "sinusoidal", "in_phase_sine", "in_phase_triangle", "data_driven"]
 Injection = Literal["sensor", "torque", "kinematic"]
 
 _SET_ID = re.compile(r"^[0-9a-f]{16}$")

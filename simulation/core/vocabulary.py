@@ -11,7 +11,12 @@ RUNNERS: Final[tuple[str, ...]] = ("male", "female")
 BODIES: Final[tuple[str, ...]] = (*RUNNERS, "clip")
 """What a clip can be drawn on: a runner's body, or the clip's own bone lengths."""
 
-NOISE_TYPES: Final[tuple[str, ...]] = ("white", "sinusoidal", "in_phase_sine", "in_phase_triangle")
+SYNTHETIC_NOISE_TYPES: Final[tuple[str, ...]] = (
+    "white", "sinusoidal", "in_phase_sine", "in_phase_triangle")
+"""The noise types made from random draws alone (the paper's three and in-phase triangle)."""
+NOISE_TYPES: Final[tuple[str, ...]] = (*SYNTHETIC_NOISE_TYPES, "data_driven")
+"""Every noise type; `data_driven` samples deviations from a model of real runners' cycle-to-cycle
+variability (`simulation.noise.data_driven`)."""
 IN_PHASE_TYPES: Final[tuple[str, ...]] = ("in_phase_sine", "in_phase_triangle")
 """Noise types whose knots sit at each DOF's own extrema every cycle (the paper's choice)."""
 

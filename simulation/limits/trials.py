@@ -43,6 +43,7 @@ from simulation.core.amplitude import pct_of_nominal
 from simulation.core.dofs import ARM_NOISE_DOFS
 from simulation.core.executor import Executor
 from simulation.core.limits import DEFAULT_RESAMPLE_HZ
+from simulation.core.paths import mocap_dir
 from simulation.core.vocabulary import NOISE_TYPES, RUNNERS, VIDEO_FPS_HZ
 from simulation.core.vocabulary import RUNNER_INJECTIONS as INJECTIONS
 from simulation.limits.search import (
@@ -61,6 +62,7 @@ from simulation.limits.survival import (
     SurvivalCurve,
     measure_curve,
 )
+from simulation.mocap.variability import deviation_model
 from simulation.noise.injection import NoisePerturbation, noise_setup, simulation_rng
 from simulation.noise.signals import NoiseSpec
 from simulation.runner.simulate import load_params, simulate
@@ -212,7 +214,9 @@ def seed_setup(task: tuple[StabilityConfig, int]) -> SeedSetup:
         return SeedSetup(seed, True, None, None, None, sim_s=sim_s)
     motion = trajectory.video_motion(VIDEO_FPS_HZ)
     try:
-        setup, table = noise_setup(_spec(config, seed), motion, config.horizon_s)
+        model = deviation_model(mocap_dir()) if config.noise == "data_driven" else None
+        setup, table = noise_setup(_spec(config, seed), motion, config.horizon_s,
+                                   data_model=model)
     except ValueError as exc:
         raise StabilityError(
             f"seed {seed}: the unperturbed run gives no noise setup ({exc})"

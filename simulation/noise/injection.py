@@ -14,6 +14,7 @@ import numpy as np
 
 from simulation.core.motion import Motion
 from simulation.core.vocabulary import IN_PHASE_TYPES
+from simulation.noise.data_driven import DeviationModel
 from simulation.noise.scaling import ScaleTable, scale_table
 from simulation.noise.signals import (
     NoiseError,
@@ -39,9 +40,11 @@ class NoiseSetup:
     knot_phases: dict[str, tuple[float, float]] | None
     scale: dict[str, float]
     duration_s: float
+    data_model: DeviationModel | None = None  # data_driven's model of the clips' variability
 
     def signals(self) -> dict[str, UnitSignal]:
-        return unit_signals(self.spec, duration_s=self.duration_s, knot_phases=self.knot_phases)
+        return unit_signals(self.spec, duration_s=self.duration_s, knot_phases=self.knot_phases,
+                            data_model=self.data_model)
 
 
 class NoisePerturbation:
@@ -111,15 +114,23 @@ def apply_kinematic_noise(
     return replace(motion, angles_rad=angles, meta=meta)
 
 
-def noise_setup(spec: NoiseSpec, nominal: Motion, duration_s: float
-                ) -> tuple[NoiseSetup, ScaleTable]:
+def noise_setup(spec: NoiseSpec, nominal: Motion, duration_s: float,
+                data_model: DeviationModel | None = None) -> tuple[NoiseSetup, ScaleTable]:
     """The noise of a set or a search seed from its unperturbed motion at video rate: the scale
-    table of `spec.dofs` and, for the in-phase types, each DOF's knot phases. ValueError (a
-    ScalingError or NoiseError naming the problem) when the motion does not support them."""
+    table of `spec.dofs` and, for the in-phase types, each DOF's knot phases; `data_driven` takes
+    its model and scales every DOF by 1 (the data's own sizes; the table is still reported).
+    ValueError (a ScalingError or NoiseError naming the problem) when the motion does not
+    support them."""
     table = scale_table(nominal, spec.dofs)
     phases = None
     if spec.type in IN_PHASE_TYPES:
         phases = {d: knot_phases_from_nominal(nominal.cycle_u, nominal.dof(d)) for d in spec.dofs}
-    setup = NoiseSetup(spec=spec, knot_phases=phases, scale=dict(table.scale),
-                       duration_s=duration_s)
+    scale = dict(table.scale)
+    if spec.type == "data_driven":
+        if data_model is None:
+            raise NoiseError("data_model: data_driven noise needs the model of the clips' "
+                             "variability")
+        scale = {d: 1.0 for d in spec.dofs}
+    setup = NoiseSetup(spec=spec, knot_phases=phases, scale=scale, duration_s=duration_s,
+                       data_model=data_model)
     return setup, table

@@ -33,6 +33,7 @@ import numpy as np
 from simulation.core.amplitude import check_amplitude_rad
 from simulation.core.dofs import ARM_NOISE_DOFS
 from simulation.core.vocabulary import IN_PHASE_TYPES, NOISE_TYPES
+from simulation.noise.data_driven import DataDrivenSignals, DeviationModel
 from simulation.noise.scaling import ScalingError, check_dofs, full_cycles
 
 __all__ = [
@@ -128,6 +129,18 @@ class NoiseSpec:
                 "key_hz": self.sine_key_hz,
                 "key_interpolation": "cosine",
                 "initial_phase": "uniform[0, 2 pi)",
+            }
+        if self.type == "data_driven":
+            return {
+                "unit": "the reference DOF's mean per-cycle peak-to-peak deviation; every other "
+                "DOF at the data's own size relative to it (each scale 1)",
+                "seeding": "numpy SeedSequence(seed, spawn_key=(0xDD,)), PCG64, one stream of "
+                "per-cycle score vectors shared by every DOF",
+                "model": "functional PCA of the clips' per-cycle deviations from their mean cycle, "
+                "jointly over the DOFs, on a periodic Fourier basis",
+                "scores": "standard normal truncated to +-3, one vector per gait cycle",
+                "between_cycles": "cos / sin cross-fade of consecutive cycles' curves over a "
+                "raised-cosine ramp (continuous, constant variance)",
             }
         return {
             **common,
@@ -388,18 +401,59 @@ def _check_phases(dof: str, phases: object) -> tuple[float, float]:
     return lo, hi
 
 
+def _data_driven(spec: NoiseSpec, model: DeviationModel) -> dict[str, UnitSignal]:
+    missing = [d for d in spec.dofs if d not in model.dofs]
+    if missing:
+        raise NoiseError(f"dofs: the data-driven model has no {', '.join(missing)}")
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(spec.seed,
+                                                                      spawn_key=(0xDD,))))
+    joint = DataDrivenSignals(model, rng)
+    last: list[object] = [None, None]  # the last scalar u and its row: one row serves every DOF
+
+    def row(u: float) -> np.ndarray:
+        if last[0] != u:
+            last[0], last[1] = u, joint.values(np.array([u]))[0]
+        return last[1]  # type: ignore[return-value]
+
+    signals = {}
+    for dof in spec.dofs:
+        j = model.dofs.index(dof)
+
+        def evaluate(u: np.ndarray, j: int = j) -> np.ndarray:
+            return joint.values(u)[:, j]
+
+        def scalar(u: float, j: int = j) -> float:
+            return float(row(u)[j])
+
+        def knots(x_max: float, j: int = j) -> tuple[np.ndarray, np.ndarray]:
+            at = np.arange(int(math.floor(x_max)) + 1, dtype=float)
+            return at, joint.values(at)[:, j]
+
+        signals[dof] = UnitSignal(dof, "cycle_u", evaluate, scalar, knots, continuous=True)
+    return signals
+
+
 def unit_signals(
     spec: NoiseSpec,
     *,
     duration_s: float,
     knot_phases: Mapping[str, tuple[float, float]] | None = None,
+    data_model: DeviationModel | None = None,
 ) -> dict[str, UnitSignal]:
     """One unit signal per DOF of `spec`, in its order. `duration_s` sizes the first batch of draws
     only (signals extend themselves). In-phase types need `knot_phases[dof]` =
-    `knot_phases_from_nominal(...)` of the DOF's unperturbed trajectory."""
+    `knot_phases_from_nominal(...)` of the DOF's unperturbed trajectory; `data_driven` needs its
+    fitted model (`simulation.mocap.variability.deviation_model`). A data-driven unit signal is
+    in units of the reference DOF's mean per-cycle peak-to-peak (not within [-0.5, 0.5]; its
+    bound is DeviationModel.bound())."""
     if not isinstance(spec, NoiseSpec):
         raise NoiseError(f"spec: expected a NoiseSpec, got {type(spec).__name__}")
     duration = _finite_positive(duration_s, "duration_s")
+    if spec.type == "data_driven":
+        if data_model is None:
+            raise NoiseError("data_model: data_driven noise needs the model of the clips' "
+                             "variability (simulation.mocap.variability.deviation_model)")
+        return _data_driven(spec, data_model)
     signals: dict[str, UnitSignal] = {}
     for dof in spec.dofs:
         if spec.type == "white":

@@ -40,7 +40,9 @@ from simulation.core.manifest import (
     write_manifest,
 )
 from simulation.core.motion import Motion
+from simulation.core.paths import mocap_dir
 from simulation.core.request import PrecomputeError, Progress, SetRequest
+from simulation.mocap.variability import deviation_model, folder_digest
 from simulation.noise.injection import NoiseSetup
 from simulation.noise.injection import noise_setup as injection_noise_setup
 from simulation.noise.scaling import ScaleTable
@@ -72,7 +74,8 @@ def noise_setup(request: SetRequest, nominal: Motion) -> tuple[NoiseSetup, Scale
     """The noise of the set from its unperturbed motion (`simulation.noise.injection`)."""
     spec = noise_spec(request)
     try:
-        return injection_noise_setup(spec, nominal, request.duration_s)
+        model = deviation_model(mocap_dir()) if spec.type == "data_driven" else None
+        return injection_noise_setup(spec, nominal, request.duration_s, data_model=model)
     except ValueError as exc:
         raise PrecomputeError(f"noise: {exc}") from None
 
@@ -87,6 +90,9 @@ def noise_manifest(request: SetRequest, noise: NoiseSetup, units_per_rad: float 
     # The in-phase knots' phases (each DOF's maximum and minimum in the set's unperturbed motion)
     # are recorded where the spec's types use them.
     section = {**noise.spec.to_manifest(noise.knot_phases), "injection": request.injection}
+    if noise.data_model is not None:
+        section["parameters"] = {**section["parameters"],
+                                 "data_model": noise.data_model.to_manifest()}
     if request.injection == "torque":
         parameters = dict(section["parameters"])
         parameters["torque_units"] = "N m peak-to-peak = amplitude_rad_p2p x gain"
@@ -116,6 +122,8 @@ def set_inputs(request: SetRequest, source_inputs: dict[str, Any], noise_spec: A
         inputs["catch"] = True  # only then: the ids of sets without a catch clip stay as they were
     if request.pad_to_same_size:
         inputs["pad_to_same_size"] = True  # likewise
+    if request.noise == "data_driven":
+        inputs["noise"]["data_source_sha256"] = folder_digest(mocap_dir())
     return inputs
 
 

@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 
 from simulation.core.dofs import ARM_NOISE_DOFS
 from simulation.core.manifest import NoiseInfo
-from simulation.core.vocabulary import IN_PHASE_TYPES, NOISE_TYPES
+from simulation.core.vocabulary import IN_PHASE_TYPES
+from simulation.core.vocabulary import SYNTHETIC_NOISE_TYPES as NOISE_TYPES
 from simulation.noise.scaling import full_cycles
 from simulation.noise.signals import (
     NoiseError,

@@ -232,10 +232,13 @@ def test_every_noise_type_perturbs_by_common_random_numbers(noise):
     d_high = high.angles_rad - nominal.angles_rad
     assert np.abs(d_high).max() > 0
     np.testing.assert_allclose(d_high, 3 * d_low, atol=1e-12)
-    # Each DOF's offset stays within half its scaled peak-to-peak amplitude.
+    # Each DOF's offset stays within half its scaled peak-to-peak amplitude (data-driven noise:
+    # within its model's documented bound, in units of the reference DOF's mean p2p).
+    bound = setup.data_model.bound() if setup.data_model is not None else None
     for dof in setup.spec.dofs:
         j = nominal.dof_names.index(dof)
-        assert np.abs(d_high[:, j]).max() <= 0.5 * 0.3 * setup.scale[dof] + 1e-12
+        limit = 0.5 * setup.scale[dof] if bound is None else bound[dof]
+        assert np.abs(d_high[:, j]).max() <= 0.3 * limit + 1e-12
 
 
 @pytest.mark.parametrize(
