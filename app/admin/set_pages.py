@@ -81,7 +81,8 @@ FORM_DEFAULTS = {"source": "runner:male", "noise": "in_phase_sine", "injection":
                  "limit": "auto", "limit_rad": "", "levels": "10", "seed": "1",
                  "duration_s": "10", "fps": "30", "size": "640x480", "title": "",
                  "pad_to_same_size": "", "style": "capsule", "view": "", "control": ""}
-FORM_CHOICES = {"style": STYLES, "view": ("", *VIEWS), "control": ("", *CONTROLS)}
+# "" (the field left out) is the default: capsule, render.toml's camera, no control.
+FORM_CHOICES = {"style": ("", *STYLES), "view": ("", *VIEWS), "control": ("", *CONTROLS)}
 
 
 def _clips() -> list[str]:

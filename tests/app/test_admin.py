@@ -288,7 +288,8 @@ def test_precompute_job_start_progress_cancel(admin_client, session_factory, mon
                           ({"source": "clip:09_01", "injection": "kinematic"}, "limit"),
                           ({"limit": "number", "limit_rad": "lots"}, "limit_rad"),
                           ({"size": "big"}, "size"), ({"levels": "1"}, "levels"),
-                          ({"pad_to_same_size": "maybe"}, "pad_to_same_size")):
+                          ({"pad_to_same_size": "maybe"}, "pad_to_same_size"),
+                          ({"style": "cartoon"}, "style")):
         bad = _form(c, "/admin/jobs", {**defaults, **change}, "/admin/sets")
         assert bad.status_code == 422, (change, bad.text[:200])
         # The errors are on the form, which keeps what was typed.
@@ -308,7 +309,9 @@ def test_precompute_job_start_progress_cancel(admin_client, session_factory, mon
     assert ok.status_code == 303, ok.text
     assert started == [1]
     clip = _form(c, "/admin/jobs", {**defaults, "source": "clip:09_01", "injection": "kinematic",
-                                    "limit": "paper-ratio", "pad_to_same_size": "yes"},
+                                    "limit": "paper-ratio", "pad_to_same_size": "yes",
+                                    "style": "point_light", "view": "fixed",
+                                    "control": "mirrored"},
                  "/admin/sets")
     assert clip.status_code == 303, clip.text
     with session_factory() as session:
@@ -321,6 +324,8 @@ def test_precompute_job_start_progress_cancel(admin_client, session_factory, mon
         assert clip_job.args["mocap"].endswith("09_01.bvh")
         assert clip_job.args["limit"] == "paper-ratio"
         assert clip_job.args["pad_to_same_size"] is True and "pad_to_same_size" not in job.args
+        assert (clip_job.args["style"], clip_job.args["view"], clip_job.args["control"]) == (
+            "point_light", "fixed", "mirrored") and "style" not in job.args
         job_id = job.id
     status = c.get(f"/admin/jobs/{job_id}.json").json()
     assert status["state"] == "queued" and status["fraction"] == 0.0
