@@ -72,6 +72,8 @@
       gaps.sort(function (a, b) { return a - b; });
       var median = gaps[Math.floor(gaps.length / 2)];
       if (median > 0) refreshHz = Math.round(10000 / median) / 10;
+      // Said on the page too, so a test can wait for it before the events that report it.
+      document.documentElement.setAttribute("data-refresh-hz", String(refreshHz));
     }
     window.requestAnimationFrame(frame);
   }

@@ -100,6 +100,7 @@ def test_the_device_gate_refuses_before_consent(
     page.wait_for_url(f"{base}/p/*")
     token = page.url.rsplit("/", 1)[-1]
     wait_ready(page, 3)
+    page.wait_for_function("() => document.documentElement.hasAttribute('data-refresh-hz')")
     page.locator('.video-card[data-position="1"] button.play').click()
     page.wait_for_function("() => document.getElementById('video-1').ended")
     page.check('input[name="choice"][value="1"]')

@@ -105,7 +105,8 @@ def test_participant_completes_the_flow(
     wait_ready(page, 4)
     screenshot(page, "choice-ready")
 
-    # Every video is a blob: URL (fetched whole), muted, at its native size, controls enabled.
+    # Every video is a blob: URL (fetched whole), muted, at the experiment's display size (480 CSS
+    # px wide by default, whatever the file's own 320), controls enabled.
     videos = page.evaluate(
         """() => Array.from(document.querySelectorAll('video')).map(v => ({
             src: v.src, muted: v.muted, controls: v.controls, w: v.clientWidth,
@@ -114,7 +115,7 @@ def test_participant_completes_the_flow(
     )
     assert all(v["src"].startswith("blob:") for v in videos)
     assert all(v["muted"] and v["controls"] and v["playsinline"] for v in videos)
-    assert all(v["w"] == v["nw"] == 320 for v in videos)
+    assert all(v["w"] == 480 and v["nw"] == 320 for v in videos)
     assert all("nodownload" in v["list"] and "noplaybackrate" in v["list"] for v in videos)
 
     _play_to_end(page, 0)
@@ -155,7 +156,8 @@ def test_participant_completes_the_flow(
     ended = next(e for e in events if e.type == "ended" and e.details.get("position") == 0)
     assert ended.media_time_s == pytest.approx(0.5, abs=0.05)  # 15 frames at 30 fps
     assert ended.details["total_frames"] > 0 and "dropped_frames" in ended.details
-    assert ended.details["displayed_w"] == 320 and ended.details["window_w"] == 1280
+    assert ended.details["displayed_w"] == 480 and ended.details["window_w"] == 1280
+    assert ended.details["intended_w"] == 480 and ended.details["native_w"] == 320
     assert ended.details["dpr"] == 1
     assert participant.client_info["user_agent"].startswith("Mozilla/")
     assert all(e.client_ts_ms and e.server_ts for e in events)
