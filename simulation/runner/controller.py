@@ -78,6 +78,11 @@ class ControllerParams:
     # knee keeps extending for about 0.1 cycle after toe-off, then flexes to its peak at 0.65
     # cycle): a tuck that starts at once peaks 0.1 to 0.2 cycle early. 0: tuck at once.
     swing_knee_delay_s: float = 0.0
+    # The landing leg's knee keeps its tuck this long after the other foot's touch-down (the
+    # moment it becomes the landing leg), then extends for landing. People's knee keeps flexing
+    # for about 0.14 cycle after the other foot lands (its peak at 0.64 cycle, the other foot
+    # down at 0.50): extending at once peaks the knee that much early. 0: extend at once.
+    swing_knee_hold_s: float = 0.0
     swing_knee_land_rad: float = 0.25
     swing_ankle_rad: float = 0.15
     # Blend of the ankle targets in swing and loading: 0 = the joint angle itself, 1 = the ankle
@@ -362,6 +367,8 @@ class Controller:
         self.state = {"l": SWING, "r": SWING}
         self.state_time_s = {"l": 0.0, "r": 0.0}
         self.touchdown_at_s = {"l": -1.0, "r": -1.0}
+        # When each leg last became the landing leg (the other foot's touch-down).
+        self.landing_from_s = {"l": -math.inf, "r": -math.inf}
         self.takeoff_at_s = {"l": -1.0, "r": -1.0}
         self.min_vz_in_stance = {"l": 0.0, "r": 0.0}
         self.next_leg = "r"  # the first landing is the right foot: phase 0
@@ -398,6 +405,7 @@ class Controller:
         self.min_vz_in_stance[side] = 0.0
         self.touchdowns.append((t_s, side))
         self.next_leg = "l" if side == "r" else "r"
+        self.landing_from_s[self.next_leg] = t_s
         if side == "r":
             if self.cycle_count >= 0:
                 measured = t_s - self.last_right_td_s
@@ -548,6 +556,8 @@ class Controller:
                 # other foot has taken off), and at least swing_tuck_time_s after take-off.
                 wait = p.tuck_until_final_flight > 0.5 and not final_flight
                 tuck = (not landing) or wait or since < p.swing_tuck_time_s
+                if t_s - self.landing_from_s[side] < p.swing_knee_hold_s:
+                    tuck = True
                 ctrl[kn] = p.swing_knee_tuck_rad if tuck else p.swing_knee_land_rad
                 if since < p.swing_knee_delay_s:
                     ctrl[kn] = p.thrust_knee_rad - 0.5 * self.thrust_offset_rad

@@ -417,3 +417,36 @@ def test_knee_reference_blends_the_clips_knee_cycle_into_the_swing_target():
     # the phase is defined.
     assert _knee_targets(replace(base, knee_reference_stance=1.0), True) == rule
     assert _knee_targets(full, False) == _knee_targets(base, False)
+
+
+def _landing_knee_target(p: ControllerParams, since_other_touchdown_s: float) -> float:
+    """The left (landing) knee's target one control step after a right touch-down
+    `since_other_touchdown_s` ago, the left foot airborne for 0.3 s (past its least tuck)."""
+    import mujoco
+
+    from simulation.bodies.humanoid import Contact, build_spec
+    from simulation.runner.controller import Controller
+    from simulation.runner.simulate import initial_state
+
+    model = build_spec("male", Contact()).compile()
+    data = mujoco.MjData(model)
+    initial_state(model, data, p, p.speed_m_s, np.random.default_rng(0))
+    mujoco.mj_forward(model, data)
+    ctl = Controller("male", model, p)
+    ctl.started = True
+    ctl.takeoff_at_s = {"l": -0.3, "r": -0.5}
+    ctl._on_touchdown("r", -since_other_touchdown_s)
+    ctl.step(model, data, 0.0)
+    return float(data.ctrl[ctl.act["knee_l_y"]])
+
+
+def test_swing_knee_hold_keeps_the_tuck_after_the_other_foot_lands():
+    base = ControllerParams()
+    assert base.swing_knee_hold_s == 0.0
+    # Off (the default): the landing knee extends as soon as the other foot is down.
+    assert _landing_knee_target(base, 0.05) == pytest.approx(base.swing_knee_land_rad)
+    held = replace(base, swing_knee_hold_s=0.1)
+    assert _landing_knee_target(held, 0.05) == pytest.approx(base.swing_knee_tuck_rad)
+    # ... for swing_knee_hold_s from that touch-down, then it extends.
+    assert _landing_knee_target(held, 0.12) == pytest.approx(base.swing_knee_land_rad)
+
