@@ -83,6 +83,12 @@ class ControllerParams:
     # for about 0.14 cycle after the other foot lands (its peak at 0.64 cycle, the other foot
     # down at 0.50): extending at once peaks the knee that much early. 0: extend at once.
     swing_knee_hold_s: float = 0.0
+    # The swing knee's rule target moves at most one radian per this many seconds (before any
+    # blend with the clips' knee cycle), from the thrust knee's target at take-off: the tuck
+    # and the landing extension become ramps (the clips' mean knee cycle flexes 107 degrees over
+    # 0.32 cycle and extends 84 over 0.26; driven by steps, the male's swing knee flexes and
+    # extends at up to 14 to 18 rad/s, each in under 0.1 cycle). 0: no limit (steps).
+    swing_knee_s_per_rad: float = 0.0
     swing_knee_land_rad: float = 0.25
     swing_ankle_rad: float = 0.15
     # Blend of the ankle targets in swing and loading: 0 = the joint angle itself, 1 = the ankle
@@ -369,6 +375,8 @@ class Controller:
         self.touchdown_at_s = {"l": -1.0, "r": -1.0}
         # When each leg last became the landing leg (the other foot's touch-down).
         self.landing_from_s = {"l": -math.inf, "r": -math.inf}
+        # Each knee's rule target at the last control step (swing_knee_s_per_rad's ramp).
+        self.knee_rule_rad: dict[str, float | None] = {"l": None, "r": None}
         self.takeoff_at_s = {"l": -1.0, "r": -1.0}
         self.min_vz_in_stance = {"l": 0.0, "r": 0.0}
         self.next_leg = "r"  # the first landing is the right foot: phase 0
@@ -587,6 +595,12 @@ class Controller:
                     if need_gains:
                         kp[kn] = p.thrust_knee_kp
                         kp[ay] = p.thrust_ankle_kp
+            if p.swing_knee_s_per_rad > 0.0:
+                prev = self.knee_rule_rad[side]
+                if st == SWING and prev is not None:
+                    dq = self.dt_s / p.swing_knee_s_per_rad
+                    ctrl[kn] = _clip(ctrl[kn], prev - dq, prev + dq)
+                self.knee_rule_rad[side] = ctrl[kn]
             # The phase is defined from the first right touchdown on (before it, no blend).
             if self._knee_refs and self.cycle_count >= 0:
                 w_knee = p.knee_reference_swing if st == SWING else p.knee_reference_stance

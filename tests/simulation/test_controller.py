@@ -419,9 +419,11 @@ def test_knee_reference_blends_the_clips_knee_cycle_into_the_swing_target():
     assert _knee_targets(full, False) == _knee_targets(base, False)
 
 
-def _landing_knee_target(p: ControllerParams, since_other_touchdown_s: float) -> float:
+def _landing_knee_target(p: ControllerParams, since_other_touchdown_s: float,
+                         last_rule_rad: float | None = None) -> float:  # fmt: skip
     """The left (landing) knee's target one control step after a right touch-down
-    `since_other_touchdown_s` ago, the left foot airborne for 0.3 s (past its least tuck)."""
+    `since_other_touchdown_s` ago, the left foot airborne for 0.3 s (past its least tuck), its
+    rule target at the previous control step `last_rule_rad` (None: none yet)."""
     import mujoco
 
     from simulation.bodies.humanoid import Contact, build_spec
@@ -436,6 +438,7 @@ def _landing_knee_target(p: ControllerParams, since_other_touchdown_s: float) ->
     ctl.started = True
     ctl.takeoff_at_s = {"l": -0.3, "r": -0.5}
     ctl._on_touchdown("r", -since_other_touchdown_s)
+    ctl.knee_rule_rad["l"] = last_rule_rad
     ctl.step(model, data, 0.0)
     return float(data.ctrl[ctl.act["knee_l_y"]])
 
@@ -450,3 +453,20 @@ def test_swing_knee_hold_keeps_the_tuck_after_the_other_foot_lands():
     # ... for swing_knee_hold_s from that touch-down, then it extends.
     assert _landing_knee_target(held, 0.12) == pytest.approx(base.swing_knee_land_rad)
 
+
+def test_swing_knee_ramp_limits_how_fast_the_swing_knee_target_moves():
+    from simulation.bodies.humanoid import TIMESTEP_S
+
+    base = replace(ControllerParams(), swing_knee_hold_s=0.1)  # the left knee's rule: the tuck
+    assert base.swing_knee_s_per_rad == 0.0
+    # Off (the default): the target steps to the tuck whatever it was.
+    assert _landing_knee_target(base, 0.05, 0.3) == pytest.approx(base.swing_knee_tuck_rad)
+    ramp = replace(base, swing_knee_s_per_rad=0.2)
+    dq = base.control_every_steps * TIMESTEP_S / 0.2
+    assert _landing_knee_target(ramp, 0.05, 0.3) == pytest.approx(0.3 + dq)
+    # ... and down toward the landing extension alike; within reach it is the rule's own.
+    assert _landing_knee_target(ramp, 0.12, 1.2) == pytest.approx(1.2 - dq)
+    near = base.swing_knee_land_rad + 0.5 * dq
+    assert _landing_knee_target(ramp, 0.12, near) == pytest.approx(base.swing_knee_land_rad)
+    # No previous target (the first control step): nothing to ramp from.
+    assert _landing_knee_target(ramp, 0.05) == pytest.approx(base.swing_knee_tuck_rad)
