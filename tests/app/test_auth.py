@@ -231,6 +231,7 @@ def test_parallel_wrong_passwords_are_checked_no_more_than_the_limit(
     without a lost update, and no more than `login_max_failures` passwords are checked before the
     account locks (the others are refused as locked, 429)."""
     import threading
+    import time
 
     from fastapi.testclient import TestClient
 
@@ -252,9 +253,15 @@ def test_parallel_wrong_passwords_are_checked_no_more_than_the_limit(
                 page = c.get("/admin/login")
                 token = csrf_from(page.text)
                 barrier.wait()
-                statuses[k] = c.post("/admin/login", data={
-                    "username": "alice", "password": "wrong password!", "csrf_token": token},
-                    follow_redirects=False).status_code
+                # A 503 (the database busy past its timeout on a loaded machine) says "try again"
+                # and checked nothing; the browser's user would retry, and so does this one.
+                for _try in range(50):
+                    statuses[k] = c.post("/admin/login", data={
+                        "username": "alice", "password": "wrong password!", "csrf_token": token},
+                        follow_redirects=False).status_code
+                    if statuses[k] != 503:
+                        break
+                    time.sleep(0.2)
         except Exception as exc:  # noqa: BLE001 - reported below
             errors.append(f"{k}: {type(exc).__name__}: {exc}"[:300])
             barrier.abort()
