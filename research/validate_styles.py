@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -98,40 +97,39 @@ def all_sets(out: Path, workers: int | None, controls: bool = True) -> list[dict
     reference: list[str] | None = None
     for label, change in variants:
         request = SetRequest(**{**base.__dict__, **change}).validated()
-        start = time.perf_counter()
-        folder = build_set(request, out, workers=workers)
+        folder = build_set(request, out, workers=workers)  # a complete set is reused
         manifest = verify_set(folder)
         hashes = [lv.trajectory_sha256 for lv in manifest.levels]
         reference = reference or hashes
         rows.append({
-            "set": label, "set_id": manifest.set_id, "wall_s": time.perf_counter() - start,
+            "set": label, "set_id": manifest.set_id,
+            "build_s": manifest.timings_s.get("total", 0.0),
             "rendering_s": manifest.timings_s.get("rendering_summed_over_workers", 0.0),
             "mb": sum(p.stat().st_size for p in folder.iterdir() if p.is_file()) / 1e6,
             "same_trajectories": hashes == reference,
         })
-        print(f"{label}: {manifest.set_id} {rows[-1]['wall_s']:.0f} s", flush=True)
+        print(f"{label}: {manifest.set_id} built in {rows[-1]['build_s']:.0f} s", flush=True)
     return rows
 
 
 def write_doc(path: Path, rows: list[dict[str, Any]]) -> None:
-    base = rows[0]["rendering_s"] or 1.0
     lines = [
         "# Stimulus sets of every style, camera and control",
         "",
         f"Written by `python -m research.validate_styles` (`make validate`): clip {CLIP}, "
         "10 levels of in-phase sine noise to the kinematic limit, 10 s at 30 fps, 640 x 480, "
-        "seed 1, each built in full and verified against its manifest. Rendering time is "
-        "summed over the workers (encoding is apart); the trajectories column checks every "
-        "level's "
-        "`trajectory_sha256` against the default set's.",
+        "seed 1, each built in full and verified against its manifest. The build and rendering "
+        "times (rendering summed over the workers, encoding apart) are the sets' manifests', "
+        "measured as each was built on a shared machine: they are not a comparison of the styles "
+        "(bench/styles.py times them against each other in one run). The last column checks "
+        "every level's `trajectory_sha256` against the default set's.",
         "",
-        "| set | set id | build wall (s) | rendering (s) | vs default | size (MB) "
-        "| same trajectories |",
-        "|---|---|---|---|---|---|---|",
+        "| set | set id | build (s) | rendering (s) | size (MB) | same trajectories |",
+        "|---|---|---|---|---|---|",
     ]
     for r in rows:
-        lines.append(f"| {r['set']} | `{r['set_id']}` | {r['wall_s']:.0f} | "
-                     f"{r['rendering_s']:.0f} | {r['rendering_s'] / base:.2f} | {r['mb']:.1f} | "
+        lines.append(f"| {r['set']} | `{r['set_id']}` | {r['build_s']:.0f} | "
+                     f"{r['rendering_s']:.0f} | {r['mb']:.1f} | "
                      f"{'yes' if r['same_trajectories'] else 'NO'} |")
     path.write_text("\n".join(lines) + "\n")
 
