@@ -1,0 +1,94 @@
+"""The reference runs of the simulation loop: eight short runs (both runners; no noise, in-phase
+sensor noise, white torque noise held at the control rate and large enough to fell both runners,
+white torque noise redrawn every physics step) whose recorded arrays are hashed, so a change to
+the loop (`simulation.runner.simulate`) can be shown to leave every trajectory bit-identical
+(tests/simulation/test_reference_runs.py holds the hashes; bench/simulate.py checks them beside
+its timing).
+
+    python -m research.reference_runs          # print the hashes as JSON
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+
+from simulation.limits.trials import StabilityConfig, run_seed, seed_setup
+from simulation.noise.injection import NoisePerturbation
+from simulation.runner.simulate import Trajectory
+
+
+@dataclass(frozen=True)
+class ReferenceRun:
+    runner: str
+    noise: str | None  # None: the unperturbed run
+    injection: str
+    amplitude: float  # rad (sensor) or N m (torque) peak-to-peak on the reference DOF
+    resample_hz: float
+    seed: int
+
+    @property
+    def name(self) -> str:
+        if self.noise is None:
+            return f"{self.runner}/none"
+        return f"{self.runner}/{self.noise}/{self.injection}/{self.resample_hz:g}hz"
+
+
+REFERENCE_RUNS: tuple[ReferenceRun, ...] = tuple(
+    run
+    for runner in ("male", "female")
+    for run in (
+        ReferenceRun(runner, None, "sensor", 0.0, 30.0, 3),
+        ReferenceRun(runner, "in_phase_sine", "sensor", 0.6, 30.0, 4),
+        # Large enough that the male falls (1.91 s) and the female does (2.93 s): the fall
+        # check's step is part of what must not move.
+        ReferenceRun(runner, "white", "torque", 300.0 if runner == "male" else 450.0, 30.0, 5),
+        ReferenceRun(runner, "white", "torque", 150.0, 900.0, 6),
+    )
+)
+HORIZON_S = 3.0
+WARMUP_S = 1.0
+
+
+def trajectory_sha256(tr: Trajectory) -> str:
+    """Every array the run records and its outcome, hashed byte for byte."""
+    h = hashlib.sha256()
+    for arr in (tr.times_s, tr.qpos, tr.qvel, tr.foot_force_n, tr.cycle_u, tr.arm_desired_rad):
+        a = np.ascontiguousarray(arr)
+        h.update(str((a.dtype.str, a.shape)).encode())
+        h.update(a.tobytes())
+    h.update(repr((tr.fell, tr.fell_at_s, tr.fall_reason, tr.touchdowns)).encode())
+    return h.hexdigest()
+
+
+def run_reference(run: ReferenceRun) -> Trajectory:
+    config = StabilityConfig(
+        runner=run.runner,
+        noise=run.noise or "white",
+        injection=run.injection,
+        resample_hz=run.resample_hz,
+        seeds=(run.seed,),
+        horizon_s=HORIZON_S,
+        warmup_s=WARMUP_S,
+    )
+    if run.noise is None:
+        return run_seed(config, run.seed, None, record=True)
+    setup = seed_setup((config, run.seed))
+    if setup.noise is None:
+        raise RuntimeError(f"{run.name}: the unperturbed run fell; pick another seed")
+    perturbation = NoisePerturbation(setup.noise, run.injection, run.amplitude)
+    return run_seed(config, run.seed, perturbation, record=True)
+
+
+def reference_hashes() -> dict[str, str]:
+    return {run.name: trajectory_sha256(run_reference(run)) for run in REFERENCE_RUNS}
+
+
+if __name__ == "__main__":
+    json.dump(reference_hashes(), sys.stdout, indent=2)
+    print()
+    sys.exit(0)
