@@ -11,10 +11,12 @@ arrivals can therefore never both see the same counts.
 
 from __future__ import annotations
 
+import base64
 import hashlib
 import re
 import secrets
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 from fractions import Fraction
@@ -86,8 +88,35 @@ def clean_external_id(value: str | None, name: str) -> str | None:
     return value
 
 
-def new_token() -> str:
+def _secret_token() -> str:
     return secrets.token_urlsafe(TOKEN_BYTES)
+
+
+_token_source: list[Callable[[], str]] = [_secret_token]
+
+
+def new_token() -> str:
+    """A participant's token: secret, except inside `seeded_tokens`."""
+    return _token_source[-1]()
+
+
+@contextmanager
+def seeded_tokens(seed: int) -> Iterator[None]:
+    """Tokens from a Generator seeded by `seed` while the block runs (in this process).
+
+    Only for the pilot's HTTP run: a participant's shown order and trials are seeded by their
+    token, so a pilot whose tokens were secret could not be repeated. Never for a live server,
+    whose tokens must not be guessable."""
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(0x70,))))
+
+    def draw() -> str:
+        return base64.urlsafe_b64encode(rng.bytes(TOKEN_BYTES)).rstrip(b"=").decode("ascii")
+
+    _token_source.append(draw)
+    try:
+        yield
+    finally:
+        _token_source.remove(draw)
 
 
 def token_looks_valid(token: str) -> bool:

@@ -38,6 +38,7 @@ from app.experiments.studies import open_study
 from app.experiments.study_file import Study
 from app.migrate import upgrade
 from app.models import Participant, Stimulus, Trial, TrialStimulus
+from app.participation.assignment import seeded_tokens
 from app.pilot.direct import SetInfo, participant_rng, simulate_run
 from app.pilot.http_flow import ShownTrial, run_participant
 from app.pilot.latent import LatentObserver, LatentSpec, draw_latent
@@ -179,7 +180,10 @@ def http_run(study: Study, set_folders: Mapping[str, Path], media_dir: Path,
     amplitudes = {name: list(infos[sid].amplitudes_rad) for name, sid in set_ids.items()}
     thresholds: dict[str, float] = {}
     started = time.perf_counter()
-    with LocalServer(app) as server, httpx.Client(base_url=server.url, timeout=30) as client:
+    # Seeded tokens: a participant's shown order and trials follow from the token, so the
+    # HTTP run repeats exactly for the same seed (its statistics are then checkable).
+    with seeded_tokens(config.seed), LocalServer(app) as server, \
+            httpx.Client(base_url=server.url, timeout=30) as client:
         for i in range(config.participants):
             client.cookies.clear()
             rng = participant_rng(config.seed, 0, i)

@@ -125,3 +125,18 @@ def test_latent_spec_and_command_errors(settings, monkeypatch, capsys, tmp_path)
                  "--resamples", "100", "--observer", "latent:mean=1,width=2", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["export_check"]["matches"] and rep["direct_runs"]["runs"] == 1
+
+
+def test_seeded_tokens_repeat_for_a_seed_and_only_inside_the_block() -> None:
+    from app.participation.assignment import new_token, seeded_tokens, token_looks_valid
+
+    with seeded_tokens(5):
+        first = [new_token() for _ in range(3)]
+    with seeded_tokens(5):
+        again = [new_token() for _ in range(3)]
+    with seeded_tokens(6):
+        other = new_token()
+    assert first == again and len(set(first)) == 3 and other not in first
+    assert all(token_looks_valid(t) for t in first)
+    # Outside the block the tokens are secret again.
+    assert new_token() not in first and new_token() != new_token()
