@@ -4,7 +4,10 @@ seconds per wall second, in one controlled run (no noise, fixed seed).
     python bench/simulate.py [--runner male] [--duration-s 20]
 
 Prints `ratio <mj_step time / total loop time>` and `sim_s_per_wall_s <value>`. The mj_step time
-is measured inside the run itself (mj_step wrapped in a timer), so both come from one run.
+is measured inside the run itself (mj_step wrapped in a timer), so both come from one run. A second
+run of the same seed (bit-identical) times the controller's step and the fall check as well, and
+prints where the loop's time goes per physics step; the eight reference runs' hashes are checked
+(research.reference_runs), so a faster loop is shown to be the same loop.
 """
 
 from __future__ import annotations
@@ -20,7 +23,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from research.reference_runs import REFERENCE_RUNS, run_reference, trajectory_sha256  # noqa: E402
+from simulation.runner import controller as controller_module  # noqa: E402
 from simulation.runner.simulate import simulate  # noqa: E402
+
+simulate_module = sys.modules[simulate.__module__]
 
 
 def measure(runner: str, duration_s: float, seed: int) -> dict[str, float]:
@@ -55,7 +62,39 @@ def measure(runner: str, duration_s: float, seed: int) -> dict[str, float]:
     }
 
 
-GOAL_RATIO = 0.6  # issue 6: time inside mj_step over the loop's wall time
+def breakdown(runner: str, duration_s: float, seed: int) -> dict[str, float]:
+    """Microseconds per physics step inside mj_step, the controller's step (once per control
+    period), the fall check and the rest of the loop (recording, perturbation, the loop itself),
+    from one run with all three wrapped in timers (the timers' own cost lands in "rest")."""
+    spent = {"mj_step": 0.0, "controller": 0.0, "fall_check": 0.0}
+    originals = (mujoco.mj_step, controller_module.Controller.step,
+                 simulate_module._FallCheck.__call__)  # fmt: skip
+
+    def timed(key: str, fn):  # noqa: ANN001, ANN202
+        def wrapper(*args):  # noqa: ANN002, ANN202
+            start = time.perf_counter()
+            out = fn(*args)
+            spent[key] += time.perf_counter() - start
+            return out
+        return wrapper
+
+    mujoco.mj_step = timed("mj_step", originals[0])
+    controller_module.Controller.step = timed("controller", originals[1])
+    simulate_module._FallCheck.__call__ = timed("fall_check", originals[2])
+    try:
+        t0 = time.perf_counter()
+        tr = simulate(runner, duration_s=duration_s, warmup_s=0.0, rng=np.random.default_rng(seed))
+        wall = time.perf_counter() - t0
+    finally:
+        (mujoco.mj_step, controller_module.Controller.step,
+         simulate_module._FallCheck.__call__) = originals  # fmt: skip
+    n = tr.n_steps - 1
+    out = {k: 1e6 * v / n for k, v in spent.items()}
+    out["rest"] = 1e6 * wall / n - sum(out.values())
+    return out
+
+
+GOAL_RATIO = 0.8  # issue 28: time inside mj_step over the loop's wall time
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -75,9 +114,24 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{runner}: mj_step_us {r['mj_step_us']:.1f}  loop_us_per_step "
               f"{r['loop_us_per_step']:.1f}  simulated_s {r['simulated_s']:.2f}  "
               f"fell {bool(r['fell'])}")  # fmt: skip
+        parts = breakdown(runner, args.duration_s, args.seed)
+        total = sum(parts.values())
+        print(f"{runner}: per physics step (timed run): " + ", ".join(
+            f"{k} {v:.1f} us ({v / total:.0%})" for k, v in parts.items()))
+    same = all(trajectory_sha256(run_reference(r)) == h for r, h in _expected().items())
+    print(f"reference runs: {len(REFERENCE_RUNS)} hashes "
+          f"{'identical to tests/simulation/test_reference_runs.py' if same else 'CHANGED'}")
     verdict = "pass" if worst >= GOAL_RATIO else "FAIL"
     print(f"goal: ratio >= {GOAL_RATIO} for every runner: worst {worst:.3f}, {verdict}")
     return 0
+
+
+def _expected() -> dict:
+    """The reference runs and their recorded hashes (the test's table)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "simulation"))
+    from test_reference_runs import EXPECTED_SHA256
+
+    return {r: EXPECTED_SHA256[r.name] for r in REFERENCE_RUNS}
 
 
 if __name__ == "__main__":

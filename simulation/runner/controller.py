@@ -257,24 +257,6 @@ def _clip(x: float, lo: float, hi: float) -> float:
     return float(lo if x < lo else (hi if x > hi else x))
 
 
-def _cross(a: list[float], b: list[float]) -> list[float]:
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-
-
-def _dot(a: list[float], b: list[float]) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _solve3(cols: list[list[float]], b: list[float]) -> list[float]:
-    """x with x0 c0 + x1 c1 + x2 c2 = b (Cramer's rule; a 3x3 without numpy's call overhead)."""
-    c0, c1, c2 = cols
-    c12, c20, c01 = _cross(c1, c2), _cross(c2, c0), _cross(c0, c1)
-    det = _dot(c0, c12)
-    if abs(det) < 1e-9:
-        return [0.0, 0.0, 0.0]
-    return [_dot(b, c12) / det, _dot(b, c20) / det, _dot(b, c01) / det]
-
-
 def _rows(ids: list[int]) -> slice | np.ndarray:
     """A slice over consecutive ids (a cheap numpy view), else an index array."""
     if all(b == a + 1 for a, b in zip(ids, ids[1:], strict=False)):
@@ -299,6 +281,7 @@ class Controller:
         self.touch_adr = {
             side: int(model.sensor_adr[model.sensor(f"touch_{side}").id]) for side in SIDES
         }
+        self._touch_rows = _rows([self.touch_adr["l"], self.touch_adr["r"]])
         self.kp0 = np.zeros(model.nu)
         self.kd0 = np.zeros(model.nu)
         for name in DOF_NAMES:
@@ -448,9 +431,9 @@ class Controller:
             self.start_s = t_s
             self.last_right_td_s = t_s
         self.time_s = t_s
-        sensordata = data.sensordata
         threshold = p.touch_threshold_n
-        contact = {s: sensordata[self.touch_adr[s]] > threshold for s in SIDES}
+        touch = data.sensordata[self._touch_rows].tolist()
+        contact = {"l": touch[0] > threshold, "r": touch[1] > threshold}
         # Plain floats from here on: numpy's per-call overhead dominates 3-vector arithmetic.
         xm = data.xmat[self.pelvis].tolist()
         r_pelvis = (xm[0:3], xm[3:6], xm[6:9])
@@ -708,18 +691,31 @@ class Controller:
         for sw in SIDES:
             if sw in stance_sides:
                 continue
-            forces = data.actuator_force[self.hip_act_rows[sw]].tolist()
-            for f_sw, a in zip(forces, xaxis[self.hip_jid_rows[sw]].tolist(), strict=True):
-                t0, t1, t2 = t0 + f_sw * a[0], t1 + f_sw * a[1], t2 + f_sw * a[2]
+            # The three hinges (z, x, y) one after the other, each torque along its axis.
+            f0, f1, f2 = data.actuator_force[self.hip_act_rows[sw]].tolist()
+            a, c, e = xaxis[self.hip_jid_rows[sw]].tolist()
+            t0, t1, t2 = t0 + f0 * a[0], t1 + f0 * a[1], t2 + f0 * a[2]
+            t0, t1, t2 = t0 + f1 * c[0], t1 + f1 * c[1], t2 + f1 * c[2]
+            t0, t1, t2 = t0 + f2 * e[0], t1 + f2 * e[1], t2 + f2 * e[2]
         share = -1.0 / len(stance_sides)
-        rhs = [share * t0, share * t1, share * t2]
         ctrl = self._ctrl
+        b0, b1, b2 = share * t0, share * t1, share * t2
         for side in stance_sides:
             # The hip torque tau on the thigh pushes the pelvis with -sum(tau_j a_j): solve
-            # sum(tau_j a_j) = rhs for the three hinges (independent axes away from gimbal lock).
-            tau = _solve3(xaxis[self.hip_jid_rows[side]].tolist(), rhs)
-            for aid, value in zip(self.hip_acts[side], tau, strict=True):
-                ctrl[aid] = value
+            # sum(tau_j a_j) = rhs for the three hinges (independent axes away from gimbal lock),
+            # by Cramer's rule written out (_solve3's arithmetic, in its order).
+            (a0, a1, a2), (c0, c1, c2), (e0, e1, e2) = xaxis[self.hip_jid_rows[side]].tolist()
+            x0, x1, x2 = c1 * e2 - c2 * e1, c2 * e0 - c0 * e2, c0 * e1 - c1 * e0  # c x e
+            y0, y1, y2 = e1 * a2 - e2 * a1, e2 * a0 - e0 * a2, e0 * a1 - e1 * a0  # e x a
+            z0, z1, z2 = a1 * c2 - a2 * c1, a2 * c0 - a0 * c2, a0 * c1 - a1 * c0  # a x c
+            det = a0 * x0 + a1 * x1 + a2 * x2
+            hz, hx, hy = self.hip_acts[side]
+            if abs(det) < 1e-9:
+                ctrl[hz] = ctrl[hx] = ctrl[hy] = 0.0
+            else:
+                ctrl[hz] = (b0 * x0 + b1 * x1 + b2 * x2) / det
+                ctrl[hx] = (b0 * y0 + b1 * y1 + b2 * y2) / det
+                ctrl[hy] = (b0 * z0 + b1 * z1 + b2 * z2) / det
             self.torque_mode[side] = True
 
     def gain_of(self, model: mujoco.MjModel, dof: str) -> float:
