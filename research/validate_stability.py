@@ -33,6 +33,7 @@ from research.injection_compare import compare_injections, physics_rate_hz
 from simulation.core.limits import DEFAULT_RESAMPLE_HZ, SCHEMA, lookup, read_raw
 from simulation.core.paths import LIMITS_TOML
 from simulation.core.vocabulary import (
+    NOISE_TYPES,
     PAPER_LIMIT_RAD,
     PAPER_NOMINAL_RAD,
     PAPER_PREFERRED_PCT,
@@ -56,7 +57,7 @@ from simulation.runner.simulate import SimulationError, load_params, simulate
 REPO = Path(__file__).resolve().parents[1]
 DOCS = REPO / "docs" / "stability.md"
 FIGURES = REPO / "docs" / "figures"
-NOISES = ("in_phase_sine", "in_phase_triangle", "white", "sinusoidal")
+NOISES = NOISE_TYPES  # the four synthetic types and data_driven
 CHECKS_KEY = "checks"  # limits.toml: [checks.<runner>] holds the 100-s check and the comparison
 LONG_RUN_S = 100.0
 LONG_RUN_SEEDS = 10
@@ -87,7 +88,10 @@ METHOD = """\
 - **Sensor** injection (Eq. 5): rad peak-to-peak on the reference DOF, the other arm DOFs
   (shoulder x, y, z and elbow, both sides) scaled by the runner's scale table. **Torque**
   (Eq. 4): N m peak-to-peak on the reference DOF, scaled the same way, with the grid
-  multiplied by the reference servo's gain k; the % column divides by k.
+  multiplied by the reference servo's gain k; the % column divides by k. `data_driven`
+  noise's amplitude is the same measure (the mean per-cycle peak-to-peak of the deviation on
+  the reference DOF), but its other DOFs follow the clips' own relative sizes, not the scale
+  table (docs/noise.md).
 - **Kinematic bound**: the amplitude at which the desired arm posture (the servo targets
   plus the noise's shift of them, at 30 fps over the same seeds' unperturbed runs) puts a
   hand inside the torso or a noise DOF outside its joint range: a deterministic answer, found

@@ -107,3 +107,41 @@ def test_a_runner_takes_it_through_its_servos(model) -> None:  # noqa: ANN001
     assert np.abs(moved).max() > 0.01
     torque = NoisePerturbation(setup, "torque", 5.0)
     assert np.abs(torque(1.0, 1.3)).max() > 0
+
+
+@pytest.mark.parametrize("runner", ["male", "female"])
+@pytest.mark.parametrize("injection", ["sensor", "torque"])
+def test_data_driven_limits_are_measured_on_the_runners_params(runner, injection):
+    """The limits store holds a survival-curve limit with its CI for data_driven noise on both
+    runners and both injections, measured on the committed params (a re-tune invalidates it)."""
+    from simulation.core.limits import read_limits
+    from simulation.core.manifest import sha256_file
+    from simulation.core.paths import params_path
+
+    entry = read_limits().entry(runner, "data_driven", injection)
+    assert entry is not None, f"no data_driven {injection} limit for the {runner} runner"
+    assert entry.params_sha256 == sha256_file(params_path(runner))
+    assert entry.status == "estimated" and len(entry.seeds) >= 20
+    assert len(entry.curve_amplitude) >= 12 and len(entry.limit_ci95) == 2
+    limit = entry.limit_rad_p2p if injection == "sensor" else entry.limit_nm_p2p
+    assert entry.limit_ci95[0] <= limit <= entry.limit_ci95[1]
+
+
+def test_a_runner_set_with_data_driven_noise_builds_to_its_own_limit(tmp_path):
+    """`--limit auto` takes the measured data_driven entry (the smaller of its stability limit
+    and kinematic bound), stepped down for the set's own seed: a short set, end to end."""
+    from simulation.core.limits import read_limits
+    from simulation.core.manifest import verify_set
+    from simulation.core.request import SetRequest
+    from simulation.pipeline.build import build_set
+
+    entry = read_limits().entry("male", "data_driven", "sensor")
+    start = min(entry.limit_rad_p2p, entry.kinematic_bound_rad_p2p)
+    request = SetRequest(runner="male", noise="data_driven", injection="sensor", seed=1,
+                         levels=3, duration_s=1.5, fps=30, width=160, height=120, limit="auto")
+    manifest = verify_set(build_set(request.validated(), tmp_path, workers=1))
+    assert manifest.noise.type == "data_driven"
+    assert 0 < manifest.maximum.rad_p2p <= start + 1e-12
+    assert manifest.levels[-1].amplitude_rad_p2p == manifest.maximum.rad_p2p
+    assert not any(level.fell for level in manifest.levels)
+    assert manifest.stability.limit_rad_p2p == pytest.approx(entry.limit_rad_p2p)
