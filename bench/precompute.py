@@ -9,6 +9,8 @@ rendering at once. It prints:
 (a) pipeline rendered frames/s over the bare Renderer's frames/s (goal >= 0.9);
 (b) total wall time over the render-bound floor, frames / bare frames/s (goal <= 1.25).
 
+The whole measurement runs `--runs` times (default 2), each with the load average before it.
+
     MUJOCO_GL=egl .venv/bin/python bench/precompute.py              # the full default set
     MUJOCO_GL=egl .venv/bin/python bench/precompute.py --levels 3 --duration 4   # quicker
 """
@@ -102,36 +104,12 @@ def bare_rate(source, render_raw: dict, width: int, height: int, processes: int,
     return sum(n / s for n, s in results)
 
 
-def main(argv: list[str] | None = None) -> int:
-    from simulation.core.request import SetRequest
+def _measure(request, args: argparse.Namespace, width: int, height: int) -> None:  # noqa: ANN001
+    """One measurement: the bare rate before, the build, the bare rate after; prints them."""
+    from simulation.core.manifest import read_manifest
     from simulation.pipeline.build import build_set
     from simulation.pipeline.render import load_render_settings
     from simulation.pipeline.sources import resolve_source
-
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--mocap", type=Path, default=DEFAULT_CLIP)
-    parser.add_argument("--runner", help="a simulated runner instead of the clip")
-    parser.add_argument("--limit", default="0.5",
-                        help="the maximum (rad p2p), or auto for a runner (timed on its own)")
-    parser.add_argument("--levels", type=int, default=10)
-    parser.add_argument("--duration", type=float, default=10.0)
-    parser.add_argument("--size", default="640x480")
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    parser.add_argument("--bare-frames", type=int, default=150,
-                        help="frames each bare Renderer draws for its rate")
-    args = parser.parse_args(argv)
-    width, height = (int(v) for v in args.size.split("x"))
-    limit = args.limit if args.limit == "auto" else float(args.limit)
-    if args.runner:
-        request = SetRequest(runner=args.runner, levels=args.levels, duration_s=args.duration,
-                             width=width, height=height, limit=limit)
-    else:
-        if not args.mocap.is_file():
-            print(f"no clip at {args.mocap}", file=sys.stderr)
-            return 2
-        request = SetRequest(mocap=args.mocap, levels=args.levels, duration_s=args.duration,
-                             width=width, height=height, limit=limit)
-    request = request.validated()
 
     out = Path(tempfile.mkdtemp(prefix="stridelab-bench-"))
     try:
@@ -144,7 +122,6 @@ def main(argv: list[str] | None = None) -> int:
         start = time.perf_counter()
         folder = build_set(request, out, workers=args.workers)
         total = time.perf_counter() - start
-        from simulation.core.manifest import read_manifest
 
         timings = read_manifest(folder).timings_s
         bare_after = bare_rate(source, render_raw, width, height, processes, args.bare_frames)
@@ -177,9 +154,54 @@ def main(argv: list[str] | None = None) -> int:
     load = os.getloadavg()
     print(f"load average at the end (1, 5, 15 min): {load[0]:.1f}, {load[1]:.1f}, {load[2]:.1f}")
     print(f"pipeline: {pipeline_fps:.2f} rendered frames/s")
+    # Per frame and worker: what the bare Renderer needs, and where the pipeline's time goes.
+    bare_ms = 1000.0 * processes / bare
+    per_frame = {k: 1000.0 * v / frames for k, v in summed.items()}
+    slot_ms = 1000.0 * levels_wall * processes / frames
+    rest_ms = slot_ms - sum(per_frame.values())
+    print(f"per frame and worker: bare render {bare_ms:.1f} ms; pipeline {slot_ms:.1f} ms = "
+          f"render {per_frame['rendering']:.1f} (+{per_frame['rendering'] - bare_ms:.1f} over "
+          f"bare), encode {per_frame['encoding']:.1f}, motion {per_frame['motion']:.2f}, "
+          f"the rest (start-up, files, waiting) {rest_ms:.1f}")
     print(f"(a) pipeline / bare frames/s: {pipeline_fps / bare:.3f} (goal >= 0.9)")
     print(f"(b) total wall / render-bound floor ({floor_s:.1f} s): {total / floor_s:.3f} "
           "(goal <= 1.25)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from simulation.core.request import SetRequest
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--mocap", type=Path, default=DEFAULT_CLIP)
+    parser.add_argument("--runner", help="a simulated runner instead of the clip")
+    parser.add_argument("--limit", default="0.5",
+                        help="the maximum (rad p2p), or auto for a runner (timed on its own)")
+    parser.add_argument("--levels", type=int, default=10)
+    parser.add_argument("--duration", type=float, default=10.0)
+    parser.add_argument("--size", default="640x480")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--bare-frames", type=int, default=150,
+                        help="frames each bare Renderer draws for its rate")
+    parser.add_argument("--runs", type=int, default=2, help="measurements, one after the other")
+    args = parser.parse_args(argv)
+    width, height = (int(v) for v in args.size.split("x"))
+    limit = args.limit if args.limit == "auto" else float(args.limit)
+    if args.runner:
+        request = SetRequest(runner=args.runner, levels=args.levels, duration_s=args.duration,
+                             width=width, height=height, limit=limit)
+    else:
+        if not args.mocap.is_file():
+            print(f"no clip at {args.mocap}", file=sys.stderr)
+            return 2
+        request = SetRequest(mocap=args.mocap, levels=args.levels, duration_s=args.duration,
+                             width=width, height=height, limit=limit)
+    request = request.validated()
+
+    for run in range(1, args.runs + 1):
+        load = os.getloadavg()
+        print(f"# run {run} of {args.runs}: load average before (1, 5, 15 min): "
+              f"{load[0]:.1f}, {load[1]:.1f}, {load[2]:.1f}")
+        _measure(request, args, width, height)
     return 0
 
 

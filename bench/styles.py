@@ -3,7 +3,8 @@ one motion: the real clip 09_01 on its own body and the male runner's simulated 
 drawn at 640 x 480 for the same frames in every style and view (rendering only: the poses are
 computed once, the encoder is left out, so the ratio is the style's own), the configurations
 taken in turn for --repeats rounds after a warm-up round. Prints the median ms per frame and
-the ratio to `capsule` from the side.
+the ratio to `capsule` from the side, and what one level of a default set (10 s at 30 fps, 300
+frames) costs to render in that style on one core.
 
     MUJOCO_GL=egl .venv/bin/python bench/styles.py
     MUJOCO_GL=egl .venv/bin/python bench/styles.py --frames 30 --repeats 1   # quick
@@ -79,6 +80,9 @@ def measure(source, frames: int, repeats: int) -> dict[tuple[str, str], float]: 
     return {c: float(statistics.median(t)) for c, t in times.items()}
 
 
+LEVEL_FRAMES = 300  # a default level: 10 s at 30 fps
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--frames", type=int, default=90, help="frames timed per style (30 fps)")
@@ -91,13 +95,15 @@ def main() -> int:
                                                  duration_s=(args.frames + 2) / 30).validated()),
     }
     print(f"render cost at {W}x{H}, {args.frames} frames, median of {args.repeats} rounds "
-          "(ms per frame; ratio to capsule from the side, same run)")
+          "(ms per frame; ratio to capsule from the side, same run; rendering s per 10-s level "
+          f"of {LEVEL_FRAMES} frames on one core)")
     for name, source in sources.items():
         found = measure(source, args.frames, args.repeats)
         base = found[("capsule", "side")]
         print(f"\n{name}:")
         for (style, view), ms in found.items():
-            print(f"  {style:12s} {view:14s} {ms:7.1f} ms  {ms / base:4.2f}")
+            print(f"  {style:12s} {view:14s} {ms:7.1f} ms  {ms / base:4.2f}  "
+                  f"{ms * LEVEL_FRAMES / 1000:6.1f} s per level")
     return 0
 
 

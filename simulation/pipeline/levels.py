@@ -58,6 +58,10 @@ class LevelResult:
 
 
 _PROGRESS_QUEUE: Any = None
+# x264 on one thread per level: its own threads (a thread per core and more) would take turns
+# with the other workers' rendering, and one thread gives the same bytes whatever the number of
+# workers. Encoding is under a tenth of a frame's cost, so a lone worker loses little.
+ENCODER_THREADS = 1
 
 
 def _init_worker(queue: Any, several: bool) -> None:
@@ -149,7 +153,7 @@ def run_level(task: LevelTask) -> LevelResult:
                  if settings.view == "fixed" else None)
         with MotionRenderer(model, settings, fixed=fixed, **size) as drawer, \
                 VideoWriter(folder / names["video"], fps=request.fps, settings=settings.encode,
-                            **size) as writer:
+                            threads=ENCODER_THREADS, **size) as writer:
             checks = drawer.new_checks()
             frames = drawer.frames(motion, float(request.fps), checks,
                                    reverse=settings.control == "reversed")
