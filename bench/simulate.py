@@ -105,6 +105,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
     runners = (args.runner,) if args.runner else ("male", "female")
+    # The compiled control step loads (or, the first time, compiles) once per process: timed on
+    # its own, so the loop's figures are the loop's.
+    t0 = time.perf_counter()
+    simulate(runners[0], duration_s=0.05, warmup_s=0.0, rng=np.random.default_rng(args.seed))
+    print(f"first call in this process (the compiled control step loaded): "
+          f"{time.perf_counter() - t0:.2f} s")
     worst = math.inf
     for runner in runners:
         r = measure(runner, args.duration_s, args.seed)

@@ -22,9 +22,8 @@ after every take-off). A foot that leaves the ground after thrust returns to SWI
 - Gait phase `cycle_u`: integer part counts right-foot touch-downs, fractional part the elapsed
   fraction of the last measured cycle (capped below 1), 0 at right-foot touch-down.
 
-Over 500 lines on purpose: `Controller.step` runs 300 times a simulated second and is written
-out in one function (no per-call helpers, lookups filled once), since the simulation loop's speed
-bounds every set, limit search and tuning run.
+The step runs 300 times a simulated second: it is compiled (Numba, `control_step.py`), and this
+module keeps the parameters, the arrays the step works on and the model writes it asks for.
 """
 
 from __future__ import annotations
@@ -37,6 +36,7 @@ import numpy as np
 
 from simulation.bodies.humanoid import DEFAULT_GAINS, geometry, joint_kind
 from simulation.core.dofs import DOF_NAMES, SIDES
+from simulation.runner import control_step as cs
 from simulation.runner.reference import ReferenceCycle, load_reference
 
 SWING, LOADING, THRUST = 0, 1, 2
@@ -249,23 +249,86 @@ def ref_value(ref: ReferenceCycle, dof: str, phase: float, p: ControllerParams) 
     return mean + gain * (ref.value(dof, phase) - mean) + offset
 
 
-_NO_BACKSWING = {"l": False, "r": False}
+class _PerSide:
+    """A dict-like view {"l": ..., "r": ...} of one per-side entry of the controller's state."""
+
+    def __init__(self, state: np.ndarray, index: int, kind: type) -> None:
+        self._state, self._index, self._kind = state, index, kind
+
+    def _get(self, side: str) -> object:
+        value = float(self._state[self._index + _SIDE[side]])
+        if self._kind is float and math.isnan(value):
+            return None  # a knee rule target not set yet
+        return self._kind(value)
+
+    def __getitem__(self, side: str) -> object:
+        return self._get(side)
+
+    def __setitem__(self, side: str, value: object) -> None:
+        self._state[self._index + _SIDE[side]] = math.nan if value is None else float(value)
+
+    def as_dict(self) -> dict[str, object]:
+        return {side: self._get(side) for side in SIDES}
+
+    def __eq__(self, other: object) -> bool:
+        return self.as_dict() == (other.as_dict() if isinstance(other, _PerSide) else other)
+
+    def __repr__(self) -> str:
+        return repr(self.as_dict())
 
 
-def _clip(x: float, lo: float, hi: float) -> float:
-    """Scalar clip without numpy's per-call overhead (called many times per control step)."""
-    return float(lo if x < lo else (hi if x > hi else x))
+_SIDE = {"l": 0, "r": 1}
 
 
-def _rows(ids: list[int]) -> slice | np.ndarray:
-    """A slice over consecutive ids (a cheap numpy view), else an index array."""
-    if all(b == a + 1 for a, b in zip(ids, ids[1:], strict=False)):
-        return slice(ids[0], ids[-1] + 1)
-    return np.asarray(ids)
+def _per_side(index: int, kind: type = float) -> property:
+    def get(self: Controller) -> _PerSide:
+        return _PerSide(self._s, index, kind)
+
+    def put(self: Controller, values: dict[str, object]) -> None:
+        view = _PerSide(self._s, index, kind)
+        for side in SIDES:
+            view[side] = values[side]
+
+    return property(get, put)
+
+
+def _scalar(index: int, kind: type = float) -> property:
+    def get(self: Controller) -> object:
+        return kind(self._s[index])
+
+    def put(self: Controller, value: object) -> None:
+        self._s[index] = float(value)
+
+    return property(get, put)
 
 
 class Controller:
-    """The state machine; `step(model, data)` runs once per control period and writes ctrl."""
+    """The state machine; `step(model, data)` runs once per control period and writes ctrl.
+
+    The step itself is `simulation.runner.control_step.control_step` (compiled); this class
+    holds its arrays (parameters, ids, constants, state) and writes what it returns into the
+    model: the targets into data.ctrl, the servo gains when the legs' states change. The state's
+    entries read as attributes (`state`, `takeoff_at_s`, `cycle_u`, ...)."""
+
+    state = _per_side(cs.S_STATE, int)
+    state_time_s = _per_side(cs.S_STATE_TIME)
+    touchdown_at_s = _per_side(cs.S_TOUCHDOWN_AT)
+    landing_from_s = _per_side(cs.S_LANDING_FROM)  # when each leg last became the landing leg
+    knee_rule_rad = _per_side(cs.S_KNEE_RULE)  # swing_knee_s_per_rad's last rule target
+    takeoff_at_s = _per_side(cs.S_TAKEOFF_AT)
+    min_vz_in_stance = _per_side(cs.S_MIN_VZ)
+    torque_mode = _per_side(cs.S_TORQUE_MODE, bool)
+    stance_time_s = _scalar(cs.S_STANCE_TIME)
+    thrust_offset_rad = _scalar(cs.S_THRUST_OFFSET)
+    cycle_count = _scalar(cs.S_CYCLE_COUNT, int)
+    last_right_td_s = _scalar(cs.S_LAST_RIGHT_TD)
+    cycle_s = _scalar(cs.S_CYCLE_S)
+    cycle_u = _scalar(cs.S_CYCLE_U)
+    heading_rad = _scalar(cs.S_HEADING)
+    placement_int_m = _scalar(cs.S_PLACEMENT_INT)
+    time_s = _scalar(cs.S_TIME)
+    started = _scalar(cs.S_STARTED, bool)
+    start_s = _scalar(cs.S_START_S)
 
     def __init__(self, runner: str, model: mujoco.MjModel, params: ControllerParams) -> None:
         self.p = params
@@ -281,7 +344,6 @@ class Controller:
         self.touch_adr = {
             side: int(model.sensor_adr[model.sensor(f"touch_{side}").id]) for side in SIDES
         }
-        self._touch_rows = _rows([self.touch_adr["l"], self.touch_adr["r"]])
         self.kp0 = np.zeros(model.nu)
         self.kd0 = np.zeros(model.nu)
         for name in DOF_NAMES:
@@ -289,8 +351,7 @@ class Controller:
             self.kp0[self.act[name]] = kp
             self.kd0[self.act[name]] = kd
         self.hip_acts = {s: [self.act[f"hip_{s}_{a}"] for a in "zxy"] for s in SIDES}
-        # Per side: the leg's actuator ids (hip z, x, y, knee, ankle y), looked up once (the
-        # control step runs 150 to 300 times a second).
+        # Per side: the leg's actuator ids (hip z, x, y, knee, ankle y).
         self.leg_acts = {
             s: tuple(self.act[n] for n in (f"hip_{s}_z", f"hip_{s}_x", f"hip_{s}_y",
                                            f"knee_{s}_y", f"ankle_{s}_y"))
@@ -300,44 +361,60 @@ class Controller:
         self.ankle_limit_nm = {
             s: float(model.actuator_forcerange[self.act[f"ankle_{s}_y"], 1]) for s in SIDES
         }
-        self.ankle_qadr = {s: self.qadr[f"ankle_{s}_y"] for s in SIDES}
-        # The hip hinges' rows of xaxis and actuator_force, as slices where the three hinges are
-        # adjacent (a slice view costs a fraction of fancy indexing; the control step reads them
-        # every period of a stance).
-        self.hip_jid_rows = {s: _rows(self.hip_jids[s]) for s in SIDES}
-        self.hip_act_rows = {s: _rows(self.hip_acts[s]) for s in SIDES}
-        # The ctrl vector as a plain list in actuator order, written to data.ctrl once per
-        # period. Entries the state machine never changes are filled here once.
-        self._ctrl = [0.0] * model.nu
+        # The ctrl vector in actuator order, written to data.ctrl once per period. Entries the
+        # state machine never changes are filled here once.
+        self._ctrl = np.zeros(model.nu)
         for name, value in self._constant_targets_rad().items():
             self._ctrl[self.act[name]] = value
-        self._arm_acts = tuple(
-            (self.act[x], self.act[y], self.act[elbow],
-             sign * params.shoulder_abduction_swing_amp_rad, sign * params.shoulder_swing_amp_rad,
-             sign * params.elbow_swing_amp_rad)
-            for (_z, x, y, elbow, _wx, _wy), sign in _ARM_NAMES
-        )  # fmt: skip
-        # Reference mode: per arm DOF (actuator, its own constant target or None, curve, mean,
-        # gain, offset).
-        self._arm_refs: tuple[tuple[int, float | None, tuple[float, ...], float, float, float],
-                              ...] = ()  # fmt: skip
+        self._kp = self.kp0.copy()
+        self._kd = self.kd0.copy()
+        self._p = np.array([float(getattr(params, f.name)) for f in fields(params)])
+        self._ids, self._f, self._arm_curves, self._knee_curves = self._layout(params)
+        self._s = np.zeros(cs.N_STATE)
+        self._views: tuple[object, tuple[np.ndarray, ...]] | None = None
+        self.reset()
+
+    def _layout(self, params: ControllerParams) -> tuple[np.ndarray, ...]:
+        """The step's ids, constant floats and reference curves (control_step's layout)."""
+        ids = np.zeros(cs.N_IDS, dtype=np.int64)
+        f = np.zeros(cs.N_FLOATS)
+        ids[cs.I_PELVIS] = self.pelvis
+        for k, side in enumerate(SIDES):
+            ids[cs.I_FOOT + k] = self.foot[side]
+            ids[cs.I_TOUCH + k] = self.touch_adr[side]
+            ids[cs.I_ANKLE_QADR + k] = self.qadr[f"ankle_{side}_y"]
+            ids[cs.I_LEG_ACTS + 5 * k: cs.I_LEG_ACTS + 5 * k + 5] = self.leg_acts[side]
+            ids[cs.I_HIP_JIDS + 3 * k: cs.I_HIP_JIDS + 3 * k + 3] = self.hip_jids[side]
+        for k, ((_z, x, y, elbow, _wx, _wy), sign) in enumerate(_ARM_NAMES):  # right, left
+            ids[cs.I_ARM_ACTS + 3 * k: cs.I_ARM_ACTS + 3 * k + 3] = (
+                self.act[x], self.act[y], self.act[elbow])
+            f[cs.F_ARM_AMPS + 3 * k: cs.F_ARM_AMPS + 3 * k + 3] = (
+                sign * params.shoulder_abduction_swing_amp_rad,
+                sign * params.shoulder_swing_amp_rad, sign * params.elbow_swing_amp_rad)
+        f[cs.F_DT] = self.dt_s
+        f[cs.F_LEG_LENGTH] = self.leg_length_m
+        f[cs.F_LEAN_COS], f[cs.F_LEAN_SIN] = math.cos(params.lean_rad), math.sin(params.lean_rad)
+        arm_curves = np.zeros((0, 1))
         if params.arm_reference > 0.0:
             ref = load_reference()
-            # Shoulder z has no sinusoid: its own target is the constant rotation.
-            self._arm_refs = tuple(
-                (self.act[dof], params.shoulder_rotation_rad if dof.endswith("_z") else None,
-                 ref.curves_rad[dof], ref.mean(dof), gain, offset)
-                for dof, (gain, offset) in _arm_reference_terms(params)
-            )  # fmt: skip
-        # Knee reference mode: per side (curve, mean), empty when both weights are 0.
-        self._knee_refs: dict[str, tuple[tuple[float, ...], float]] = {}
+            terms = _arm_reference_terms(params)
+            arm_curves = np.array([ref.curves_rad[dof] for dof, _ in terms], dtype=float)
+            ids[cs.I_N_ARM_REFS] = len(terms)
+            for r, (dof, (gain, offset)) in enumerate(terms):
+                ids[cs.I_ARM_REF_ACTS + r] = self.act[dof]
+                # Shoulder z has no sinusoid: its own target is the constant rotation.
+                own = dof.endswith("_z")
+                f[cs.F_ARM_REFS + 5 * r: cs.F_ARM_REFS + 5 * r + 5] = (
+                    1.0 if own else 0.0, params.shoulder_rotation_rad if own else 0.0,
+                    ref.mean(dof), gain, offset)
+        knee_curves = np.zeros((0, 1))
         if params.knee_reference_swing > 0.0 or params.knee_reference_stance > 0.0:
             ref = load_reference()
-            self._knee_refs = {
-                s: (ref.curves_rad[f"knee_{s}_y"], ref.mean(f"knee_{s}_y")) for s in SIDES
-            }
-        self._lean_cos_sin = (math.cos(params.lean_rad), math.sin(params.lean_rad))
-        self.reset()
+            knee_curves = np.array([ref.curves_rad[f"knee_{s}_y"] for s in SIDES], dtype=float)
+            ids[cs.I_HAS_KNEE_REFS] = 1
+            for k, side in enumerate(SIDES):
+                f[cs.F_KNEE_MEANS + k] = ref.mean(f"knee_{side}_y")
+        return ids, f, arm_curves, knee_curves
 
     def _constant_targets_rad(self) -> dict[str, float]:
         """The desired angles that do not change during a run (waist, neck, shoulder z, wrists,
@@ -353,370 +430,88 @@ class Controller:
         return out
 
     def reset(self) -> None:
-        self.state = {"l": SWING, "r": SWING}
-        self.state_time_s = {"l": 0.0, "r": 0.0}
-        self.touchdown_at_s = {"l": -1.0, "r": -1.0}
-        # When each leg last became the landing leg (the other foot's touch-down).
-        self.landing_from_s = {"l": -math.inf, "r": -math.inf}
-        # Each knee's rule target at the last control step (swing_knee_s_per_rad's ramp).
-        self.knee_rule_rad: dict[str, float | None] = {"l": None, "r": None}
-        self.takeoff_at_s = {"l": -1.0, "r": -1.0}
-        self.min_vz_in_stance = {"l": 0.0, "r": 0.0}
-        self.next_leg = "r"  # the first landing is the right foot: phase 0
-        self.stance_time_s = self.p.stance_time_init_s
-        self.thrust_offset_rad = 0.0
-        self.cycle_count = -1
-        self.last_right_td_s = 0.0
-        self.cycle_s = 2.0 / 2.9
-        self.cycle_u = 0.0
-        self.heading_rad = 0.0
-        self.placement_int_m = 0.0
-        self.time_s = 0.0
-        self.torque_mode = {"l": False, "r": False}
-        # The leg states whose servo gains the model holds (None: not written yet).
-        self._gains_key: tuple[int, int, bool, bool] | None = None
+        s = self._s
+        s[:] = 0.0
+        s[cs.S_STATE: cs.S_STATE + 2] = cs.SWING
+        s[cs.S_TOUCHDOWN_AT: cs.S_TOUCHDOWN_AT + 2] = -1.0
+        s[cs.S_LANDING_FROM: cs.S_LANDING_FROM + 2] = -math.inf
+        s[cs.S_KNEE_RULE: cs.S_KNEE_RULE + 2] = math.nan
+        s[cs.S_TAKEOFF_AT: cs.S_TAKEOFF_AT + 2] = -1.0
+        s[cs.S_GAINS_KEY: cs.S_GAINS_KEY + 4] = -1.0  # no gains written yet
+        s[cs.S_NEXT_LEG] = 1.0  # the first landing is the right foot: phase 0
+        s[cs.S_STANCE_TIME] = self.p.stance_time_init_s
+        s[cs.S_CYCLE_COUNT] = -1.0
+        s[cs.S_CYCLE_S] = 2.0 / 2.9
         self.touchdowns: list[tuple[float, str]] = []
-        self.started = False
-        self.start_s = 0.0
 
-    # -- sensing ---------------------------------------------------------------------------
-    def _update_phase(self, t_s: float) -> None:
-        if self.cycle_count < 0:
-            # Before the first right touch-down the phase is not yet defined: hold it at 0 so
-            # that cycle_u never decreases.
-            self.cycle_u = 0.0
-            return
-        frac = min((t_s - self.last_right_td_s) / self.cycle_s, 0.999)
-        self.cycle_u = self.cycle_count + frac
+    @property
+    def next_leg(self) -> str:
+        return SIDES[int(self._s[cs.S_NEXT_LEG])]
 
     def _on_touchdown(self, side: str, t_s: float) -> None:
-        self.state[side] = LOADING
-        self.state_time_s[side] = 0.0
-        self.touchdown_at_s[side] = t_s
-        self.min_vz_in_stance[side] = 0.0
+        cs.on_touchdown(self._s, _SIDE[side], t_s)
         self.touchdowns.append((t_s, side))
-        self.next_leg = "l" if side == "r" else "r"
-        self.landing_from_s[self.next_leg] = t_s
-        if side == "r":
-            if self.cycle_count >= 0:
-                measured = t_s - self.last_right_td_s
-                if 0.3 < measured < 1.5:
-                    self.cycle_s = 0.5 * self.cycle_s + 0.5 * measured
-            self.cycle_count += 1
-            self.last_right_td_s = t_s
 
-    def _on_takeoff(self, side: str, t_s: float, vz_m_s: float) -> None:
-        stance = t_s - self.touchdown_at_s[side]
-        if 0.04 < stance < 0.6:
-            a = self.p.stance_time_ema
-            self.stance_time_s = (1 - a) * self.stance_time_s + a * stance
-        err = self.p.takeoff_vz_m_s - vz_m_s
-        lim = self.p.thrust_offset_limit_rad
-        step = self.p.thrust_adapt_rad_per_m_s * err
-        self.thrust_offset_rad = _clip(self.thrust_offset_rad + step, -lim, lim)
-        self.state[side] = SWING
-        self.state_time_s[side] = 0.0
-        self.takeoff_at_s[side] = t_s
+    def _data_views(self, data: mujoco.MjData) -> tuple[np.ndarray, ...]:
+        """The MjData buffers the step reads, fetched once per data (they stay valid)."""
+        if self._views is None or self._views[0] is not data:
+            self._views = (data, (data.xmat, data.qpos, data.qvel, data.sensordata, data.xaxis,
+                                  data.actuator_force, data.ctrl))
+        return self._views[1]
 
     # -- control ---------------------------------------------------------------------------
     def step(self, model: mujoco.MjModel, data: mujoco.MjData, t_s: float) -> None:
         """Update the state machine from the sensed state and write ctrl and servo gains."""
-        p = self.p
-        if not self.started:
+        s = self._s
+        if s[cs.S_STARTED] == 0.0:
             # The initial state is a flight just after the left foot's take-off; the right
             # foot's is long past. Only differences of times are used: a run that starts with a
             # warm-up starts at t < 0 and must be controlled the same way.
-            self.started = True
-            self.takeoff_at_s = {"l": t_s, "r": t_s - 1.0}
-            self.start_s = t_s
-            self.last_right_td_s = t_s
-        self.time_s = t_s
-        threshold = p.touch_threshold_n
-        touch = data.sensordata[self._touch_rows].tolist()
-        contact = {"l": touch[0] > threshold, "r": touch[1] > threshold}
-        # Plain floats from here on: numpy's per-call overhead dominates 3-vector arithmetic.
-        xm = data.xmat[self.pelvis].tolist()
-        r_pelvis = (xm[0:3], xm[3:6], xm[6:9])
-        qv = data.qvel[0:6].tolist()
-        v_world = qv[0:3]
-        wl0, wl1, wl2 = qv[3:6]  # free joint angular velocity, local frame
-        # The leading 0 keeps the rounding of the sum this was first written as, so that
-        # trajectories stay bit-identical.
-        w_world = [
-            0 + xm[0] * wl0 + xm[1] * wl1 + xm[2] * wl2,
-            0 + xm[3] * wl0 + xm[4] * wl1 + xm[5] * wl2,
-            0 + xm[6] * wl0 + xm[7] * wl1 + xm[8] * wl2,
-        ]
-        yaw = math.atan2(xm[3], xm[0])
-        ch, sh = math.cos(self.heading_rad), math.sin(self.heading_rad)
-        v_fwd = ch * v_world[0] + sh * v_world[1]
-        v_lat = -sh * v_world[0] + ch * v_world[1]
-        if p.k_v_int > 0.0:
-            lim_int = p.k_v_int_limit_m
-            self.placement_int_m = _clip(
-                self.placement_int_m + p.k_v_int * (v_fwd - p.speed_m_s) * self.dt_s,
-                -lim_int, lim_int,
-            )
-        qpos = data.qpos
-        # Steer back toward the track y = 0 (lateral drift), bounded.
-        self.heading_rad = _clip(-p.steer_k_rad_per_m * qpos[1], -0.15, 0.15)
+            s[cs.S_STARTED] = 1.0
+            s[cs.S_TAKEOFF_AT], s[cs.S_TAKEOFF_AT + 1] = t_s, t_s - 1.0
+            s[cs.S_START_S] = t_s
+            s[cs.S_LAST_RIGHT_TD] = t_s
+        xmat, qpos, qvel, sensordata, xaxis, force, d_ctrl = self._data_views(data)
+        events = cs.control_step(t_s, s, self._p, self._ids, self._f, self._arm_curves,
+                                 self._knee_curves, self.kp0, self.kd0, self._kp, self._kd,
+                                 self._ctrl, xmat, qpos, qvel, sensordata, xaxis, force)
+        if events & cs.TOUCHDOWN_L:
+            self.touchdowns.append((t_s, "l"))
+        if events & cs.TOUCHDOWN_R:
+            self.touchdowns.append((t_s, "r"))
+        d_ctrl[:] = self._ctrl
+        if events & cs.NEED_GAINS:
+            self._write_gains(model, t_s)
 
+    def _write_gains(self, model: mujoco.MjModel, t_s: float) -> None:
+        """Servo gains for this period (the step computed them); the stance hip becomes a pure
+        torque source; in thrust the ankle's torque limit may be capped."""
+        p = self.p
         state = self.state
-        state_time = self.state_time_s
+        if p.thrust_ankle_torque_frac < 1.0:
+            capped = t_s - self.start_s >= p.thrust_ankle_cap_delay_s
+            for side in SIDES:
+                lim = self.ankle_limit_nm[side]
+                if capped and state[side] == THRUST:
+                    lim *= p.thrust_ankle_torque_frac
+                model.actuator_forcerange[self.leg_acts[side][4]] = (-lim, lim)
+        kp, kd = self._kp, self._kd
+        model.actuator_gainprm[:, 0] = kp
+        model.actuator_biasprm[:, 1] = -kp
+        model.actuator_biasprm[:, 2] = -kd
         for side in SIDES:
-            state_time[side] += self.dt_s
-            st = state[side]
-            if st == SWING:
-                # Only the leg due to land, or any leg after its tuck, can touch down.
-                airborne_long = t_s - self.takeoff_at_s[side] > 0.08
-                if contact[side] and airborne_long:
-                    self._on_touchdown(side, t_s)
-            elif st == LOADING:
-                self.min_vz_in_stance[side] = min(self.min_vz_in_stance[side], v_world[2])
-                if not contact[side] and state_time[side] > 0.03:
-                    self._on_takeoff(side, t_s, v_world[2])
-                elif (
-                    v_world[2] >= 0.0 and self.min_vz_in_stance[side] < -0.05
-                ) or state_time[side] > p.loading_max_s:
-                    state[side] = THRUST
-                    state_time[side] = 0.0
-            elif st == THRUST and not contact[side]:
-                self._on_takeoff(side, t_s, v_world[2])
-        self._update_phase(t_s)
-
-        ctrl = self._ctrl
-        # The arms' phase-indexed swing: arm_targets_rad's sinusoids, inlined.
-        c_arm = math.cos(2.0 * math.pi * (self.cycle_u % 1.0) + p.arm_phase_rad)
-        for shoulder_x, shoulder_y, elbow, x_amp, y_amp, elbow_amp in self._arm_acts:
-            ctrl[shoulder_x] = p.shoulder_abduction_rad + x_amp * c_arm
-            ctrl[shoulder_y] = p.shoulder_offset_rad + y_amp * c_arm
-            ctrl[elbow] = p.elbow_rad + elbow_amp * c_arm
-        if self._arm_refs:
-            # ... blended toward the clips' cycle (arm_targets_rad's reference terms, inlined).
-            w_ref = p.arm_reference
-            x_ref = ((self.cycle_u + p.arm_lead_cycles) % 1.0) * len(self._arm_refs[0][2])
-            k_ref = int(x_ref)
-            f_ref = x_ref - k_ref
-            for aid, sine_free, curve, mean, gain, offset in self._arm_refs:
-                n = len(curve)
-                value = curve[k_ref % n] * (1.0 - f_ref) + curve[(k_ref + 1) % n] * f_ref
-                own = sine_free if sine_free is not None else ctrl[aid]
-                ctrl[aid] = (1.0 - w_ref) * own + w_ref * (mean + gain * (value - mean) + offset)
-        # The gains depend on the two legs' states (and back-swings) only: computed and written
-        # when they change.
-        backswing = self._backswing(t_s) if p.backswing_s > 0.0 else _NO_BACKSWING
-        key = (state["l"], state["r"], backswing["l"], backswing["r"])
-        need_gains = key != self._gains_key
-        kp = self.kp0.copy() if need_gains else self.kp0
-        kd = self.kd0.copy() if need_gains else self.kd0
-
-        # Pelvis attitude reference and measured pitch/roll in the heading frame.
-        pitch = math.atan2(xm[2] * ch + xm[5] * sh, xm[8])
-        roll = math.atan2(-(-sh * xm[2] + ch * xm[5]), xm[8])
-        wgt = p.hip_frame_weight
-        pitch_ref = wgt * pitch + (1 - wgt) * p.lean_rad
-        roll_ref = wgt * roll
-
-        stance_sides = [s for s in SIDES if state[s] != SWING]
-        length = self.leg_length_m
-        for side in SIDES:
-            sgn = 1.0 if side == "l" else -1.0
-            st = state[side]
-            hz, hx, hy, kn, ay = self.leg_acts[side]
-            if st == SWING:
-                since = t_s - self.takeoff_at_s[side]
-                landing = side == self.next_leg
-                final_flight = state["r" if side == "l" else "l"] == SWING
-                if landing:
-                    x_f = v_fwd * self.stance_time_s / 2 + p.k_v_s * (v_fwd - p.speed_m_s)
-                    if p.k_v_int > 0.0:
-                        x_f += self.placement_int_m
-                    phi = math.asin(_clip(x_f / length, -0.8, 0.8))
-                    if not final_flight:
-                        phi += p.swing_hip_overshoot_rad
-                elif backswing[side]:
-                    phi = p.backswing_hip_rad
-                else:
-                    phi = p.trail_hip_rad
-                y_f = v_lat * self.stance_time_s / 2 + p.k_y_s * v_lat
-                phi_y = math.asin(_clip(y_f / length, -0.5, 0.5))
-                ctrl[hy] = phi + pitch_ref
-                ctrl[hx] = sgn * (phi_y - roll_ref) + p.step_width_rad
-                ctrl[hz] = sgn * (self.heading_rad - yaw)
-                # The knee stays tucked until the final flight before this leg's landing (the
-                # other foot has taken off), and at least swing_tuck_time_s after take-off.
-                wait = p.tuck_until_final_flight > 0.5 and not final_flight
-                tuck = (not landing) or wait or since < p.swing_tuck_time_s
-                if t_s - self.landing_from_s[side] < p.swing_knee_hold_s:
-                    tuck = True
-                ctrl[kn] = p.swing_knee_tuck_rad if tuck else p.swing_knee_land_rad
-                if since < p.swing_knee_delay_s:
-                    ctrl[kn] = p.thrust_knee_rad - 0.5 * self.thrust_offset_rad
-                ctrl[ay] = self._ankle_for_foot_pitch(data, side, p.swing_ankle_rad)
-                if need_gains:
-                    kp[hy] = kp[hx] = p.swing_hip_kp
-                    kd[hy] = kd[hx] = p.swing_hip_kd
-                    if backswing[side]:
-                        # Gains of 0 leave the swing leg's own.
-                        if p.backswing_kp > 0.0:
-                            kp[hy], kd[hy] = p.backswing_kp, p.backswing_kd
-                        if p.backswing_knee_kp > 0.0:
-                            kp[kn], kd[kn] = p.backswing_knee_kp, p.backswing_knee_kd
-                        if p.backswing_ankle_kp > 0.0:
-                            kp[ay] = p.backswing_ankle_kp
-            else:
-                # The stance hip's three entries are torques, written by _stance_hip_torque.
-                if st == LOADING:
-                    ctrl[kn] = p.load_knee_rad
-                    ctrl[ay] = self._ankle_for_foot_pitch(data, side, p.load_ankle_rad)
-                    if need_gains:
-                        kp[kn], kd[kn] = p.load_knee_kp, p.load_knee_kd
-                        kp[ay] = p.load_ankle_kp
-                else:
-                    ctrl[kn] = p.thrust_knee_rad - 0.5 * self.thrust_offset_rad
-                    ctrl[ay] = p.thrust_ankle_rad - self.thrust_offset_rad
-                    if need_gains:
-                        kp[kn] = p.thrust_knee_kp
-                        kp[ay] = p.thrust_ankle_kp
-            if p.swing_knee_s_per_rad > 0.0:
-                prev = self.knee_rule_rad[side]
-                if st == SWING and prev is not None:
-                    dq = self.dt_s / p.swing_knee_s_per_rad
-                    ctrl[kn] = _clip(ctrl[kn], prev - dq, prev + dq)
-                self.knee_rule_rad[side] = ctrl[kn]
-            # The phase is defined from the first right touchdown on (before it, no blend).
-            if self._knee_refs and self.cycle_count >= 0:
-                w_knee = p.knee_reference_swing if st == SWING else p.knee_reference_stance
-                if w_knee > 0.0:
-                    curve, mean = self._knee_refs[side]
-                    n = len(curve)
-                    x_ref = ((self.cycle_u + p.knee_lead_cycles) % 1.0) * n
-                    k_ref = int(x_ref)
-                    f_ref = x_ref - k_ref
-                    value = curve[k_ref % n] * (1.0 - f_ref) + curve[(k_ref + 1) % n] * f_ref
-                    target = mean + p.knee_ref_gain * (value - mean) + p.knee_ref_offset_rad
-                    ctrl[kn] = (1.0 - w_knee) * ctrl[kn] + w_knee * target
-
-        torque_mode = self.torque_mode
-        torque_mode["l"] = torque_mode["r"] = False
-        if stance_sides:
-            self._stance_hip_torque(data, stance_sides, r_pelvis, w_world)
-        data.ctrl[:] = ctrl
-
-        # Servo gains for this period; the stance hip becomes a pure torque source.
-        if need_gains:
-            self._gains_key = key
-            if p.thrust_ankle_torque_frac < 1.0:
-                capped = t_s - self.start_s >= p.thrust_ankle_cap_delay_s
-                for side in SIDES:
-                    lim = self.ankle_limit_nm[side]
-                    if capped and state[side] == THRUST:
-                        lim *= p.thrust_ankle_torque_frac
-                    model.actuator_forcerange[self.leg_acts[side][4]] = (-lim, lim)
-            model.actuator_gainprm[:, 0] = kp
-            model.actuator_biasprm[:, 1] = -kp
-            model.actuator_biasprm[:, 2] = -kd
-            for side in stance_sides:
-                acts = self.hip_acts[side]
-                model.actuator_gainprm[acts, 0] = 1.0
-                model.actuator_biasprm[acts, 1] = 0.0
-                model.actuator_biasprm[acts, 2] = 0.0
+            if state[side] == SWING:
+                continue
+            acts = self.hip_acts[side]
+            model.actuator_gainprm[acts, 0] = 1.0
+            model.actuator_biasprm[acts, 1] = 0.0
+            model.actuator_biasprm[acts, 2] = 0.0
 
     @property
     def arm_desired_rad(self) -> dict[str, float]:
         """The arms' desired angles written at the last control step (before any noise)."""
-        return {name: self._ctrl[self.act[name]] for names, _ in _ARM_NAMES for name in names}
-
-    def _backswing(self, t_s: float) -> dict[str, bool]:
-        """Per side: whether the leg is trailing within backswing_s of its take-off."""
-        return {
-            s: self.state[s] == SWING and s != self.next_leg
-            and t_s - self.takeoff_at_s[s] < self.p.backswing_s
-            for s in SIDES
-        }
-
-    def _ankle_for_foot_pitch(self, data: mujoco.MjData, side: str, pitch_rad: float) -> float:
-        """The ankle target for a foot pitch: blended toward the ankle angle that gives the foot
-        that pitch in the world frame (toes up positive), so that it lands and loads at a chosen
-        angle to the ground whatever the leg's inclination."""
-        w = self.p.ankle_world_weight
-        if w <= 0.0:
-            return pitch_rad
-        toes_up = math.asin(_clip(data.xmat[self.foot[side], 6], -1.0, 1.0))
-        q = data.qpos[self.ankle_qadr[side]]
-        world = _clip(q + (pitch_rad - toes_up), -0.9, 0.55)
-        return (1.0 - w) * pitch_rad + w * world
-
-    def _stance_hip_torque(
-        self,
-        data: mujoco.MjData,
-        stance_sides: list[str],
-        r_pelvis: tuple[list[float], list[float], list[float]],
-        w_world: list[float],
-    ) -> None:
-        """Write the stance hips' torques into the ctrl list (their servos are in torque mode)."""
-        # Plain floats: these few 3-vector operations cost more in numpy call overhead than in
-        # arithmetic, and they run every control step of every stance. The sums keep the
-        # leading 0 and the order of the loops they were first written as (bit-identical runs).
-        p = self.p
-        c, s = math.cos(self.heading_rad), math.sin(self.heading_rad)
-        cl, sl = self._lean_cos_sin
-        # Desired pelvis orientation Rz(heading) Ry(lean), rows.
-        d0, d1, d2 = (c * cl, -s, c * sl), (s * cl, c, s * sl), (-sl, 0.0, cl)
-        r0, r1, r2 = r_pelvis
-        # E = Rd R^T; the rotation vector of E (world frame) is the attitude error.
-        e00 = 0 + d0[0] * r0[0] + d0[1] * r0[1] + d0[2] * r0[2]
-        e01 = 0 + d0[0] * r1[0] + d0[1] * r1[1] + d0[2] * r1[2]
-        e02 = 0 + d0[0] * r2[0] + d0[1] * r2[1] + d0[2] * r2[2]
-        e10 = 0 + d1[0] * r0[0] + d1[1] * r0[1] + d1[2] * r0[2]
-        e11 = 0 + d1[0] * r1[0] + d1[1] * r1[1] + d1[2] * r1[2]
-        e12 = 0 + d1[0] * r2[0] + d1[1] * r2[1] + d1[2] * r2[2]
-        e20 = 0 + d2[0] * r0[0] + d2[1] * r0[1] + d2[2] * r0[2]
-        e21 = 0 + d2[0] * r1[0] + d2[1] * r1[1] + d2[2] * r1[2]
-        e22 = 0 + d2[0] * r2[0] + d2[1] * r2[1] + d2[2] * r2[2]
-        v0, v1, v2 = 0.5 * (e21 - e12), 0.5 * (e02 - e20), 0.5 * (e10 - e01)
-        sin_a = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-        if sin_a > 1e-9:
-            f = math.atan2(sin_a, 0.5 * (e00 + e11 + e22 - 1.0)) / sin_a
-            v0, v1, v2 = f * v0, f * v1, f * v2
-        w = w_world
-        # Gains in the heading frame (x roll, y pitch, z yaw): rotate by -heading about z.
-        ex, ey, ez = c * v0 + s * v1, -s * v0 + c * v1, v2
-        wx, wy, wz = c * w[0] + s * w[1], -s * w[0] + c * w[1], w[2]
-        tx = p.torso_kp_roll * ex - p.torso_kd_roll * wx
-        ty = p.torso_kp_pitch * ey - p.torso_kd_pitch * wy
-        t0, t1, t2 = c * tx - s * ty, s * tx + c * ty, p.torso_kp_yaw * ez - p.torso_kd_yaw * wz
-        # The swing hip's torque acts on the pelvis too: the stance hip supplies the remainder.
-        xaxis = data.xaxis
-        for sw in SIDES:
-            if sw in stance_sides:
-                continue
-            # The three hinges (z, x, y) one after the other, each torque along its axis.
-            f0, f1, f2 = data.actuator_force[self.hip_act_rows[sw]].tolist()
-            a, c, e = xaxis[self.hip_jid_rows[sw]].tolist()
-            t0, t1, t2 = t0 + f0 * a[0], t1 + f0 * a[1], t2 + f0 * a[2]
-            t0, t1, t2 = t0 + f1 * c[0], t1 + f1 * c[1], t2 + f1 * c[2]
-            t0, t1, t2 = t0 + f2 * e[0], t1 + f2 * e[1], t2 + f2 * e[2]
-        share = -1.0 / len(stance_sides)
-        ctrl = self._ctrl
-        b0, b1, b2 = share * t0, share * t1, share * t2
-        for side in stance_sides:
-            # The hip torque tau on the thigh pushes the pelvis with -sum(tau_j a_j): solve
-            # sum(tau_j a_j) = rhs for the three hinges (independent axes away from gimbal lock),
-            # by Cramer's rule written out (_solve3's arithmetic, in its order).
-            (a0, a1, a2), (c0, c1, c2), (e0, e1, e2) = xaxis[self.hip_jid_rows[side]].tolist()
-            x0, x1, x2 = c1 * e2 - c2 * e1, c2 * e0 - c0 * e2, c0 * e1 - c1 * e0  # c x e
-            y0, y1, y2 = e1 * a2 - e2 * a1, e2 * a0 - e0 * a2, e0 * a1 - e1 * a0  # e x a
-            z0, z1, z2 = a1 * c2 - a2 * c1, a2 * c0 - a0 * c2, a0 * c1 - a1 * c0  # a x c
-            det = a0 * x0 + a1 * x1 + a2 * x2
-            hz, hx, hy = self.hip_acts[side]
-            if abs(det) < 1e-9:
-                ctrl[hz] = ctrl[hx] = ctrl[hy] = 0.0
-            else:
-                ctrl[hz] = (b0 * x0 + b1 * x1 + b2 * x2) / det
-                ctrl[hx] = (b0 * y0 + b1 * y1 + b2 * y2) / det
-                ctrl[hy] = (b0 * z0 + b1 * z1 + b2 * z2) / det
-            self.torque_mode[side] = True
+        return {name: float(self._ctrl[self.act[name]]) for names, _ in _ARM_NAMES
+                for name in names}
 
     def gain_of(self, model: mujoco.MjModel, dof: str) -> float:
         """The servo's current proportional gain (1 for torque mode): converts a torque to ctrl."""

@@ -470,3 +470,31 @@ def test_swing_knee_ramp_limits_how_fast_the_swing_knee_target_moves():
     assert _landing_knee_target(ramp, 0.12, near) == pytest.approx(base.swing_knee_land_rad)
     # No previous target (the first control step): nothing to ramp from.
     assert _landing_knee_target(ramp, 0.05) == pytest.approx(base.swing_knee_tuck_rad)
+
+
+def test_the_compiled_steps_parameter_layout_is_the_params_field_order():
+    """control_step reads the parameters by index: P_<NAME> must be each field's position."""
+    from dataclasses import fields
+
+    from simulation.runner import control_step
+
+    for i, field in enumerate(fields(ControllerParams)):
+        assert getattr(control_step, f"P_{field.name.upper()}") == i, field.name
+    assert len(fields(ControllerParams)) == 77  # the range the constants unpack
+
+
+def test_controller_state_reads_and_writes_through_its_views():
+    from simulation.bodies.humanoid import build_spec
+    from simulation.runner.controller import Controller
+
+    model = build_spec("male").compile()
+    ctl = Controller("male", model, ControllerParams())
+    assert ctl.state == {"l": 0, "r": 0} and ctl.next_leg == "r" and ctl.cycle_count == -1
+    assert ctl.knee_rule_rad["l"] is None
+    ctl.knee_rule_rad["l"] = 0.4
+    ctl.takeoff_at_s = {"l": -0.3, "r": -0.5}
+    assert ctl.knee_rule_rad == {"l": 0.4, "r": None}
+    assert ctl.takeoff_at_s["r"] == -0.5 and not ctl.started
+    ctl._on_touchdown("r", 0.2)
+    assert ctl.touchdowns == [(0.2, "r")] and ctl.state["r"] == 1 and ctl.next_leg == "l"
+    assert ctl.cycle_count == 0 and ctl.last_right_td_s == 0.2 and ctl.landing_from_s["l"] == 0.2
