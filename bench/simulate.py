@@ -4,7 +4,9 @@ seconds per wall second, in one controlled run (no noise, fixed seed).
     python bench/simulate.py [--runner male] [--duration-s 20]
 
 Prints `ratio <mj_step time / total loop time>` and `sim_s_per_wall_s <value>`. The mj_step time
-is measured inside the run itself (mj_step wrapped in a timer), so both come from one run. A second
+is measured in a run with mj_step wrapped in a timer, the loop's time in the same run without
+the wrapper (bit-identical, one before and one after), so the timer's own cost is not counted as
+the loop's. A second
 run of the same seed (bit-identical) times the controller's step and the fall check as well, and
 prints where the loop's time goes per physics step; the eight reference runs' hashes are checked
 (research.reference_runs), so a faster loop is shown to be the same loop.
@@ -30,9 +32,17 @@ from simulation.runner.simulate import simulate  # noqa: E402
 simulate_module = sys.modules[simulate.__module__]
 
 
+def _plain_wall_s(runner: str, duration_s: float, seed: int) -> tuple[float, object]:
+    t0 = time.perf_counter()
+    tr = simulate(runner, duration_s=duration_s, warmup_s=0.0, rng=np.random.default_rng(seed))
+    return time.perf_counter() - t0, tr
+
+
 def measure(runner: str, duration_s: float, seed: int) -> dict[str, float]:
-    """One simulate() run with mj_step wrapped in a timer: the time inside it, exactly as the
-    loop calls it, over the whole call's wall time (model build and recording included)."""
+    """The time inside mj_step, from one run with mj_step wrapped in a timer, over the wall time
+    of the same run without the wrapper (the mean of one run before and one after it; the three
+    are bit-identical, so mj_step does the same work in each), model build and recording
+    included. The wrapper's own cost per call stays out of the loop's time this way."""
     original = mujoco.mj_step
     inside = [0.0]
     calls = [0]
@@ -43,17 +53,23 @@ def measure(runner: str, duration_s: float, seed: int) -> dict[str, float]:
         inside[0] += time.perf_counter() - start
         calls[0] += 1
 
+    before, plain = _plain_wall_s(runner, duration_s, seed)
     mujoco.mj_step = timed_step
     try:
         t0 = time.perf_counter()
         tr = simulate(runner, duration_s=duration_s, warmup_s=0.0, rng=np.random.default_rng(seed))
-        loop_wall = time.perf_counter() - t0
+        wrapped_wall = time.perf_counter() - t0
     finally:
         mujoco.mj_step = original
+    after, _ = _plain_wall_s(runner, duration_s, seed)
+    if plain.qpos.tobytes() != tr.qpos.tobytes():
+        raise RuntimeError("the timed run is not the plain run: the loop is not deterministic")
+    loop_wall = 0.5 * (before + after)
     n = max(calls[0], 1)
     simulated = calls[0] * tr.timestep_s
     return {
         "ratio": inside[0] / loop_wall,
+        "ratio_timed_run": inside[0] / wrapped_wall,
         "sim_s_per_wall_s": simulated / loop_wall,
         "mj_step_us": 1e6 * inside[0] / n,
         "loop_us_per_step": 1e6 * loop_wall / n,
@@ -115,7 +131,8 @@ def main(argv: list[str] | None = None) -> int:
     for runner in runners:
         r = measure(runner, args.duration_s, args.seed)
         worst = min(worst, r["ratio"])
-        print(f"{runner}: ratio {r['ratio']:.3f}")
+        print(f"{runner}: ratio {r['ratio']:.3f} (inside mj_step over the plain loop; "
+              f"over the timed run itself, timer included: {r['ratio_timed_run']:.3f})")
         print(f"{runner}: sim_s_per_wall_s {r['sim_s_per_wall_s']:.2f}")
         print(f"{runner}: mj_step_us {r['mj_step_us']:.1f}  loop_us_per_step "
               f"{r['loop_us_per_step']:.1f}  simulated_s {r['simulated_s']:.2f}  "

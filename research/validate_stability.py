@@ -57,7 +57,9 @@ from simulation.runner.simulate import SimulationError, load_params, simulate
 REPO = Path(__file__).resolve().parents[1]
 DOCS = REPO / "docs" / "stability.md"
 FIGURES = REPO / "docs" / "figures"
-NOISES = NOISE_TYPES  # the four synthetic types and data_driven
+# The paper's type first, the synthetic types, then the one learned from the clips.
+NOISES = ("in_phase_sine", "in_phase_triangle", "white", "sinusoidal", "data_driven")
+assert set(NOISES) == set(NOISE_TYPES), "a noise type without its limits row"
 CHECKS_KEY = "checks"  # limits.toml: [checks.<runner>] holds the 100-s check and the comparison
 LONG_RUN_S = 100.0
 LONG_RUN_SEEDS = 10
