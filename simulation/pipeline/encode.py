@@ -46,7 +46,10 @@ class VideoWriter:
                 "preset": str(settings["preset"]),
                 "profile": str(settings["profile"]),
                 # Fixed GOP: a keyframe exactly every `keyint` frames, none inserted at cuts.
-                "x264-params": f"keyint={keyint}:min-keyint={keyint}:scenecut=0",
+                # No macroblock tree: with it this libx264 gives different bytes for the same
+                # frames from run to run at sizes that are not multiples of 64 (measured), and a
+                # set rebuilt from the same inputs must be the same files.
+                "x264-params": f"keyint={keyint}:min-keyint={keyint}:scenecut=0:mbtree=0",
             },
         )
         stream.width = self.width

@@ -220,3 +220,23 @@ def test_lowest_sole_point_is_found_over_the_frames():
     qmap = QposMap.build(model, standing.dof_names)
     qpos = qmap.qpos(model, replace(standing, angles_rad=tipped))
     assert lowest_sole_m(model, qpos) < 0.005 - 0.02
+
+
+def test_the_same_frames_encode_to_the_same_bytes(tmp_path):
+    """A set rebuilt from the same inputs is the same files: the encoder is deterministic (at a
+    size that is not a multiple of 64, where x264's macroblock tree was not)."""
+    from simulation.pipeline.encode import VideoWriter
+    from simulation.pipeline.render import load_render_settings
+
+    settings = load_render_settings().encode
+    rng = np.random.default_rng(3)
+    frames = [rng.integers(0, 256, (120, 160, 3), dtype=np.uint8) for _ in range(12)]
+    out = []
+    for k in range(2):
+        path = tmp_path / f"{k}.mp4"
+        with VideoWriter(path, fps=30, width=160, height=120, settings=settings,
+                         threads=1) as writer:
+            for frame in frames:
+                writer.write(frame)
+        out.append(path.read_bytes())
+    assert out[0] == out[1]
