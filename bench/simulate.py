@@ -6,7 +6,7 @@ seconds per wall second, in one controlled run (no noise, fixed seed).
 Prints `ratio <mj_step time / total loop time>` and `sim_s_per_wall_s <value>`. The mj_step time
 is measured in a run with mj_step wrapped in a timer, the loop's time in the same run without
 the wrapper (bit-identical, one before and one after), so the timer's own cost is not counted as
-the loop's. A second
+the loop's; the median of --rounds such measurements (default 5), each printed. A second
 run of the same seed (bit-identical) times the controller's step and the fall check as well, and
 prints where the loop's time goes per physics step; the eight reference runs' hashes are checked
 (research.reference_runs), so a faster loop is shown to be the same loop.
@@ -119,6 +119,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="one runner (default: both, one after the other)")  # fmt: skip
     ap.add_argument("--duration-s", type=float, default=20.0)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--rounds", type=int, default=5, help="measurements per runner (median)")
     args = ap.parse_args(argv)
     runners = (args.runner,) if args.runner else ("male", "female")
     # The compiled control step loads (or, the first time, compiles) once per process: timed on
@@ -129,10 +130,16 @@ def main(argv: list[str] | None = None) -> int:
           f"{time.perf_counter() - t0:.2f} s")
     worst = math.inf
     for runner in runners:
-        r = measure(runner, args.duration_s, args.seed)
+        # The machine's speed drifts within seconds (mj_step's time per step moved by half
+        # between runs a minute apart here): the median of --rounds measurements.
+        rounds = [measure(runner, args.duration_s, args.seed) for _ in range(args.rounds)]
+        r = sorted(rounds, key=lambda x: x["ratio"])[len(rounds) // 2]
         worst = min(worst, r["ratio"])
-        print(f"{runner}: ratio {r['ratio']:.3f} (inside mj_step over the plain loop; "
-              f"over the timed run itself, timer included: {r['ratio_timed_run']:.3f})")
+        each = ", ".join(f"{x['ratio']:.3f}" for x in rounds)
+        print(f"{runner}: ratio {r['ratio']:.3f} (median of {args.rounds}: {each}; "
+              "inside mj_step over the plain "
+              f"loop; the median round over its timed run, timer included: "
+              f"{r['ratio_timed_run']:.3f})")
         print(f"{runner}: sim_s_per_wall_s {r['sim_s_per_wall_s']:.2f}")
         print(f"{runner}: mj_step_us {r['mj_step_us']:.1f}  loop_us_per_step "
               f"{r['loop_us_per_step']:.1f}  simulated_s {r['simulated_s']:.2f}  "

@@ -371,7 +371,7 @@ class Controller:
         self._p = np.array([float(getattr(params, f.name)) for f in fields(params)])
         self._ids, self._f, self._arm_curves, self._knee_curves = self._layout(params)
         self._s = np.zeros(cs.N_STATE)
-        self._views: tuple[object, tuple[np.ndarray, ...]] | None = None
+        self._views: tuple[object, ...] | None = None
         self.reset()
 
     def _layout(self, params: ControllerParams) -> tuple[np.ndarray, ...]:
@@ -452,12 +452,11 @@ class Controller:
         cs.on_touchdown(self._s, _SIDE[side], t_s)
         self.touchdowns.append((t_s, side))
 
-    def _data_views(self, data: mujoco.MjData) -> tuple[np.ndarray, ...]:
-        """The MjData buffers the step reads, fetched once per data (they stay valid)."""
-        if self._views is None or self._views[0] is not data:
-            self._views = (data, (data.xmat, data.qpos, data.qvel, data.sensordata, data.xaxis,
-                                  data.actuator_force, data.ctrl))
-        return self._views[1]
+    def _data_views(self, data: mujoco.MjData) -> tuple[object, ...]:
+        """The data and the buffers the step reads, fetched once per data (they stay valid)."""
+        self._views = (data, data.xmat, data.qpos, data.qvel, data.sensordata, data.xaxis,
+                       data.actuator_force, data.ctrl)
+        return self._views
 
     # -- control ---------------------------------------------------------------------------
     def step(self, model: mujoco.MjModel, data: mujoco.MjData, t_s: float) -> None:
@@ -471,7 +470,10 @@ class Controller:
             s[cs.S_TAKEOFF_AT], s[cs.S_TAKEOFF_AT + 1] = t_s, t_s - 1.0
             s[cs.S_START_S] = t_s
             s[cs.S_LAST_RIGHT_TD] = t_s
-        xmat, qpos, qvel, sensordata, xaxis, force, d_ctrl = self._data_views(data)
+        views = self._views
+        if views is None or views[0] is not data:
+            views = self._data_views(data)
+        _, xmat, qpos, qvel, sensordata, xaxis, force, d_ctrl = views
         events = cs.control_step(t_s, s, self._p, self._ids, self._f, self._arm_curves,
                                  self._knee_curves, self.kp0, self.kd0, self._kp, self._kd,
                                  self._ctrl, xmat, qpos, qvel, sensordata, xaxis, force)

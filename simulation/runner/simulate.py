@@ -238,12 +238,19 @@ class _FallCheck:
         allowed[self.floor] = True
         self.allowed = allowed
         self.allowed_list = allowed.tolist()
+        self._data: mujoco.MjData | None = None
+        self._pelvis_z, self._torso_zz = 3 * self.pelvis + 2, 9 * self.torso + 8
+        self._cos_tilt = math.cos(FALL_TILT_RAD)
         self.names = [model.geom(g).name for g in range(model.ngeom)]
 
     def __call__(self, data: mujoco.MjData) -> str | None:
-        if data.xpos[self.pelvis, 2] < self.min_pelvis_z_m:
+        if data is not self._data:
+            # Flat views of the data's buffers, fetched once (they stay valid for its life).
+            self._data = data
+            self._xpos, self._xmat = data.xpos.reshape(-1), data.xmat.reshape(-1)
+        if self._xpos[self._pelvis_z] < self.min_pelvis_z_m:
             return "pelvis below half its standing height"
-        if data.xmat[self.torso, 8] < math.cos(FALL_TILT_RAD):
+        if self._xmat[self._torso_zz] < self._cos_tilt:
             return "torso tilted over 60 degrees"
         n = data.ncon
         if n:
