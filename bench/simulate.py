@@ -25,7 +25,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from research.reference_runs import REFERENCE_RUNS, run_reference, trajectory_sha256  # noqa: E402
+from research.reference_runs import (  # noqa: E402
+    EXPECTED_SHA256,
+    REFERENCE_RUNS,
+    run_reference,
+    trajectory_sha256,
+)
 from simulation.runner import controller as controller_module  # noqa: E402
 from simulation.runner.simulate import simulate  # noqa: E402
 
@@ -148,20 +153,13 @@ def main(argv: list[str] | None = None) -> int:
         total = sum(parts.values())
         print(f"{runner}: per physics step (timed run): " + ", ".join(
             f"{k} {v:.1f} us ({v / total:.0%})" for k, v in parts.items()))
-    same = all(trajectory_sha256(run_reference(r)) == h for r, h in _expected().items())
+    same = all(trajectory_sha256(run_reference(r)) == EXPECTED_SHA256[r.name]
+               for r in REFERENCE_RUNS)
     print(f"reference runs: {len(REFERENCE_RUNS)} hashes "
-          f"{'identical to tests/simulation/test_reference_runs.py' if same else 'CHANGED'}")
+          f"{'identical to the recorded ones' if same else 'CHANGED'}")
     verdict = "pass" if worst >= GOAL_RATIO else "FAIL"
     print(f"goal: ratio >= {GOAL_RATIO} for every runner: worst {worst:.3f}, {verdict}")
     return 0
-
-
-def _expected() -> dict:
-    """The reference runs and their recorded hashes (the test's table)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "simulation"))
-    from test_reference_runs import EXPECTED_SHA256
-
-    return {r: EXPECTED_SHA256[r.name] for r in REFERENCE_RUNS}
 
 
 if __name__ == "__main__":
