@@ -17,6 +17,7 @@ from app.auth import create_admin
 from app.experiments.studies import open_study
 from app.experiments.study_file import parse_study
 from app.models import DetectionRun, Participant, Response, Stimulus, Trial
+from app.participation.assignment import seeded_tokens
 from app.pilot.http_flow import run_participant
 from app.pilot.psychophysics import LadderSpec, draw_ladder_observer
 from app.pilot.service import levels_lookup
@@ -59,10 +60,13 @@ def study(client, session_factory, make_stimulus_set):  # noqa: ANN001, ANN201
                       threshold_rad=0.35, slope=3.0, lapse=0.02, between_log_sd=0.2)
     rng = np.random.default_rng(7)
     levels_of = levels_lookup(session_factory)
-    for k in range(N_PARTICIPANTS):
-        client.cookies.clear()
-        run_participant(client, "ladders", f"ladder-{k}", draw_ladder_observer(spec, rng), rng,
-                        levels_of, lambda _name: amplitudes)
+    # A trial's start level is drawn from the participant's token: seeded tokens make the
+    # start-pull estimate below the same on every run (12 trials estimate it loosely).
+    with seeded_tokens(3):
+        for k in range(N_PARTICIPANTS):
+            client.cookies.clear()
+            run_participant(client, "ladders", f"ladder-{k}", draw_ladder_observer(spec, rng),
+                            rng, levels_of, lambda _name: amplitudes)
     return set_id
 
 
@@ -90,6 +94,7 @@ def test_the_report_page_and_exports_match_the_stored_answers(
     assert "start_level" in names
     pull = next(c for c in adjust["start_model"]["coefficients"] if c["name"] == "start_level")
     assert 0.1 < pull["estimate"] < 0.7, pull
+    assert pull["ci"][0] < 0.4 < pull["ci"][1], pull
     (detect,) = rep["detect"]
     assert detect["n_participants"] == N_PARTICIPANTS
     assert detect["n_trials"] == 12 * N_PARTICIPANTS

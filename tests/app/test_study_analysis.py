@@ -20,6 +20,7 @@ from app.experiments import get_experiment
 from app.experiments.studies import open_study
 from app.experiments.study_file import parse_study
 from app.models import AdminUser
+from app.participation.assignment import seeded_tokens
 from app.pilot.direct import participant_rng
 from app.pilot.http_flow import run_participant
 from app.pilot.observers import draw_observer, parse_observer
@@ -62,12 +63,15 @@ def taken_study(client, session_factory, make_stimulus_set, tmp_path):  # noqa: 
     good = parse_observer("mean=4,between_sd=1.5,within_sd=1.5,effect=set:b=2,effect=set:c=-1")
     bad = parse_observer("mean=4,between_sd=1.5,within_sd=1.5,catch_fail=1")
     levels_of = levels_lookup(session_factory)
-    for i in range(N_PARTICIPANTS):
-        client.cookies.clear()
-        rng = participant_rng(5, 0, i)
-        observer = draw_observer(good if i < N_PARTICIPANTS - 1 else bad, rng)
-        answers = run_participant(client, "three-sets", f"obs{i}", observer, rng, levels_of)
-        assert len(answers) == 5  # 4 main trials and 1 catch trial
+    # Seeded tokens: each participant's shown order (drawn from the token) is the same every run,
+    # so the effect estimates asserted below do not depend on luck.
+    with seeded_tokens(5):
+        for i in range(N_PARTICIPANTS):
+            client.cookies.clear()
+            rng = participant_rng(5, 0, i)
+            observer = draw_observer(good if i < N_PARTICIPANTS - 1 else bad, rng)
+            answers = run_participant(client, "three-sets", f"obs{i}", observer, rng, levels_of)
+            assert len(answers) == 5  # 4 main trials and 1 catch trial
     client.cookies.clear()
     return path
 

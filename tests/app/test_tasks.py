@@ -178,6 +178,7 @@ def test_answers_reach_the_scales_the_page_and_the_exports(
 
     from app import auth
     from app.models import AdminUser
+    from app.participation.assignment import seeded_tokens
     from app.pilot.direct import participant_rng
     from app.pilot.http_flow import run_participant
     from app.pilot.latent import LatentSpec, draw_latent
@@ -194,10 +195,11 @@ def test_answers_reach_the_scales_the_page_and_the_exports(
     ])
     spec = LatentSpec(mean=1.0, between_sd=0.5, width=1.5)
     levels_of = levels_lookup(session_factory)
-    for i in range(6):
-        client.cookies.clear()
-        rng = participant_rng(5, 0, i)
-        run_participant(client, slug, f"obs{i}", draw_latent(spec, rng), rng, levels_of)
+    with seeded_tokens(5):  # the shown orders, drawn from the tokens, repeat every run
+        for i in range(6):
+            client.cookies.clear()
+            rng = participant_rng(5, 0, i)
+            run_participant(client, slug, f"obs{i}", draw_latent(spec, rng), rng, levels_of)
     with session_factory() as session:
         _row, token = auth.create_api_token(session, session.scalar(select(AdminUser)), "t")
         session.commit()
