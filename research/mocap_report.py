@@ -58,8 +58,7 @@ class ClipFigures:
 
 def recorded_cycle(clip: Clip, looped: LoopedClip) -> slice:
     """The frames of the detected cycle in the clip as recorded."""
-    start = looped.cycle.start_frame
-    return slice(start, start + looped.cycle.period_frames)
+    return looped.cycle.clip_frames(clip.frame_rate_hz)
 
 
 def duty_factor(clip: Clip, cycle_s: float) -> float:

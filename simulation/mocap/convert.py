@@ -84,9 +84,13 @@ CMU_JOINTS: dict[str, str] = {
 # A leading frame is a calibration pose if its largest channel step to the next frame exceeds
 # this many times the clip's 99th-percentile step (and LEADING_MIN_STEP_DEG).
 LEADING_OUTLIER_FACTOR = 4.0
-
-
 LEADING_MIN_STEP_DEG = 10.0
+# ... or this many times the median step and LEADING_JUMP_MIN_DEG: the motion's steps grow as the
+# frame rate falls while the jump to the calibration pose does not, so at 30 Hz the jump is no
+# longer 4 times the 99th percentile, but still over 5 times the median; 45 degrees in one frame
+# is over 1300 deg/s at 30 Hz, faster than any joint of a runner turns.
+LEADING_MEDIAN_FACTOR = 5.0
+LEADING_JUMP_MIN_DEG = 45.0
 
 
 class ClipError(ValueError):
@@ -227,7 +231,8 @@ def leading_outliers(bvh: Bvh, joints: Mapping[str, str] = CMU_JOINTS, max_frame
     to four times) that opens CMU's BVH files. The pose step between two frames is the largest
     rotation, over the joints we use and their ancestors, between their local rotations; if one of
     the first `max_frames` steps exceeds LEADING_OUTLIER_FACTOR times the 99th-percentile step of
-    the frames after it (and LEADING_MIN_STEP_DEG), the frames up to that step are dropped."""
+    the frames after it (and LEADING_MIN_STEP_DEG), or LEADING_MEDIAN_FACTOR times their median
+    step (and LEADING_JUMP_MIN_DEG), the frames up to that step are dropped."""
     if bvh.n_frames < 10 + max_frames:
         return 0
     used: set[int] = set()
@@ -243,10 +248,11 @@ def leading_outliers(bvh: Bvh, joints: Mapping[str, str] = CMU_JOINTS, max_frame
     angles = np.degrees(np.arccos(np.clip((rel_trace - 1.0) / 2.0, -1.0, 1.0)))
     step = np.max(angles, axis=1)  # (F-1,)
     for j in range(max_frames - 1, -1, -1):
-        threshold = max(
-            LEADING_OUTLIER_FACTOR * float(np.percentile(step[j + 1 :], 99)), LEADING_MIN_STEP_DEG
-        )
-        if step[j] > threshold:
+        after = step[j + 1 :]
+        outlier = max(LEADING_OUTLIER_FACTOR * float(np.percentile(after, 99)),
+                      LEADING_MIN_STEP_DEG)  # fmt: skip
+        jump = max(LEADING_MEDIAN_FACTOR * float(np.median(after)), LEADING_JUMP_MIN_DEG)
+        if step[j] > min(outlier, jump):
             return j + 1
     return 0
 

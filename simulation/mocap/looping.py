@@ -12,15 +12,20 @@ Definitions (stated here once, used by the docs and tests):
   A foot is in contact when either of its points is. Touchdown: the first frame of a foot contact.
 - Foot skate (cm): for each foot contact, the larger of the heel's and the ball's horizontal path
   while that point is in contact; `skate_cm` is the mean over the contacts.
-- The cycle: the period P (frames) and start s that minimise the seam mismatch (angles and
-  velocities of every DOF and of the root's height and velocity, each normalised by its typical
-  frame-to-frame change) for P within 15% of the touchdown-to-touchdown time of the same foot.
-- Seam blending: the mismatch d = q[s+P] - q[s] and the velocity mismatch e are removed by a cubic
+- The cycle (`simulation.mocap.cycle_search`), found on the clip's curves of time
+  (`simulation.mocap.resample`) to a fraction of a frame, so copies of one recording at different
+  rates give the same loop: the period P minimises the windowed mean square difference between
+  the joint angles and the angles P later, within 15% of the touchdown-to-touchdown time of one
+  foot; the cut s at that period is the lowest seam-mismatch minimum with no foot on the ground at
+  s and s + P whose blended seam meets the bounds (`blended_cycle`). The cycle is then sampled at
+  a whole number of samples per period, close to 240 Hz.
+- Seam blending: the mismatch d = q(s+P) - q(s) and the velocity mismatch e are removed by a cubic
   Hermite correction c(k) = d h01(tau) + beta h11(tau), zero with zero slope at the cycle's start,
   d with slope e at its end, so the loop is C1 at the seam. tau(k) runs from 0 to 1 over the cycle
   at a pace that is 1 in flight (both feet off the ground) and STANCE_WEIGHT while a foot is down:
-  the correction happens while no foot is on the ground, so it adds next to no foot skate. The
-  cut is chosen with its seam in flight (see `blended_cycle`).
+  the correction happens while no foot is on the ground, so it adds next to no foot skate.
+- The loop at time t shows the clip at its own time t (the file's time axis), folded into the
+  cycle: where the cut falls decides only where the seam's correction sits.
 """
 
 from __future__ import annotations
@@ -33,80 +38,39 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation, Slerp
 
-from simulation.bodies.clip import ClipSkeleton, points_fk, radius_m
+from simulation.bodies.clip import points_fk, radius_m
 from simulation.core.dofs import DOF_NAMES, SIDES
 from simulation.core.motion import Motion
 from simulation.core.rotations import matrix_to_quat_wxyz, quat_wxyz_to_matrix, rotation_log
 from simulation.mocap.contacts import (
     LoopError,
+    clip_cycle_u,
     foot_contacts,
     periodicity_frames,
     skate_cm,
     touchdown_cycle_frames,
 )
+from simulation.mocap.cycle_search import (
+    PERIOD_LOWPASS_HZ,
+    cut_fallbacks,
+    cut_weights,
+    loop_period_s,
+    lowpassed_angles,
+)
+from simulation.mocap.resample import (
+    CANONICAL_RATE_HZ,
+    LOOP_LOWPASS_HZ,
+    ClipCurves,
+    clip_curves,
+)
 
 if TYPE_CHECKING:
     from simulation.mocap.clips import Clip
 
-CYCLE_SEARCH_FRACTION = 0.15
 # The seam correction's pace while a foot is on the ground, relative to flight (see cut_cycle).
 STANCE_WEIGHT = 0.02
-SMOOTH_FRAMES = 9
-
-
-# ------------------------------------------------------------------------------------ contacts
-
-
-# ------------------------------------------------------------------------------------ cycles
-
-
-def _central(values: np.ndarray, k: int) -> np.ndarray:
-    return 0.5 * (values[k + 1] - values[k - 1])
-
-
-def _seam_signals(motion: Motion) -> np.ndarray:
-    """Angles plus root height, normalised by each column's median frame-to-frame step."""
-    cols = np.column_stack([motion.angles_rad, motion.root_pos_m[:, 2]])
-    step = np.median(np.abs(np.diff(cols, axis=0)), axis=0)
-    return cols / np.maximum(step, 1e-6)
-
-
-def find_cycle(skeleton: ClipSkeleton, motion: Motion) -> tuple[int, int, float]:
-    """(start frame s, period P in frames, cost) of the best cut; see the module docstring."""
-    return cycle_candidates(skeleton, motion)[0]
-
-
-def cycle_candidates(skeleton: ClipSkeleton, motion: Motion) -> list[tuple[int, int, float]]:
-    """Every cut (start s, period P, cost) in the search range, lowest seam mismatch first."""
-    rate = 1.0 / float(np.mean(np.diff(motion.times_s)))
-    hint = touchdown_cycle_frames(skeleton, motion)
-    if hint is None:
-        hint = float(periodicity_frames(motion.angles_rad, int(0.4 * rate), int(1.0 * rate)))
-    sig = _seam_signals(motion)
-    n = sig.shape[0]
-    lo = max(4, int(math.floor(hint * (1 - CYCLE_SEARCH_FRACTION))))
-    hi = int(math.ceil(hint * (1 + CYCLE_SEARCH_FRACTION)))
-    found: list[tuple[int, int, float]] = []
-    for period in range(lo, hi + 1):
-        for start in range(1, n - period - 1):
-            d = sig[start + period] - sig[start]
-            e = _central(sig, start + period) - _central(sig, start)
-            found.append((start, period, float(np.mean(d**2) + np.mean(e**2))))
-    if not found:
-        raise LoopError(
-            f"clip {motion.meta.get('clip', '')}: {n} frames are too few for a cycle of about "
-            f"{hint:.0f} frames plus the frames the seam needs on both sides"
-        )
-    return sorted(found, key=lambda c: c[2])
-
-
-def _hermite(k: np.ndarray, period: int) -> tuple[np.ndarray, np.ndarray]:
-    tau = k / period
-    return 3 * tau**2 - 2 * tau**3, tau**3 - tau**2  # h01, h11
-
-
-def _rotvec(m: np.ndarray) -> np.ndarray:
-    return rotation_log(m)
+# The flight-weight smoothing window (s): 9 frames at 120 Hz.
+SMOOTH_S = 0.075
 
 
 def _exp(v: np.ndarray) -> np.ndarray:
@@ -115,82 +79,225 @@ def _exp(v: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Cycle:
-    """One blended cycle at the clip's frame rate: P frames, periodic in angles and orientation,
-    periodic up to +displacement_m in position."""
-    angles_rad: np.ndarray  # (P, n)
-    root_pos_m: np.ndarray  # (P, 3), heading along +x, floor at z = 0
-    root_rot: np.ndarray  # (P, 3, 3)
+    """One blended cycle: `samples` evenly spaced samples over one period (rate_hz = samples /
+    period_s, close to CANONICAL_RATE_HZ), periodic in angles and orientation, periodic up to
+    +displacement_m in position. Times (`start_s`) are on the clip file's time axis."""
+    angles_rad: np.ndarray  # (N, n)
+    root_pos_m: np.ndarray  # (N, 3), heading along +x, floor at z = 0
+    root_rot: np.ndarray  # (N, 3, 3)
     displacement_m: float  # root advance per cycle, along +x
     rate_hz: float
-    start_frame: int
-    phase_at_start: float  # gait phase (cycle_u mod 1) of the cycle's first frame
+    start_s: float  # the cut's start on the file's time axis
+    start_frame: int  # the clip frame nearest the cut's start (frames after the dropped ones)
+    phase_at_start: float  # gait phase (cycle_u mod 1) at the cut's start
     raw_angle_step_rad: np.ndarray  # (n,) seam step before blending
-    raw_velocity_jump_rad: np.ndarray  # (n,) seam velocity jump (per frame) before blending
+    raw_velocity_jump_rad: np.ndarray  # (n,) seam velocity jump (per sample) before blending
     floor_shift_m: float
     heading_rad: float
     max_correction_rad: float = 0.0  # largest change the seam correction makes to any DOF angle
-    max_cut_mismatch_rad: float = 0.0  # largest |q[s+P] - q[s]| over the DOFs
+    max_cut_mismatch_rad: float = 0.0  # largest |q(s + P) - q(s)| over the DOFs
     seam_weight: float = 1.0  # flight_weights at the seam: 1 = both feet off the ground
+    cuts: int = 1  # how many cuts' blended cycles this one is the weighted mean of
+    cut_span_s: tuple[float, float] = (0.0, 0.0)  # the earliest and latest of their starts
 
     @property
-    def period_frames(self) -> int:
+    def samples(self) -> int:
         return int(self.angles_rad.shape[0])
 
     @property
     def cycle_s(self) -> float:
-        return self.period_frames / self.rate_hz
+        return self.samples / self.rate_hz
+
+    def clip_frames(self, clip_rate_hz: float) -> slice:
+        """The clip's recorded frames (after the dropped ones) that the cycle spans."""
+        return slice(self.start_frame, self.start_frame + int(round(self.cycle_s * clip_rate_hz)))
 
 
-# How many of the lowest-mismatch cuts are tried for one whose blended seam meets the bound.
-SEAM_CANDIDATES = 400
 # A cut is accepted only if its correction changes no angle by more than this many times the
 # cut's largest angle mismatch (a velocity mismatch corrected over a short flight can otherwise
 # bend the cycle far from the recording).
 MAX_CORRECTION_FACTOR = 2.0
+# How many of the fallback cuts are tried when no weighted cut meets the bounds.
+SEAM_CANDIDATES = 400
+# Cuts weighing less than this fraction of the heaviest are left out of the mean.
+MIN_CUT_WEIGHT = 1e-3
+# How far inside the recording's ends a cut's samples stay (s): within the first and last 30 ms
+# the curves of a 60 Hz and a 120 Hz copy differ by up to 0.1 rad (the splines' and the low-pass
+# filter's end conditions), further in by at most 0.03.
+CUT_EDGE_S = 0.04
 
 
-def blended_cycle(clip: Clip) -> Cycle:
-    """The clip's cycle: of the cuts in order of seam mismatch, those with the seam in a flight
-    phase (no foot on the ground) first, the first whose blended seam keeps every DOF's angle
-    step and velocity change within the clip's own 99th-percentile frame-to-frame values
-    (`seam_report`) and whose correction stays within MAX_CORRECTION_FACTOR times the cut's
-    mismatch; the first candidate if none of the first SEAM_CANDIDATES does (its seam report
-    then says `meets_bound: false`)."""
-    candidates = cycle_candidates(clip.skeleton, clip.motion)
-    contacts = _clip_contacts(clip)
-    down = contacts["l"] | contacts["r"]
-    # seams in flight first: there the correction can run while no foot is on the ground
-    in_flight = [c for c in candidates if not down[c[0]] and not down[c[0] + c[1]]]
-    others = [c for c in candidates if down[c[0]] or down[c[0] + c[1]]]
+@dataclass(frozen=True)
+class ClipTimebase:
+    """What the cycle search needs of a clip, on the canonical grid (see resample.py)."""
+    curves: ClipCurves
+    grid_s: np.ndarray  # canonical times inside the recorded span
+    down: np.ndarray  # per grid time: a foot on the ground
+    cycle_u: np.ndarray  # per grid time: the gait's cycle coordinate from these contacts
+    heading_rad: float  # direction of the root's straight-line path over the clip (from +x)
+    speed_m_s: float  # the root's speed along that line (least squares over the clip)
+
+    def down_at(self, times_s: np.ndarray) -> np.ndarray:
+        k = np.rint((np.asarray(times_s) - self.grid_s[0]) * CANONICAL_RATE_HZ).astype(int)
+        return self.down[np.clip(k, 0, self.down.size - 1)]
+
+
+def clip_timebase(clip: Clip) -> ClipTimebase:
+    curves = clip_curves(clip, LOOP_LOWPASS_HZ)
+    grid = curves.grid_s()
+    canonical = curves.motion_at(grid)
+    contacts = foot_contacts(points_fk(clip.skeleton, canonical), CANONICAL_RATE_HZ)
+    try:
+        cycle_u = clip_cycle_u(clip.skeleton, canonical)
+    except LoopError:
+        cycle_u = canonical.cycle_u  # the clip's own (joint-angle periodicity), interpolated
+    vx, vy = (np.polyfit(grid, canonical.root_pos_m[:, i], 1)[0] for i in (0, 1))
+    return ClipTimebase(curves=curves, grid_s=grid, down=contacts["l"] | contacts["r"],
+                        cycle_u=cycle_u, heading_rad=math.atan2(vy, vx),
+                        speed_m_s=math.hypot(vx, vy))  # fmt: skip
+
+
+def _period_hint_s(clip: Clip, base: ClipTimebase) -> float:
+    canonical = base.curves.motion_at(base.grid_s)
+    hint = touchdown_cycle_frames(clip.skeleton, canonical)
+    if hint is None:
+        rate = CANONICAL_RATE_HZ
+        hint = float(periodicity_frames(canonical.angles_rad, int(0.4 * rate), int(1.0 * rate)))
+    return hint / CANONICAL_RATE_HZ
+
+
+def meets_bounds(cycle: Cycle, report: dict[str, Any]) -> bool:
+    return bool(
+        report["max_step_over_p99"] <= 1.0
+        and report["max_velocity_jump_over_p99"] <= 1.0
+        and cycle.max_correction_rad <= MAX_CORRECTION_FACTOR * cycle.max_cut_mismatch_rad
+    )
+
+
+def blended_cycle(clip: Clip, base: ClipTimebase | None = None) -> Cycle:
+    """The clip's cycle: the period from `loop_period_s`; then every cut at that period with both
+    seam ends in flight (`cut_weights`) is blended on its own (`cut_cycle`), those whose seam keeps
+    every DOF's angle step and velocity change within the clip's own 99th-percentile
+    sample-to-sample values (`seam_report`) and whose correction stays within
+    MAX_CORRECTION_FACTOR times the cut's mismatch are kept, and the cycle is their weighted mean
+    (`mean_cycle`), C1 everywhere since each is. If none is kept, the single cut of
+    `cut_fallbacks` that meets the bounds, or the first of them (its seam report then says
+    `meets_bound: false`)."""
+    base = base or clip_timebase(clip)
+    curves = base.curves
+    smooth = lowpassed_angles(base.grid_s, curves.angles(base.grid_s))
+    # a cut stays CUT_EDGE_S inside the recording: near its ends the curves depend on the rate
+    lo, hi = base.grid_s[0] + CUT_EDGE_S, base.grid_s[-1] - CUT_EDGE_S
+    period = loop_period_s(smooth, base.grid_s[0], base.grid_s[-1], _period_hint_s(clip, base),
+                           clip=clip.name)  # fmt: skip
+    reference = reference_angles(curves, cycle_rate_hz(period))
+    weighted = cut_weights(smooth, base.grid_s, base.down, period, lo, hi)
+    top = max((w for _, w in weighted), default=0.0)
+    kept: list[tuple[Cycle, float]] = []
+    for start, weight in weighted:
+        if weight < MIN_CUT_WEIGHT * top:
+            continue
+        cycle = cut_cycle(clip, base, start, period)
+        if meets_bounds(cycle, seam_report(cycle, reference, curves.dof_names)):
+            kept.append((cycle, weight))
+    if kept:
+        return settle(clip, mean_cycle(kept))
+    fallbacks = cut_fallbacks(smooth, base.grid_s, base.down, period, lo, hi)
+    if not fallbacks:
+        raise LoopError(
+            f"clip {clip.name}: {curves.end_s - curves.start_s:.3f} s are too few for a cycle of "
+            f"{period:.3f} s plus the samples the seam needs on both sides")
     first: Cycle | None = None
-    for start, period, _ in (in_flight + others)[:SEAM_CANDIDATES]:
-        cycle = cut_cycle(clip, start, period)
-        report = seam_report(cycle, clip.motion.angles_rad, clip.motion.dof_names)
-        if (
-            report["max_step_over_p99"] <= 1.0
-            and report["max_velocity_jump_over_p99"] <= 1.0
-            and cycle.max_correction_rad <= MAX_CORRECTION_FACTOR * cycle.max_cut_mismatch_rad
-        ):
-            return cycle
+    for start in fallbacks[:SEAM_CANDIDATES]:
+        cycle = cut_cycle(clip, base, start, period)
+        if meets_bounds(cycle, seam_report(cycle, reference, curves.dof_names)):
+            return settle(clip, cycle)
         first = first or cycle
     assert first is not None
-    return first
+    return settle(clip, first)
 
 
-def flight_weights(clip: Clip, start: int, period: int) -> np.ndarray:
-    """Per frame of the cut (P + 1 values), how fast the seam correction may progress: 1 while
-    both feet are off the ground, STANCE_WEIGHT while a foot is down (so the correction moves no
-    foot in contact), smoothed over SMOOTH_FRAMES so the correction stays C1."""
-    contacts = _clip_contacts(clip)
-    down = contacts["l"] | contacts["r"]
-    w = np.where(down[start : start + period + 1], STANCE_WEIGHT, 1.0)
-    kernel = np.ones(SMOOTH_FRAMES) / SMOOTH_FRAMES
-    padded = np.pad(w, SMOOTH_FRAMES // 2, mode="edge")
+def mean_cycle(weighted: list[tuple[Cycle, float]]) -> Cycle:
+    """The weighted mean of cycles of one period and heading (unsettled: positions in the clip's
+    turned frame), sampled from the heaviest one's start; angles and positions averaged,
+    orientations by their normalised mean quaternion."""
+    ref = max(weighted, key=lambda cw: cw[1])[0]
+    n = ref.samples
+    total = sum(w for _, w in weighted)
+    angles = np.zeros_like(ref.angles_rad)
+    pos = np.zeros_like(ref.root_pos_m)
+    quat = np.zeros((n, 4))
+    ref_quat = matrix_to_quat_wxyz(ref.root_rot)
+    for cycle, weight in weighted:
+        # this cycle's samples at the reference's sample times (x in this cycle's samples)
+        x = np.arange(n) + (ref.start_s - cycle.start_s) * cycle.rate_hz
+        angles += weight * _periodic_eval(cycle.angles_rad, x)
+        drift = np.outer(np.arange(n) / n, [cycle.displacement_m, 0.0, 0.0])
+        p = _periodic_eval(cycle.root_pos_m - drift, x)
+        p[:, 0] += x / n * cycle.displacement_m
+        pos += weight * p
+        closed = np.concatenate([cycle.root_rot, cycle.root_rot[:1]])
+        q = matrix_to_quat_wxyz(Slerp(np.arange(n + 1), Rotation.from_matrix(closed))(
+            np.mod(x, n)).as_matrix())
+        q *= np.sign(np.sum(q * ref_quat, axis=1, keepdims=True))
+        quat += weight * q
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    return replace(
+        ref,
+        angles_rad=angles / total,
+        root_pos_m=pos / total,
+        root_rot=quat_wxyz_to_matrix(quat),
+        max_correction_rad=max(c.max_correction_rad for c, _ in weighted),
+        max_cut_mismatch_rad=max(c.max_cut_mismatch_rad for c, _ in weighted),
+        cuts=len(weighted),
+        cut_span_s=(min(c.start_s for c, _ in weighted), max(c.start_s for c, _ in weighted)),
+    )
+
+
+def settle(clip: Clip, cycle: Cycle) -> Cycle:
+    """Floor at z = 0 under the lowest sole point over the cycle (no frame puts a foot into the
+    floor), the path's start at x = 0 and its mean lateral position at y = 0."""
+    probe = Motion(
+        times_s=np.arange(cycle.samples) / cycle.rate_hz,
+        dof_names=tuple(clip.motion.dof_names),
+        angles_rad=cycle.angles_rad,
+        root_pos_m=cycle.root_pos_m,
+        root_quat_wxyz=matrix_to_quat_wxyz(cycle.root_rot),
+        cycle_u=np.zeros(cycle.samples),
+    )
+    pts = points_fk(clip.skeleton, probe)
+    # the floor under the lowest surface of the foot capsules (axis points minus their radius)
+    soles = np.concatenate([
+        pts[f"{n}_{s}"][:, 2] - radius_m(clip.skeleton, f"foot_{s}")
+        for n in ("toe_tip", "toe", "ankle") for s in SIDES
+    ])  # fmt: skip
+    floor = float(np.min(soles))
+    pos = cycle.root_pos_m
+    return replace(cycle, root_pos_m=pos - np.array([pos[0, 0], float(np.mean(pos[:, 1])), floor]),
+                   floor_shift_m=floor)  # fmt: skip
+
+
+def cycle_rate_hz(period_s: float) -> float:
+    """The sample rate of a cycle of this period: a whole number of samples per period, as close
+    to CANONICAL_RATE_HZ as that allows."""
+    return max(4, int(round(period_s * CANONICAL_RATE_HZ))) / period_s
+
+
+def reference_angles(curves: ClipCurves, rate_hz: float) -> np.ndarray:
+    """The clip's angles sampled at `rate_hz` over its recorded span: the seam bounds' reference."""
+    n = int(math.floor((curves.end_s - curves.start_s) * rate_hz + 1e-9)) + 1
+    return curves.angles(curves.start_s + np.arange(n) / rate_hz)
+
+
+def flight_weights(down: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Per sample of the cut, how fast the seam correction may progress: 1 while both feet are
+    off the ground, STANCE_WEIGHT while a foot is down (so the correction moves no foot in
+    contact), smoothed over SMOOTH_S so the correction stays C1."""
+    w = np.where(down, STANCE_WEIGHT, 1.0)
+    width = max(1, 2 * int(round(SMOOTH_S * rate_hz / 2.0)) + 1)
+    kernel = np.ones(width) / width
+    padded = np.pad(w, width // 2, mode="edge")
     return np.convolve(padded, kernel, mode="valid")
-
-
-def _clip_contacts(clip: Clip) -> dict[str, np.ndarray]:
-    return foot_contacts(clip.points_fk(), clip.frame_rate_hz)
 
 
 def warped_hermite(weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -203,83 +310,72 @@ def warped_hermite(weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     return h01[:-1], h11[:-1], float(weights[-1] / cumulative[-1])
 
 
-def cut_cycle(clip: Clip, start: int, period: int) -> Cycle:
-    """Cut frames [start, start + period) and blend the seam (see the module docstring)."""
-    motion, skeleton = clip.motion, clip.skeleton
-    rate = clip.frame_rate_hz
-    h01, h11_unit, slope = warped_hermite(flight_weights(clip, start, period))
+def _central(values: np.ndarray, k: int) -> np.ndarray:
+    return 0.5 * (values[k + 1] - values[k - 1])
+
+
+def cut_cycle(clip: Clip, base: ClipTimebase, start_s: float, period_s: float) -> Cycle:
+    """Sample one period from start_s on the clip's curves and blend the seam (see the module
+    docstring); positions stay in the clip's frame turned to the heading (`settle` places the
+    cycle on the floor). Samples k = -1 .. N + 1 are taken so the seam's velocities are central
+    differences; the cycle keeps k = 0 .. N - 1."""
+    rate = cycle_rate_hz(period_s)
+    period = int(round(period_s * rate))
+    times = start_s + np.arange(-1, period + 2) / rate
+    window = base.curves.motion_at(times)
+    start = 1  # the cut's first sample in the window
+    weights = flight_weights(base.down_at(times[start : start + period + 1]), rate)
+    h01, h11_unit, slope = warped_hermite(weights)
     # the h11 term matches the velocity at the seam: d c / d k = slope * beta there
     h11 = h11_unit / slope / period
 
-    q = motion.angles_rad
+    q = window.angles_rad
     d = q[start + period] - q[start]
     e = _central(q, start + period) - _central(q, start)
     correction_q = np.outer(h01, d) + np.outer(h11 * period, e)
     angles = q[start : start + period] - correction_q
-    seam_weight = float(flight_weights(clip, start, period)[0])
 
-    p = motion.root_pos_m
-    disp = p[start + period] - p[start]
-    heading = math.atan2(disp[1], disp[0])
+    # heading and advance from the whole clip's path, not from the cut's two ends: a runner who
+    # speeds up or slows down would otherwise advance by a different amount per cycle for a
+    # different cut; the cut's own mismatch along the path is corrected like the others
+    p = window.root_pos_m
+    heading, advance = base.heading_rad, base.speed_m_s * period_s
     c, s_ = math.cos(-heading), math.sin(-heading)
     turn = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
     p_turned = p @ turn.T
-    disp_turned = p_turned[start + period] - p_turned[start]
-    d_p = disp_turned * np.array([0.0, 1.0, 1.0])  # only the lateral and vertical offsets mismatch
+    d_p = p_turned[start + period] - p_turned[start] - np.array([advance, 0.0, 0.0])
     e_p = _central(p_turned, start + period) - _central(p_turned, start)
     pos = p_turned[start : start + period] - np.outer(h01, d_p) - np.outer(h11 * period, e_p)
 
-
-    rot = turn @ quat_wxyz_to_matrix(motion.root_quat_wxyz)
-    d_r = _rotvec(rot[start + period] @ rot[start].T)
-    w_s = _rotvec(rot[start + 1] @ rot[start - 1].T) / 2.0
-    w_e = _rotvec(rot[start + period + 1] @ rot[start + period - 1].T) / 2.0
+    rot = turn @ quat_wxyz_to_matrix(window.root_quat_wxyz)
+    d_r = rotation_log(rot[start + period] @ rot[start].T)
+    w_s = rotation_log(rot[start + 1] @ rot[start - 1].T) / 2.0
+    w_e = rotation_log(rot[start + period + 1] @ rot[start + period - 1].T) / 2.0
     correction = np.outer(h01, d_r) + np.outer(h11 * period, w_e - w_s)
     rot_loop = _exp(-correction) @ rot[start : start + period]
 
-    # floor at z = 0, the start of the path at x = 0, the path's mean lateral position at y = 0
-    probe = replace(
-        motion,
-        times_s=motion.times_s[:period],
-        angles_rad=angles,
-        root_pos_m=pos,
-        root_quat_wxyz=_quat(rot_loop),
-        cycle_u=motion.cycle_u[:period],
-    )
-    pts = points_fk(skeleton, probe)
-    # the floor under the lowest surface of the foot capsules (axis points minus their radius)
-
-    soles = np.concatenate([
-        pts[f"{n}_{s}"][:, 2] - radius_m(skeleton, f"foot_{s}")
-        for n in ("toe_tip", "toe", "ankle") for s in SIDES
-    ])  # fmt: skip
-    # the lowest sole point over the cycle: no frame puts a foot into the floor
-    floor = float(np.min(soles))
-    pos = pos - np.array([pos[0, 0], float(np.mean(pos[:, 1])), floor])
+    first_frame = clip.dropped_leading_frames / clip.frame_rate_hz  # on the file's time axis
     return Cycle(
         angles_rad=angles,
         root_pos_m=pos,
         root_rot=rot_loop,
-        displacement_m=float(disp_turned[0]),
+        displacement_m=float(advance),
         rate_hz=rate,
-        start_frame=start,
-        phase_at_start=float(motion.cycle_u[start] % 1.0),
-        raw_angle_step_rad=np.abs(q[start + period - 1] - q[start]) if period else d,
+        start_s=float(start_s),
+        start_frame=int(round((start_s - first_frame) * clip.frame_rate_hz)),
+        phase_at_start=float(np.interp(start_s, base.grid_s, base.cycle_u) % 1.0),
+        raw_angle_step_rad=np.abs(q[start + period - 1] - q[start]),
         raw_velocity_jump_rad=np.abs(e),
-        floor_shift_m=floor,
+        floor_shift_m=0.0,
         heading_rad=heading,
         max_correction_rad=float(np.max(np.abs(correction_q))),
         max_cut_mismatch_rad=float(np.max(np.abs(d))),
-        seam_weight=seam_weight,
+        seam_weight=float(weights[0]),
     )
 
 
-def _quat(rot: np.ndarray) -> np.ndarray:
-    return matrix_to_quat_wxyz(rot)
-
-
 def _periodic_eval(values: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Values of a periodic sampled signal (P, m) at fractional frame positions x (periodic cubic
+    """Values of a periodic sampled signal (P, m) at fractional sample positions x (periodic cubic
     spline through the samples; exact at integer x)."""
     period = values.shape[0]
     closed = np.vstack([values, values[:1]])
@@ -288,43 +384,53 @@ def _periodic_eval(values: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def cycle_motion(cycle: Cycle, *, duration_s: float, fps: float, meta: dict[str, Any]) -> Motion:
-    """The looped cycle as a Motion: round(duration_s * fps) frames from t = 0."""
+    """The looped cycle as a Motion: round(duration_s * fps) frames from t = 0. Loop time t shows
+    the clip at its own time t (the file's time axis), folded into the cycle, so the loop does not
+    depend on where the cut fell or on the clip's frame rate; the root starts at x = 0."""
     n = int(round(duration_s * fps))
     times = np.arange(n) / fps
-    x = times * cycle.rate_hz  # position in clip frames from the cycle's start
-    period = cycle.period_frames
-    reps = np.floor(x / period)
+    period = cycle.samples
+    x = (times - cycle.start_s) * cycle.rate_hz  # position in cycle samples from the cut's start
     angles = _periodic_eval(cycle.angles_rad, x)
     # position: periodic after removing the steady advance
     drift = np.outer(np.arange(period) / period, [cycle.displacement_m, 0.0, 0.0])
     pos = _periodic_eval(cycle.root_pos_m - drift, x)
     pos[:, 0] += x / period * cycle.displacement_m
+    pos[:, 0] -= pos[0, 0] if n else 0.0
     closed = np.concatenate([cycle.root_rot, cycle.root_rot[:1]])
     slerp = Slerp(np.arange(period + 1), Rotation.from_matrix(closed))
     rot = slerp(np.mod(x, period)).as_matrix()
     cycle_u = x / period + cycle.phase_at_start
-    del reps
+    if n:
+        cycle_u -= math.floor(cycle_u[0])
     return Motion(
         times_s=times,
-        dof_names=tuple(meta.get("dof_names", ())) or _dof_names(),
+        dof_names=tuple(meta.get("dof_names", ())) or DOF_NAMES,
         angles_rad=angles,
         root_pos_m=pos,
-        root_quat_wxyz=_quat(rot),
+        root_quat_wxyz=matrix_to_quat_wxyz(rot),
         cycle_u=cycle_u,
         meta={k: v for k, v in meta.items() if k != "dof_names"},
     )
 
 
-def _dof_names() -> tuple[str, ...]:
-    return DOF_NAMES
+LOOP_METHOD = (
+    f"the clip as cubic splines of time, low-passed at {LOOP_LOWPASS_HZ:g} Hz and sampled at "
+    f"{CANONICAL_RATE_HZ:g} Hz; period: least windowed mean square difference of the joint angles "
+    f"and the angles one period later (low-passed at {PERIOD_LOWPASS_HZ:g} Hz), refined "
+    f"continuously; cuts: every sample time with both seam ends in flight, each blended by a cubic "
+    f"Hermite correction paced by the flight phases (C1), the loop their weighted mean (weights "
+    f"rising toward the middle of each flight and falling with the seam mismatch); loop time t "
+    f"shows the clip at its own time t"
+)
 
 
 def seam_report(cycle: Cycle, clip_angles_rad: np.ndarray, dof_names: tuple[str, ...]) -> dict:
-    """Seam figures at the clip's frame rate: per DOF the angle step and velocity jump across the
-    seam (rad, per frame) after blending and before, against the clip's own 99th-percentile
-    frame-to-frame angle step and velocity change."""
+    """Seam figures at the cycle's sample rate: per DOF the angle step and velocity jump across the
+    seam (rad, per sample) after blending and before, against the 99th-percentile sample-to-sample
+    angle step and velocity change of the clip sampled at that rate (`reference_angles`)."""
     a = cycle.angles_rad
-    # the frames around the seam: ..., P-2, P-1 | 0, 1, ...
+    # the samples around the seam: ..., N-2, N-1 | 0, 1, ...
     step = np.abs(a[0] - a[-1])
     jump = np.abs((a[1] - a[0]) - (a[-1] - a[-2]))
     # the velocity change across the seam, as a second difference centred on the seam
@@ -337,9 +443,11 @@ def seam_report(cycle: Cycle, clip_angles_rad: np.ndarray, dof_names: tuple[str,
     ratio_step = float(np.max(step / np.maximum(p99_step, 1e-12)))
     ratio_accel = float(np.max(seam_accel / np.maximum(p99_accel, 1e-12)))
     return {
-        "method": "cubic Hermite correction paced by the flight phases, seam in flight (C1 seam)",
+        "method": LOOP_METHOD,
+        "period_s": round(cycle.cycle_s, 6),
+        "start_s": round(cycle.start_s, 6),
         "start_frame": cycle.start_frame,
-        "period_frames": cycle.period_frames,
+        "samples": cycle.samples,
         "rate_hz": cycle.rate_hz,
         "max_step_over_p99": ratio_step,
         "max_velocity_jump_over_p99": ratio_accel,
@@ -366,6 +474,8 @@ def seam_report(cycle: Cycle, clip_angles_rad: np.ndarray, dof_names: tuple[str,
         "max_correction_rad": cycle.max_correction_rad,
         "max_cut_mismatch_rad": cycle.max_cut_mismatch_rad,
         "seam_in_flight": bool(cycle.seam_weight > 0.5),
+        "cuts": cycle.cuts,
+        "cut_starts_s": [round(cycle.cut_span_s[0], 6), round(cycle.cut_span_s[1], 6)],
         "floor_shift_m": cycle.floor_shift_m,
     }
 
@@ -390,14 +500,16 @@ def loop_clip(clip: Clip, duration_s: float, fps: float) -> LoopedClip:
             raise LoopError(f"{what} must be a positive number, got {value!r}")
     if round(duration_s * fps) < 2:
         raise LoopError(f"duration_s * fps must give at least 2 frames, got {duration_s * fps}")
-    cycle = blended_cycle(clip)
+    base = clip_timebase(clip)
+    cycle = blended_cycle(clip, base)
     meta = {"source": "mocap", "clip": clip.name, "clip_sha256": clip.sha256}
     motion = cycle_motion(cycle, duration_s=duration_s, fps=fps, meta=meta)
-    # skate of the loop at the clip's rate over three cycles, and of the clip as recorded
+    # skate of the loop at the cycle's rate over three cycles, and of the clip as recorded
     three = cycle_motion(cycle, duration_s=3 * cycle.cycle_s, fps=cycle.rate_hz, meta=meta)
     skate_loop = skate_cm(points_fk(clip.skeleton, three), cycle.rate_hz)
     skate_raw = skate_cm(clip.points_fk(), clip.frame_rate_hz)
-    seam = seam_report(cycle, clip.motion.angles_rad, clip.motion.dof_names)
+    curves = base.curves
+    seam = seam_report(cycle, reference_angles(curves, cycle.rate_hz), curves.dof_names)
     seam["meets_bound"] = bool(
         seam["max_step_over_p99"] <= 1.0 and seam["max_velocity_jump_over_p99"] <= 1.0
     )

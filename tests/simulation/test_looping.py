@@ -18,7 +18,8 @@ from simulation.mocap.contacts import (
     skate_cm,
     touchdowns,
 )
-from simulation.mocap.looping import LoopedClip, loop_clip
+from simulation.mocap.looping import LoopedClip, loop_clip, reference_angles
+from simulation.mocap.resample import LOOP_LOWPASS_HZ, clip_curves
 
 CLIPS = mocap_dir()
 CLIP_PATHS = sorted(CLIPS.glob("*.bvh"))
@@ -35,34 +36,50 @@ def looped_at_clip_rate(name: str) -> LoopedClip:
     return loop_clip(c, 4.0, c.frame_rate_hz)
 
 
+@functools.cache
+def looped_at_cycle_rate(name: str) -> LoopedClip:
+    """Sampled at the cycle's own rate (a whole number of samples per period)."""
+    return loop_clip(clip(name), 4.0, looped_at_clip_rate(name).cycle.rate_hz)
+
+
 @pytest.mark.parametrize("path", CLIP_PATHS, ids=lambda p: p.stem)
 def test_every_clip_loops_seamlessly(path: Path) -> None:
-    """At the clip's own rate, each seam's angle step and velocity change are within the clip's
-    99th-percentile frame-to-frame values, for every DOF, measured on the looped motion itself."""
+    """Across the cycle's wrap, every DOF's angle step and velocity change are within the 99th
+    percentile of the clip's own sample-to-sample values at the cycle's rate, measured on the
+    looped motion itself; the loop repeats and stays close to the recording."""
     c = clip(path.stem)
-    looped = looped_at_clip_rate(path.stem)
-    q = looped.motion.angles_rad
-    period = looped.cycle.period_frames
+    looped = looped_at_cycle_rate(path.stem)
+    cycle = looped.cycle
+    n = cycle.samples
     assert 0.6 < looped.cycle_s < 0.9  # a running gait cycle (two steps)
-    raw = c.motion.angles_rad
+    assert looped.cycle_s == pytest.approx(looped_at_clip_rate(path.stem).cycle_s, abs=0)
+    curves = clip_curves(c, LOOP_LOWPASS_HZ)
+    raw = reference_angles(curves, cycle.rate_hz)
     p99_step = np.percentile(np.abs(np.diff(raw, axis=0)), 99, axis=0)
     p99_change = np.percentile(np.abs(np.diff(raw, n=2, axis=0)), 99, axis=0)
-    for seam in range(period, q.shape[0] - 2, period):
-        step = np.abs(q[seam] - q[seam - 1])
-        assert np.all(step <= p99_step + 1e-12), np.max(step / p99_step)
-        for k in (seam - 1, seam):
-            change = np.abs(q[k + 1] - 2 * q[k] + q[k - 1])
-            assert np.all(change <= p99_change + 1e-12), np.max(change / p99_change)
+    q = looped.motion.angles_rad
+    a = cycle.angles_rad
+    wrapped = np.vstack([a[-2:], a[:2]])  # ..., N-2, N-1 | 0, 1
+    step = np.abs(wrapped[2] - wrapped[1])
+    assert np.all(step <= p99_step + 1e-12), np.max(step / p99_step)
+    for k in (1, 2):
+        change = np.abs(wrapped[k + 1] - 2 * wrapped[k] + wrapped[k - 1])
+        assert np.all(change <= p99_change + 1e-12), np.max(change / p99_change)
     assert looped.seam["meets_bound"] and looped.seam["seam_in_flight"]
-    # the blend stays close to the recording: no angle moved by more than twice the cut's mismatch
-    start = looped.cycle.start_frame
-    recorded = raw[start : start + period]
-    mismatch = np.max(np.abs(raw[start + period] - raw[start]))
-    assert np.max(np.abs(q[:period] - recorded)) <= 2.0 * mismatch + 1e-9
+    assert looped.seam["cuts"] >= 1
+    # the blend stays close to the recording: each cut's correction is at most twice its
+    # mismatch, and a cut that starts after a sample time shows the next cycle there
+    times = cycle.start_s + np.arange(n) / cycle.rate_hz
+    recorded = curves.angles(times)
+    later = curves.angles(np.minimum(times + looped.cycle_s, curves.end_s))
+    inside = times + looped.cycle_s <= curves.end_s
+    spread = np.max(np.abs(later[inside] - recorded[inside])) if np.any(inside) else 0.0
+    bound = 2.0 * cycle.max_cut_mismatch_rad + spread
+    assert np.max(np.abs(a - recorded)) <= bound + 1e-9
     # the loop repeats: angles periodic, root advanced by the cycle's displacement along +x
-    np.testing.assert_allclose(q[period : 2 * period], q[:period], atol=1e-9)
+    np.testing.assert_allclose(q[n : 2 * n], q[:n], atol=1e-9)
     pos = looped.motion.root_pos_m
-    advance = pos[period : 2 * period] - pos[:period]
+    advance = pos[n : 2 * n] - pos[:n]
     np.testing.assert_allclose(advance[:, 1:], 0.0, atol=1e-9)
     np.testing.assert_allclose(advance[:, 0], advance[0, 0], atol=1e-9)
     assert 3.2 < looped.speed_m_s < 3.9
@@ -117,8 +134,9 @@ def test_feet_touch_the_floor_and_skate_is_measured() -> None:
 
     sole = [points[f"{p}_{s}"][:, 2] for p in ("toe_tip", "toe", "ankle") for s in "lr"]
     lowest = np.min(sole, axis=0) - radius_m(c.skeleton, "foot_l")
-    # the foot capsules never go below z = 0 and stand on it in stance
-    assert np.min(lowest) == pytest.approx(0.0, abs=1e-9)
+    # the foot capsules stand on z = 0 in stance; the floor is set at the cycle's samples, and
+    # frames between them (the clip's rate is not the cycle's) dip below it by under 0.2 mm
+    assert np.min(lowest) == pytest.approx(0.0, abs=2e-4)
     assert np.percentile(lowest, 10) < 0.02
     assert 0.0 < looped.skate_clip_cm < 15.0 and 0.0 < looped.skate_cm < 15.0
     assert looped.seam["skate_cm_loop"] == looped.skate_cm
@@ -178,3 +196,43 @@ def test_loops_pass_the_render_checks(path: Path) -> None:
         mujoco.mj_forward(model, data)
         checks.observe(data)
     assert not checks.penetration, checks.depth_by_pair_m
+
+
+def _every_kth_frame(path: Path, k: int, out: Path) -> Path:
+    """The clip saved at 1/k of its rate: every k-th frame from the first, the frame time k times
+    longer (a copy a lab recording at that rate would have made of the same motion)."""
+    lines = path.read_text().splitlines()
+    at = next(i for i, line in enumerate(lines) if line.startswith("Frame Time:"))
+    frame_time = float(lines[at].split(":")[1])
+    frames = [line for line in lines[at + 1 :] if line.strip()][::k]
+    header = [line for line in lines[:at] if not line.startswith("Frames:")]
+    out.write_text("\n".join([*header, f"Frames: {len(frames)}",
+                              f"Frame Time: {frame_time * k:.8f}", *frames]) + "\n")  # fmt: skip
+    return out
+
+
+def test_the_loop_does_not_depend_on_the_clip_frame_rate(tmp_path: Path) -> None:
+    """09_08 at 120 Hz and copies at 60 and 30 Hz (every second and fourth frame): loop periods
+    within 1 ms, and a 10-s set's level-0 trajectories on the male body within 0.05 rad on every
+    DOF and 0.02 m on the root for the 60 Hz copy, 0.1 rad and 0.04 m for the 30 Hz one (which
+    undersamples the knee)."""
+    from simulation.core.request import SetRequest
+    from simulation.pipeline.sources import resolve_source
+
+    source = CLIPS / "09_08.bvh"
+    copies = {1: source, 2: _every_kth_frame(source, 2, tmp_path / "09_08_60hz.bvh"),
+              4: _every_kth_frame(source, 4, tmp_path / "09_08_30hz.bvh")}  # fmt: skip
+    assert clip("09_08").frame_rate_hz == pytest.approx(120.0, rel=1e-5)
+    loops = {k: loop_clip(load_clip(p), 10.0, 30.0) for k, p in copies.items()}
+    levels = {k: resolve_source(SetRequest(mocap=p, body="male", duration_s=10.0).validated())
+              for k, p in copies.items()}  # fmt: skip
+    for k, (angle_rad, root_m) in {2: (0.05, 0.02), 4: (0.1, 0.04)}.items():
+        assert abs(loops[k].cycle_s - loops[1].cycle_s) < 1e-3
+        a, b = levels[1].nominal, levels[k].nominal
+        assert a.n_frames == b.n_frames == 300
+        assert np.max(np.abs(a.angles_rad - b.angles_rad)) < angle_rad
+        assert np.max(np.abs(a.root_pos_m - b.root_pos_m)) < root_m
+    # the manifest states the period to the microsecond and how it was found
+    seam = levels[1].manifest["loop"]["seam"]
+    assert seam["period_s"] == round(loops[1].cycle_s, 6)
+    assert "period" in seam["method"] and "splines" in seam["method"]
