@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -30,11 +31,14 @@ from simulation.core.vocabulary import (
     PAPER_TABLE_1,
     SYNTHETIC_NOISE_TYPES,
 )
-from simulation.mocap.clips import Clip, load_clips
+from simulation.mocap.bvh import format_bvh, read_bvh, subsampled
+from simulation.mocap.clips import Clip, load_clip, load_clips
 from simulation.mocap.contacts import CONTACT_HEIGHT_M, CONTACT_SPEED_M_S
 from simulation.mocap.convert import CMU_UNIT_M, DEFAULT_LEG_LENGTH_M
+from simulation.mocap.cycle_search import PERIOD_LOWPASS_HZ, PERIOD_RAMP_S
 from simulation.mocap.kinematic_limit import kinematic_limit
-from simulation.mocap.looping import STANCE_WEIGHT, LoopedClip, loop_clip
+from simulation.mocap.looping import CUT_EDGE_S, STANCE_WEIGHT, LoopedClip, loop_clip
+from simulation.mocap.resample import CANONICAL_RATE_HZ, LOOP_LOWPASS_HZ
 from simulation.mocap.retarget import retarget_error_cm
 from simulation.noise.scaling import scale_table
 from simulation.noise.signals import NoiseSpec, knot_phases_from_nominal, unit_signals
@@ -117,16 +121,46 @@ def loop_section(clips: list[Clip], loops: list[LoopedClip]) -> str:
     for c, lp in zip(clips, loops, strict=True):
         s = lp.seam
         rows.append([
-            c.name, _fmt(lp.cycle_s, 3), str(s["start_frame"]), str(s["period_frames"]),
+            c.name, f"{lp.cycle_s:.6f}", str(s["cuts"]),
+            f"{s['cut_starts_s'][0]:.3f}-{s['cut_starts_s'][1]:.3f}",
             _fmt(s["raw_max_step_over_p99"]), _fmt(s["raw_max_velocity_jump_over_p99"]),
             _fmt(s["max_step_over_p99"]), _fmt(s["max_velocity_jump_over_p99"]),
             _fmt(lp.skate_clip_cm, 1), _fmt(lp.skate_cm, 1), _fmt(lp.speed_m_s),
         ])  # fmt: skip
-    headers = ["clip", "cycle (s)", "start frame", "period (frames)",
+    headers = ["clip", "period (s)", "cuts", "cut starts (s)",
                "cut step / p99", "cut velocity jump / p99", "blended step / p99",
                "blended velocity jump / p99", "skate clip (cm)", "skate loop (cm)",
                "speed (m/s)"]  # fmt: skip
     return _md_table(headers, rows)
+
+
+# The bounds of the frame-rate test (tests/simulation/test_looping.py): per copy, angle (rad) and
+# root (m) over a 10-s loop at 30 fps against the clip's own.
+RATE_BOUNDS = {2: (0.05, 0.02), 4: (0.1, 0.04)}
+
+
+def rate_section(clips: list[Clip], loops: list[LoopedClip]) -> tuple[str, dict[int, int]]:
+    """Each clip's loop from copies at 1/2 and 1/4 of its rate (every second and fourth frame)
+    against its own: the period difference and the largest angle and root differences over a
+    10-s loop at 30 fps. Returns the table and, per copy, how many clips meet RATE_BOUNDS."""
+    rows, meeting = [], dict.fromkeys(RATE_BOUNDS, 0)
+    with tempfile.TemporaryDirectory() as folder:
+        for c, lp in zip(clips, loops, strict=True):
+            row = [c.name]
+            for k, (angle_bound, root_bound) in RATE_BOUNDS.items():
+                path = Path(folder) / f"{c.name}_every_{k}.bvh"
+                path.write_text(format_bvh(subsampled(read_bvh(c.path), k)))
+                copy = loop_clip(load_clip(path), 10.0, 30.0)
+                angle = float(np.max(np.abs(copy.motion.angles_rad - lp.motion.angles_rad)))
+                root = float(np.max(np.abs(copy.motion.root_pos_m - lp.motion.root_pos_m)))
+                meeting[k] += angle < angle_bound and root < root_bound
+                row += [f"{(copy.cycle_s - lp.cycle_s) * 1e3:+.3f}", _fmt(angle, 3), _fmt(root, 3)]
+            rows.append(row)
+    headers = ["clip"]
+    for k in RATE_BOUNDS:
+        hz = f"{clips[0].frame_rate_hz / k:.0f} Hz"
+        headers += [f"{hz}: period (ms)", f"{hz}: angle (rad)", f"{hz}: root (m)"]
+    return _md_table(headers, rows), meeting
 
 
 def _cycle_trajectory(clip: Clip, dof: str) -> np.ndarray:
@@ -317,6 +351,7 @@ def build_document(clip_folder: Path, figure_path: Path, doc_folder: Path) -> st
     fit = fit_section(clips)
     retarget = retarget_section(clips)
     loop_table = loop_section(clips, loops_fast)
+    rate_table, rate_meeting = rate_section(clips, loops)
     scales, clip_scale = scale_section(loops)
     scale_note = (
         f"On the real runner the upper-arm twist (shoulder z) moves "
@@ -382,24 +417,60 @@ root by the same ratio.
 {retarget}
 ## Looping
 
-One cycle is cut at the start s and period P (frames at 120 Hz): the cut with the least seam
-mismatch whose seam lies in a flight phase, whose blended seam keeps every DOF within the bound and
-whose correction changes no angle by more than twice the cut's mismatch. The mismatch in angle and
-velocity is removed by a cubic Hermite correction that progresses only while both feet are off the
-ground ({1 / STANCE_WEIGHT:.0f} times slower in stance), so it adds next to no foot skate.
-Columns: the largest (over DOFs) seam step and velocity jump as a multiple of the clip's own
-99th-percentile frame-to-frame step and velocity change, for the plain cut and after blending
-(bound: 1). Skate: mean horizontal travel of a foot during a whole contact, in the clip as
-recorded and in the loop.
+A loop is a property of the motion, not of the rate it was sampled at (`simulation/mocap/
+resample.py`, `cycle_search.py`, `looping.py`). The clip becomes cubic splines of time on its
+file's own time axis (frame k at k / rate, counting the dropped calibration frames, so copies of
+one recording at different rates share the axis), low-passed at {LOOP_LOWPASS_HZ:g} Hz (below what
+a 30 Hz copy resolves; it removes the touchdown impact, shorter than one 30 fps video frame) and
+sampled at {CANONICAL_RATE_HZ:g} Hz for everything below.
+
+- **Period.** P minimises the mean square difference between the joint angles (low-passed at
+  {PERIOD_LOWPASS_HZ:g} Hz) and the same angles P later, over every time the clip holds both, with
+  {1000 * PERIOD_RAMP_S:.0f} ms cosine ramps at both ends of that window; searched on the
+  {CANONICAL_RATE_HZ:g} Hz grid within 15% of one foot's touchdown-to-touchdown time and refined
+  continuously (Brent's method), so it is found to a fraction of a microsecond of its own
+  minimum. The manifest's loop report states it to the microsecond (`period_s`) with the method.
+- **Cuts.** Every grid time s, at least {1000 * CUT_EDGE_S:.0f} ms inside the recording, with no
+  foot on the ground at s and at s + P is a cut. Each is blended on its own: the mismatch in angle
+  and velocity across its seam is removed by a cubic Hermite correction that progresses only
+  while both feet are off the ground ({1 / STANCE_WEIGHT:.0f} times slower in stance), so it adds
+  next to no foot skate; a cut is kept if its blended seam keeps every DOF within the bound below
+  and its correction changes no angle by more than twice its mismatch. The heading and the
+  advance per cycle come from the root's straight-line path over the whole clip, not the cut's
+  two ends.
+- **The loop** is the weighted mean of the kept cuts' loops: weights rise from 0 at the ends of
+  each flight to 1 in its middle, times exp(-mismatch / least mismatch). Each is C1, so their
+  mean is C1 everywhere; no choice between two cuts of nearly equal merit decides the loop, and
+  loop time t shows the clip at its own time t, folded into the cycle, so where the cuts fall
+  changes only where the corrections sit.
+
+Columns: the period; how many cuts the loop averages and where they start; the largest (over
+DOFs) seam step and velocity jump as a multiple of the clip's own 99th-percentile
+sample-to-sample step and velocity change at the cycle's rate, for the heaviest cut unblended and
+for the loop across its wrap (bound: 1). Skate: mean horizontal travel of a foot during a whole
+contact, in the clip as recorded and in the loop.
 
 {loop_table}
 The skate of the recording itself (a few centimetres per contact by this definition: the heel
 and ball travel while within {100 * CONTACT_HEIGHT_M:.0f} cm of the floor and slower than
 {CONTACT_SPEED_M_S} m/s, which includes the foot's roll at touchdown and toe-off and the
 marker-to-joint conversion) dominates both columns; where the
-loop's differs, it is because the loop's contacts are whole cycles of one cut, the recording's the
-contacts it happens to hold.
+loop's differs, it is because the loop's contacts are whole cycles of a blend of cuts, the
+recording's the contacts it happens to hold.
 
+**The same motion at other rates.** Each clip saved at 60 and 30 Hz (every second and fourth
+frame), looped for 10 s at 30 fps, against its own loop: the period's difference and the largest
+angle and root differences. The test's bounds (tests/simulation/test_looping.py, on 09_08): 60 Hz
+within 0.05 rad and 0.02 m, 30 Hz within 0.1 rad and 0.04 m. {rate_meeting[2]} of {len(clips)}
+clips meet the 60 Hz bounds and {rate_meeting[4]} of {len(clips)} the 30 Hz ones; every period is
+within 1 ms. Where a 30 Hz copy misses, it is its period: a copy made from every fourth frame
+starts 25 ms later and may end up to 25 ms earlier than the recording, and on so short a clip
+(1.2 to 1.5 cycles) the least-difference period moves by up to 0.8 ms with 25 ms of data at an
+end (the 120 Hz clip cut to the 30 Hz copy's span gives the copy's period within 0.2 ms), which
+over the 13 cycles of 10 s shifts the phase by up to 10 ms. That is what the copy holds, not
+how it is sampled: it is the limit this method leaves.
+
+{rate_table}
 ## Reference figures for the runners (`stridelab table mocap`)
 
 Over each clip's detected cycle as recorded; hip/knee/shoulder/elbow: peak-to-peak, mean of left

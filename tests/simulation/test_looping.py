@@ -198,30 +198,20 @@ def test_loops_pass_the_render_checks(path: Path) -> None:
     assert not checks.penetration, checks.depth_by_pair_m
 
 
-def _every_kth_frame(path: Path, k: int, out: Path) -> Path:
-    """The clip saved at 1/k of its rate: every k-th frame from the first, the frame time k times
-    longer (a copy a lab recording at that rate would have made of the same motion)."""
-    lines = path.read_text().splitlines()
-    at = next(i for i, line in enumerate(lines) if line.startswith("Frame Time:"))
-    frame_time = float(lines[at].split(":")[1])
-    frames = [line for line in lines[at + 1 :] if line.strip()][::k]
-    header = [line for line in lines[:at] if not line.startswith("Frames:")]
-    out.write_text("\n".join([*header, f"Frames: {len(frames)}",
-                              f"Frame Time: {frame_time * k:.8f}", *frames]) + "\n")  # fmt: skip
-    return out
-
-
 def test_the_loop_does_not_depend_on_the_clip_frame_rate(tmp_path: Path) -> None:
     """09_08 at 120 Hz and copies at 60 and 30 Hz (every second and fourth frame): loop periods
     within 1 ms, and a 10-s set's level-0 trajectories on the male body within 0.05 rad on every
     DOF and 0.02 m on the root for the 60 Hz copy, 0.1 rad and 0.04 m for the 30 Hz one (which
     undersamples the knee)."""
     from simulation.core.request import SetRequest
+    from simulation.mocap.bvh import format_bvh, read_bvh, subsampled
     from simulation.pipeline.sources import resolve_source
 
     source = CLIPS / "09_08.bvh"
-    copies = {1: source, 2: _every_kth_frame(source, 2, tmp_path / "09_08_60hz.bvh"),
-              4: _every_kth_frame(source, 4, tmp_path / "09_08_30hz.bvh")}  # fmt: skip
+    copies = {1: source}
+    for k in (2, 4):
+        copies[k] = tmp_path / f"09_08_every_{k}.bvh"
+        copies[k].write_text(format_bvh(subsampled(read_bvh(source), k)))
     assert clip("09_08").frame_rate_hz == pytest.approx(120.0, rel=1e-5)
     loops = {k: loop_clip(load_clip(p), 10.0, 30.0) for k, p in copies.items()}
     levels = {k: resolve_source(SetRequest(mocap=p, body="male", duration_s=10.0).validated())

@@ -143,6 +143,9 @@ def test_variants_give_the_same_joint_angles(tmp_path: Path, name: str) -> None:
     for step in (2, 4):
         low = _variant_clip(tmp_path, f"{name}_{step}", format_bvh(subsampled(bvh, step)))
         assert low.frame_rate_hz == pytest.approx(120 / step, rel=1e-3)
+        # the calibration pose is dropped at the lower rates too (its jump is no longer 4 times
+        # the 99th-percentile step at 30 Hz)
+        assert low.dropped_leading_frames * step >= base.dropped_leading_frames
         original = (low.dropped_leading_frames + np.arange(low.motion.n_frames)) * step
         index = original - base.dropped_leading_frames
         keep = (index >= 0) & (index < base.motion.n_frames)
