@@ -25,6 +25,10 @@ from simulation.noise.injection import simulation_rng
 from simulation.pipeline.render import QposMap, lowest_sole_m
 from simulation.runner.simulate import params_path, simulate
 
+# A loop's scale table and knots are measured over at least this many of its cycles (three hold
+# two whole ones wherever the loop starts).
+REFERENCE_CYCLES = 3.0
+
 
 @dataclass(frozen=True)
 class Source:
@@ -39,6 +43,9 @@ class Source:
     # (the criterion is the clip's own body, whichever body the set is drawn on).
     skeleton: Any = None
     skeleton_motion: Motion | None = None
+    # What the scale table and the in-phase knots are measured on, where the set's own motion may
+    # hold no whole gait cycle (a short loop of a clip): the same loop, long enough for two.
+    reference: Motion | None = None
 
 
 def _body_xml(body: str, clip: Any = None) -> str:
@@ -90,8 +97,10 @@ def _mocap_source(request: SetRequest) -> Source:
         "loop": {"cycle_s": float(looped.cycle_s), "seam": seam},
     }
     id_inputs = {k: manifest[k] for k in ("kind", "clip_sha256", "body")}
+    long_s = max(request.duration_s, REFERENCE_CYCLES * looped.cycle_s)
+    reference = loop_clip(clip, long_s, float(request.fps)).motion
     return Source(manifest=manifest, id_inputs=id_inputs, nominal=motion, body_xml=body_xml,
-                  skeleton=clip.skeleton, skeleton_motion=looped.motion)
+                  skeleton=clip.skeleton, skeleton_motion=looped.motion, reference=reference)
 
 
 def _stand_on_floor(motion: Motion, body_xml: str) -> tuple[Motion, float]:

@@ -226,3 +226,18 @@ def test_the_loop_does_not_depend_on_the_clip_frame_rate(tmp_path: Path) -> None
     seam = levels[1].manifest["loop"]["seam"]
     assert seam["period_s"] == round(loops[1].cycle_s, 6)
     assert "period" in seam["method"] and "splines" in seam["method"]
+
+
+def test_a_short_loop_measures_its_noise_on_whole_cycles() -> None:
+    """A 1-s set of 09_01 starts at phase 0.52 of a 0.74-s cycle and holds no whole cycle; its
+    scale table and in-phase knots are measured on the same loop made long enough for two."""
+    from simulation.core.request import SetRequest
+    from simulation.noise.scaling import ScalingError, full_cycles
+    from simulation.pipeline.sources import resolve_source
+
+    src = resolve_source(SetRequest(mocap=CLIPS / "09_01.bvh", duration_s=1.0).validated())
+    with pytest.raises(ScalingError, match="no full gait cycle"):
+        full_cycles(src.nominal.cycle_u)
+    assert src.reference is not None and len(full_cycles(src.reference.cycle_u)) >= 2
+    n = src.nominal.n_frames
+    np.testing.assert_allclose(src.reference.angles_rad[:n], src.skeleton_motion.angles_rad)
