@@ -229,7 +229,7 @@ def _build_new(request: SetRequest, out: Path, set_id: str, inputs: dict[str, An
     if src.nominal.n_frames != request.n_frames:
         raise PrecomputeError(
             f"source: its motion has {src.nominal.n_frames} frames, expected {request.n_frames}")
-    noise, table = noise_setup(request, src.nominal if src.reference is None else src.reference)
+    noise, table = noise_setup(request, src.noise_motion)
     timings["source"] = time.perf_counter() - start
     maximum, stability, timings["limit search"], units_per_rad = find_maximum(
         request, table, progress, kinematic=lambda: kinematic_maximum(src, noise),

@@ -47,6 +47,11 @@ class Source:
     # hold no whole gait cycle (a short loop of a clip): the same loop, long enough for two.
     reference: Motion | None = None
 
+    @property
+    def noise_motion(self) -> Motion:
+        """The motion the noise's scale table and knots are measured on."""
+        return self.nominal if self.reference is None else self.reference
+
 
 def _body_xml(body: str, clip: Any = None) -> str:
     if body == "clip":

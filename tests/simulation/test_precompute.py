@@ -472,7 +472,7 @@ def test_limit_kinematic_is_the_clips_own_criterion_on_the_sets_draws():
 
     request = replace(_request(), mocap=CLIP, duration_s=1.0, limit="kinematic").validated()
     src = resolve_source(request)
-    noise, table = noise_setup(request, src.nominal)
+    noise, table = noise_setup(request, src.noise_motion)
     seen = []
     maximum, stability, search_s, units = find_maximum(
         request, table, lambda *a: seen.append(a),
@@ -486,7 +486,7 @@ def test_limit_kinematic_is_the_clips_own_criterion_on_the_sets_draws():
     assert ("limit search", 1, 1) in seen
     # another seed draws other noise, so the criterion binds elsewhere
     other = replace(request, seed=7)
-    noise7, _ = noise_setup(other, src.nominal)
+    noise7, _ = noise_setup(other, src.noise_motion)
     assert kinematic_maximum(src, noise7)["rad_p2p"] != pytest.approx(direct["rad_p2p"])
 
 
