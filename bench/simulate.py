@@ -26,8 +26,8 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from research.reference_runs import (  # noqa: E402
-    EXPECTED_SHA256,
     REFERENCE_RUNS,
+    accepted_sha256,
     run_reference,
     trajectory_sha256,
 )
@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
         total = sum(parts.values())
         print(f"{runner}: per physics step (timed run): " + ", ".join(
             f"{k} {v:.1f} us ({v / total:.0%})" for k, v in parts.items()))
-    same = all(trajectory_sha256(run_reference(r)) == EXPECTED_SHA256[r.name]
+    same = all(trajectory_sha256(run_reference(r)) in accepted_sha256(r.name)
                for r in REFERENCE_RUNS)
     print(f"reference runs: {len(REFERENCE_RUNS)} hashes "
           f"{'identical to the recorded ones' if same else 'CHANGED'}")

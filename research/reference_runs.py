@@ -55,6 +55,21 @@ WARMUP_S = 1.0
 # The hashes of the runs, recorded with this MuJoCo (the params files refuse another); the test
 # and bench/simulate.py compare against them.
 EXPECTED_MUJOCO = "4.0.0"
+# Runs whose bits differ between machines with the same packages: another accepted hash each, with
+# the machine it was recorded on. The female's in-phase run gives one hash on the machine the
+# table was recorded on and another on an AMD EPYC with AVX2 but no AVX-512 (its other seven runs
+# agree there); what differs is not isolated (NumPy's float64 trigonometry, which uses other code
+# on AVX-512, is the suspect: disabling NumPy's AVX2 paths changes nothing on the AMD machine).
+ALSO_SEEN_SHA256 = {
+    "female/in_phase_sine/sensor/30hz": (
+        "5815a910890f53d3112f8180b7b3c1b423a6d86571c7c50bdd7b601f6fcdc50d",  # AMD EPYC, AVX2
+    ),
+}
+
+
+def accepted_sha256(name: str) -> tuple[str, ...]:
+    """The hashes a run may have: the recorded one and any seen on other machines."""
+    return (EXPECTED_SHA256[name], *ALSO_SEEN_SHA256.get(name, ()))
 EXPECTED_SHA256 = {
     "male/none":
         "d5a00e4c43bcf854d0e8448f5d63dfed7769699831902e75bc11986e47c4db04",

@@ -1,6 +1,8 @@
 """The simulation loop's eight reference runs are bit-identical to the loop they were recorded
 with: a faster loop (`simulation.runner.simulate`) must not move a single bit of any recorded array,
-the fall included. The hashes belong to the pinned MuJoCo (the params files refuse another)."""
+the fall included. The hashes belong to the pinned MuJoCo (the params files refuse another); a
+run whose bits were seen to differ on another kind of CPU has that machine's hash beside
+(`research.reference_runs.ALSO_SEEN_SHA256`)."""
 
 from __future__ import annotations
 
@@ -8,9 +10,11 @@ import mujoco
 import pytest
 
 from research.reference_runs import (
+    ALSO_SEEN_SHA256,
     EXPECTED_MUJOCO,
     EXPECTED_SHA256,
     REFERENCE_RUNS,
+    accepted_sha256,
     run_reference,
     trajectory_sha256,
 )
@@ -18,6 +22,7 @@ from research.reference_runs import (
 
 def test_every_reference_run_has_a_hash():
     assert sorted(r.name for r in REFERENCE_RUNS) == sorted(EXPECTED_SHA256)
+    assert set(ALSO_SEEN_SHA256) <= set(EXPECTED_SHA256)
 
 
 @pytest.mark.parametrize("run", REFERENCE_RUNS, ids=lambda r: r.name)
@@ -25,4 +30,4 @@ def test_reference_run_is_bit_identical(run):
     if mujoco.__version__ != EXPECTED_MUJOCO:
         pytest.fail(f"the hashes were recorded with MuJoCo {EXPECTED_MUJOCO}, "
                     f"this is {mujoco.__version__}")
-    assert trajectory_sha256(run_reference(run)) == EXPECTED_SHA256[run.name]
+    assert trajectory_sha256(run_reference(run)) in accepted_sha256(run.name)
