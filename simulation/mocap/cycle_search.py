@@ -105,6 +105,16 @@ def seam_cost(curve: CubicSpline, period_s: float) -> Callable[[float], float]:
     return cost
 
 
+def _cut_grid(grid_s: np.ndarray, down: np.ndarray, period_s: float, lo_s: float,
+              hi_s: float) -> tuple[list[int], list[int]]:  # fmt: skip
+    """Grid indices of the cut times in [lo_s, hi_s - P] (the seam cost's smoothing inside too),
+    and of those with no foot down at s and at s + P."""
+    ahead = int(round(period_s * CANONICAL_RATE_HZ))
+    ks = [k for k in range(grid_s.size - ahead)
+          if lo_s <= grid_s[k] - SEAM_SMOOTH_S and grid_s[k] + period_s + SEAM_SMOOTH_S <= hi_s]
+    return ks, [k for k in ks if not down[k] and not down[k + ahead]]
+
+
 def cut_weights(curve: CubicSpline, grid_s: np.ndarray, down: np.ndarray, period_s: float,
                 lo_s: float, hi_s: float) -> list[tuple[float, float]]:  # fmt: skip
     """(cut time s, weight) for every grid time s in [lo_s, hi_s - P] with no foot down at s and
@@ -113,10 +123,7 @@ def cut_weights(curve: CubicSpline, grid_s: np.ndarray, down: np.ndarray, period
     exp(-cost / least cost) of `seam_cost`. Every weight changes continuously with the clip, so
     the loop made of the weighted cuts does too. `down` is per grid time."""
     cost = seam_cost(curve, period_s)
-    ahead = int(round(period_s * CANONICAL_RATE_HZ))
-    ks = [k for k in range(grid_s.size - ahead)
-          if lo_s <= grid_s[k] - SEAM_SMOOTH_S and grid_s[k] + period_s + SEAM_SMOOTH_S <= hi_s]
-    free = [k for k in ks if not down[k] and not down[k + ahead]]
+    _, free = _cut_grid(grid_s, down, period_s, lo_s, hi_s)
     stretches: list[list[int]] = []
     for k in free:
         if stretches and k == stretches[-1][-1] + 1:
@@ -126,8 +133,8 @@ def cut_weights(curve: CubicSpline, grid_s: np.ndarray, down: np.ndarray, period
     out: list[tuple[float, float, float]] = []
     for run in stretches:
         bump = np.sin(np.pi * (np.arange(len(run)) + 1) / (len(run) + 1)) ** 2
-        out += [(float(grid_s[k]), float(b), cost(float(grid_s[k]))) for k, b in zip(run, bump,
-                                                                                  strict=True)]
+        out += [(float(grid_s[k]), float(b), cost(float(grid_s[k])))
+                for k, b in zip(run, bump, strict=True)]  # fmt: skip
     if not out:
         return []
     least = max(min(c for _, _, c in out), 1e-12)
@@ -139,11 +146,9 @@ def cut_fallbacks(curve: CubicSpline, grid_s: np.ndarray, down: np.ndarray, peri
     """Every grid cut time in [lo_s, hi_s - P], those with both ends in flight first, each group
     lowest `seam_cost` first: the single cuts tried when no weighted cut meets the bounds."""
     cost = seam_cost(curve, period_s)
-    ahead = int(round(period_s * CANONICAL_RATE_HZ))
-    ks = [k for k in range(grid_s.size - ahead)
-          if lo_s <= grid_s[k] - SEAM_SMOOTH_S and grid_s[k] + period_s + SEAM_SMOOTH_S <= hi_s]
+    ks, flight = _cut_grid(grid_s, down, period_s, lo_s, hi_s)
     values = {k: cost(float(grid_s[k])) for k in ks}
-    flight = [k for k in ks if not down[k] and not down[k + ahead]]
-    grounded = [k for k in ks if k not in set(flight)]
+    in_flight = set(flight)
+    grounded = [k for k in ks if k not in in_flight]
     return [float(grid_s[k]) for k in sorted(flight, key=lambda k: values[k])
             + sorted(grounded, key=lambda k: values[k])]  # fmt: skip

@@ -44,11 +44,11 @@ from simulation.core.motion import Motion
 from simulation.core.rotations import matrix_to_quat_wxyz, quat_wxyz_to_matrix, rotation_log
 from simulation.mocap.contacts import (
     LoopError,
-    clip_cycle_u,
+    cycle_u_from_contacts,
     foot_contacts,
     periodicity_frames,
     skate_cm,
-    touchdown_cycle_frames,
+    touchdown_period_frames,
 )
 from simulation.mocap.cycle_search import (
     PERIOD_LOWPASS_HZ,
@@ -134,6 +134,7 @@ class ClipTimebase:
     grid_s: np.ndarray  # canonical times inside the recorded span
     down: np.ndarray  # per grid time: a foot on the ground
     cycle_u: np.ndarray  # per grid time: the gait's cycle coordinate from these contacts
+    period_hint_s: float  # one foot's touchdown-to-touchdown time (else the angles' periodicity)
     heading_rad: float  # direction of the root's straight-line path over the clip (from +x)
     speed_m_s: float  # the root's speed along that line (least squares over the clip)
 
@@ -147,23 +148,20 @@ def clip_timebase(clip: Clip) -> ClipTimebase:
     grid = curves.grid_s()
     canonical = curves.motion_at(grid)
     contacts = foot_contacts(points_fk(clip.skeleton, canonical), CANONICAL_RATE_HZ)
-    try:
-        cycle_u = clip_cycle_u(clip.skeleton, canonical)
-    except LoopError:
-        cycle_u = canonical.cycle_u  # the clip's own (joint-angle periodicity), interpolated
-    vx, vy = (np.polyfit(grid, canonical.root_pos_m[:, i], 1)[0] for i in (0, 1))
-    return ClipTimebase(curves=curves, grid_s=grid, down=contacts["l"] | contacts["r"],
-                        cycle_u=cycle_u, heading_rad=math.atan2(vy, vx),
-                        speed_m_s=math.hypot(vx, vy))  # fmt: skip
-
-
-def _period_hint_s(clip: Clip, base: ClipTimebase) -> float:
-    canonical = base.curves.motion_at(base.grid_s)
-    hint = touchdown_cycle_frames(clip.skeleton, canonical)
+    hint = touchdown_period_frames(contacts)
+    fallback = None
     if hint is None:
         rate = CANONICAL_RATE_HZ
-        hint = float(periodicity_frames(canonical.angles_rad, int(0.4 * rate), int(1.0 * rate)))
-    return hint / CANONICAL_RATE_HZ
+        hint = fallback = float(
+            periodicity_frames(canonical.angles_rad, int(0.4 * rate), int(1.0 * rate)))
+    try:
+        cycle_u = cycle_u_from_contacts(contacts, fallback)
+    except LoopError:
+        cycle_u = canonical.cycle_u  # no touchdown at all: the clip's own, interpolated
+    vx, vy = (np.polyfit(grid, canonical.root_pos_m[:, i], 1)[0] for i in (0, 1))
+    return ClipTimebase(curves=curves, grid_s=grid, down=contacts["l"] | contacts["r"],
+                        cycle_u=cycle_u, period_hint_s=hint / CANONICAL_RATE_HZ,
+                        heading_rad=math.atan2(vy, vx), speed_m_s=math.hypot(vx, vy))  # fmt: skip
 
 
 def meets_bounds(cycle: Cycle, report: dict[str, Any]) -> bool:
@@ -188,7 +186,7 @@ def blended_cycle(clip: Clip, base: ClipTimebase | None = None) -> Cycle:
     smooth = lowpassed_angles(base.grid_s, curves.angles(base.grid_s))
     # a cut stays CUT_EDGE_S inside the recording: near its ends the curves depend on the rate
     lo, hi = base.grid_s[0] + CUT_EDGE_S, base.grid_s[-1] - CUT_EDGE_S
-    period = loop_period_s(smooth, base.grid_s[0], base.grid_s[-1], _period_hint_s(clip, base),
+    period = loop_period_s(smooth, base.grid_s[0], base.grid_s[-1], base.period_hint_s,
                            clip=clip.name)  # fmt: skip
     reference = reference_angles(curves, cycle_rate_hz(period))
     weighted = cut_weights(smooth, base.grid_s, base.down, period, lo, hi)
