@@ -52,6 +52,7 @@ from simulation.mocap.contacts import (
 )
 from simulation.mocap.cycle_search import (
     PERIOD_LOWPASS_HZ,
+    SEAM_SMOOTH_S,
     cut_fallbacks,
     cut_weights,
     loop_period_s,
@@ -202,9 +203,11 @@ def blended_cycle(clip: Clip, base: ClipTimebase | None = None) -> Cycle:
         return settle(clip, mean_cycle(kept))
     fallbacks = cut_fallbacks(smooth, base.grid_s, base.down, period, lo, hi)
     if not fallbacks:
+        need = period + 2 * (CUT_EDGE_S + SEAM_SMOOTH_S)
         raise LoopError(
-            f"clip {clip.name}: {curves.end_s - curves.start_s:.3f} s are too few for a cycle of "
-            f"{period:.3f} s plus the samples the seam needs on both sides")
+            f"clip {clip.name}: {curves.end_s - curves.start_s:.3f} s are too few to cut a cycle "
+            f"of {period:.3f} s: it needs at least {need:.3f} s (the cycle, and "
+            f"{CUT_EDGE_S + SEAM_SMOOTH_S:.3f} s on both sides for the seam)")
     first: Cycle | None = None
     for start in fallbacks[:SEAM_CANDIDATES]:
         cycle = cut_cycle(clip, base, start, period)

@@ -241,3 +241,15 @@ def test_a_short_loop_measures_its_noise_on_whole_cycles() -> None:
     assert src.reference is not None and len(full_cycles(src.reference.cycle_u)) >= 2
     n = src.nominal.n_frames
     np.testing.assert_allclose(src.reference.angles_rad[:n], src.skeleton_motion.angles_rad)
+
+
+def test_a_clip_too_short_to_cut_says_how_long_it_must_be(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from simulation.mocap.bvh import format_bvh, read_bvh
+
+    bvh = read_bvh(CLIPS / "09_01.bvh")
+    short = tmp_path / "short.bvh"
+    short.write_text(format_bvh(replace(bvh, frames=bvh.frames[:100].copy())))
+    with pytest.raises(LoopError, match=r"too few to cut a cycle of 0\.\d+ s: it needs at least"):
+        loop_clip(load_clip(short), 2.0, 30.0)
