@@ -121,12 +121,6 @@ def touchdown_period_frames(contacts: dict[str, np.ndarray]) -> float | None:
     return float(np.mean(periods)) if periods else None
 
 
-def touchdown_cycle_frames(skeleton: ClipSkeleton, motion: Motion) -> float | None:
-    """Touchdown-to-touchdown time of the same foot (frames), mean over the feet that have two."""
-    rate = 1.0 / float(np.mean(np.diff(motion.times_s)))
-    return touchdown_period_frames(foot_contacts(points_fk(skeleton, motion), rate))
-
-
 def cycle_u_from_contacts(
     contacts: dict[str, np.ndarray], fallback_period_frames: float | None = None
 ) -> np.ndarray:

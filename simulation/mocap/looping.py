@@ -16,16 +16,16 @@ Definitions (stated here once, used by the docs and tests):
   (`simulation.mocap.resample`) to a fraction of a frame, so copies of one recording at different
   rates give the same loop: the period P minimises the windowed mean square difference between
   the joint angles and the angles P later, within 15% of the touchdown-to-touchdown time of one
-  foot; the cut s at that period is the lowest seam-mismatch minimum with no foot on the ground at
-  s and s + P whose blended seam meets the bounds (`blended_cycle`). The cycle is then sampled at
-  a whole number of samples per period, close to 240 Hz.
+  foot; every cut s at that period with no foot on the ground at s and at s + P is blended on its
+  own (below), and the cycle is the weighted mean of those whose seams meet the bounds
+  (`blended_cycle`), sampled at a whole number of samples per period, close to 240 Hz.
 - Seam blending: the mismatch d = q(s+P) - q(s) and the velocity mismatch e are removed by a cubic
   Hermite correction c(k) = d h01(tau) + beta h11(tau), zero with zero slope at the cycle's start,
   d with slope e at its end, so the loop is C1 at the seam. tau(k) runs from 0 to 1 over the cycle
   at a pace that is 1 in flight (both feet off the ground) and STANCE_WEIGHT while a foot is down:
   the correction happens while no foot is on the ground, so it adds next to no foot skate.
 - The loop at time t shows the clip at its own time t (the file's time axis), folded into the
-  cycle: where the cut falls decides only where the seam's correction sits.
+  cycle: where the cuts fall decides only where their corrections sit.
 """
 
 from __future__ import annotations
