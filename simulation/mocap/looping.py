@@ -231,15 +231,10 @@ def mean_cycle(weighted: list[tuple[Cycle, float]]) -> Cycle:
     ref_quat = matrix_to_quat_wxyz(ref.root_rot)
     for cycle, weight in weighted:
         # this cycle's samples at the reference's sample times (x in this cycle's samples)
-        x = np.arange(n) + (ref.start_s - cycle.start_s) * cycle.rate_hz
-        angles += weight * _periodic_eval(cycle.angles_rad, x)
-        drift = np.outer(np.arange(n) / n, [cycle.displacement_m, 0.0, 0.0])
-        p = _periodic_eval(cycle.root_pos_m - drift, x)
-        p[:, 0] += x / n * cycle.displacement_m
+        a, p, rot = cycle_at(cycle, np.arange(n) + (ref.start_s - cycle.start_s) * cycle.rate_hz)
+        angles += weight * a
         pos += weight * p
-        closed = np.concatenate([cycle.root_rot, cycle.root_rot[:1]])
-        q = matrix_to_quat_wxyz(Slerp(np.arange(n + 1), Rotation.from_matrix(closed))(
-            np.mod(x, n)).as_matrix())
+        q = matrix_to_quat_wxyz(rot)
         q *= np.sign(np.sum(q * ref_quat, axis=1, keepdims=True))
         quat += weight * q
     quat /= np.linalg.norm(quat, axis=1, keepdims=True)
@@ -384,6 +379,20 @@ def _periodic_eval(values: np.ndarray, x: np.ndarray) -> np.ndarray:
     return spline(np.mod(x, period))
 
 
+def cycle_at(cycle: Cycle, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Angles (rad), root positions (m) and root rotations of the repeated cycle at fractional
+    sample positions x from its start: angles periodic (`_periodic_eval`), positions periodic
+    after removing the steady advance of displacement_m per cycle, rotations by slerp."""
+    period = cycle.samples
+    angles = _periodic_eval(cycle.angles_rad, x)
+    drift = np.outer(np.arange(period) / period, [cycle.displacement_m, 0.0, 0.0])
+    pos = _periodic_eval(cycle.root_pos_m - drift, x)
+    pos[:, 0] += x / period * cycle.displacement_m
+    closed = np.concatenate([cycle.root_rot, cycle.root_rot[:1]])
+    slerp = Slerp(np.arange(period + 1), Rotation.from_matrix(closed))
+    return angles, pos, slerp(np.mod(x, period)).as_matrix()
+
+
 def cycle_motion(cycle: Cycle, *, duration_s: float, fps: float, meta: dict[str, Any]) -> Motion:
     """The looped cycle as a Motion: round(duration_s * fps) frames from t = 0. Loop time t shows
     the clip at its own time t (the file's time axis), folded into the cycle, so the loop does not
@@ -392,15 +401,8 @@ def cycle_motion(cycle: Cycle, *, duration_s: float, fps: float, meta: dict[str,
     times = np.arange(n) / fps
     period = cycle.samples
     x = (times - cycle.start_s) * cycle.rate_hz  # position in cycle samples from the cut's start
-    angles = _periodic_eval(cycle.angles_rad, x)
-    # position: periodic after removing the steady advance
-    drift = np.outer(np.arange(period) / period, [cycle.displacement_m, 0.0, 0.0])
-    pos = _periodic_eval(cycle.root_pos_m - drift, x)
-    pos[:, 0] += x / period * cycle.displacement_m
+    angles, pos, rot = cycle_at(cycle, x)
     pos[:, 0] -= pos[0, 0] if n else 0.0
-    closed = np.concatenate([cycle.root_rot, cycle.root_rot[:1]])
-    slerp = Slerp(np.arange(period + 1), Rotation.from_matrix(closed))
-    rot = slerp(np.mod(x, period)).as_matrix()
     cycle_u = x / period + cycle.phase_at_start
     if n:
         cycle_u -= math.floor(cycle_u[0])
