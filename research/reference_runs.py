@@ -44,9 +44,9 @@ REFERENCE_RUNS: tuple[ReferenceRun, ...] = tuple(
     for run in (
         ReferenceRun(runner, None, "sensor", 0.0, 30.0, 3),
         ReferenceRun(runner, "in_phase_sine", "sensor", 0.6, 30.0, 4),
-        # Large enough that the male falls (1.91 s) and the female does (2.93 s): the fall
-        # check's step is part of what must not move.
-        ReferenceRun(runner, "white", "torque", 300.0 if runner == "male" else 450.0, 30.0, 5),
+        # Large enough that both runners fall (male 1.81 s, female 2.93 s): the fall check's
+        # step is part of what must not move.
+        ReferenceRun(runner, "white", "torque", 450.0, 30.0, 5),
         ReferenceRun(runner, "white", "torque", 150.0, 900.0, 6),
     )
 )
@@ -72,13 +72,13 @@ def accepted_sha256(name: str) -> tuple[str, ...]:
     return (EXPECTED_SHA256[name], *ALSO_SEEN_SHA256.get(name, ()))
 EXPECTED_SHA256 = {
     "male/none":
-        "d5a00e4c43bcf854d0e8448f5d63dfed7769699831902e75bc11986e47c4db04",
+        "149a9789244983a469b381694d8e46ee3739c839d281fd22603f7ec5a9139119",
     "male/in_phase_sine/sensor/30hz":
-        "0e131919c1e63a28a09737234d351cb3582ca459207b3ae051c2743b0cd3e46c",
+        "c87bae8dd59a931399e1b644932dae30b2f12002ddbf68ef3b044f037c4165c4",
     "male/white/torque/30hz":
-        "cedc8ffbb6e63e3ef24b85010754311650c65794f981a03b8e134829c2426f8c",
+        "a67bfc46f4a9fed309a411d843cd3b66e1a7eef05e747665eb064caea0c39e75",
     "male/white/torque/900hz":
-        "eb9d0d50a92213f45e16f1d6205c3e0b9e543074ee3284dbb11cceca21a7f678",
+        "20759a486b73fe6368b9167a2d56af1f705f3ee9d125a4d58a1529838f332dbc",
     "female/none":
         "b0a42731903763b86e288fe54e3fdd5c1a44df44cfe98a889e4f9f8a01166210",
     "female/in_phase_sine/sensor/30hz":

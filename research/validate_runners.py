@@ -59,6 +59,8 @@ BEGIN, END = "<!-- measured:begin -->", "<!-- measured:end -->"
 HEADROOM_SHOULDER_Y_P2P_RAD = 0.65
 WHITE_P2P_RAD = 0.2
 WHITE_DOFS = ARM_NOISE_DOFS
+# Issue 20: the speed over 10-100 s within 5% of the command, at 3.5 and at 3.0 m/s.
+SPEED_TOLERANCE = 0.05
 
 
 def held_out_seed(k: int) -> int:
@@ -165,9 +167,9 @@ def validate(
             v, cmd = r.get("speed_10_100", math.nan), r["job"].speed_m_s
             check(
                 f"speed over 10-100 s at {cmd} m/s (seed {r['job'].seed})",
-                abs(v - cmd) <= 0.1 * cmd,
+                abs(v - cmd) <= SPEED_TOLERANCE * cmd,
                 f"{v:.2f} m/s",
-                f"{0.9 * cmd:.2f} to {1.1 * cmd:.2f}",
+                f"{(1 - SPEED_TOLERANCE) * cmd:.2f} to {(1 + SPEED_TOLERANCE) * cmd:.2f}",
             )
             h, y = r["drift"]
             check(f"drift per 10 s at {cmd} m/s (seed {r['job'].seed})",

@@ -130,7 +130,6 @@ class ControllerParams:
     thrust_knee_kp: float = 500.0
     thrust_ankle_rad: float = -0.45
     thrust_ankle_kp: float = 350.0
-    thrust_hip_extension_rad_s: float = 0.0
     # The ankle's torque limit in thrust, as a fraction of the joint's own (its actuator's force
     # range is narrowed while the leg is in thrust). On the ball of the foot a saturated ankle
     # caps the ground force at limit / lever, and the stance time is then fixed by the take-off

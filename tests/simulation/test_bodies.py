@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import mujoco
 import numpy as np
 import pytest
@@ -188,7 +190,10 @@ def test_contact_settings_come_from_the_params_and_are_checked(tmp_path):
     assert not default.geom_contype[default.geom("thigh_l_geom").id] & 4
     assert firm.geom_contype[firm.geom("thigh_l_geom").id] & 4
     path = tmp_path / "male.toml"
-    text = (REPO_PARAMS / "male.toml").read_text()
+    # The male's own file without its [body] table (the last table before [controller]).
+    text = re.sub(r"\n\[body\]\n(?:[^\[].*\n|\n)*?(?=\[controller\])", "\n",
+                  (REPO_PARAMS / "male.toml").read_text())
+    assert "[body]" not in text and load_params("male", None).contact.leg_collisions
     path.write_text(text + '\n[body]\nfoot_solref = [0.004, 2.0]\nleg_collisions = true\n')
     assert load_params("male", path).contact == Contact((0.004, 2.0), True)
     path.write_text(text + '\n[body]\nfoot_solref = [0.001, 1.0]\n')

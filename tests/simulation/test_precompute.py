@@ -604,6 +604,11 @@ def test_simulated_runner_set_with_limit_auto(tmp_path, monkeypatch):
     # Level 0 is the unperturbed run: the same as simulating without noise.
     np.testing.assert_array_equal(motions[0].angles_rad, trial.video_motion(30.0).angles_rad[:45])
     assert manifest.levels[1].checks.rms_arm_deviation_rad > 0
+    # Issue 20: the drawn feet rest on the floor (the male's firm foot contact) and no two
+    # bodies pass through each other in the unperturbed run.
+    level0 = manifest.levels[0].checks
+    assert not level0.penetration and level0.foot_depth_p95_cm is not None
+    assert level0.foot_depth_p95_cm <= 0.5
 
 
 def test_stability_curve_validates_and_a_mismatch_is_named():
