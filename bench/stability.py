@@ -1,10 +1,11 @@
-"""Benchmark: wall time of one stability-limit search on this machine's cores, and the simulated
-seconds per wall second it achieved.
+"""Benchmark: wall time of one stability-limit measurement (the survival curve over seeds and
+amplitudes) on this machine's cores, and the simulated seconds per wall second it achieved.
 
-    python bench/stability.py [--runner male] [--noise in_phase_sine] [--seeds 10] [--workers N]
+    python bench/stability.py [--runner male] [--noise in_phase_sine] [--seeds 20] [--workers N]
 
 Baseline, measured in the same run: one unperturbed 15-s simulation (warm-up included) in this
-process; the search's parallel efficiency is its sim-s per wall-s over (workers x that rate).
+process, after a first one that loads the model and the compiled step; the search's parallel
+efficiency is its sim-s per wall-s over (workers x that rate).
 Nothing is written to limits.toml.
 """
 
@@ -23,7 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--runner", default="male")
     parser.add_argument("--noise", default="in_phase_sine")
-    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args(argv)
 
@@ -32,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
     from simulation.noise.injection import simulation_rng
     from simulation.runner.simulate import simulate
 
+    # The first run in a process also loads the model and the compiled control step; the
+    # baseline is the second, as every run of the search after its first is.
+    simulate(args.runner, duration_s=10.0, rng=simulation_rng(0))
     start = time.perf_counter()
     trajectory = simulate(args.runner, duration_s=10.0, rng=simulation_rng(0))
     base_wall = time.perf_counter() - start
@@ -49,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"limit search: cannot run: {exc}")
         return 1
     rate = result.sim_s / result.wall_s
-    n_sims = len(result.search.curve()) * args.seeds
+    n_sims = len(result.search.amplitudes) * args.seeds
     print(
         f"limit search: {args.runner} {args.noise} sensor, {args.seeds} seeds, "
         f"{args.workers} workers on {os.cpu_count()} cores"
@@ -63,7 +67,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"limit {result.search.limit:.4f} rad p2p ({result.limit_pct:.1f}% of "
-        f"{result.reference_p2p_rad:.3f}), {result.search.status}"
+        f"{result.reference_p2p_rad:.3f}), {result.search.status}; 95% CI "
+        f"{result.search.ci95[0]:.4f} to {result.search.ci95[1]:.4f} over "
+        f"{result.search.resamples} bootstrap resamples"
     )
     return 0
 
