@@ -201,8 +201,9 @@ def test_backswing_needs_a_duration():
     from simulation.runner.simulate import load_params
 
     assert ControllerParams().backswing_s == 0.0
-    male = load_params("male").controller
-    plain = simulate("male", duration_s=0.5, warmup_s=0.0, rng=np.random.default_rng(5))
+    male = replace(load_params("male").controller, backswing_s=0.0)
+    plain = simulate("male", duration_s=0.5, warmup_s=0.0, rng=np.random.default_rng(5),
+                     params=male)  # fmt: skip
     # Its gains and angle alone change nothing: without a duration there is no back-swing.
     idle = replace(male, backswing_kp=777.0, backswing_kd=33.0, backswing_hip_rad=-0.6)
     same = simulate("male", duration_s=0.5, warmup_s=0.0, rng=np.random.default_rng(5),
@@ -332,7 +333,9 @@ def test_shoulder_x_swings_in_phase_with_shoulder_y_when_asked():
     # The controller writes the same targets (the recorded desired angles).
     from simulation.runner.simulate import load_params
 
-    male = replace(load_params("male").controller, shoulder_abduction_swing_amp_rad=0.1)
+    # The sinusoidal swing alone (the male's params blend in the clips' arm cycle).
+    male = replace(load_params("male").controller, shoulder_abduction_swing_amp_rad=0.1,
+                   arm_reference=0.0)  # fmt: skip
     tr = simulate("male", duration_s=1.0, warmup_s=0.0, rng=np.random.default_rng(2), params=male,
                   record_arm_desired=True)  # fmt: skip
     xr = tr.arm_desired_rad[:, ARM_DESIRED_DOFS.index("shoulder_r_x")]
@@ -480,7 +483,7 @@ def test_the_compiled_steps_parameter_layout_is_the_params_field_order():
 
     for i, field in enumerate(fields(ControllerParams)):
         assert getattr(control_step, f"P_{field.name.upper()}") == i, field.name
-    assert len(fields(ControllerParams)) == 77  # the range the constants unpack
+    assert len(fields(ControllerParams)) == 76  # the range the constants unpack
 
 
 def test_controller_state_reads_and_writes_through_its_views():

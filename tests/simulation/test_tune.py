@@ -147,14 +147,17 @@ def test_heading_and_knee_terms_measure_the_run():
     from simulation.runner.gait import windowed_drift
     from simulation.runner.simulate import simulate
 
-    base = load_params("male").controller
-    _, short = episode_cost("male", base, Episode(4, 0.0), 4.0, DEFAULT_WEIGHTS)
+    male = load_params("male")
+    base, contact = male.controller, male.contact  # the gait and the body it was tuned on
+    _, short = episode_cost("male", base, Episode(4, 0.0), 4.0, DEFAULT_WEIGHTS, contact=contact)
     assert short["heading"] == 0.0  # no full 10-s window to measure
-    cost, terms = episode_cost("male", base, Episode(4, 0.0), 11.0, DEFAULT_WEIGHTS)
+    cost, terms = episode_cost("male", base, Episode(4, 0.0), 11.0, DEFAULT_WEIGHTS,
+                               contact=contact)  # fmt: skip
     assert cost == pytest.approx(sum(DEFAULT_WEIGHTS[k] * v for k, v in terms.items()))
     ss = np.random.SeedSequence(4)
     tr = simulate("male", duration_s=11.0, warmup_s=0.0,
-                  rng=np.random.default_rng(ss.spawn(2)[0]), params=base)  # fmt: skip
+                  rng=np.random.default_rng(ss.spawn(2)[0]), params=male)  # fmt: skip
+    assert not tr.fell
     heading_deg = np.degrees(windowed_drift(tr, 10.0, 0.0)[0])
     assert terms["heading"] == pytest.approx(max(0.0, heading_deg - HEADING_MAX_DEG))
     knee = _joint_p2p(tr, "knee")
