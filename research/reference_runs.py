@@ -44,9 +44,9 @@ REFERENCE_RUNS: tuple[ReferenceRun, ...] = tuple(
     for run in (
         ReferenceRun(runner, None, "sensor", 0.0, 30.0, 3),
         ReferenceRun(runner, "in_phase_sine", "sensor", 0.6, 30.0, 4),
-        # Large enough that both runners fall (male 1.81 s, female 2.93 s): the fall check's
+        # Large enough that both runners fall (male 1.78 s, female 2.44 s): the fall check's
         # step is part of what must not move.
-        ReferenceRun(runner, "white", "torque", 450.0, 30.0, 5),
+        ReferenceRun(runner, "white", "torque", 600.0, 30.0, 5),
         ReferenceRun(runner, "white", "torque", 150.0, 900.0, 6),
     )
 )
@@ -56,15 +56,9 @@ WARMUP_S = 1.0
 # and bench/simulate.py compare against them.
 EXPECTED_MUJOCO = "4.0.0"
 # Runs whose bits differ between machines with the same packages: another accepted hash each, with
-# the machine it was recorded on. The female's in-phase run gives one hash on the machine the
-# table was recorded on and another on an AMD EPYC with AVX2 but no AVX-512 (its other seven runs
-# agree there); what differs is not isolated (NumPy's float64 trigonometry, which uses other code
-# on AVX-512, is the suspect: disabling NumPy's AVX2 paths changes nothing on the AMD machine).
-ALSO_SEEN_SHA256 = {
-    "female/in_phase_sine/sensor/30hz": (
-        "5815a910890f53d3112f8180b7b3c1b423a6d86571c7c50bdd7b601f6fcdc50d",  # AMD EPYC, AVX2
-    ),
-}
+# the machine it was recorded on. A run can differ between x86 machines with and without AVX-512
+# (NumPy's float64 trigonometry takes other code paths there); none is known for these params.
+ALSO_SEEN_SHA256: dict[str, tuple[str, ...]] = {}
 
 
 def accepted_sha256(name: str) -> tuple[str, ...]:
@@ -76,17 +70,17 @@ EXPECTED_SHA256 = {
     "male/in_phase_sine/sensor/30hz":
         "c87bae8dd59a931399e1b644932dae30b2f12002ddbf68ef3b044f037c4165c4",
     "male/white/torque/30hz":
-        "a67bfc46f4a9fed309a411d843cd3b66e1a7eef05e747665eb064caea0c39e75",
+        "ad087bbc84a6035bb928fce0d647b088dae4d9f4149eaf444aaec7bca58d2f08",
     "male/white/torque/900hz":
         "20759a486b73fe6368b9167a2d56af1f705f3ee9d125a4d58a1529838f332dbc",
     "female/none":
-        "b0a42731903763b86e288fe54e3fdd5c1a44df44cfe98a889e4f9f8a01166210",
+        "f1a5b3c7eaf52692c255ce58e2528eb21d7c097795fffb09c5f3cc4543d3f3a7",
     "female/in_phase_sine/sensor/30hz":
-        "e0d326043762d51c4a478f9c4b766bdec2204ea9229ad18da33c62e67cf97054",
+        "676c89c1b74a8d500cba765dba002715ecc7389a63457c2a2e91672e7721c815",
     "female/white/torque/30hz":
-        "aa663235786323906e2a048f8a1a344513b41404a1bb90dd771439098614026b",
+        "78bd393f7dc6704c8ee3e8fa71dcfd0a5896ee8310a63ad88156f9eee0553d82",
     "female/white/torque/900hz":
-        "bce20a5a3036111fa4a2dc4b3f214bcfa8a0b1ddc61a403225b4cdaff7c6e48d",
+        "b9f9300c3019167755ead751892ae6944e038808c7265bd90e1f7c29a0e7b2d1",
 }
 
 
