@@ -92,8 +92,9 @@ HIP_P2P_MIN_RAD = 0.9
 # TuneConfig.stance_min_s. The runner's contact length (speed x stance) barely moves under
 # tuning, so a threshold far above 0.18 s buys stance with speed (docs/runners.md).
 STANCE_MIN_S = 0.19
-# Issue 6 allows 10% of the command; speed within half of that costs nothing, so that the tuner
-# can spend the rest on stance time (at a given contact length, faster means a shorter stance).
+# The runner target (research.validate_runners.SPEED_TOLERANCE) allows 5% of the command; speed
+# within it costs nothing, so that the tuner can spend it on stance time (at a given contact
+# length, faster means a shorter stance).
 SPEED_TOLERANCE = 0.05
 # Issue 6 allows 2.4 to 3.4 steps/s; the default band keeps a margin inside it.
 CADENCE_HZ = (2.7, 3.3)
