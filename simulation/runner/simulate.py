@@ -54,6 +54,27 @@ class RunnerParams:
     contact: Contact = field(default_factory=Contact)  # the file's [body] table
 
 
+def _read_params(path: Path) -> tuple[bytes, dict]:
+    try:
+        raw = path.read_bytes()
+        return raw, tomllib.loads(raw.decode("utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise SimulationError(f"{path}: not a readable params TOML: {exc}") from None
+
+
+def runner_contact(runner: str) -> Contact:
+    """The contact physics of the runner's own params file (its [body] table; the default
+    contact where the file has none or is missing). A run given bare ControllerParams keeps
+    its runner's feet: the male's gait falls on the default contact."""
+    path = params_path(check_runner(runner))
+    if not path.exists():
+        return Contact()
+    try:
+        return Contact.from_dict(dict(_read_params(path)[1].get("body", {})))
+    except (TypeError, ValueError) as exc:
+        raise SimulationError(f"{path.name}: {exc}") from None
+
+
 def load_params(runner: str, path: Path | None = None) -> RunnerParams:
     """The runner's tuned parameters; refuses a file tuned under another MuJoCo version."""
     path = params_path(check_runner(runner)) if path is None else path
@@ -61,11 +82,7 @@ def load_params(runner: str, path: Path | None = None) -> RunnerParams:
         raise SimulationError(
             f"no parameters for runner {runner!r}: {path} is missing (run `stridelab tune`)"
         )
-    try:
-        raw = path.read_bytes()
-        data = tomllib.loads(raw.decode("utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise SimulationError(f"{path}: not a readable params TOML: {exc}") from None
+    raw, data = _read_params(path)
     meta = dict(data.get("meta", {}))
     version = meta.get("mujoco_version")
     if version != mujoco.__version__:
@@ -288,8 +305,8 @@ def simulate(
 
     `params` overrides the runner's params file (tuning uses it); `step_hook(model, data)` is called
     before every physics step (the tests use it to check that nothing but the joints acts).
-    `contact` overrides the params' contact physics (tuning passes its candidates' controller
-    params, which carry none). `perturbation_rate` is "control" (the perturbation is evaluated
+    `contact` overrides the params' contact physics (tuning passes its candidates'); bare
+    ControllerParams run on the runner's own file's contact (`runner_contact`). `perturbation_rate` is "control" (the perturbation is evaluated
     once per control step and held)
     or "physics" (evaluated before every physics step: torque noise redrawn every step, as the
     paper's; it costs a Python call per step, so only that comparison uses it).
@@ -311,6 +328,7 @@ def simulate(
         contact = contact or params.contact
     else:
         ctrl_params, params_sha = params, None
+        contact = contact or runner_contact(runner)
     if command_speed_m_s is not None:
         if not (0.5 <= command_speed_m_s <= 8.0):
             raise SimulationError(f"command_speed_m_s must be in [0.5, 8]; got {command_speed_m_s}")

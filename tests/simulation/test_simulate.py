@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -73,6 +74,22 @@ def test_trajectory_rates_and_video_motion():
     with pytest.raises(SimulationError, match="fps"):
         tr.video_motion(29.0)
     assert tr.model().nu == len(DOF_NAMES)
+
+
+@pytest.mark.parametrize("runner", RUNNERS)
+def test_bare_controller_params_run_on_the_runners_own_contact(runner):
+    from simulation.runner.controller import ControllerParams
+
+    own = load_params(runner)
+    bare = simulate(runner, duration_s=TIMESTEP_S, warmup_s=0.0, rng=np.random.default_rng(1),
+                    params=ControllerParams.from_dict(own.controller.to_dict()))  # fmt: skip
+    filed = simulate(runner, duration_s=TIMESTEP_S, warmup_s=0.0, rng=np.random.default_rng(1))
+    assert bare.model_xml == filed.model_xml
+    # An explicit contact still wins (the tuner runs its candidates on the start file's).
+    other = replace(own.contact, leg_collisions=not own.contact.leg_collisions)
+    forced = simulate(runner, duration_s=TIMESTEP_S, warmup_s=0.0, rng=np.random.default_rng(1),
+                      params=own.controller, contact=other)  # fmt: skip
+    assert forced.model_xml != filed.model_xml
 
 
 def test_initial_state_is_jittered_within_bounds():
