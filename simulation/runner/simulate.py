@@ -306,10 +306,10 @@ def simulate(
     `params` overrides the runner's params file (tuning uses it); `step_hook(model, data)` is called
     before every physics step (the tests use it to check that nothing but the joints acts).
     `contact` overrides the params' contact physics (tuning passes its candidates'); bare
-    ControllerParams run on the runner's own file's contact (`runner_contact`). `perturbation_rate` is "control" (the perturbation is evaluated
-    once per control step and held)
-    or "physics" (evaluated before every physics step: torque noise redrawn every step, as the
-    paper's; it costs a Python call per step, so only that comparison uses it).
+    ControllerParams run on the runner's own file's contact (`runner_contact`).
+    `perturbation_rate` is "control" (the perturbation is evaluated once per control step and
+    held) or "physics" (evaluated before every physics step: torque noise redrawn every step, as
+    the paper's; it costs a Python call per step, so only that comparison uses it).
     """
     check_runner(runner)
     if not (isinstance(duration_s, int | float) and duration_s > 0 and math.isfinite(duration_s)):
