@@ -40,7 +40,8 @@ from numba import njit
     P_ARM_REFERENCE, P_ARM_LEAD_CYCLES, P_ARM_REF_GAIN_SHOULDER_X, P_ARM_REF_GAIN_SHOULDER_Y,
     P_ARM_REF_GAIN_SHOULDER_Z, P_ARM_REF_GAIN_ELBOW, P_ARM_REF_OFFSET_SHOULDER_Y_RAD,
     P_ARM_REF_OFFSET_ELBOW_RAD, P_KNEE_REFERENCE_SWING, P_KNEE_REFERENCE_STANCE,
-    P_KNEE_LEAD_CYCLES, P_KNEE_REF_GAIN, P_KNEE_REF_OFFSET_RAD) = range(76)  # fmt: skip
+    P_KNEE_LEAD_CYCLES, P_KNEE_REF_GAIN, P_KNEE_REF_OFFSET_RAD, P_KNEE_THIGH_WEIGHT,
+    P_KNEE_THIGH_PEAK_RAD, P_KNEE_THIGH_BACK_RAD, P_KNEE_THIGH_FRONT_RAD) = range(80)  # fmt: skip
 
 # State: per side (two entries each), then scalars.
 S_STATE, S_STATE_TIME, S_TOUCHDOWN_AT, S_LANDING_FROM, S_KNEE_RULE = 0, 2, 4, 6, 8
@@ -48,7 +49,8 @@ S_TAKEOFF_AT, S_MIN_VZ, S_TORQUE_MODE = 10, 12, 14
 S_GAINS_KEY = 16  # four entries: the legs' states and back-swings the servo gains are set for
 (S_NEXT_LEG, S_STANCE_TIME, S_THRUST_OFFSET, S_CYCLE_COUNT, S_LAST_RIGHT_TD, S_CYCLE_S,
     S_CYCLE_U, S_HEADING, S_PLACEMENT_INT, S_TIME, S_STARTED, S_START_S) = range(20, 32)
-N_STATE = 32
+S_THIGH_REACH = 32  # per side: the swing thigh's most forward world angle since take-off (rad)
+N_STATE = 34
 
 # Ids: pelvis body, per side foot body, touch sensor address, ankle qpos address; per side the
 # leg's actuators (hip z, x, y, knee, ankle y) and hip joints (z, x, y); per arm (right, left)
@@ -59,7 +61,8 @@ I_HIP_JIDS = 17  # 2 x 3
 I_ARM_ACTS = 23  # 2 x 3
 I_ARM_REF_ACTS = 29  # 8
 I_N_ARM_REFS, I_HAS_KNEE_REFS = 37, 38
-N_IDS = 39
+I_HIP_Y_QADR = 39  # 2
+N_IDS = 41
 
 # Floats: the control period, the leg length, cos and sin of the lean; per arm (right, left) the
 # signed swing amplitudes (shoulder x, shoulder y, elbow); per arm reference DOF (has its own
@@ -111,6 +114,7 @@ def _on_takeoff(s: np.ndarray, p: np.ndarray, side: int, t_s: float, vz_m_s: flo
     s[S_STATE + side] = SWING
     s[S_STATE_TIME + side] = 0.0
     s[S_TAKEOFF_AT + side] = t_s
+    s[S_THIGH_REACH + side] = -math.pi
 
 
 @njit(cache=True)
@@ -320,6 +324,20 @@ def control_step(t_s: float, s: np.ndarray, p: np.ndarray, ids: np.ndarray, f: n
                 dq = dt / p[P_SWING_KNEE_S_PER_RAD]
                 ctrl[kn] = _clip(ctrl[kn], prev - dq, prev + dq)
             s[S_KNEE_RULE + side] = ctrl[kn]
+        if st == SWING and p[P_KNEE_THIGH_WEIGHT] > 0.0:
+            # A person's swing knee follows the thigh: it flexes as the thigh swings forward
+            # from behind, peaks near the vertical and extends as the thigh reaches forward. The
+            # thigh's most forward angle so far indexes the curve, so that the landing leg's
+            # retraction does not flex the knee again.
+            thigh = qpos[ids[I_HIP_Y_QADR + side]] - pitch
+            reach = thigh if thigh > s[S_THIGH_REACH + side] else s[S_THIGH_REACH + side]
+            s[S_THIGH_REACH + side] = reach
+            d = reach - p[P_KNEE_THIGH_PEAK_RAD]
+            width = p[P_KNEE_THIGH_BACK_RAD] if d < 0.0 else p[P_KNEE_THIGH_FRONT_RAD]
+            bump = math.exp(-0.5 * (d / width) ** 2)
+            land, tuck = p[P_SWING_KNEE_LAND_RAD], p[P_SWING_KNEE_TUCK_RAD]
+            w_thigh = p[P_KNEE_THIGH_WEIGHT]
+            ctrl[kn] = (1.0 - w_thigh) * ctrl[kn] + w_thigh * (land + (tuck - land) * bump)
         # The phase is defined from the first right touchdown on (before it, no blend).
         if ids[I_HAS_KNEE_REFS] > 0 and s[S_CYCLE_COUNT] >= 0:
             w_knee = p[P_KNEE_REFERENCE_SWING] if st == SWING else p[P_KNEE_REFERENCE_STANCE]

@@ -179,6 +179,18 @@ class ControllerParams:
     knee_lead_cycles: float = 0.0
     knee_ref_gain: float = 1.0
     knee_ref_offset_rad: float = 0.0
+    # The swing knee indexed by the thigh: blended with weight knee_thigh_weight into the swing
+    # knee's target (after the rules above, before the clips' knee cycle), swing_knee_land_rad
+    # + (swing_knee_tuck_rad - swing_knee_land_rad) exp(-d^2 / 2 w^2), d the thigh's most forward
+    # world pitch since take-off (hip flexion minus the pelvis's pitch, rad) less
+    # knee_thigh_peak_rad, w knee_thigh_back_rad before the peak and knee_thigh_front_rad after
+    # it. People's knee peaks in mid-swing as the thigh passes the vertical (the clips' at 0.64
+    # cycle, hip near +15 degrees), where a rule that tucks at take-off peaks 0.2 cycle early.
+    # 0: the rules only.
+    knee_thigh_weight: float = 0.0
+    knee_thigh_peak_rad: float = 0.0
+    knee_thigh_back_rad: float = 0.35
+    knee_thigh_front_rad: float = 0.15
 
     @classmethod
     def from_dict(cls, values: dict[str, float]) -> ControllerParams:
@@ -314,6 +326,7 @@ class Controller:
     touchdown_at_s = _per_side(cs.S_TOUCHDOWN_AT)
     landing_from_s = _per_side(cs.S_LANDING_FROM)  # when each leg last became the landing leg
     knee_rule_rad = _per_side(cs.S_KNEE_RULE)  # swing_knee_s_per_rad's last rule target
+    thigh_reach_rad = _per_side(cs.S_THIGH_REACH)  # the swing thigh's most forward pitch
     takeoff_at_s = _per_side(cs.S_TAKEOFF_AT)
     min_vz_in_stance = _per_side(cs.S_MIN_VZ)
     torque_mode = _per_side(cs.S_TORQUE_MODE, bool)
@@ -382,6 +395,7 @@ class Controller:
             ids[cs.I_FOOT + k] = self.foot[side]
             ids[cs.I_TOUCH + k] = self.touch_adr[side]
             ids[cs.I_ANKLE_QADR + k] = self.qadr[f"ankle_{side}_y"]
+            ids[cs.I_HIP_Y_QADR + k] = self.qadr[f"hip_{side}_y"]
             ids[cs.I_LEG_ACTS + 5 * k: cs.I_LEG_ACTS + 5 * k + 5] = self.leg_acts[side]
             ids[cs.I_HIP_JIDS + 3 * k: cs.I_HIP_JIDS + 3 * k + 3] = self.hip_jids[side]
         for k, ((_z, x, y, elbow, _wx, _wy), sign) in enumerate(_ARM_NAMES):  # right, left
@@ -435,6 +449,7 @@ class Controller:
         s[cs.S_TOUCHDOWN_AT: cs.S_TOUCHDOWN_AT + 2] = -1.0
         s[cs.S_LANDING_FROM: cs.S_LANDING_FROM + 2] = -math.inf
         s[cs.S_KNEE_RULE: cs.S_KNEE_RULE + 2] = math.nan
+        s[cs.S_THIGH_REACH: cs.S_THIGH_REACH + 2] = -math.pi  # both legs start in swing
         s[cs.S_TAKEOFF_AT: cs.S_TAKEOFF_AT + 2] = -1.0
         s[cs.S_GAINS_KEY: cs.S_GAINS_KEY + 4] = -1.0  # no gains written yet
         s[cs.S_NEXT_LEG] = 1.0  # the first landing is the right foot: phase 0

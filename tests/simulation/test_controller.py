@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -475,6 +476,50 @@ def test_swing_knee_ramp_limits_how_fast_the_swing_knee_target_moves():
     assert _landing_knee_target(ramp, 0.05) == pytest.approx(base.swing_knee_tuck_rad)
 
 
+def _thigh_knee_target(p: ControllerParams, reach_rad: float) -> tuple[float, float]:
+    """The left (landing) knee's target one control step after a right touch-down 0.05 s ago,
+    the left thigh's most forward pitch since take-off `reach_rad`; and that reach after it."""
+    import mujoco
+
+    from simulation.bodies.humanoid import Contact, build_spec
+    from simulation.runner.controller import Controller
+    from simulation.runner.simulate import initial_state
+
+    model = build_spec("male", Contact()).compile()
+    data = mujoco.MjData(model)
+    initial_state(model, data, p, p.speed_m_s, np.random.default_rng(0))
+    mujoco.mj_forward(model, data)
+    ctl = Controller("male", model, p)
+    ctl.started = True
+    ctl.takeoff_at_s = {"l": -0.3, "r": -0.5}
+    ctl._on_touchdown("r", -0.05)
+    ctl.thigh_reach_rad = {"l": reach_rad, "r": -math.pi}
+    ctl.step(model, data, 0.0)
+    return float(data.ctrl[ctl.act["knee_l_y"]]), ctl.thigh_reach_rad["l"]
+
+
+def test_thigh_indexed_swing_knee_peaks_at_its_thigh_angle_and_extends_past_it():
+    base = ControllerParams()
+    assert base.knee_thigh_weight == 0.0
+    land, tuck = base.swing_knee_land_rad, base.swing_knee_tuck_rad
+    # Off (the default): the rule's target (the landing knee extends).
+    assert _thigh_knee_target(base, 0.5)[0] == pytest.approx(land)
+    on = replace(base, knee_thigh_weight=1.0, knee_thigh_peak_rad=0.1, knee_thigh_back_rad=0.4,
+                 knee_thigh_front_rad=0.1)  # fmt: skip
+    # The initial pose's left thigh is behind the vertical: a reach set ahead of it holds.
+    target, reach = _thigh_knee_target(on, 0.1)
+    assert reach == 0.1 and target == pytest.approx(tuck)
+    target, _ = _thigh_knee_target(on, 0.3)  # past the peak: the narrow front side
+    assert target == pytest.approx(land + (tuck - land) * math.exp(-0.5 * (0.2 / 0.1) ** 2))
+    target, _ = _thigh_knee_target(on, -0.3)  # before it: the wide back side
+    assert target == pytest.approx(land + (tuck - land) * math.exp(-0.5 * (0.4 / 0.4) ** 2))
+    half, _ = _thigh_knee_target(replace(on, knee_thigh_weight=0.5), 0.3)
+    assert half == pytest.approx(0.5 * (land + _thigh_knee_target(on, 0.3)[0]))
+    # Just after take-off (no reach yet) the thigh's own pitch is the reach.
+    target, reach = _thigh_knee_target(on, -math.pi)
+    assert -1.0 < reach < 0.0 and land < target < tuck
+
+
 def test_the_compiled_steps_parameter_layout_is_the_params_field_order():
     """control_step reads the parameters by index: P_<NAME> must be each field's position."""
     from dataclasses import fields
@@ -483,7 +528,7 @@ def test_the_compiled_steps_parameter_layout_is_the_params_field_order():
 
     for i, field in enumerate(fields(ControllerParams)):
         assert getattr(control_step, f"P_{field.name.upper()}") == i, field.name
-    assert len(fields(ControllerParams)) == 76  # the range the constants unpack
+    assert len(fields(ControllerParams)) == 80  # the range the constants unpack
 
 
 def test_controller_state_reads_and_writes_through_its_views():
