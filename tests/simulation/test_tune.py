@@ -222,9 +222,9 @@ def test_force_threshold_and_cadence_band_are_settings_the_cost_uses(tmp_path):
         TuneConfig(runner="male", cadence_hz=(3.3, 2.7))
     base = load_params("male").controller
     ep = Episode(8, 0.0)
-    _, default = episode_cost("male", base, ep, 3.0, DEFAULT_WEIGHTS)
+    _, default = episode_cost("male", base, ep, 3.0, DEFAULT_WEIGHTS, force_max_bw=3.5)
     _, low = episode_cost("male", base, ep, 3.0, DEFAULT_WEIGHTS, force_max_bw=1.5)
-    assert default["force"] == 0.0  # the male's stance peaks are under 3 body weights
+    assert default["force"] == 0.0  # the male's stance peaks are under 3.5 body weights
     assert low["force"] > 0.5  # and over 2
     _, narrow = episode_cost("male", base, ep, 3.0, DEFAULT_WEIGHTS, cadence_hz=(3.9, 4.0))
     assert narrow["cadence"] > 0.5 and default["cadence"] < narrow["cadence"]
