@@ -185,7 +185,7 @@ class ControllerParams:
     # world pitch since take-off (hip flexion minus the pelvis's pitch, rad) less
     # knee_thigh_peak_rad, w knee_thigh_back_rad before the peak and knee_thigh_front_rad after
     # it. People's knee peaks in mid-swing as the thigh passes the vertical (the clips' at 0.64
-    # cycle, hip near +15 degrees), where a rule that tucks at take-off peaks 0.2 cycle early.
+    # cycle, hip near +30 degrees), where a rule that tucks at take-off peaks 0.2 cycle early.
     # 0: the rules only.
     knee_thigh_weight: float = 0.0
     knee_thigh_peak_rad: float = 0.0
