@@ -423,11 +423,13 @@ def test_knee_reference_blends_the_clips_knee_cycle_into_the_swing_target():
     assert _knee_targets(full, False) == _knee_targets(base, False)
 
 
-def _landing_knee_target(p: ControllerParams, since_other_touchdown_s: float,
-                         last_rule_rad: float | None = None) -> float:  # fmt: skip
+def _landing_step(p: ControllerParams, since_other_touchdown_s: float,
+                  last_rule_rad: float | None = None,
+                  thigh_reach_rad: float | None = None) -> tuple[float, object]:  # fmt: skip
     """The left (landing) knee's target one control step after a right touch-down
     `since_other_touchdown_s` ago, the left foot airborne for 0.3 s (past its least tuck), its
-    rule target at the previous control step `last_rule_rad` (None: none yet)."""
+    rule target at the previous control step `last_rule_rad` (None: none yet), its thigh's most
+    forward pitch since take-off `thigh_reach_rad` (None: none yet); and the Controller."""
     import mujoco
 
     from simulation.bodies.humanoid import Contact, build_spec
@@ -443,8 +445,15 @@ def _landing_knee_target(p: ControllerParams, since_other_touchdown_s: float,
     ctl.takeoff_at_s = {"l": -0.3, "r": -0.5}
     ctl._on_touchdown("r", -since_other_touchdown_s)
     ctl.knee_rule_rad["l"] = last_rule_rad
+    if thigh_reach_rad is not None:
+        ctl.thigh_reach_rad["l"] = thigh_reach_rad
     ctl.step(model, data, 0.0)
-    return float(data.ctrl[ctl.act["knee_l_y"]])
+    return float(data.ctrl[ctl.act["knee_l_y"]]), ctl
+
+
+def _landing_knee_target(p: ControllerParams, since_other_touchdown_s: float,
+                         last_rule_rad: float | None = None) -> float:  # fmt: skip
+    return _landing_step(p, since_other_touchdown_s, last_rule_rad)[0]
 
 
 def test_swing_knee_hold_keeps_the_tuck_after_the_other_foot_lands():
@@ -477,25 +486,10 @@ def test_swing_knee_ramp_limits_how_fast_the_swing_knee_target_moves():
 
 
 def _thigh_knee_target(p: ControllerParams, reach_rad: float) -> tuple[float, float]:
-    """The left (landing) knee's target one control step after a right touch-down 0.05 s ago,
-    the left thigh's most forward pitch since take-off `reach_rad`; and that reach after it."""
-    import mujoco
-
-    from simulation.bodies.humanoid import Contact, build_spec
-    from simulation.runner.controller import Controller
-    from simulation.runner.simulate import initial_state
-
-    model = build_spec("male", Contact()).compile()
-    data = mujoco.MjData(model)
-    initial_state(model, data, p, p.speed_m_s, np.random.default_rng(0))
-    mujoco.mj_forward(model, data)
-    ctl = Controller("male", model, p)
-    ctl.started = True
-    ctl.takeoff_at_s = {"l": -0.3, "r": -0.5}
-    ctl._on_touchdown("r", -0.05)
-    ctl.thigh_reach_rad = {"l": reach_rad, "r": -math.pi}
-    ctl.step(model, data, 0.0)
-    return float(data.ctrl[ctl.act["knee_l_y"]]), ctl.thigh_reach_rad["l"]
+    """The landing knee's target 0.05 s after the other foot's touch-down, its thigh's most
+    forward pitch since take-off `reach_rad`; and that reach after the step."""
+    target, ctl = _landing_step(p, 0.05, thigh_reach_rad=reach_rad)
+    return target, ctl.thigh_reach_rad["l"]
 
 
 def test_thigh_indexed_swing_knee_peaks_at_its_thigh_angle_and_extends_past_it():
