@@ -57,8 +57,12 @@ WARMUP_S = 1.0
 EXPECTED_MUJOCO = "4.0.0"
 # Runs whose bits differ between machines with the same packages: another accepted hash each, with
 # the machine it was recorded on. A run can differ between x86 machines with and without AVX-512
-# (NumPy's float64 trigonometry takes other code paths there); none is known for these params.
-ALSO_SEEN_SHA256: dict[str, tuple[str, ...]] = {}
+# (NumPy's float64 trigonometry takes other code paths there).
+ALSO_SEEN_SHA256: dict[str, tuple[str, ...]] = {
+    # AMD EPYC with AVX2 and FMA, no AVX-512 (the in-phase noise's sines).
+    "male/in_phase_sine/sensor/30hz": (
+        "f2887e76f61ab5717875bf3c0525362c1fea08b49a051703e09dc57320651cb7",),
+}
 
 
 def accepted_sha256(name: str) -> tuple[str, ...]:
