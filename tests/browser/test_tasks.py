@@ -124,6 +124,14 @@ def test_tasks_run_in_the_browser_on_one_clock(
         # measured. The start itself is checked within one frame above (`_play_together`); a
         # loop's restart is sampled on the next animation frame, which the software decoder of
         # a loaded 2-core machine has delivered up to a frame or two late for one of the videos.
+        # A pause that lands between a loop's restart and its first frame reports no start drift
+        # (None: not measured); every trial's first loop has one.
         assert {e.trial_id for e in syncs} == {t.id for t in trials}
-        assert all(e.details["start_drift_s"] is not None and e.details["start_drift_s"]
-                   <= 3 * FRAME_S for e in syncs), [e.details for e in syncs]
+        measured = {e.trial_id for e in syncs if e.details["start_drift_s"] is not None}
+        assert measured == {t.id for t in trials}, [e.details for e in syncs]
+        unmeasured = [e.details for e in syncs if e.details["start_drift_s"] is None]
+        assert all(d["cause"] == "pause" and d["loop"] >= 1 for d in unmeasured), unmeasured
+        late = [(e.details["cause"], e.details["loop"], e.details["start_drift_s"]) for e in syncs
+                if e.details["start_drift_s"] is not None
+                and e.details["start_drift_s"] > 3 * FRAME_S]  # fmt: skip
+        assert not late, late  # (cause, loop, start drift in s) of each late report
