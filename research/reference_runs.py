@@ -5,13 +5,21 @@ the loop (`simulation.runner.simulate`) can be shown to leave every trajectory b
 (EXPECTED_SHA256 below; tests/simulation/test_reference_runs.py and bench/simulate.py check
 them).
 
-    python -m research.reference_runs          # print the hashes as JSON
+    python -m research.reference_runs                    # print the hashes as JSON
+    python -m research.reference_runs --without-avx512   # as a CPU without AVX-512 computes them
+
+The second form runs the loop in a child process with NumPy's AVX-512 code paths switched off
+(`NPY_DISABLE_CPU_FEATURES`), which reproduces the bits of machines that lack them: that is how
+ALSO_SEEN_SHA256 is recorded on one machine, and how the test checks both kinds of CPU.
 """
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import json
+import os
+import subprocess
 import sys
 from dataclasses import dataclass
 
@@ -59,7 +67,8 @@ EXPECTED_MUJOCO = "4.0.0"
 # the machine it was recorded on. A run can differ between x86 machines with and without AVX-512
 # (NumPy's float64 trigonometry takes other code paths there).
 ALSO_SEEN_SHA256: dict[str, tuple[str, ...]] = {
-    # AMD EPYC with AVX2 and FMA, no AVX-512 (the in-phase noise's sines).
+    # CPUs with AVX2 and FMA, no AVX-512 (the in-phase noise's sines): seen on an AMD EPYC,
+    # reproduced by --without-avx512.
     "male/in_phase_sine/sensor/30hz": (
         "f2887e76f61ab5717875bf3c0525362c1fea08b49a051703e09dc57320651cb7",),
 }
@@ -122,7 +131,42 @@ def reference_hashes() -> dict[str, str]:
     return {run.name: trajectory_sha256(run_reference(run)) for run in REFERENCE_RUNS}
 
 
-if __name__ == "__main__":
-    json.dump(reference_hashes(), sys.stdout, indent=2)
+def numpy_avx512_targets() -> list[str]:
+    """NumPy's runtime-dispatched targets that use AVX-512 (their names change between NumPy
+    versions: AVX512F, AVX512_SKX ... in 2.2, X86_V4, AVX512_ICL ... in 2.4)."""
+    from numpy._core._multiarray_umath import __cpu_dispatch__
+
+    return [t for t in __cpu_dispatch__ if "AVX512" in t or t == "X86_V4"]
+
+
+def machine_has_avx512() -> bool:
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    return bool(__cpu_features__.get("AVX512F"))
+
+
+def hashes_without_avx512() -> dict[str, str]:
+    """The reference hashes computed in a child process whose NumPy skips its AVX-512 paths."""
+    env = dict(os.environ, NPY_DISABLE_CPU_FEATURES=" ".join(numpy_avx512_targets()))
+    out = subprocess.run(
+        [sys.executable, "-m", "research.reference_runs"],
+        env=env, capture_output=True, text=True, check=False,
+    )
+    if out.returncode != 0:
+        raise RuntimeError(f"the reference runs without AVX-512 failed:\n{out.stderr}")
+    return json.loads(out.stdout)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--without-avx512", action="store_true",
+                        help="compute the hashes as a CPU without AVX-512 does")
+    args = parser.parse_args(argv)
+    hashes = hashes_without_avx512() if args.without_avx512 else reference_hashes()
+    json.dump(hashes, sys.stdout, indent=2)
     print()
-    sys.exit(0)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -2,7 +2,8 @@
 with: a faster loop (`simulation.runner.simulate`) must not move a single bit of any recorded array,
 the fall included. The hashes belong to the pinned MuJoCo (the params files refuse another); a
 run whose bits were seen to differ on another kind of CPU has that machine's hash beside
-(`research.reference_runs.ALSO_SEEN_SHA256`)."""
+(`research.reference_runs.ALSO_SEEN_SHA256`); on a machine with AVX-512 the runs are also checked
+as a machine without it computes them, so a hash recorded on one kind holds on both."""
 
 from __future__ import annotations
 
@@ -15,6 +16,8 @@ from research.reference_runs import (
     EXPECTED_SHA256,
     REFERENCE_RUNS,
     accepted_sha256,
+    hashes_without_avx512,
+    machine_has_avx512,
     run_reference,
     trajectory_sha256,
 )
@@ -25,9 +28,22 @@ def test_every_reference_run_has_a_hash():
     assert set(ALSO_SEEN_SHA256) <= set(EXPECTED_SHA256)
 
 
-@pytest.mark.parametrize("run", REFERENCE_RUNS, ids=lambda r: r.name)
-def test_reference_run_is_bit_identical(run):
+def require_recorded_mujoco() -> None:
     if mujoco.__version__ != EXPECTED_MUJOCO:
         pytest.fail(f"the hashes were recorded with MuJoCo {EXPECTED_MUJOCO}, "
                     f"this is {mujoco.__version__}")
+
+
+@pytest.mark.parametrize("run", REFERENCE_RUNS, ids=lambda r: r.name)
+def test_reference_run_is_bit_identical(run):
+    require_recorded_mujoco()
     assert trajectory_sha256(run_reference(run)) in accepted_sha256(run.name)
+
+
+@pytest.mark.skipif(not machine_has_avx512(), reason="the runs above already ran without AVX-512")
+def test_reference_runs_are_bit_identical_without_avx512():
+    require_recorded_mujoco()
+    hashes = hashes_without_avx512()
+    assert sorted(hashes) == sorted(EXPECTED_SHA256)
+    wrong = {name: h for name, h in hashes.items() if h not in accepted_sha256(name)}
+    assert not wrong, f"hashes a CPU without AVX-512 computes and none accepted: {wrong}"
