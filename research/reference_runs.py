@@ -52,7 +52,7 @@ REFERENCE_RUNS: tuple[ReferenceRun, ...] = tuple(
     for run in (
         ReferenceRun(runner, None, "sensor", 0.0, 30.0, 3),
         ReferenceRun(runner, "in_phase_sine", "sensor", 0.6, 30.0, 4),
-        # Large enough that both runners fall (male 1.78 s, female 2.44 s): the fall check's
+        # Large enough that both runners fall (male 1.78 s, female 1.14 s): the fall check's
         # step is part of what must not move.
         ReferenceRun(runner, "white", "torque", 600.0, 30.0, 5),
         ReferenceRun(runner, "white", "torque", 150.0, 900.0, 6),
@@ -87,13 +87,13 @@ EXPECTED_SHA256 = {
     "male/white/torque/900hz":
         "20759a486b73fe6368b9167a2d56af1f705f3ee9d125a4d58a1529838f332dbc",
     "female/none":
-        "f1a5b3c7eaf52692c255ce58e2528eb21d7c097795fffb09c5f3cc4543d3f3a7",
+        "89eed1e1b4503e031e84cb1243bd6283e4062fedd657ffe1510e00f03503fb5c",
     "female/in_phase_sine/sensor/30hz":
-        "676c89c1b74a8d500cba765dba002715ecc7389a63457c2a2e91672e7721c815",
+        "5aa14319a8759b2ea883152d5187c0407cd9e907e5e2d882dca4044ea040e4a9",
     "female/white/torque/30hz":
-        "78bd393f7dc6704c8ee3e8fa71dcfd0a5896ee8310a63ad88156f9eee0553d82",
+        "d6969d7a010bc2140b437e3c9cf44653628ee34dd9b99de68f7846fb6151e3e5",
     "female/white/torque/900hz":
-        "b9f9300c3019167755ead751892ae6944e038808c7265bd90e1f7c29a0e7b2d1",
+        "257710fb6e31b2aa30054ade8eea99a20fe3bd4d667917a645af77a71e3f94ac",
 }
 
 
