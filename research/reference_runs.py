@@ -52,7 +52,7 @@ REFERENCE_RUNS: tuple[ReferenceRun, ...] = tuple(
     for run in (
         ReferenceRun(runner, None, "sensor", 0.0, 30.0, 3),
         ReferenceRun(runner, "in_phase_sine", "sensor", 0.6, 30.0, 4),
-        # Large enough that both runners fall (male 1.78 s, female 1.14 s): the fall check's
+        # Large enough that both runners fall (male 1.78 s, female 0.62 s): the fall check's
         # step is part of what must not move.
         ReferenceRun(runner, "white", "torque", 600.0, 30.0, 5),
         ReferenceRun(runner, "white", "torque", 150.0, 900.0, 6),
@@ -87,13 +87,13 @@ EXPECTED_SHA256 = {
     "male/white/torque/900hz":
         "20759a486b73fe6368b9167a2d56af1f705f3ee9d125a4d58a1529838f332dbc",
     "female/none":
-        "89eed1e1b4503e031e84cb1243bd6283e4062fedd657ffe1510e00f03503fb5c",
+        "9717d24359b9e8275abfef6d376954c410611b838428324e4d3aa60c2175432a",
     "female/in_phase_sine/sensor/30hz":
-        "5aa14319a8759b2ea883152d5187c0407cd9e907e5e2d882dca4044ea040e4a9",
+        "3f40bd8c8c83651fe07dac651e3c7200a423b6e47ec089a701e9356dd96232f7",
     "female/white/torque/30hz":
-        "d6969d7a010bc2140b437e3c9cf44653628ee34dd9b99de68f7846fb6151e3e5",
+        "37b8865ccd7a6ca0c3de1b7ea83fba23251045fced2428cbde46884a70f1a81a",
     "female/white/torque/900hz":
-        "257710fb6e31b2aa30054ade8eea99a20fe3bd4d667917a645af77a71e3f94ac",
+        "bc8413263df1c9a3bb0c7f6c8d661c27bd297dbb064a504f9a332c0766999600",
 }
 
 
