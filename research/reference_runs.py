@@ -22,6 +22,7 @@ import os
 import subprocess
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -151,6 +152,7 @@ def hashes_without_avx512() -> dict[str, str]:
     out = subprocess.run(
         [sys.executable, "-m", "research.reference_runs"],
         env=env, capture_output=True, text=True, check=False,
+        cwd=Path(__file__).resolve().parents[1],  # the repository root, whatever the caller's
     )
     if out.returncode != 0:
         raise RuntimeError(f"the reference runs without AVX-512 failed:\n{out.stderr}")

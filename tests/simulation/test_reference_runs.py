@@ -40,7 +40,8 @@ def test_reference_run_is_bit_identical(run):
     assert trajectory_sha256(run_reference(run)) in accepted_sha256(run.name)
 
 
-@pytest.mark.skipif(not machine_has_avx512(), reason="the runs above already ran without AVX-512")
+@pytest.mark.skipif(not machine_has_avx512(),
+                    reason="no AVX-512 here: the runs above are already this kind of CPU's")
 def test_reference_runs_are_bit_identical_without_avx512():
     require_recorded_mujoco()
     hashes = hashes_without_avx512()
