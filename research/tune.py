@@ -70,7 +70,7 @@ SEARCH_SPACE: dict[str, tuple[float, float]] = {
 
 DEFAULT_WEIGHTS: dict[str, float] = {
     "survival": 10.0,  # per unit fraction of the episode not survived
-    "speed": 4.0,  # per unit relative speed error beyond SPEED_TOLERANCE
+    "speed": 4.0,  # per unit relative speed error beyond TuneConfig.speed_tolerance
     "flight": 3.0,  # per unit missing flight fraction below 0.2
     "cadence": 2.0,  # per step/s outside the config's cadence band (default 2.7 to 3.3 steps/s)
     "force": 1.0,  # per body weight of median stance-peak force above the config's force_max_bw
@@ -94,7 +94,9 @@ HIP_P2P_MIN_RAD = 0.9
 STANCE_MIN_S = 0.19
 # The runner target (research.validate_runners.SPEED_TOLERANCE) allows 5% of the command; speed
 # within it costs nothing, so that the tuner can spend it on stance time (at a given contact
-# length, faster means a shorter stance).
+# length, faster means a shorter stance). The default of TuneConfig.speed_tolerance: a tuner
+# that sits at the edge of the band on its own episodes can fall outside it on held-out seeds,
+# so a narrower band buys a margin.
 SPEED_TOLERANCE = 0.05
 # Issue 6 allows 2.4 to 3.4 steps/s; the default band keeps a margin inside it.
 CADENCE_HZ = (2.7, 3.3)
@@ -140,6 +142,8 @@ class TuneConfig:
     stance_min_s: float = STANCE_MIN_S
     force_max_bw: float = FORCE_MAX_BW
     cadence_hz: tuple[float, float] = CADENCE_HZ
+    # Relative speed error (fraction of the command) within which the speed term costs nothing.
+    speed_tolerance: float = SPEED_TOLERANCE
     processes: int = 2
     max_wall_s: float | None = None
     weights: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_WEIGHTS))
@@ -178,6 +182,8 @@ class TuneConfig:
             )
         if not 0.05 <= self.stance_min_s <= 0.5:
             raise TuneError(f"stance_min_s must be in [0.05, 0.5] s; got {self.stance_min_s}")
+        if not 0.0 <= self.speed_tolerance <= 0.5:
+            raise TuneError(f"speed_tolerance must be in [0, 0.5]; got {self.speed_tolerance}")
         if not 1.0 <= self.force_max_bw <= 5.0:
             raise TuneError(f"force_max_bw must be in [1, 5] body weights; got {self.force_max_bw}")
         lo, hi = self.cadence_hz
@@ -266,7 +272,7 @@ def episode_cost(
     runner: str, params: ControllerParams, episode: Episode, duration_s: float,
     weights: dict[str, float], stance_min_s: float = STANCE_MIN_S,
     force_max_bw: float = FORCE_MAX_BW, cadence_hz: tuple[float, float] = CADENCE_HZ,
-    contact: Contact | None = None,
+    contact: Contact | None = None, speed_tolerance: float = SPEED_TOLERANCE,
 ) -> tuple[float, dict[str, float]]:  # fmt: skip
     """One episode's cost (lower is better) and its terms."""
     ss = np.random.SeedSequence(episode.seed)
@@ -287,7 +293,7 @@ def episode_cost(
     cad_pen = max(0.0, cadence_hz[0] - cadence) + max(0.0, cadence - cadence_hz[1])
     terms = {
         "survival": 1.0 - survived,
-        "speed": speed_term(g.mean_speed_m_s, command, survived),
+        "speed": speed_term(g.mean_speed_m_s, command, survived, speed_tolerance),
         "flight": max(0.0, 0.2 - g.flight_fraction) / 0.2,
         "cadence": min(cad_pen, 3.0),
         "force": max(0.0, g.median_peak_force_bw - force_max_bw)
@@ -318,10 +324,13 @@ def _likeness_term(tr) -> float:
         return 10.0
 
 
-def speed_term(speed_m_s: float, command_m_s: float, survived: float) -> float:
-    """Relative speed error beyond SPEED_TOLERANCE, times the fraction of the episode survived
+def speed_term(
+    speed_m_s: float, command_m_s: float, survived: float,
+    tolerance: float = SPEED_TOLERANCE,
+) -> float:  # fmt: skip
+    """Relative speed error beyond `tolerance`, times the fraction of the episode survived
     (a run that falls early is priced by the survival term, not twice)."""
-    return max(0.0, abs(speed_m_s - command_m_s) / command_m_s - SPEED_TOLERANCE) * survived
+    return max(0.0, abs(speed_m_s - command_m_s) / command_m_s - tolerance) * survived
 
 
 def _joint_p2p(tr, joint: str) -> float:
@@ -342,11 +351,12 @@ def _worst_opposition(tr) -> float:
 
 
 def evaluate_candidate(args: tuple) -> float:
-    runner, params, episodes, duration_s, weights, limits, contact = args
+    runner, params, episodes, duration_s, weights, limits, contact, speed_tolerance = args
     total = 0.0
     for ep in episodes:
         seconds = duration_s if ep.duration_s is None else ep.duration_s
-        cost, _ = episode_cost(runner, params, ep, seconds, weights, *limits, contact=contact)
+        cost, _ = episode_cost(runner, params, ep, seconds, weights, *limits, contact=contact,
+                               speed_tolerance=speed_tolerance)
         total += cost
     return total / len(episodes)
 
@@ -407,7 +417,8 @@ def tune(
             eps = _episodes(cfg, gen)
             limits = (cfg.stance_min_s, cfg.force_max_bw, cfg.cadence_hz)
             jobs = [(cfg.runner, decode(np.asarray(x), base, space), eps, cfg.episode_s,
-                     cfg.weights, limits, cfg.contact) for x in xs]  # fmt: skip
+                     cfg.weights, limits, cfg.contact, cfg.speed_tolerance)
+                    for x in xs]  # fmt: skip
             costs = (pool.map(evaluate_candidate, jobs) if pool
                      else [evaluate_candidate(j) for j in jobs])
             evaluations += len(xs)
@@ -470,6 +481,7 @@ def params_document(cfg: TuneConfig, result: TuneResult) -> dict:
             "stance_min_s": cfg.stance_min_s,
             "force_max_bw": cfg.force_max_bw,
             "cadence_hz": list(cfg.cadence_hz),
+            "speed_tolerance": cfg.speed_tolerance,
             "search_added": {k: list(v) for k, v in cfg.search.items()},
             "result": "CMA-ES mean (not the best-ever candidate)",
             "final_median_cost": result.history[-1]["median"] if result.history else math.nan,

@@ -25,6 +25,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "(default 3.0)")  # fmt: skip
     p.add_argument("--cadence-hz", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
                    help="steps/s outside which the objective pays (default 2.7 3.3)")  # fmt: skip
+    p.add_argument("--speed-tolerance", type=float, default=None,
+                   help="relative speed error (fraction of the command) within which the "
+                        "objective does not pay (default 0.05)")  # fmt: skip
     p.add_argument("--episodes-clean", type=int, default=None,
                    help="noise-free episodes at the params speed (default 1)")  # fmt: skip
     p.add_argument("--episodes-noisy", type=int, default=None,
@@ -104,8 +107,8 @@ def handle(args: argparse.Namespace) -> int:
             search[name] = (float(lo), float(hi))
         except ValueError:
             raise CliError(f"--search: expected NAME=LOW:HIGH; got {item!r}") from None
-    names = ("stance_min_s", "force_max_bw", "episodes_clean", "episodes_noisy", "episodes_slow",
-             "slow_episode_s", "noisy_episode_s")
+    names = ("stance_min_s", "force_max_bw", "speed_tolerance", "episodes_clean",
+             "episodes_noisy", "episodes_slow", "slow_episode_s", "noisy_episode_s")
     optional = {name: getattr(args, name) for name in names if getattr(args, name) is not None}
     if args.cadence_hz is not None:
         optional["cadence_hz"] = tuple(args.cadence_hz)

@@ -122,8 +122,8 @@ def test_slow_episodes_can_run_longer_than_the_others(tmp_path):
     weights = {"survival": 1.0}
     limits = (0.19, 3.0, (2.7, 3.3))
     short = evaluate_candidate(
-        ("male", fall, [Episode(4, 0.0, duration_s=0.5)], 9.0, weights, limits, None))
-    long = evaluate_candidate(("male", fall, [Episode(4, 0.0)], 9.0, weights, limits, None))
+        ("male", fall, [Episode(4, 0.0, duration_s=0.5)], 9.0, weights, limits, None, 0.05))
+    long = evaluate_candidate(("male", fall, [Episode(4, 0.0)], 9.0, weights, limits, None, 0.05))
     assert short == 0.0 and long > 0.5
     out, log = tmp_path / "p.toml", tmp_path / "t.log"
     rc = main(["tune", "--runner", "male", "--generations", "1", "--population", "2",
@@ -198,6 +198,25 @@ def test_speed_within_the_tolerance_is_free_and_beyond_it_linear():
     assert speed_term(3.5 * (1 - 0.9 * SPEED_TOLERANCE), 3.5, 1.0) == 0.0
     assert speed_term(3.5 * 0.8, 3.5, 1.0) == pytest.approx(0.2 - SPEED_TOLERANCE)
     assert speed_term(3.5 * 0.8, 3.5, 0.5) == pytest.approx(0.5 * (0.2 - SPEED_TOLERANCE))
+    # A narrower band prices a speed the default band lets pass.
+    assert speed_term(3.5 * 0.96, 3.5, 1.0, tolerance=0.02) == pytest.approx(0.02)
+    assert speed_term(3.5 * 0.99, 3.5, 1.0, tolerance=0.02) == 0.0
+
+
+def test_speed_tolerance_is_checked_and_recorded(tmp_path):
+    from app.cli import main
+
+    with pytest.raises(TuneError, match="speed_tolerance"):
+        TuneConfig(runner="male", speed_tolerance=-0.01)
+    out, log = tmp_path / "p.toml", tmp_path / "t.log"
+    rc = main(["tune", "--runner", "male", "--generations", "1", "--population", "2",
+               "--episode-s", "0.3", "--processes", "1", "--episodes-noisy", "0",
+               "--episodes-slow", "0", "--speed-tolerance", "0.02", "--out", str(out),
+               "--log", str(log)])  # fmt: skip
+    assert rc == 0
+    assert tomllib.loads(out.read_text())["meta"]["speed_tolerance"] == 0.02
+    assert main(["tune", "--runner", "male", "--speed-tolerance", "0.9", "--out", str(out),
+                 "--log", str(log)]) != 0
 
 
 def test_stance_threshold_is_a_setting_the_cost_uses():
