@@ -27,7 +27,9 @@ import numpy as np  # noqa: E402
 
 from research.reference_runs import (  # noqa: E402
     REFERENCE_RUNS,
+    UNRECORDED_ON_AVX512,
     accepted_sha256,
+    machine_has_avx512,
     run_reference,
     trajectory_sha256,
 )
@@ -153,10 +155,14 @@ def main(argv: list[str] | None = None) -> int:
         total = sum(parts.values())
         print(f"{runner}: per physics step (timed run): " + ", ".join(
             f"{k} {v:.1f} us ({v / total:.0%})" for k, v in parts.items()))
-    same = all(trajectory_sha256(run_reference(r)) in accepted_sha256(r.name)
-               for r in REFERENCE_RUNS)
-    print(f"reference runs: {len(REFERENCE_RUNS)} hashes "
-          f"{'identical to the recorded ones' if same else 'CHANGED'}")
+    # A run whose bits on this kind of CPU are not recorded cannot be compared here.
+    runs = [r for r in REFERENCE_RUNS
+            if not (machine_has_avx512() and r.name in UNRECORDED_ON_AVX512)]
+    same = all(trajectory_sha256(run_reference(r)) in accepted_sha256(r.name) for r in runs)
+    left = len(REFERENCE_RUNS) - len(runs)
+    print(f"reference runs: {len(runs)} hashes "
+          f"{'identical to the recorded ones' if same else 'CHANGED'}"
+          + (f" ({left} not recorded for a CPU with AVX-512)" if left else ""))
     verdict = "pass" if worst >= GOAL_RATIO else "FAIL"
     print(f"goal: ratio >= {GOAL_RATIO} for every runner: worst {worst:.3f}, {verdict}")
     return 0

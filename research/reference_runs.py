@@ -10,7 +10,9 @@ them).
 
 The second form runs the loop in a child process with NumPy's AVX-512 code paths switched off
 (`NPY_DISABLE_CPU_FEATURES`), which reproduces the bits of machines that lack them: that is how
-ALSO_SEEN_SHA256 is recorded on one machine, and how the test checks both kinds of CPU.
+ALSO_SEEN_SHA256 is recorded on one machine, and how the test checks both kinds of CPU. A machine
+without AVX-512 cannot compute the other kind's bits: runs recorded on one are listed in
+UNRECORDED_ON_AVX512 until a machine with AVX-512 records them.
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ REFERENCE_RUNS: tuple[ReferenceRun, ...] = tuple(
     for run in (
         ReferenceRun(runner, None, "sensor", 0.0, 30.0, 3),
         ReferenceRun(runner, "in_phase_sine", "sensor", 0.6, 30.0, 4),
-        # Large enough that both runners fall (male 1.78 s, female 0.62 s): the fall check's
+        # Large enough that both runners fall (male 1.78 s, female 2.67 s): the fall check's
         # step is part of what must not move.
         ReferenceRun(runner, "white", "torque", 600.0, 30.0, 5),
         ReferenceRun(runner, "white", "torque", 150.0, 900.0, 6),
@@ -75,6 +77,16 @@ ALSO_SEEN_SHA256: dict[str, tuple[str, ...]] = {
 }
 
 
+# Runs whose bits on a CPU with AVX-512 have not been recorded since their runner's params last
+# changed: their hash in EXPECTED_SHA256 is the one a CPU without AVX-512 computes (recorded on
+# such a machine, where --without-avx512 has nothing to switch off). On a machine with AVX-512 the
+# test checks these runs through hashes_without_avx512 only; record the AVX-512 hash there with
+# `python -m research.reference_runs` (beside the other in ALSO_SEEN_SHA256 if they differ) and
+# drop the run from this set. The in-phase runs are the ones whose bits have differed between the
+# two kinds; every other run has given one hash on both.
+UNRECORDED_ON_AVX512: frozenset[str] = frozenset({"female/in_phase_sine/sensor/30hz"})
+
+
 def accepted_sha256(name: str) -> tuple[str, ...]:
     """The hashes a run may have: the recorded one and any seen on other machines."""
     return (EXPECTED_SHA256[name], *ALSO_SEEN_SHA256.get(name, ()))
@@ -88,13 +100,13 @@ EXPECTED_SHA256 = {
     "male/white/torque/900hz":
         "20759a486b73fe6368b9167a2d56af1f705f3ee9d125a4d58a1529838f332dbc",
     "female/none":
-        "9717d24359b9e8275abfef6d376954c410611b838428324e4d3aa60c2175432a",
+        "0784903c532401dcb0fb2704ee09c422dc19525aa51b7f3e1d47a935b3be6225",
     "female/in_phase_sine/sensor/30hz":
-        "3f40bd8c8c83651fe07dac651e3c7200a423b6e47ec089a701e9356dd96232f7",
+        "6b0155bedc30920e2a7f674205947bf98aad5d7350df9994cccaae4e6d3a7c8d",
     "female/white/torque/30hz":
-        "37b8865ccd7a6ca0c3de1b7ea83fba23251045fced2428cbde46884a70f1a81a",
+        "91d6c701e4f72c1be1d58f5f2b4ef2ac868f43f60459303f78cd8539297e9a78",
     "female/white/torque/900hz":
-        "bc8413263df1c9a3bb0c7f6c8d661c27bd297dbb064a504f9a332c0766999600",
+        "46af28810a8371949525fd56d09d7e6d040ebe9d21d4062c580d59b62fc79a90",
 }
 
 
