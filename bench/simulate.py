@@ -27,9 +27,8 @@ import numpy as np  # noqa: E402
 
 from research.reference_runs import (  # noqa: E402
     REFERENCE_RUNS,
-    UNRECORDED_ON_AVX512,
     accepted_sha256,
-    machine_has_avx512,
+    recorded_for_this_cpu,
     run_reference,
     trajectory_sha256,
 )
@@ -156,8 +155,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{runner}: per physics step (timed run): " + ", ".join(
             f"{k} {v:.1f} us ({v / total:.0%})" for k, v in parts.items()))
     # A run whose bits on this kind of CPU are not recorded cannot be compared here.
-    runs = [r for r in REFERENCE_RUNS
-            if not (machine_has_avx512() and r.name in UNRECORDED_ON_AVX512)]
+    runs = [r for r in REFERENCE_RUNS if recorded_for_this_cpu(r.name)]
     same = all(trajectory_sha256(run_reference(r)) in accepted_sha256(r.name) for r in runs)
     left = len(REFERENCE_RUNS) - len(runs)
     print(f"reference runs: {len(runs)} hashes "

@@ -87,6 +87,11 @@ ALSO_SEEN_SHA256: dict[str, tuple[str, ...]] = {
 UNRECORDED_ON_AVX512: frozenset[str] = frozenset({"female/in_phase_sine/sensor/30hz"})
 
 
+def recorded_for_this_cpu(name: str) -> bool:
+    """Whether run `name` has a recorded hash for this machine's kind of CPU."""
+    return not (name in UNRECORDED_ON_AVX512 and machine_has_avx512())
+
+
 def accepted_sha256(name: str) -> tuple[str, ...]:
     """The hashes a run may have: the recorded one and any seen on other machines."""
     return (EXPECTED_SHA256[name], *ALSO_SEEN_SHA256.get(name, ()))

@@ -21,6 +21,7 @@ from research.reference_runs import (
     accepted_sha256,
     hashes_without_avx512,
     machine_has_avx512,
+    recorded_for_this_cpu,
     run_reference,
     trajectory_sha256,
 )
@@ -41,7 +42,7 @@ def require_recorded_mujoco() -> None:
 @pytest.mark.parametrize("run", REFERENCE_RUNS, ids=lambda r: r.name)
 def test_reference_run_is_bit_identical(run):
     require_recorded_mujoco()
-    if run.name in UNRECORDED_ON_AVX512 and machine_has_avx512():
+    if not recorded_for_this_cpu(run.name):
         pytest.skip(f"{run.name}: its AVX-512 bits are not recorded yet (UNRECORDED_ON_AVX512); "
                     "the run is checked as a CPU without AVX-512 computes it, below")
     assert trajectory_sha256(run_reference(run)) in accepted_sha256(run.name)
