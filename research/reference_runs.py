@@ -55,7 +55,7 @@ REFERENCE_RUNS: tuple[ReferenceRun, ...] = tuple(
     for run in (
         ReferenceRun(runner, None, "sensor", 0.0, 30.0, 3),
         ReferenceRun(runner, "in_phase_sine", "sensor", 0.6, 30.0, 4),
-        # Large enough that both runners fall (male 1.78 s, female 2.67 s): the fall check's
+        # Large enough that both runners fall (male 1.78 s, female 1.01 s): the fall check's
         # step is part of what must not move.
         ReferenceRun(runner, "white", "torque", 600.0, 30.0, 5),
         ReferenceRun(runner, "white", "torque", 150.0, 900.0, 6),
@@ -84,7 +84,7 @@ ALSO_SEEN_SHA256: dict[str, tuple[str, ...]] = {
 # `python -m research.reference_runs` (beside the other in ALSO_SEEN_SHA256 if they differ) and
 # drop the run from this set. The in-phase runs are the ones whose bits have differed between the
 # two kinds; every other run has given one hash on both.
-UNRECORDED_ON_AVX512: frozenset[str] = frozenset({"female/in_phase_sine/sensor/30hz"})
+UNRECORDED_ON_AVX512: frozenset[str] = frozenset()
 
 
 def recorded_for_this_cpu(name: str) -> bool:
@@ -105,13 +105,13 @@ EXPECTED_SHA256 = {
     "male/white/torque/900hz":
         "20759a486b73fe6368b9167a2d56af1f705f3ee9d125a4d58a1529838f332dbc",
     "female/none":
-        "0784903c532401dcb0fb2704ee09c422dc19525aa51b7f3e1d47a935b3be6225",
+        "2c915b929a3ddfb92c985ad41e75204546aea2bff2037cced92079bd0d56cc9f",
     "female/in_phase_sine/sensor/30hz":
-        "6b0155bedc30920e2a7f674205947bf98aad5d7350df9994cccaae4e6d3a7c8d",
+        "c104972960b64dc58a459e2935735cc9d8961591cb0b93902ca82d5b0ba9dece",
     "female/white/torque/30hz":
-        "91d6c701e4f72c1be1d58f5f2b4ef2ac868f43f60459303f78cd8539297e9a78",
+        "ccb85b8e3da1e4dcadf7e076efc425985eee3c869fd8548b36aff76863c81203",
     "female/white/torque/900hz":
-        "46af28810a8371949525fd56d09d7e6d040ebe9d21d4062c580d59b62fc79a90",
+        "ad4a81a38f34453de25a1d3cdafd99c6a583f5b62b600cc7a76bd7114f28df94",
 }
 
 
