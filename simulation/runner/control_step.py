@@ -41,7 +41,8 @@ from numba import njit
     P_ARM_REF_GAIN_SHOULDER_Z, P_ARM_REF_GAIN_ELBOW, P_ARM_REF_OFFSET_SHOULDER_Y_RAD,
     P_ARM_REF_OFFSET_ELBOW_RAD, P_KNEE_REFERENCE_SWING, P_KNEE_REFERENCE_STANCE,
     P_KNEE_LEAD_CYCLES, P_KNEE_REF_GAIN, P_KNEE_REF_OFFSET_RAD, P_KNEE_THIGH_WEIGHT,
-    P_KNEE_THIGH_PEAK_RAD, P_KNEE_THIGH_BACK_RAD, P_KNEE_THIGH_FRONT_RAD) = range(80)  # fmt: skip
+    P_KNEE_THIGH_PEAK_RAD, P_KNEE_THIGH_BACK_RAD, P_KNEE_THIGH_FRONT_RAD,
+    P_KNEE_REF_RAMP_CYCLES, P_KNEE_REF_START_WEIGHT, P_KNEE_REF_START_GAIN) = range(83)  # fmt: skip
 
 # State: per side (two entries each), then scalars.
 S_STATE, S_STATE_TIME, S_TOUCHDOWN_AT, S_LANDING_FROM, S_KNEE_RULE = 0, 2, 4, 6, 8
@@ -341,6 +342,14 @@ def control_step(t_s: float, s: np.ndarray, p: np.ndarray, ids: np.ndarray, f: n
         # The phase is defined from the first right touchdown on (before it, no blend).
         if ids[I_HAS_KNEE_REFS] > 0 and s[S_CYCLE_COUNT] >= 0:
             w_knee = p[P_KNEE_REFERENCE_SWING] if st == SWING else p[P_KNEE_REFERENCE_STANCE]
+            gain = p[P_KNEE_REF_GAIN]
+            ramp = p[P_KNEE_REF_RAMP_CYCLES]
+            if ramp > 0.0 and cycle_u < ramp:
+                frac_ramp = cycle_u / ramp
+                gain = p[P_KNEE_REF_START_GAIN] + (gain - p[P_KNEE_REF_START_GAIN]) * frac_ramp
+                if st == SWING:
+                    w0 = p[P_KNEE_REF_START_WEIGHT]
+                    w_knee = w0 + (w_knee - w0) * frac_ramp
             if w_knee > 0.0:
                 n = knee_curves.shape[1]
                 x_ref = ((cycle_u + p[P_KNEE_LEAD_CYCLES]) % 1.0) * n
@@ -349,7 +358,7 @@ def control_step(t_s: float, s: np.ndarray, p: np.ndarray, ids: np.ndarray, f: n
                 value = (knee_curves[side, k_ref % n] * (1.0 - f_ref)
                          + knee_curves[side, (k_ref + 1) % n] * f_ref)
                 mean = f[F_KNEE_MEANS + side]
-                target = mean + p[P_KNEE_REF_GAIN] * (value - mean) + p[P_KNEE_REF_OFFSET_RAD]
+                target = mean + gain * (value - mean) + p[P_KNEE_REF_OFFSET_RAD]
                 ctrl[kn] = (1.0 - w_knee) * ctrl[kn] + w_knee * target
 
     s[S_TORQUE_MODE] = 0.0

@@ -191,6 +191,16 @@ class ControllerParams:
     knee_thigh_peak_rad: float = 0.0
     knee_thigh_back_rad: float = 0.35
     knee_thigh_front_rad: float = 0.15
+    # The clips' knee cycle's swing weight and gain move linearly from knee_ref_start_weight and
+    # knee_ref_start_gain at the first right touch-down to knee_reference_swing and
+    # knee_ref_gain knee_ref_ramp_cycles gait cycles later. The first steps from the initial
+    # state are shorter than the measured period that indexes the curve, so a curve of full
+    # weight and gain lands them on a knee still flexed for mid-swing; a gait tuned with the
+    # curve on cannot start without it either, so the ramp starts from a weight and gain it
+    # bears. The ramp should end within the warm-up, which is not recorded. 0: no ramp.
+    knee_ref_ramp_cycles: float = 0.0
+    knee_ref_start_weight: float = 0.0
+    knee_ref_start_gain: float = 1.0
 
     @classmethod
     def from_dict(cls, values: dict[str, float]) -> ControllerParams:

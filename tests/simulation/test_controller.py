@@ -423,6 +423,31 @@ def test_knee_reference_blends_the_clips_knee_cycle_into_the_swing_target():
     assert _knee_targets(full, False) == _knee_targets(base, False)
 
 
+def test_knee_reference_ramp_moves_weight_and_gain_from_their_start_values():
+    from simulation.runner.reference import load_reference
+
+    ref = load_reference()
+    base = ControllerParams()
+    full = replace(base, knee_reference_swing=0.9, knee_ref_gain=1.4, knee_ref_offset_rad=0.1)
+    ramped = replace(full, knee_ref_ramp_cycles=6.0, knee_ref_start_weight=0.3,
+                     knee_ref_start_gain=0.6)  # fmt: skip
+    u = 2.0 + 0.21 / 0.7  # the phase _knee_targets sets: 0.383 of the way through the ramp
+    frac = u / 6.0
+    rule, got = _knee_targets(base, True), _knee_targets(ramped, True)
+    for s in "lr":
+        mean = ref.mean(f"knee_{s}_y")
+        gain = 0.6 + (1.4 - 0.6) * frac
+        weight = 0.3 + (0.9 - 0.3) * frac
+        target = mean + gain * (ref.value(f"knee_{s}_y", u) - mean) + 0.1
+        assert got[s] == pytest.approx((1.0 - weight) * rule[s] + weight * target)
+    # Past its end the ramp changes nothing, and a ramp of 0 cycles is none.
+    assert _knee_targets(replace(ramped, knee_ref_ramp_cycles=2.0), True) == _knee_targets(
+        full, True)
+    assert _knee_targets(replace(ramped, knee_ref_ramp_cycles=0.0), True) == _knee_targets(
+        full, True)
+    assert _knee_targets(ramped, True) != _knee_targets(full, True)
+
+
 def _landing_step(p: ControllerParams, since_other_touchdown_s: float,
                   last_rule_rad: float | None = None,
                   thigh_reach_rad: float | None = None) -> tuple[float, object]:  # fmt: skip
@@ -522,7 +547,7 @@ def test_the_compiled_steps_parameter_layout_is_the_params_field_order():
 
     for i, field in enumerate(fields(ControllerParams)):
         assert getattr(control_step, f"P_{field.name.upper()}") == i, field.name
-    assert len(fields(ControllerParams)) == 80  # the range the constants unpack
+    assert len(fields(ControllerParams)) == 83  # the range the constants unpack
 
 
 def test_controller_state_reads_and_writes_through_its_views():
